@@ -1,0 +1,58 @@
+"""gdqn_jax: Guided DQN for robotic air-hockey striking (Taitler and Shimkin), in JAX.
+
+    env, params = gdqn_jax.make("AirHockeyStrike-v0", preset="paper", restitution=0.9)
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from gdqn_jax.env import (
+    EnvParams,
+    EnvState,
+    StrikeEnv,
+    fixed_layouts,
+    make_params,
+    step_autoreset,
+)
+
+__version__ = "0.1.0"
+
+ENV_NAMES = ("AirHockeyStrike-v0",)
+
+
+def make(name: str = "AirHockeyStrike-v0", preset: str = "paper", **overrides: Any):
+    """The pure-functional env and its validated params. ValueError on a bad name or value."""
+    bare = name.removeprefix("gdqn_jax/")
+    if bare not in ENV_NAMES:
+        raise ValueError(f"unknown env {name!r}; available: {list(ENV_NAMES)}")
+    params = make_params(preset, **overrides)
+    return StrikeEnv(preset), params
+
+
+def as_gymnax(env: StrikeEnv):
+    """The gymnax-compatible view (auto-resetting step, gymnax-like spaces)."""
+    from gdqn_jax.env.gymnax_view import GymnaxView
+
+    return GymnaxView(env)
+
+
+def _register() -> None:
+    from gdqn_jax.env.gym import register_envs
+
+    register_envs()
+
+
+_register()
+
+__all__ = [
+    "ENV_NAMES",
+    "EnvParams",
+    "EnvState",
+    "StrikeEnv",
+    "as_gymnax",
+    "fixed_layouts",
+    "make",
+    "make_params",
+    "step_autoreset",
+]

@@ -1,0 +1,1 @@
+"""Agent building blocks: networks, replay buffer, exploration, schedules, losses and trainers."""

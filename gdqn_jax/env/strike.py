@@ -1,0 +1,195 @@
+"""The striking env of the paper (Sections 4 and 6): physics + rewards + observation.
+
+Pure functions of one table; vmap them over keys, states, actions, layouts and params.
+
+    obs = [m_x, m_vx, m_y, m_vy, p_x, p_vx, p_y, p_vy]   (the paper's state vector and order)
+
+An episode ends (terminated) on a strike (good) or a mallet-wall contact (bad); reaching
+`max_steps_in_episode` is a truncation, never a terminal state.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from gdqn_jax.env import actions, physics, rewards, teacher
+from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams, make_params
+
+
+@struct.dataclass
+class EnvState:
+    mallet_pos: jnp.ndarray  # [2]
+    mallet_vel: jnp.ndarray  # [2]
+    puck_pos: jnp.ndarray  # [2]
+    puck_vel: jnp.ndarray  # [2]
+    time: jnp.ndarray  # int32 steps taken this episode
+
+
+def observation(state: EnvState) -> jnp.ndarray:
+    m, mv, p, pv = state.mallet_pos, state.mallet_vel, state.puck_pos, state.puck_vel
+    return jnp.stack([m[0], mv[0], m[1], mv[1], p[0], pv[0], p[1], pv[1]]).astype(jnp.float32)
+
+
+def state_at(params: EnvParams, puck_xy) -> EnvState:
+    """The puck at rest at puck_xy, the mallet at home at rest."""
+    puck_xy = jnp.asarray(puck_xy, jnp.float32)
+    chex.assert_shape(puck_xy, (2,))
+    zero = jnp.zeros(2, jnp.float32)
+    return EnvState(
+        mallet_pos=params.home.astype(jnp.float32),
+        mallet_vel=zero,
+        puck_pos=puck_xy,
+        puck_vel=zero,
+        time=jnp.zeros((), jnp.int32),
+    )
+
+
+def sample_layout(key, params: EnvParams) -> jnp.ndarray:
+    """A puck position drawn uniformly from the spawn box in the agent's half."""
+    u = jax.random.uniform(key, (2,))
+    lo = jnp.stack([params.spawn_x_lo, params.spawn_y_lo])
+    hi = jnp.stack([params.spawn_x_hi, params.spawn_y_hi])
+    return lo + u * (hi - lo)
+
+
+def transition(state: EnvState, accel, params: EnvParams):
+    """One step under a continuous acceleration [2] (clipped to the limits).
+
+    Within the step both bodies move linearly; the strike is the earliest time of impact of the
+    two discs in [0, T], so a fast mallet can neither pass through the puck nor graze it unseen.
+    A wall contact earlier in the step than the impact pre-empts the strike.
+    Returns (state', reward, terminated, truncated, info).
+    """
+    dt = params.dt
+    m_pos, m_vel = state.mallet_pos, state.mallet_vel
+    new_m_pos, new_m_vel = physics.integrate(m_pos, m_vel, accel, params)
+
+    lo, hi = params.mallet_box
+    left_box, tau_wall = physics.wall_time(m_pos, m_vel, new_m_pos, lo, hi, dt)
+    contact = params.puck_radius + params.mallet_radius
+    hit, tau_hit = physics.time_of_impact(
+        state.puck_pos - m_pos, state.puck_vel - m_vel, contact, dt
+    )
+    strike = hit & (tau_hit <= tau_wall)
+    wall = left_box & ~strike
+
+    # The puck: straight until the impact (it is at rest in this task), then the impulse, then a
+    # free flight with wall bounces for the rest of the step.
+    tau = jnp.where(strike, tau_hit, dt)
+    puck_at = state.puck_pos + state.puck_vel * tau
+    mallet_at = m_pos + m_vel * tau
+    v_after = physics.impact(m_vel, state.puck_vel, puck_at - mallet_at, params)
+    puck_vel = jnp.where(strike, v_after, state.puck_vel)
+    puck_pos, puck_vel = physics.fly(puck_at, puck_vel, dt - tau, params)
+
+    cross = physics.goal_crossing(puck_at, v_after, params)
+    reward = rewards.step_reward(strike, v_after, puck_at, cross, params)
+
+    # The driven mallet is unaffected by the impact; a wall stops it on the boundary.
+    clipped = jnp.clip(new_m_pos, lo, hi)
+    new_m_vel = jnp.where(clipped != new_m_pos, 0.0, new_m_vel)
+
+    time = state.time + 1
+    terminated = strike | wall
+    truncated = (time >= params.max_steps_in_episode) & ~terminated
+    new_state = EnvState(
+        mallet_pos=clipped, mallet_vel=new_m_vel, puck_pos=puck_pos, puck_vel=puck_vel, time=time
+    )
+    info = {
+        "strike": strike,
+        "wall": wall,
+        "goal": strike & rewards.is_goal(cross, params),
+        "cross_y": jnp.where(strike, cross.y, 0.0),
+        "cross_dist": jnp.where(strike, rewards.crossing_distance(cross, params), 2 * params.y_max),
+        "puck_vel_after": jnp.where(strike, v_after, 0.0),
+    }
+    return new_state, reward, terminated, truncated, info
+
+
+class StrikeEnv:
+    """The striking env as a bundle of pure functions (gymnax style, explicit params).
+
+    >>> env, params = gdqn_jax.make("AirHockeyStrike-v0")
+    >>> obs, state = env.reset(jax.random.key(0), params)
+    >>> obs, state, r, terminated, truncated, info = env.step(key, state, 12, params)
+    """
+
+    num_actions = NUM_ACTIONS
+    obs_size = OBS_SIZE
+
+    def __init__(self, preset: str = "paper"):
+        self.preset = preset
+
+    @property
+    def default_params(self) -> EnvParams:
+        return make_params(self.preset)
+
+    def reset(self, key, params: EnvParams):
+        """A random layout: the puck at rest in the spawn box, the mallet at home at rest."""
+        state = state_at(params, sample_layout(key, params))
+        return observation(state), state
+
+    def reset_at(self, params: EnvParams, puck_xy):
+        """A given layout: the puck at rest at puck_xy, the mallet at home at rest."""
+        state = state_at(params, puck_xy)
+        return observation(state), state
+
+    def step(self, key, state: EnvState, action, params: EnvParams):
+        """One step under grid action `action` (int in [0, 25)). The key is unused (the physics is
+        deterministic) and kept for the gymnax signature. No auto-reset: see `step_autoreset`."""
+        del key
+        accel = actions.action_grid(params)[jnp.asarray(action, jnp.int32)]
+        return self.step_accel(None, state, accel, params)
+
+    def step_accel(self, key, state: EnvState, accel, params: EnvParams):
+        """One step under a continuous acceleration [2], clipped per axis to max_accel (the path
+        DDPG and the continuous planner use)."""
+        del key
+        accel = jnp.asarray(accel, jnp.float32)
+        chex.assert_shape(accel, (2,))
+        new_state, reward, terminated, truncated, info = transition(state, accel, params)
+        return observation(new_state), new_state, reward, terminated, truncated, info
+
+    def action_grid(self, params: EnvParams) -> jnp.ndarray:
+        return actions.action_grid(params)
+
+    def project(self, accel, params: EnvParams) -> jnp.ndarray:
+        return actions.project(accel, params)
+
+    def teacher_action(self, state: EnvState, params: EnvParams) -> jnp.ndarray:
+        return teacher.teacher_grid_action(
+            state.mallet_pos, state.mallet_vel, state.puck_pos, params
+        )
+
+    def observation(self, state: EnvState) -> jnp.ndarray:
+        return observation(state)
+
+    def __repr__(self) -> str:
+        return f"StrikeEnv(preset={self.preset!r})"
+
+
+def step_autoreset(env: StrikeEnv, key, state: EnvState, action, params: EnvParams,
+                   accel: Any = None):
+    """`env.step` followed, where the episode ended, by `env.reset(key)`.
+
+    Returns (obs, state, reward, terminated, truncated, info) where obs and state are the new
+    episode's after an end, and info["final_obs"] is always the true next observation of this
+    transition, the one a replay buffer must store.
+    """
+    if accel is None:
+        obs, new_state, reward, terminated, truncated, info = env.step(key, state, action, params)
+    else:
+        obs, new_state, reward, terminated, truncated, info = env.step_accel(
+            key, state, accel, params
+        )
+    reset_obs, reset_state = env.reset(key, params)
+    done = terminated | truncated
+    state_out = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, new_state)
+    obs_out = jnp.where(done, reset_obs, obs)
+    info = {**info, "final_obs": obs}
+    return obs_out, state_out, reward, terminated, truncated, info
