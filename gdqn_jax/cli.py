@@ -1,0 +1,228 @@
+"""The `gdqn-jax` command line: argument parsing and dispatch only.
+
+    gdqn-jax train [--algo gdqn|ddqn] [--preset paper|si] [--seed S] [--num-seeds N]
+                   [--total-steps N] [--set name=value ...] [--out DIR]
+    gdqn-jax train --resume DIR [--total-steps N]
+    gdqn-jax eval DIR
+    gdqn-jax oracle --layouts fixed|random --out FILE.json
+
+Bad input exits with status 2 and a message naming what was wrong, before anything is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import sys
+from pathlib import Path
+
+EXIT_USAGE = 2
+
+
+class UsageError(ValueError):
+    pass
+
+
+def _parse_sets(items: list[str]) -> dict[str, str]:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise UsageError(f"--set {item!r}: expected name=value")
+        name, value = item.split("=", 1)
+        name = name.strip().replace("-", "_")
+        if not name:
+            raise UsageError(f"--set {item!r}: empty name")
+        out[name] = value.strip()
+    return out
+
+
+def _number(name: str, text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise UsageError(f"--set {name}={text!r}: not a number") from None
+
+
+def split_sets(sets: dict[str, str]):
+    """Sort --set names into traced hyper-parameters (comma lists make a grid), env params and
+    static config fields. Unknown names are an error."""
+    from gdqn_jax.agents.gdqn import HPARAM_NAMES, TrainConfig
+    from gdqn_jax.env.params import FIELD_NAMES
+
+    fixed_by_flags = {"algo", "preset", "total_steps", "env_overrides"}
+    config_fields = {f.name for f in dataclasses.fields(TrainConfig)} - fixed_by_flags
+    hp, env, cfg = {}, {}, {}
+    for name, text in sets.items():
+        if name in HPARAM_NAMES:
+            hp[name] = [_number(name, t) for t in text.split(",")]
+        elif name in FIELD_NAMES:
+            env[name] = _number(name, text)
+        elif name in config_fields:
+            if name == "target_unit":
+                cfg[name] = text
+            elif name == "hidden":
+                cfg[name] = tuple(int(t) for t in text.split(","))
+            else:
+                value = _number(name, text)
+                if value != int(value):
+                    raise UsageError(f"--set {name}={text!r}: must be an integer")
+                cfg[name] = int(value)
+        else:
+            raise UsageError(
+                f"--set {name}: unknown name; hyper-parameters: {sorted(HPARAM_NAMES)}; "
+                f"env parameters: {sorted(FIELD_NAMES)}; config: {sorted(config_fields)}"
+            )
+    names = sorted(hp)
+    points = [dict(zip(names, combo, strict=True))
+              for combo in itertools.product(*(hp[n] for n in names))]
+    return points or [{}], env, cfg
+
+
+def cmd_train(args) -> int:
+    from gdqn_jax import io
+    from gdqn_jax.agents.gdqn import TrainConfig, make_hparams
+    from gdqn_jax.runner import RunSpec, train_run
+
+    if args.resume:
+        folder = Path(args.resume)
+        if not (folder / "config.json").is_file() or not (folder / io.CHECKPOINT).is_file():
+            raise UsageError(f"--resume {folder}: not a run folder (no config.json/checkpoint)")
+        spec = RunSpec.from_json(io.read_json(folder / "config.json"))
+        if args.total_steps is not None:
+            spec.config = dataclasses.replace(spec.config, total_steps=args.total_steps)
+            spec.config.validate()
+        out, resume = folder, True
+    else:
+        points, env, cfg = split_sets(_parse_sets(args.set))
+        if args.num_seeds < 1:
+            raise UsageError(f"--num-seeds {args.num_seeds}: must be at least 1")
+        config = TrainConfig(algo=args.algo, preset=args.preset,
+                             env_overrides=tuple(sorted(env.items())), **cfg)
+        if args.total_steps is not None:
+            config = dataclasses.replace(config, total_steps=args.total_steps)
+        config.validate()
+        import gdqn_jax
+
+        gdqn_jax.make(preset=config.preset, **env)  # validates the env overrides
+        for p in points:
+            make_hparams(config.algo, **p)
+        spec = RunSpec(config, points, list(range(args.seed, args.seed + args.num_seeds)))
+        out = Path(args.out or f"runs/{config.algo}-{config.preset}-s{args.seed}")
+        if (out / io.CHECKPOINT).exists():
+            raise UsageError(f"--out {out}: already holds a run; use --resume {out} or a new --out")
+        resume = False
+    result = train_run(spec, out, resume=resume, progress=not args.no_progress)
+    finish(spec, out, result, gif=not args.no_gif)
+    return 0
+
+
+def finish(spec, out: Path, result, gif: bool = True) -> None:
+    """The run folder's figure, the GIF of the learned strike and the printed table."""
+    from gdqn_jax import io
+    from gdqn_jax.plots import plot_curves
+    from gdqn_jax.runner import final_table
+
+    rows = io.read_csv(out / "metrics.csv")
+    labels = [", ".join(f"{k}={v:g}" for k, v in p.items()) or spec.config.algo
+              for p in spec.points]
+    plot_curves(rows, out / "curves.png", labels=labels,
+                title=f"{spec.config.algo} on {spec.config.preset}")
+    if gif:
+        _learned_gif(result, out)
+    print(final_table(rows, spec))
+    print(f"run folder: {out}")
+
+
+def _learned_gif(result, out: Path) -> None:
+    """The first batch element's greedy strike from the left layout, as a GIF."""
+    import jax
+    import jax.numpy as jnp
+
+    try:
+        from gdqn_jax.env import render
+    except ImportError:
+        return
+    prog = result["program"]
+    params = jax.tree.map(lambda x: x[0], result["state"].params)
+    q_values = prog["trainer"].q_values
+    env, env_params = prog["env"], prog["env_params"]
+    left = prog["eval_set"].fixed_layouts[0]
+    greedy = jax.jit(lambda obs: jnp.argmax(q_values(params, obs)))
+    policy = lambda state: int(greedy(env.observation(state)))
+    frames = render.rollout_frames(env, env_params, tuple(map(float, left)), policy)
+    render.write_gif(frames, out / "strike_left.gif")
+
+
+def cmd_eval(args) -> int:
+    import jax
+
+    from gdqn_jax import io
+    from gdqn_jax.runner import RunSpec, _rows, build, final_table
+
+    folder = Path(args.dir)
+    if not (folder / "config.json").is_file():
+        raise UsageError(f"{folder}: not a run folder (no config.json)")
+    spec = RunSpec.from_json(io.read_json(folder / "config.json"))
+    prog = build(spec)
+    template = prog["init"](prog["keys"], prog["hparams"])
+    ts, meta = io.load_checkpoint(folder, template)
+    rows = _rows(spec, ts, None, prog["evaluate"](ts.params))
+    jax.block_until_ready(ts)
+    print(f"checkpoint at env step {meta['env_steps']}")
+    print(final_table(rows, spec))
+    return 0
+
+
+def cmd_oracle(argv) -> int:
+    from gdqn_jax import oracle
+
+    return oracle.main(argv)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="gdqn-jax", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    t = sub.add_parser("train", help="train GDQN/DDQN (seeds and a hyper-parameter grid)")
+    t.add_argument("--algo", choices=["gdqn", "ddqn"], default="gdqn")
+    t.add_argument("--preset", choices=["paper", "si"], default="paper")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--num-seeds", type=int, default=1)
+    t.add_argument("--total-steps", type=int, default=None)
+    t.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="a hyper-parameter (a comma list makes a grid), env or config value")
+    t.add_argument("--out", default=None)
+    t.add_argument("--resume", default=None, metavar="DIR")
+    t.add_argument("--no-progress", action="store_true")
+    t.add_argument("--no-gif", action="store_true")
+    e = sub.add_parser("eval", help="re-evaluate the last checkpoint of a run folder")
+    e.add_argument("dir")
+    sub.add_parser("oracle", help="plan the best strike per layout", add_help=False)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["oracle"]:
+        try:
+            return cmd_oracle(argv[1:])
+        except UsageError as err:
+            print(f"gdqn-jax oracle: error: {err}", file=sys.stderr)
+            return EXIT_USAGE
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from gdqn_jax.runner import NonFiniteLoss
+
+    commands = {"train": cmd_train, "eval": cmd_eval}
+    try:
+        return commands[args.command](args)
+    except ValueError as err:  # UsageError, RunFolderError and the validators' errors
+        print(f"gdqn-jax {args.command}: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except NonFiniteLoss as err:
+        print(f"gdqn-jax {args.command}: stopped: {err}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

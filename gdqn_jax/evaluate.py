@@ -1,0 +1,109 @@
+"""Greedy rollouts over many layouts at once: the paper's evaluation protocol (Section 6).
+
+The score on random layouts, on the three fixed layouts (left, middle, right), and the average of
+max_a Q over a fixed sample of states (the paper's "average value").
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gdqn_jax.env import EnvParams, StrikeEnv, fixed_layouts
+from gdqn_jax.env.strike import observation, sample_layout, state_at
+
+FIXED_NAMES = ("left", "middle", "right")
+
+
+class EvalSet(NamedTuple):
+    """The fixed evaluation data: identical for every seed and every evaluation of a run."""
+
+    random_layouts: jax.Array  # [N, 2]
+    fixed_layouts: jax.Array  # [3, 2] left, middle, right
+    q_states: jax.Array  # [M, 8] states for the average value
+
+
+class Rollout(NamedTuple):
+    """Per-layout outcome of one episode."""
+
+    ret: jax.Array
+    goal: jax.Array
+    strike: jax.Array
+    steps: jax.Array  # steps to the end of the episode (a strike, a wall, or the time limit)
+
+
+def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: int,
+                  seed: int) -> EvalSet:
+    """Random layouts drawn from a key of their own, the paper's three fixed layouts, and as the
+    sample for the average value the states that the teacher passes through from the random
+    layouts (every 8th step of its approach), so the sample covers the states a striker sees."""
+    keys = jax.random.split(jax.random.key(seed), num_layouts)
+    layouts = jax.vmap(sample_layout, in_axes=(0, None))(keys, params)
+    fixed = jnp.asarray([fixed_layouts(preset)[n] for n in FIXED_NAMES], jnp.float32)
+
+    def teacher_states(puck_xy):
+        state = state_at(params, puck_xy)
+
+        def body(carry, _):
+            s, done = carry
+            a = env.teacher_action(s, params)
+            _, s2, _, term, trunc, _ = env.step(None, s, a, params)
+            return (s2, done | term | trunc), (observation(s), done)
+
+        _, (obs, done) = jax.lax.scan(body, (state, jnp.bool_(False)), None, length=32)
+        return obs[::8], done[::8]
+
+    obs, done = jax.vmap(teacher_states)(layouts)
+    obs = np.asarray(obs).reshape(-1, obs.shape[-1])
+    keep = ~np.asarray(done).reshape(-1)
+    return EvalSet(random_layouts=layouts, fixed_layouts=fixed, q_states=jnp.asarray(obs[keep]))
+
+
+def greedy_rollout(env: StrikeEnv, params: EnvParams, policy, max_steps: int, puck_xy) -> Rollout:
+    """One episode of `policy(obs) -> int action` from a layout; frozen after it ends."""
+    state = state_at(params, puck_xy)
+
+    def body(carry, _):
+        s, obs, done, ret, goal, strike, steps = carry
+        a = policy(obs)
+        obs2, s2, r, term, trunc, info = env.step(None, s, a, params)
+        live = ~done
+        ret = ret + jnp.where(live, r, 0.0)
+        goal = goal | (live & info["goal"])
+        strike = strike | (live & info["strike"])
+        steps = steps + live.astype(jnp.int32)
+        return (s2, obs2, done | term | trunc, ret, goal, strike, steps), None
+
+    init = (state, observation(state), jnp.bool_(False), jnp.float32(0), jnp.bool_(False),
+            jnp.bool_(False), jnp.int32(0))
+    (_, _, _, ret, goal, strike, steps), _ = jax.lax.scan(body, init, None, length=max_steps)
+    return Rollout(ret=ret, goal=goal, strike=strike, steps=steps)
+
+
+def make_evaluate(env: StrikeEnv, params: EnvParams, eval_set: EvalSet, q_values):
+    """`evaluate(net_params) -> dict of scalars`, one seed (vmap for many), pure and jit-able."""
+    max_steps = int(params.max_steps_in_episode)
+
+    def evaluate(net_params) -> dict[str, Any]:
+        policy = lambda obs: jnp.argmax(q_values(net_params, obs))
+        roll = jax.vmap(lambda xy: greedy_rollout(env, params, policy, max_steps, xy))
+        rnd = roll(eval_set.random_layouts)
+        fix = roll(eval_set.fixed_layouts)
+        out = {
+            "eval_random_return": jnp.mean(rnd.ret),
+            "eval_random_goal_rate": jnp.mean(rnd.goal.astype(jnp.float32)),
+            "eval_random_strike_rate": jnp.mean(rnd.strike.astype(jnp.float32)),
+            "eval_random_steps": jnp.mean(rnd.steps.astype(jnp.float32)),
+        }
+        for i, name in enumerate(FIXED_NAMES):
+            out[f"eval_{name}_return"] = fix.ret[i]
+            out[f"eval_{name}_goal"] = fix.goal[i].astype(jnp.float32)
+            out[f"eval_{name}_strike"] = fix.strike[i].astype(jnp.float32)
+            out[f"eval_{name}_steps"] = fix.steps[i].astype(jnp.float32)
+        out["mean_q"] = jnp.mean(jnp.max(q_values(net_params, eval_set.q_states), axis=-1))
+        return out
+
+    return evaluate

@@ -1,0 +1,235 @@
+"""The host side of a training run: chunks, progress, evaluation, metrics and checkpoints.
+
+A batch of B = points x seeds runs as one vmapped program: `jit(vmap(run_chunk))` is compiled
+once and called for every chunk. Between chunks the host evaluates, writes metrics.csv (only
+quantities the seed determines), timings.csv (wall-clock, kept apart) and an atomic checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.metadata
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import gdqn_jax
+from gdqn_jax import io
+from gdqn_jax.agents import gdqn
+from gdqn_jax.evaluate import FIXED_NAMES, make_eval_set, make_evaluate
+
+METRIC_COLUMNS = [
+    "point", "seed", "env_steps", "episodes", "updates", "train_return", "train_goal_rate",
+    "loss", "epsilon", "target_period", "target_copies",
+    "eval_random_return", "eval_random_goal_rate", "eval_random_strike_rate", "eval_random_steps",
+    *[f"eval_{n}_{k}" for n in FIXED_NAMES for k in ("return", "goal", "strike", "steps")],
+    "mean_q",
+]
+TIMING_COLUMNS = ["env_steps", "chunk_seconds", "eval_seconds", "steps_per_second",
+                  "compile_seconds"]
+PACKAGES = ("jax", "jaxlib", "flax", "optax", "chex", "gymnasium", "numpy")
+
+
+class NonFiniteLoss(RuntimeError):
+    pass
+
+
+def package_versions() -> dict[str, str]:
+    out = {"python": platform.python_version(), "gdqn_jax": gdqn_jax.__version__}
+    for name in PACKAGES:
+        try:
+            out[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            out[name] = "missing"
+    return out
+
+
+def stack_points(points: list[gdqn.HParams]) -> gdqn.HParams:
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *points)
+
+
+@dataclasses.dataclass
+class RunSpec:
+    """What a run folder is: enough to rebuild the program and resume it exactly."""
+
+    config: gdqn.TrainConfig
+    points: list[dict[str, float]]  # one dict of hyper-parameters per sweep point
+    seeds: list[int]
+
+    @property
+    def batch(self) -> list[tuple[int, int]]:
+        """(point index, seed) of each batch element, points outermost."""
+        return [(p, s) for p in range(len(self.points)) for s in self.seeds]
+
+    def to_json(self) -> dict:
+        cfg = dataclasses.asdict(self.config)
+        cfg["hidden"] = list(cfg["hidden"])
+        cfg["env_overrides"] = [list(kv) for kv in cfg["env_overrides"]]
+        return {"config": cfg, "points": self.points, "seeds": self.seeds}
+
+    @staticmethod
+    def from_json(obj: dict) -> RunSpec:
+        try:
+            cfg = dict(obj["config"])
+            cfg["hidden"] = tuple(cfg["hidden"])
+            cfg["env_overrides"] = tuple(tuple(kv) for kv in cfg["env_overrides"])
+            return RunSpec(gdqn.TrainConfig(**cfg), list(obj["points"]), list(obj["seeds"]))
+        except (KeyError, TypeError) as err:
+            raise io.RunFolderError(f"config.json is not a gdqn_jax run spec ({err})") from None
+
+
+def build(spec: RunSpec):
+    """The env, the trainer and the batched, compiled functions of a run."""
+    config = spec.config
+    env, env_params = gdqn_jax.make(preset=config.preset, **dict(config.env_overrides))
+    trainer = gdqn.make_train(config, env, env_params)
+    eval_set = make_eval_set(env, env_params, config.preset, config.num_eval_layouts,
+                             config.eval_seed)
+    evaluate = make_evaluate(env, env_params, eval_set, trainer.q_values)
+    hp_points = [gdqn.make_hparams(config.algo, **p) for p in spec.points]
+    batch = spec.batch
+    hparams = stack_points([hp_points[p] for p, _ in batch])
+    keys = jnp.stack([jax.random.key(s) for _, s in batch])
+    # The chunk must compile once per run: assert_max_traces turns a silent retrace into an error.
+    run_chunk = jax.jit(jax.vmap(chex.assert_max_traces(trainer.run_chunk, n=1)))
+    return dict(
+        env=env,
+        env_params=env_params,
+        trainer=trainer,
+        hparams=hparams,
+        keys=keys,
+        init=jax.jit(jax.vmap(trainer.init)),
+        run_chunk=run_chunk,
+        evaluate=jax.jit(jax.vmap(evaluate)),
+        eval_set=eval_set,
+    )
+
+
+def _rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
+    host = jax.device_get
+    ev = {k: np.asarray(v) for k, v in host(evals).items()}
+    cm = None if chunk_metrics is None else {k: np.asarray(v) for k, v in
+                                             host(chunk_metrics)._asdict().items()}
+    steps = np.asarray(host(ts.env_steps))
+    episodes = np.asarray(host(ts.episodes))
+    updates = np.asarray(host(ts.updates))
+    rows = []
+    for b, (p, s) in enumerate(spec.batch):
+        row = {"point": p, "seed": s, "env_steps": int(steps[b]), "episodes": int(episodes[b]),
+               "updates": int(updates[b])}
+        if cm is not None:
+            row.update(train_return=cm["train_return"][b], train_goal_rate=cm["train_goal_rate"][b],
+                       loss=cm["loss"][b], epsilon=cm["epsilon"][b],
+                       target_period=cm["target_period"][b],
+                       target_copies=int(cm["target_copies"][b]))
+        row.update({k: v[b] for k, v in ev.items()})
+        rows.append(row)
+    return rows
+
+
+def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress: bool = True,
+              log=print) -> dict[str, Any]:
+    """Train (or resume) the run `spec` in folder `out`. Returns the final state and rows."""
+    out = Path(out)
+    prog = build(spec)
+    template = prog["init"](prog["keys"], prog["hparams"])
+    if resume:
+        ts, meta = io.load_checkpoint(out, template)
+        rows = [r for r in io.read_csv(out / "metrics.csv")
+                if int(r["env_steps"]) <= meta["env_steps"]]
+        timings = [r for r in io.read_csv(out / "timings.csv")
+                   if int(r["env_steps"]) <= meta["env_steps"]]
+        done_steps = meta["env_steps"]
+    else:
+        ts = template
+        rows = _rows(spec, ts, None, prog["evaluate"](ts.params))
+        timings, done_steps = [], 0
+        io.write_json(out / "config.json", {**spec.to_json(), "versions": package_versions(),
+                                             "env_params": _env_params_json(prog["env_params"]),
+                                             "hparams_resolved": _hparams_json(spec)})
+        io.write_csv(out / "metrics.csv", rows, METRIC_COLUMNS)
+    config = spec.config
+    if done_steps % config.chunk_steps:
+        raise io.RunFolderError(f"checkpoint at step {done_steps} is not on a chunk boundary")
+    remaining = (config.total_steps - done_steps) // config.chunk_steps
+    bar = _progress(config.total_steps, done_steps, progress)
+    first = True
+    for _ in range(max(remaining, 0)):
+        t0 = time.perf_counter()
+        new_ts, cm = prog["run_chunk"](ts, prog["hparams"])
+        jax.block_until_ready(new_ts)
+        t1 = time.perf_counter()
+        bad = np.asarray(cm.first_bad_step)
+        if np.any(bad >= 0):
+            b = int(np.argmax(bad >= 0))
+            p, s = spec.batch[b]
+            raise NonFiniteLoss(
+                f"non-finite loss at env step {int(bad[b])} (point {p}, seed {s}); the last good "
+                f"checkpoint (step {done_steps}) is kept in {out}"
+            )
+        evals = prog["evaluate"](new_ts.params)
+        new_rows = _rows(spec, new_ts, cm, evals)
+        t2 = time.perf_counter()
+        ts = new_ts
+        done_steps += config.chunk_steps
+        rows += new_rows
+        timings.append({"env_steps": done_steps, "chunk_seconds": t1 - t0,
+                        "eval_seconds": t2 - t1,
+                        "steps_per_second": config.chunk_steps * len(spec.batch) / (t1 - t0),
+                        "compile_seconds": "first" if first else ""})
+        first = False
+        # metrics first, then the checkpoint: a resume trims rows past the checkpoint's step.
+        io.write_csv(out / "metrics.csv", rows, METRIC_COLUMNS)
+        io.write_csv(out / "timings.csv", timings, TIMING_COLUMNS)
+        io.save_checkpoint(out, ts, {"env_steps": done_steps})
+        bar.update(config.chunk_steps)
+        bar.set_postfix(_postfix(new_rows, timings[-1]))
+    bar.close()
+    return {"state": ts, "rows": rows, "program": prog}
+
+
+def _postfix(rows, timing) -> dict[str, str]:
+    ret = np.mean([float(r["eval_random_return"]) for r in rows])
+    goal = np.mean([float(r["eval_random_goal_rate"]) for r in rows])
+    eps = np.mean([float(r["episodes"]) for r in rows])
+    return {"episodes": f"{eps:.0f}", "sps": f"{timing['steps_per_second']:.0f}",
+            "eval_ret": f"{ret:.1f}", "goal": f"{goal:.2f}"}
+
+
+def _progress(total, initial, enabled):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, unit="step", disable=not enabled,
+                desc="train", dynamic_ncols=True)
+
+
+def _env_params_json(p) -> dict:
+    return {k: np.asarray(v).tolist() for k, v in dataclasses.asdict(p).items()}
+
+
+def _hparams_json(spec: RunSpec) -> list[dict]:
+    return [{k: float(v) for k, v in dataclasses.asdict(
+        gdqn.make_hparams(spec.config.algo, **p)).items()} for p in spec.points]
+
+
+def final_table(rows: list[dict], spec: RunSpec) -> str:
+    """The last evaluation of each batch element as a text table."""
+    last = {}
+    for r in rows:
+        last[(int(r["point"]), int(r["seed"]))] = r
+    head = f"{'point':>5} {'seed':>5} {'steps':>8} {'random':>8} {'goal%':>6} " + " ".join(
+        f"{n:>8}" for n in FIXED_NAMES) + f" {'mean_q':>8}"
+    lines = [head]
+    for (p, s), r in sorted(last.items()):
+        fixed = " ".join(f"{float(r[f'eval_{n}_return']):8.1f}" for n in FIXED_NAMES)
+        lines.append(
+            f"{p:>5} {s:>5} {int(r['env_steps']):>8} {float(r['eval_random_return']):8.1f} "
+            f"{100 * float(r['eval_random_goal_rate']):6.1f} {fixed} {float(r['mean_q']):8.1f}"
+        )
+    return "\n".join(lines)
