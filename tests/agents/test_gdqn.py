@@ -1,0 +1,183 @@
+"""The GDQN trainer: the ablation equals plain double DQN, seeds under vmap equal solo runs,
+one trace per run, and the schedule of copies inside the real loop."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+import gdqn_jax
+from gdqn_jax.agents import exploration, losses, replay, schedules
+from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train
+from gdqn_jax.env import step_autoreset
+
+TINY = TrainConfig(total_steps=200, chunk_steps=100, buffer_size=500, batch_size=16,
+                   hidden=(16, 16), learning_starts=32, num_eval_layouts=8)
+
+
+@pytest.fixture(scope="module")
+def env_and_params():
+    return gdqn_jax.make()
+
+
+@pytest.fixture(scope="module")
+def trainer(env_and_params):
+    env, params = env_and_params
+    return make_train(TINY, env, params)
+
+
+def _tree_equal(a, b):
+    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+    return len(la) == len(lb) and all(np.array_equal(np.asarray(x), np.asarray(y))
+                                      for x, y in zip(la, lb, strict=True))
+
+
+def reference_ddqn(env, env_params, config, hp, key, num_steps):
+    """Plain double DQN written out step by step, with no teacher, no OU noise and a fixed
+    target period, consuming the keys in the trainer's order. Returns the online parameters."""
+    from gdqn_jax.agents.gdqn import make_optimizer, make_q_network
+
+    net, q_values = make_q_network(config, env_params)
+    buf = replay.make_replay(config.buffer_size, config.batch_size)
+    opt = make_optimizer()
+    key, net_key, env_key = jax.random.split(key, 3)
+    params = net.init(net_key, jnp.zeros(8))
+    target = params
+    opt_state = opt.init(params)
+    opt_state.hyperparams.update(learning_rate=hp.learning_rate, decay=hp.rms_decay,
+                                 eps=hp.rms_eps)
+    obs, state = env.reset(env_key, env_params)
+    key, _ = jax.random.split(key)  # the trainer's draw of the first episode's guidance
+    b = buf.init(replay.Transition(obs=obs, action=jnp.int32(0), reward=jnp.float32(0),
+                                   next_obs=obs, terminated=jnp.bool_(False)))
+    period = int(hp.target_first)
+
+    @jax.jit
+    def one(params, target, opt_state, b, state, obs, key, t, updates):
+        key, act_key, sample_key, reset_key, _ = jax.random.split(key, 5)
+        _, eps_key = jax.random.split(act_key)
+        eps = schedules.linear_epsilon(t, hp.epsilon_start, hp.epsilon_end, hp.epsilon_warmup)
+        a = exploration.epsilon_greedy(eps_key, q_values(params, obs), eps)
+        obs2, state2, r, term, _, info = step_autoreset(env, reset_key, state, a, env_params)
+        b = buf.add(b, replay.Transition(obs=obs, action=a, reward=r,
+                                         next_obs=info["final_obs"], terminated=term))
+        batch = buf.sample(b, sample_key)
+
+        def loss(p):
+            disc = hp.discount * (1.0 - batch.terminated.astype(jnp.float32))
+            per = jax.vmap(losses.double_q_loss)(
+                q_values(p, batch.obs), batch.action, batch.reward, disc,
+                q_values(target, batch.next_obs), q_values(p, batch.next_obs))
+            return per.mean()
+
+        grads = jax.grad(loss)(params)
+        upd, new_opt = opt.update(grads, opt_state, params)
+        return optax.apply_updates(params, upd), new_opt, b, state2, obs2, key
+
+    updates = 0
+    for t in range(num_steps):
+        new = one(params, target, opt_state, b, state, obs, key, t, updates)
+        p2, o2, b, state, obs, key = new
+        if t + 1 >= config.learning_starts:
+            params, opt_state = p2, o2
+            updates += 1
+            if updates % period == 0:
+                target = params
+    return params
+
+
+def test_ablation_is_double_dqn_step_for_step(env_and_params):
+    """GDQN with eps_p = 0, C_r = 1 and no OU noise gives the numbers of plain double DQN."""
+    env, env_params = env_and_params
+    config = dataclasses.replace(TINY, chunk_steps=120, total_steps=120)
+    hp = make_hparams("gdqn", eps_p=0.0, ou_sigma=0.0, target_growth=1.0, target_first=25,
+                      epsilon_warmup=50)
+    trainer = make_train(config, env, env_params)
+    ts = trainer.init(jax.random.key(3), hp)
+    ts, _ = jax.jit(trainer.run_chunk)(ts, hp)
+    ref = reference_ddqn(env, env_params, config, hp, jax.random.key(3), 120)
+    chex.assert_trees_all_close(ts.params, ref, rtol=1e-5, atol=1e-6)
+    assert int(ts.target.copies) == (120 - config.learning_starts + 1) // 25
+    # ...and the switches matter: with the teacher on, the same seed learns something else.
+    hp_guided = hp.replace(eps_p=jnp.float32(1.0))
+    ts_g, _ = jax.jit(trainer.run_chunk)(trainer.init(jax.random.key(3), hp_guided), hp_guided)
+    assert not _tree_equal(ts_g.params, ts.params)
+
+
+def test_ddqn_defaults_switch_the_guidance_off():
+    hp = make_hparams("ddqn")
+    assert float(hp.eps_p) == 0.0 and float(hp.ou_sigma) == 0.0
+    assert float(hp.target_growth) == 1.0 and float(hp.target_first) == 1000.0
+
+
+def test_vmapped_seed_starts_like_a_solo_run(trainer):
+    """Seed k inside a vmapped batch starts from the solo run's network, layout and draws."""
+    hp = make_hparams("gdqn")
+    seeds = [5, 6, 7]
+    keys = jnp.stack([jax.random.key(s) for s in seeds])
+    hps = jax.tree.map(lambda x: jnp.stack([x] * 3), hp)
+    batched = jax.jit(jax.vmap(trainer.init))(keys, hps)
+    for i, s in enumerate(seeds):
+        solo = trainer.init(jax.random.key(s), hp)
+        chex.assert_trees_all_close(jax.tree.map(lambda x: x[i], batched.params), solo.params)
+        np.testing.assert_allclose(batched.obs[i], solo.obs, rtol=1e-6, atol=1e-6)
+    # different seeds start differently: networks and layouts
+    assert not np.allclose(batched.obs[0], batched.obs[1])
+    w = [leaf for leaf in jax.tree.leaves(batched.params) if leaf.ndim == 3][0]  # a kernel
+    assert not np.allclose(w[0], w[1])
+    # the first transitions agree too (a short chunk, vmapped vs solo)
+    short = dataclasses.replace(TINY, chunk_steps=40, total_steps=40)
+    env, env_params = gdqn_jax.make()
+    tr = make_train(short, env, env_params)
+    vb, _ = jax.jit(jax.vmap(tr.run_chunk))(jax.vmap(tr.init)(keys, hps), hps)
+    solo, _ = jax.jit(tr.run_chunk)(tr.init(jax.random.key(6), hp), hp)
+    n = int(solo.buffer.size)
+    np.testing.assert_array_equal(vb.buffer.data.action[1][:n], solo.buffer.data.action[:n])
+    np.testing.assert_allclose(vb.buffer.data.obs[1][:n], solo.buffer.data.obs[:n], rtol=1e-5, atol=1e-5)
+
+
+def test_chunk_compiles_once(trainer):
+    hp = make_hparams("gdqn")
+    counted = jax.jit(chex.assert_max_traces(trainer.run_chunk, n=1))
+    ts = trainer.init(jax.random.key(0), hp)
+    ts, _ = counted(ts, hp)
+    ts, _ = counted(ts, hp.replace(learning_rate=jnp.float32(1e-3)))  # new values, no retrace
+    assert int(ts.env_steps) == 2 * TINY.chunk_steps
+    chex.clear_trace_counter()
+
+
+def test_chunk_bookkeeping(trainer):
+    """Counters: one update per env step after learning_starts; copies follow the schedule."""
+    hp = make_hparams("gdqn", target_first=10, target_growth=1.5)
+    ts = trainer.init(jax.random.key(1), hp)
+    ts, m = jax.jit(trainer.run_chunk)(ts, hp)
+    assert int(ts.env_steps) == 100
+    assert int(ts.updates) == 100 - TINY.learning_starts + 1
+    # 69 updates; copies at updates 10, 25 (10 + 15) and 48 (25 + 22.5 rounded half up); the
+    # next would be at 82 (48 + 33.75 rounded).
+    assert int(ts.target.copies) == 3
+    assert int(ts.target.next_copy) == 82
+    assert int(ts.buffer.size) == 100
+    assert int(m.first_bad_step) == -1
+    assert int(ts.episodes) == int(m.episodes)
+
+
+def test_invalid_hparams_and_config_name_the_field():
+    with pytest.raises(ValueError, match="learning_rate"):
+        make_hparams("gdqn", learning_rate=-1.0)
+    with pytest.raises(ValueError, match="eps_p"):
+        make_hparams("gdqn", eps_p=1.5)
+    with pytest.raises(ValueError, match="target_growth"):
+        make_hparams("gdqn", target_growth=0.9)
+    with pytest.raises(ValueError, match="unknown hyper-parameter"):
+        make_hparams("gdqn", lr=0.1)
+    with pytest.raises(ValueError, match="batch_size"):
+        dataclasses.replace(TINY, batch_size=1000).validate()
+    with pytest.raises(ValueError, match="total_steps"):
+        dataclasses.replace(TINY, total_steps=150).validate()
