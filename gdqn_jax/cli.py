@@ -44,11 +44,14 @@ def _number(name: str, text: str) -> float:
         raise UsageError(f"--set {name}={text!r}: not a number") from None
 
 
-def split_sets(sets: dict[str, str]):
+def split_sets(sets: dict[str, str], algo: str = "gdqn"):
     """Sort --set names into traced hyper-parameters (comma lists make a grid), env params and
     static config fields. Unknown names are an error."""
-    from gdqn_jax.agents.gdqn import HPARAM_NAMES, TrainConfig
+    from gdqn_jax.agents.gdqn import TrainConfig
+    from gdqn_jax.agents.registry import algo_module
     from gdqn_jax.env.params import FIELD_NAMES
+
+    HPARAM_NAMES = algo_module(algo).HPARAM_NAMES  # noqa: N806
 
     fixed_by_flags = {"algo", "preset", "total_steps", "env_overrides"}
     config_fields = {f.name for f in dataclasses.fields(TrainConfig)} - fixed_by_flags
@@ -81,7 +84,8 @@ def split_sets(sets: dict[str, str]):
 
 def cmd_train(args) -> int:
     from gdqn_jax import io
-    from gdqn_jax.agents.gdqn import TrainConfig, make_hparams
+    from gdqn_jax.agents.gdqn import TrainConfig
+    from gdqn_jax.agents.registry import algo_module
     from gdqn_jax.runner import RunSpec, train_run
 
     if args.resume:
@@ -94,7 +98,8 @@ def cmd_train(args) -> int:
             spec.config.validate()
         out, resume = folder, True
     else:
-        points, env, cfg = split_sets(_parse_sets(args.set))
+        points, env, cfg = split_sets(_parse_sets(args.set), args.algo)
+        make_hparams = algo_module(args.algo).make_hparams
         if args.num_seeds < 1:
             raise UsageError(f"--num-seeds {args.num_seeds}: must be at least 1")
         config = TrainConfig(algo=args.algo, preset=args.preset,
@@ -137,7 +142,6 @@ def finish(spec, out: Path, result, gif: bool = True) -> None:
 def _learned_gif(result, out: Path) -> None:
     """The first batch element's greedy strike from the left layout, as a GIF."""
     import jax
-    import jax.numpy as jnp
 
     try:
         from gdqn_jax.env import render
@@ -145,10 +149,12 @@ def _learned_gif(result, out: Path) -> None:
         return
     prog = result["program"]
     params = jax.tree.map(lambda x: x[0], result["state"].params)
-    q_values = prog["trainer"].q_values
+    trainer = prog["trainer"]
     env, env_params = prog["env"], prog["env_params"]
     left = prog["eval_set"].fixed_layouts[0]
-    greedy = jax.jit(lambda obs: jnp.argmax(q_values(params, obs)))
+    greedy = jax.jit(lambda obs: trainer.policy(params, obs))
+    if trainer.continuous:  # a continuous policy is drawn through the nearest grid action
+        greedy = jax.jit(lambda obs: env.project(trainer.policy(params, obs), env_params))
     policy = lambda state: int(greedy(env.observation(state)))
     frames = render.rollout_frames(env, env_params, tuple(map(float, left)), policy)
     render.write_gif(frames, out / "strike_left.gif")
@@ -184,7 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gdqn-jax", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     t = sub.add_parser("train", help="train GDQN/DDQN (seeds and a hyper-parameter grid)")
-    t.add_argument("--algo", choices=["gdqn", "ddqn"], default="gdqn")
+    t.add_argument("--algo", choices=["gdqn", "ddqn", "ddpg"], default="gdqn")
     t.add_argument("--preset", choices=["paper", "si"], default="paper")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--num-seeds", type=int, default=1)

@@ -62,14 +62,17 @@ def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: i
     return EvalSet(random_layouts=layouts, fixed_layouts=fixed, q_states=jnp.asarray(obs[keep]))
 
 
-def greedy_rollout(env: StrikeEnv, params: EnvParams, policy, max_steps: int, puck_xy) -> Rollout:
-    """One episode of `policy(obs) -> int action` from a layout; frozen after it ends."""
+def greedy_rollout(env: StrikeEnv, params: EnvParams, policy, max_steps: int, puck_xy,
+                   continuous: bool = False) -> Rollout:
+    """One episode of `policy(obs)` from a layout, frozen after it ends. The policy returns a grid
+    action (int), or with `continuous` an acceleration [2] (clipped to the limits by the env)."""
     state = state_at(params, puck_xy)
+    env_step = env.step_accel if continuous else env.step
 
     def body(carry, _):
         s, obs, done, ret, goal, strike, steps = carry
         a = policy(obs)
-        obs2, s2, r, term, trunc, info = env.step(None, s, a, params)
+        obs2, s2, r, term, trunc, info = env_step(None, s, a, params)
         live = ~done
         ret = ret + jnp.where(live, r, 0.0)
         goal = goal | (live & info["goal"])
@@ -83,13 +86,17 @@ def greedy_rollout(env: StrikeEnv, params: EnvParams, policy, max_steps: int, pu
     return Rollout(ret=ret, goal=goal, strike=strike, steps=steps)
 
 
-def make_evaluate(env: StrikeEnv, params: EnvParams, eval_set: EvalSet, q_values):
-    """`evaluate(net_params) -> dict of scalars`, one seed (vmap for many), pure and jit-able."""
+def make_evaluate(env: StrikeEnv, params: EnvParams, eval_set: EvalSet, policy, value,
+                  continuous: bool = False):
+    """`evaluate(net_params) -> dict of scalars`, one seed (vmap for many), pure and jit-able.
+
+    policy(net_params, obs) -> the greedy action; value(net_params, obs[N, 8]) -> [N] its value
+    (max_a Q for DQN, Q(s, mu(s)) for DDPG), averaged over the fixed sample as `mean_q`."""
     max_steps = int(params.max_steps_in_episode)
 
     def evaluate(net_params) -> dict[str, Any]:
-        policy = lambda obs: jnp.argmax(q_values(net_params, obs))
-        roll = jax.vmap(lambda xy: greedy_rollout(env, params, policy, max_steps, xy))
+        act = lambda obs: policy(net_params, obs)
+        roll = jax.vmap(lambda xy: greedy_rollout(env, params, act, max_steps, xy, continuous))
         rnd = roll(eval_set.random_layouts)
         fix = roll(eval_set.fixed_layouts)
         out = {
@@ -103,7 +110,7 @@ def make_evaluate(env: StrikeEnv, params: EnvParams, eval_set: EvalSet, q_values
             out[f"eval_{name}_goal"] = fix.goal[i].astype(jnp.float32)
             out[f"eval_{name}_strike"] = fix.strike[i].astype(jnp.float32)
             out[f"eval_{name}_steps"] = fix.steps[i].astype(jnp.float32)
-        out["mean_q"] = jnp.mean(jnp.max(q_values(net_params, eval_set.q_states), axis=-1))
+        out["mean_q"] = jnp.mean(value(net_params, eval_set.q_states))
         return out
 
     return evaluate

@@ -22,6 +22,7 @@ import numpy as np
 import gdqn_jax
 from gdqn_jax import io
 from gdqn_jax.agents import gdqn
+from gdqn_jax.agents.registry import algo_module
 from gdqn_jax.evaluate import FIXED_NAMES, make_eval_set, make_evaluate
 
 METRIC_COLUMNS = [
@@ -50,7 +51,7 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-def stack_points(points: list[gdqn.HParams]) -> gdqn.HParams:
+def stack_points(points: list):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *points)
 
 
@@ -88,11 +89,13 @@ def build(spec: RunSpec):
     """The env, the trainer and the batched, compiled functions of a run."""
     config = spec.config
     env, env_params = gdqn_jax.make(preset=config.preset, **dict(config.env_overrides))
-    trainer = gdqn.make_train(config, env, env_params)
+    algo = algo_module(config.algo)
+    trainer = algo.make_train(config, env, env_params)
     eval_set = make_eval_set(env, env_params, config.preset, config.num_eval_layouts,
                              config.eval_seed)
-    evaluate = make_evaluate(env, env_params, eval_set, trainer.q_values)
-    hp_points = [gdqn.make_hparams(config.algo, **p) for p in spec.points]
+    evaluate = make_evaluate(env, env_params, eval_set, trainer.policy, trainer.value,
+                             trainer.continuous)
+    hp_points = [algo.make_hparams(config.algo, **p) for p in spec.points]
     batch = spec.batch
     hparams = stack_points([hp_points[p] for p, _ in batch])
     keys = jnp.stack([jax.random.key(s) for _, s in batch])
@@ -214,8 +217,9 @@ def _env_params_json(p) -> dict:
 
 
 def _hparams_json(spec: RunSpec) -> list[dict]:
-    return [{k: float(v) for k, v in dataclasses.asdict(
-        gdqn.make_hparams(spec.config.algo, **p)).items()} for p in spec.points]
+    make_hparams = algo_module(spec.config.algo).make_hparams
+    resolved = [make_hparams(spec.config.algo, **p) for p in spec.points]
+    return [{k: float(v) for k, v in dataclasses.asdict(hp).items()} for hp in resolved]
 
 
 def final_table(rows: list[dict], spec: RunSpec) -> str:

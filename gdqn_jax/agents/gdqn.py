@@ -52,7 +52,7 @@ class TrainConfig:
             if not cond:
                 raise ValueError(f"TrainConfig.{name} = {getattr(self, name)!r}: {what}")
 
-        need(self.algo in ("gdqn", "ddqn"), "algo", "choose 'gdqn' or 'ddqn'")
+        need(self.algo in ("gdqn", "ddqn", "ddpg"), "algo", "choose 'gdqn', 'ddqn' or 'ddpg'")
         for name in ("total_steps", "chunk_steps", "buffer_size", "batch_size",
                      "num_eval_layouts"):
             value = getattr(self, name)
@@ -188,7 +188,9 @@ class Trainer(NamedTuple):
     init: Any  # (key, hparams) -> TrainState
     run_chunk: Any  # (TrainState, hparams) -> (TrainState, ChunkMetrics)
     q_values: Any  # (params, obs[..., 8]) -> Q[..., 25]
-    greedy_action: Any  # (params, obs[8]) -> int
+    policy: Any  # (params, obs[8]) -> the greedy grid action (int)
+    value: Any  # (params, obs[..., 8]) -> max_a Q
+    continuous: bool = False  # the policy's actions are grid indices
 
 
 def obs_scale(env_params: EnvParams) -> jax.Array:
@@ -223,6 +225,9 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
 
     def greedy_action(params, obs):
         return jnp.argmax(q_values(params, obs)).astype(jnp.int32)
+
+    def value(params, obs):
+        return jnp.max(q_values(params, obs), axis=-1)
 
     def init(key, hp: HParams) -> TrainState:
         key, net_key, env_key = jax.random.split(key, 3)
@@ -377,7 +382,8 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         init=init,
         run_chunk=run_chunk,
         q_values=q_values,
-        greedy_action=greedy_action,
+        policy=greedy_action,
+        value=value,
     )
 
 

@@ -161,15 +161,17 @@ def validate(params: EnvParams) -> EnvParams:
          "spawn box must lie in the agent's half (x <= -puck_radius)")
     need(v["spawn_y_lo"] >= -v["y_max"] + v["puck_radius"], "spawn_y_lo", "spawn box off the table")
     need(v["spawn_y_hi"] <= v["y_max"] - v["puck_radius"], "spawn_y_hi", "spawn box off the table")
-    gap_x = np.maximum(0.0, np.maximum(v["spawn_x_lo"] - v["home_x"], v["home_x"] - v["spawn_x_hi"]))
-    gap_y = np.maximum(0.0, np.maximum(v["spawn_y_lo"] - v["home_y"], v["home_y"] - v["spawn_y_hi"]))
+    gap_x = np.maximum(0.0, np.maximum(v["spawn_x_lo"] - v["home_x"],
+                                       v["home_x"] - v["spawn_x_hi"]))
+    gap_y = np.maximum(0.0, np.maximum(v["spawn_y_lo"] - v["home_y"],
+                                       v["home_y"] - v["spawn_y_hi"]))
     need(np.hypot(gap_x, gap_y) > v["puck_radius"] + v["mallet_radius"], "spawn_x_lo",
          "the spawn box reaches the mallet at home: a puck could start in contact")
     return params
 
 
 def make_params(preset: str = "paper", **overrides: Any) -> EnvParams:
-    """The preset's parameters with `overrides` applied, validated. ValueError on a bad name/value."""
+    """The preset's parameters with `overrides` applied and validated (ValueError if bad)."""
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
     unknown = sorted(set(overrides) - set(FIELD_NAMES))

@@ -47,7 +47,7 @@ def accuracy_term(cross: Crossing, params: EnvParams) -> jnp.ndarray:
 
 
 def is_goal(cross: Crossing, params: EnvParams) -> jnp.ndarray:
-    """The puck passes cleanly through the opponent's mouth: |y*| <= goal_half_width - puck_radius."""
+    """The puck passes cleanly through the mouth: |y*| <= goal_half_width - puck_radius."""
     return cross.crosses & (jnp.abs(cross.y) <= params.goal_half_width - params.puck_radius)
 
 

@@ -125,7 +125,8 @@ def test_vmapped_seed_starts_like_a_solo_run(trainer):
     batched = jax.jit(jax.vmap(trainer.init))(keys, hps)
     for i, s in enumerate(seeds):
         solo = trainer.init(jax.random.key(s), hp)
-        chex.assert_trees_all_close(jax.tree.map(lambda x: x[i], batched.params), solo.params)
+        chex.assert_trees_all_close(jax.tree.map(lambda x, i=i: x[i], batched.params),
+                                    solo.params)
         np.testing.assert_allclose(batched.obs[i], solo.obs, rtol=1e-6, atol=1e-6)
     # different seeds start differently: networks and layouts
     assert not np.allclose(batched.obs[0], batched.obs[1])
@@ -139,7 +140,8 @@ def test_vmapped_seed_starts_like_a_solo_run(trainer):
     solo, _ = jax.jit(tr.run_chunk)(tr.init(jax.random.key(6), hp), hp)
     n = int(solo.buffer.size)
     np.testing.assert_array_equal(vb.buffer.data.action[1][:n], solo.buffer.data.action[:n])
-    np.testing.assert_allclose(vb.buffer.data.obs[1][:n], solo.buffer.data.obs[:n], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(vb.buffer.data.obs[1][:n], solo.buffer.data.obs[:n], rtol=1e-5,
+                               atol=1e-5)
 
 
 def test_chunk_compiles_once(trainer):
