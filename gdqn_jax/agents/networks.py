@@ -33,7 +33,8 @@ def _normalise(
 ) -> jax.Array:
     """(obs - obs_offset) / obs_scale on the last axis; a None term is skipped."""
     obs = jnp.asarray(obs, jnp.float32)
-    chex.assert_rank_at_least(obs, 1)
+    if obs.ndim < 1:
+        raise ValueError(f"obs must have a trailing [obs_dim] axis, got shape {obs.shape}")
     obs_dim = obs.shape[-1]
     if obs_offset is not None:
         chex.assert_shape(obs_offset, (obs_dim,))

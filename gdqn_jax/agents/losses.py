@@ -1,0 +1,105 @@
+"""Per-example losses (rlax style): write for one transition, `jax.vmap` at the call site.
+
+Every function takes `discount_t` = gamma * (1 - terminated_t), computed by the caller: a true
+terminal state (strike, wall) does not bootstrap, a time-limit truncation does (discount gamma).
+The paper's equations carry no discount (gamma = 1); the authors' code used gamma = 0.999.
+
+Losses are 0.5 * td^2, the paper's squared error (eq. 2) halved so that its gradient with
+respect to Q(s_t, a_t) is -td. The factor is immaterial under RMSProp/Adam (scale-invariant up
+to their epsilon) and halves the effective SGD step size. An optional Huber loss is offered but
+is off by default, as in the paper.
+"""
+
+import chex
+import jax
+import jax.numpy as jnp
+
+
+def _squared_or_huber(td: jax.Array, huber_delta: float | None) -> jax.Array:
+    if huber_delta is None:
+        return 0.5 * jnp.square(td)
+    abs_td = jnp.abs(td)
+    quadratic = jnp.minimum(abs_td, huber_delta)
+    return 0.5 * jnp.square(quadratic) + huber_delta * (abs_td - quadratic)
+
+
+def double_q_target(
+    r_t: jax.Array, discount_t: jax.Array, q_t_target: jax.Array, q_t_online: jax.Array
+) -> jax.Array:
+    """Double-DQN target (the paper's eq. 7 with a discount):
+
+        y = r_t + discount_t * Q(s_{t+1}, argmax_a Q(s_{t+1}, a; theta); theta^-)
+
+    r_t, discount_t: scalars. q_t_target, q_t_online: [num_actions], the target and online
+    networks at s_{t+1}. Returns a float32 scalar. No stop_gradient here; the loss applies it.
+    """
+    chex.assert_rank([r_t, discount_t, q_t_target, q_t_online], [0, 0, 1, 1])
+    chex.assert_equal_shape([q_t_target, q_t_online])
+    a_t = jnp.argmax(q_t_online)
+    return r_t + discount_t * q_t_target[a_t]
+
+
+def double_q_td_error(
+    q_tm1: jax.Array,
+    a_tm1: jax.Array,
+    r_t: jax.Array,
+    discount_t: jax.Array,
+    q_t_target: jax.Array,
+    q_t_online: jax.Array,
+) -> jax.Array:
+    """td = stop_gradient(y) - q_tm1[a_tm1], y as in `double_q_target`.
+
+    q_tm1: [num_actions], the online network at s_t; a_tm1: int scalar, the action taken.
+    """
+    chex.assert_rank([q_tm1, a_tm1], [1, 0])
+    chex.assert_type(a_tm1, int)
+    chex.assert_equal_shape([q_tm1, q_t_online])
+    y = jax.lax.stop_gradient(double_q_target(r_t, discount_t, q_t_target, q_t_online))
+    return y - q_tm1[a_tm1]
+
+
+def double_q_loss(
+    q_tm1: jax.Array,
+    a_tm1: jax.Array,
+    r_t: jax.Array,
+    discount_t: jax.Array,
+    q_t_target: jax.Array,
+    q_t_online: jax.Array,
+    huber_delta: float | None = None,
+) -> jax.Array:
+    """0.5 * td^2 for one transition (Huber with `huber_delta` if given); gradients reach
+    only q_tm1. Average over the vmapped minibatch at the call site."""
+    td = double_q_td_error(q_tm1, a_tm1, r_t, discount_t, q_t_target, q_t_online)
+    return _squared_or_huber(td, huber_delta)
+
+
+def ddpg_critic_target(r_t: jax.Array, discount_t: jax.Array, q_t: jax.Array) -> jax.Array:
+    """y = r_t + discount_t * q_t with q_t = Q'(s_{t+1}, mu'(s_{t+1})), target actor and critic.
+
+    All scalars. No stop_gradient here; `ddpg_critic_loss` applies it.
+    """
+    chex.assert_rank([r_t, discount_t, q_t], 0)
+    return r_t + discount_t * q_t
+
+
+def ddpg_critic_loss(
+    q_tm1: jax.Array,
+    r_t: jax.Array,
+    discount_t: jax.Array,
+    q_t: jax.Array,
+    huber_delta: float | None = None,
+) -> jax.Array:
+    """0.5 * (stop_gradient(y) - q_tm1)^2 with q_tm1 = Q(s_t, a_t), y = `ddpg_critic_target`."""
+    chex.assert_rank(q_tm1, 0)
+    y = jax.lax.stop_gradient(ddpg_critic_target(r_t, discount_t, q_t))
+    return _squared_or_huber(y - q_tm1, huber_delta)
+
+
+def ddpg_actor_loss(q_value: jax.Array) -> jax.Array:
+    """-Q(s, mu(s)) for one state: minimising it ascends the critic along the actor's action.
+
+    Differentiate with respect to the actor's parameters only, so the gradient flows through
+    the action into the (fixed) critic: d loss / d phi = -dQ/da * d mu / d phi.
+    """
+    chex.assert_rank(q_value, 0)
+    return -q_value
