@@ -84,8 +84,6 @@ def split_sets(sets: dict[str, str], algo: str = "gdqn"):
 
 def cmd_train(args) -> int:
     from gdqn_jax import io
-    from gdqn_jax.agents.gdqn import TrainConfig
-    from gdqn_jax.agents.registry import algo_module
     from gdqn_jax.runner import RunSpec, train_run
 
     if args.resume:
@@ -98,27 +96,71 @@ def cmd_train(args) -> int:
             spec.config.validate()
         out, resume = folder, True
     else:
-        points, env, cfg = split_sets(_parse_sets(args.set), args.algo)
-        make_hparams = algo_module(args.algo).make_hparams
-        if args.num_seeds < 1:
-            raise UsageError(f"--num-seeds {args.num_seeds}: must be at least 1")
-        config = TrainConfig(algo=args.algo, preset=args.preset,
-                             env_overrides=tuple(sorted(env.items())), **cfg)
-        if args.total_steps is not None:
-            config = dataclasses.replace(config, total_steps=args.total_steps)
-        config.validate()
-        import gdqn_jax
-
-        gdqn_jax.make(preset=config.preset, **env)  # validates the env overrides
-        for p in points:
-            make_hparams(config.algo, **p)
-        spec = RunSpec(config, points, list(range(args.seed, args.seed + args.num_seeds)))
-        out = Path(args.out or f"runs/{config.algo}-{config.preset}-s{args.seed}")
+        spec = spec_from_args(args)
+        out = Path(args.out or f"runs/{spec.config.algo}-{spec.config.preset}-s{args.seed}")
         if (out / io.CHECKPOINT).exists():
             raise UsageError(f"--out {out}: already holds a run; use --resume {out} or a new --out")
         resume = False
     result = train_run(spec, out, resume=resume, progress=not args.no_progress)
     finish(spec, out, result, gif=not args.no_gif)
+    return 0
+
+
+def spec_from_args(args, part_index: int = 0, part_count: int = 1):
+    """A validated RunSpec from the train flags (ValueError naming what is wrong)."""
+    import gdqn_jax
+    from gdqn_jax.agents.gdqn import TrainConfig
+    from gdqn_jax.agents.registry import algo_module
+    from gdqn_jax.runner import RunSpec
+
+    points, env, cfg = split_sets(_parse_sets(args.set), args.algo)
+    make_hparams = algo_module(args.algo).make_hparams
+    if args.num_seeds < 1:
+        raise UsageError(f"--num-seeds {args.num_seeds}: must be at least 1")
+    config = TrainConfig(algo=args.algo, preset=args.preset,
+                         env_overrides=tuple(sorted(env.items())), **cfg)
+    if args.total_steps is not None:
+        config = dataclasses.replace(config, total_steps=args.total_steps)
+    config.validate()
+    gdqn_jax.make(preset=config.preset, **env)  # validates the env overrides
+    for p in points:
+        make_hparams(config.algo, **p)
+    seeds = list(range(args.seed, args.seed + args.num_seeds))
+    spec = RunSpec(config, points, seeds, part_index, part_count)
+    if not spec.batch:
+        raise UsageError(f"--process-id {part_index}: no sweep element for this process "
+                         f"({len(spec.full_batch)} elements over {part_count} processes)")
+    return spec
+
+
+def cmd_sweep(args) -> int:
+    """A sweep, possibly one process of several; resumes a part that has a checkpoint."""
+    from gdqn_jax import io, sweep
+    from gdqn_jax.runner import RunSpec, train_run
+
+    if args.merge:
+        rows = sweep.merge(args.merge)
+        print(f"merged {len(rows)} rows into {Path(args.merge) / 'metrics.csv'}")
+        return 0
+    if not args.out:
+        raise UsageError("--out DIR is required for a sweep")
+    n, i, coordinator = sweep.process_from_env(args.num_processes, args.process_id,
+                                               args.coordinator)
+    # JAX's runtime must start before any array exists; then validate, before anything is written
+    sweep.distributed_init(coordinator, n, i)
+    spec = spec_from_args(args, i, n)
+    out = sweep.part_dir(args.out, i, n) if n > 1 else Path(args.out)
+    resume = (out / io.CHECKPOINT).exists()
+    if resume:  # an interrupted sweep goes on from its checkpoint, to the steps asked for now
+        saved = RunSpec.from_json(io.read_json(out / "config.json"))
+        saved.config = dataclasses.replace(saved.config, total_steps=spec.config.total_steps)
+        spec = saved
+    result = train_run(spec, out, resume=resume, progress=not args.no_progress)
+    if n == 1:
+        finish(spec, out, result, gif=not args.no_gif)
+    else:
+        print(f"process {i} of {n} wrote {out}; join the parts with: gdqn-jax sweep --merge "
+              f"{args.out}")
     return 0
 
 
@@ -186,10 +228,7 @@ def cmd_oracle(argv) -> int:
     return oracle.main(argv)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gdqn-jax", description=__doc__.split("\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    t = sub.add_parser("train", help="train GDQN/DDQN (seeds and a hyper-parameter grid)")
+def _train_flags(t) -> None:
     t.add_argument("--algo", choices=["gdqn", "ddqn", "ddpg"], default="gdqn")
     t.add_argument("--preset", choices=["paper", "si"], default="paper")
     t.add_argument("--seed", type=int, default=0)
@@ -198,9 +237,22 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="a hyper-parameter (a comma list makes a grid), env or config value")
     t.add_argument("--out", default=None)
-    t.add_argument("--resume", default=None, metavar="DIR")
     t.add_argument("--no-progress", action="store_true")
     t.add_argument("--no-gif", action="store_true")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="gdqn-jax", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    t = sub.add_parser("train", help="train GDQN/DDQN/DDPG (seeds and a hyper-parameter grid)")
+    _train_flags(t)
+    t.add_argument("--resume", default=None, metavar="DIR")
+    w = sub.add_parser("sweep", help="a seeds x hyper-parameter sweep, one process of many")
+    _train_flags(w)
+    w.add_argument("--num-processes", type=int, default=None)
+    w.add_argument("--process-id", type=int, default=None)
+    w.add_argument("--coordinator", default=None, metavar="HOST:PORT")
+    w.add_argument("--merge", default=None, metavar="DIR", help="join the parts of DIR")
     e = sub.add_parser("eval", help="re-evaluate the last checkpoint of a run folder")
     e.add_argument("dir")
     sub.add_parser("oracle", help="plan the best strike per layout", add_help=False)
@@ -219,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from gdqn_jax.runner import NonFiniteLoss
 
-    commands = {"train": cmd_train, "eval": cmd_eval}
+    commands = {"train": cmd_train, "eval": cmd_eval, "sweep": cmd_sweep}
     try:
         return commands[args.command](args)
     except ValueError as err:  # UsageError, RunFolderError and the validators' errors

@@ -62,17 +62,26 @@ class RunSpec:
     config: gdqn.TrainConfig
     points: list[dict[str, float]]  # one dict of hyper-parameters per sweep point
     seeds: list[int]
+    # A multi-process sweep: this process owns every part_count-th element from part_index.
+    part_index: int = 0
+    part_count: int = 1
+
+    @property
+    def full_batch(self) -> list[tuple[int, int]]:
+        """(point index, seed) of every element of the sweep, points outermost."""
+        return [(p, s) for p in range(len(self.points)) for s in self.seeds]
 
     @property
     def batch(self) -> list[tuple[int, int]]:
-        """(point index, seed) of each batch element, points outermost."""
-        return [(p, s) for p in range(len(self.points)) for s in self.seeds]
+        """The elements this process trains."""
+        return self.full_batch[self.part_index::self.part_count]
 
     def to_json(self) -> dict:
         cfg = dataclasses.asdict(self.config)
         cfg["hidden"] = list(cfg["hidden"])
         cfg["env_overrides"] = [list(kv) for kv in cfg["env_overrides"]]
-        return {"config": cfg, "points": self.points, "seeds": self.seeds}
+        return {"config": cfg, "points": self.points, "seeds": self.seeds,
+                "part_index": self.part_index, "part_count": self.part_count}
 
     @staticmethod
     def from_json(obj: dict) -> RunSpec:
@@ -80,7 +89,8 @@ class RunSpec:
             cfg = dict(obj["config"])
             cfg["hidden"] = tuple(cfg["hidden"])
             cfg["env_overrides"] = tuple(tuple(kv) for kv in cfg["env_overrides"])
-            return RunSpec(gdqn.TrainConfig(**cfg), list(obj["points"]), list(obj["seeds"]))
+            return RunSpec(gdqn.TrainConfig(**cfg), list(obj["points"]), list(obj["seeds"]),
+                           int(obj.get("part_index", 0)), int(obj.get("part_count", 1)))
         except (KeyError, TypeError) as err:
             raise io.RunFolderError(f"config.json is not a gdqn_jax run spec ({err})") from None
 
@@ -97,8 +107,13 @@ def build(spec: RunSpec):
                              trainer.continuous)
     hp_points = [algo.make_hparams(config.algo, **p) for p in spec.points]
     batch = spec.batch
+    if not batch:
+        raise ValueError(f"process {spec.part_index} of {spec.part_count} owns no sweep element")
     hparams = stack_points([hp_points[p] for p, _ in batch])
     keys = jnp.stack([jax.random.key(s) for _, s in batch])
+    sharding = batch_sharding(len(batch))
+    if sharding is not None:
+        hparams, keys = jax.device_put((hparams, keys), sharding)
     # The chunk must compile once per run: assert_max_traces turns a silent retrace into an error.
     run_chunk = jax.jit(jax.vmap(chex.assert_max_traces(trainer.run_chunk, n=1)))
     return dict(
@@ -112,6 +127,18 @@ def build(spec: RunSpec):
         evaluate=jax.jit(jax.vmap(evaluate)),
         eval_set=eval_set,
     )
+
+
+def batch_sharding(batch_size: int):
+    """Split the leading (seeds x points) axis over this process's devices: a 1-D Mesh and a
+    NamedSharding, so the same program uses every local GPU, or every forced host device on a
+    CPU. None with one device, or when the batch does not divide evenly (then it runs whole)."""
+    devices = jax.local_devices()
+    if len(devices) < 2 or batch_size % len(devices):
+        return None
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    return NamedSharding(Mesh(np.asarray(devices), ("batch",)), PartitionSpec("batch"))
 
 
 def _rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
@@ -144,6 +171,8 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
     template = prog["init"](prog["keys"], prog["hparams"])
     if resume:
         ts, meta = io.load_checkpoint(out, template)
+        # back onto the template's devices, so a sharded run resumes sharded
+        ts = jax.tree.map(lambda t, r: jax.device_put(r, t.sharding), template, ts)
         rows = [r for r in io.read_csv(out / "metrics.csv")
                 if int(r["env_steps"]) <= meta["env_steps"]]
         timings = [r for r in io.read_csv(out / "timings.csv")
