@@ -21,8 +21,13 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# An interrupted `make train` resumes from its last checkpoint instead of starting over.
 train: $(STAMP)
-	$(BIN)/gdqn-jax train --out runs/train $(ARGS)
+	@if [ -f runs/train/checkpoint.msgpack ]; then \
+		$(BIN)/gdqn-jax train --resume runs/train $(ARGS); \
+	else \
+		$(BIN)/gdqn-jax train --out runs/train $(ARGS); \
+	fi
 
 demo: $(STAMP)
 	$(BIN)/python experiments/demo_teacher.py --out runs/demo
