@@ -36,7 +36,7 @@ class TrainConfig:
 
     algo: str = "gdqn"
     preset: str = "paper"
-    total_steps: int = 200_000
+    total_steps: int = 300_000
     chunk_steps: int = 10_000
     buffer_size: int = 200_000
     batch_size: int = 64

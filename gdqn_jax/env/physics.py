@@ -88,7 +88,8 @@ def fly_1d(x, v, t, lo, hi, e):
     log_e = jnp.where(elastic, -1.0, jnp.log(e))
     m_inelastic = jnp.floor(jnp.log1p(big_a * (1.0 - e)) / -log_e)
     m = jnp.where(elastic, jnp.floor(big_a), m_inelastic)
-    s_m = jnp.where(elastic, m, (e ** (-m) - 1.0) / jnp.where(elastic, 1.0, 1.0 - e))
+    # expm1, not e^-m - 1: near e = 1 the difference cancels in float32 after a few bounces
+    s_m = jnp.where(elastic, m, jnp.expm1(-m * log_e) / jnp.where(elastic, 1.0, 1.0 - e))
     k = m + 1.0
     decay = e**k
     frac = jnp.clip(decay * (big_a - s_m), 0.0, 1.0)

@@ -79,13 +79,17 @@ def transition(state: EnvState, accel, params: EnvParams):
     wall = left_box & ~strike
 
     # The puck: straight until the impact (it is at rest in this task), then the impulse, then a
-    # free flight with wall bounces for the rest of the step.
-    tau = jnp.where(strike, tau_hit, dt)
-    puck_at = state.puck_pos + state.puck_vel * tau
-    mallet_at = m_pos + m_vel * tau
+    # free flight with wall bounces for the rest of the step. Without a strike it flies (with
+    # bounces) for the whole step.
+    puck_at = state.puck_pos + state.puck_vel * tau_hit
+    mallet_at = m_pos + m_vel * tau_hit
     v_after = physics.impact(m_vel, state.puck_vel, puck_at - mallet_at, params)
-    puck_vel = jnp.where(strike, v_after, state.puck_vel)
-    puck_pos, puck_vel = physics.fly(puck_at, puck_vel, dt - tau, params)
+    puck_pos, puck_vel = physics.fly(
+        jnp.where(strike, puck_at, state.puck_pos),
+        jnp.where(strike, v_after, state.puck_vel),
+        jnp.where(strike, dt - tau_hit, dt),
+        params,
+    )
 
     cross = physics.goal_crossing(puck_at, v_after, params)
     reward = rewards.step_reward(strike, v_after, puck_at, cross, params)
