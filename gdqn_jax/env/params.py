@@ -10,6 +10,7 @@ Frame (both presets): origin at the table centre, x along the table from the age
 from __future__ import annotations
 
 import dataclasses
+import types
 from typing import Any
 
 import jax.numpy as jnp
@@ -123,8 +124,9 @@ def _as_array(name: str, value: Any) -> jnp.ndarray:
     return jnp.asarray(value, dtype=dtype)
 
 
-def validate(params: EnvParams) -> EnvParams:
-    """Check a (possibly batched) parameter set on the host; raise ValueError naming the field."""
+def validate(params):
+    """Check a (possibly batched) parameter set on the host; raise ValueError naming the field.
+    Takes an EnvParams, or any object with its fields as attributes."""
     v = {name: np.asarray(getattr(params, name)) for name in FIELD_NAMES}
 
     def need(cond, name, what):
@@ -178,13 +180,21 @@ def make_params(preset: str = "paper", **overrides: Any) -> EnvParams:
     if unknown:
         raise ValueError(f"unknown EnvParams field(s) {unknown}; valid names: {list(FIELD_NAMES)}")
     values = {**PRESETS[preset], **overrides}
+    exact = {}
     for name, value in values.items():
+        if isinstance(value, (bool, np.bool_)) or value is None or np.ndim(value) != 0:
+            raise ValueError(f"EnvParams.{name} = {value!r}: not a number")
         try:
-            np.asarray(value, dtype=np.float64)
+            exact[name] = float(value)
         except (TypeError, ValueError):
             raise ValueError(f"EnvParams.{name} = {value!r}: not a number") from None
-    params = EnvParams(**{name: _as_array(name, values[name]) for name in FIELD_NAMES})
-    return validate(params)
+        if name in _INT_FIELDS and np.isfinite(exact[name]) and (
+            exact[name] != round(exact[name]) or abs(exact[name]) > 2**31 - 1
+        ):
+            raise ValueError(f"EnvParams.{name} = {value!r}: must be an integer step count")
+    # Validate the values as given (float64), so messages show them unrounded; then cast.
+    validate(types.SimpleNamespace(**exact))
+    return EnvParams(**{name: _as_array(name, exact[name]) for name in FIELD_NAMES})
 
 
 def fixed_layouts(preset: str = "paper") -> dict[str, tuple[float, float]]:
