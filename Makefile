@@ -5,13 +5,29 @@ STAMP := $(VENV)/.installed
 ARGS ?=
 
 .PHONY: help install train test test-slow lint bench demo clean
+.PHONY: fig-ddqn fig-all ablations sweep figures summary reproduce plan
+
+# The paper's experiments (experiments/*.json, sweeps in experiments/sweeps/). Each target trains
+# (resuming whatever an interrupted run left) and then draws from the results folder alone.
+# QUICK=1 shrinks every run to a smoke check and writes under results/quick.
+QUICK ?=
+SWEEP ?= core
+QUICK_FLAG := $(if $(filter 1 yes true,$(QUICK)),--quick)
+RESULTS ?= $(if $(QUICK_FLAG),results/quick,results)
+REPRO = $(BIN)/python experiments/reproduce.py --results $(RESULTS) $(QUICK_FLAG)
 
 help:
 	@echo "make train      train GDQN on the paper preset (creates .venv on first use)"
 	@echo "make test       the fast test suite"
 	@echo "make test-slow  the learning checks (minutes)"
 	@echo "make demo       the teacher striking from the three fixed layouts"
-	@echo "make bench      the speed benchmarks"
+	@echo "make bench      the speed benchmarks -> results/bench.json (SB3 peer: pip install -e .[bench])"
+	@echo "make fig-ddqn   DDQN with target periods 200/1000/5000, 5 seeds, and its figure"
+	@echo "make fig-all    GDQN vs DDQN_1000 vs DDPG, 5 seeds; figures, profiles, GIFs"
+	@echo "make ablations  GDQN's teacher / OU / expanding period switched on and off"
+	@echo "make sweep SWEEP=core   a named grid from experiments/sweeps/, with its table"
+	@echo "make reproduce  all of the above, the figures and results/summary.md"
+	@echo "                (QUICK=1: a smoke run of everything in minutes, under results/quick)"
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -42,7 +58,40 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 
 bench: $(STAMP)
-	$(BIN)/python experiments/bench_env.py
+	$(BIN)/gdqn-jax bench --out results/bench.json $(ARGS)
+
+fig-ddqn: $(STAMP)
+	$(REPRO) run fig-ddqn
+	$(REPRO) plot fig-ddqn
+
+fig-all: $(STAMP)
+	$(REPRO) run fig-all
+	$(REPRO) plot fig-all
+
+ablations: $(STAMP)
+	$(REPRO) run ablations
+	$(REPRO) plot ablations
+
+sweep: $(STAMP)
+	$(REPRO) run sweep-$(SWEEP)
+	$(REPRO) plot sweep-$(SWEEP)
+
+# Re-draw every figure and the summary from the results folders (no training).
+figures: $(STAMP)
+	$(REPRO) plot fig-ddqn fig-all ablations sweep-$(SWEEP)
+	$(REPRO) summary
+
+summary: $(STAMP)
+	$(REPRO) summary
+
+plan: $(STAMP)
+	$(REPRO) plan fig-ddqn fig-all ablations sweep-$(SWEEP)
+
+# One recipe rather than prerequisites, so `make -j` never trains two programs at once.
+reproduce: $(STAMP)
+	$(REPRO) run fig-ddqn fig-all ablations sweep-$(SWEEP)
+	$(REPRO) plot fig-ddqn fig-all ablations sweep-$(SWEEP)
+	$(REPRO) summary
 
 clean:
 	rm -rf $(VENV) runs

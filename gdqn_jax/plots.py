@@ -47,7 +47,8 @@ def plot_curves(rows, path, *, labels=None, title=None, oracle=None, formats=("p
 
     fig, axes = plt.subplots(2, 3, figsize=(15, 8))
     for ax, (key, name) in zip(axes.flat, PANELS, strict=False):
-        for i, (g, (steps, vals)) in enumerate(sorted(_series(rows, key, group_key).items())):
+        # groups in the order they first appear (the order of the sweep's points)
+        for i, (g, (steps, vals)) in enumerate(_series(rows, key, group_key).items()):
             colour = f"C{i}"
             mean = vals.mean(axis=0)
             ax.plot(steps, mean, color=colour, label=f"{g} (n={len(vals)})")

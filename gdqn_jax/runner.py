@@ -115,6 +115,8 @@ def build(spec: RunSpec):
     if sharding is not None:
         hparams, keys = jax.device_put((hparams, keys), sharding)
     # The chunk must compile once per run: assert_max_traces turns a silent retrace into an error.
+    # chex counts traces per wrapped function's code, so a new run in this process starts at 0.
+    chex.clear_trace_counter()
     run_chunk = jax.jit(jax.vmap(chex.assert_max_traces(trainer.run_chunk, n=1)))
     return dict(
         env=env,

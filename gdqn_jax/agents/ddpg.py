@@ -1,0 +1,342 @@
+"""DDPG (Lillicrap et al. 2016), the paper's continuous-action baseline, in the style of gdqn.py.
+
+The same loop as GDQN (one env step, then one gradient step, in one `lax.scan` per chunk), the
+same replay buffer (with a float [2] action), the same static `TrainConfig` and the same
+`Trainer` bundle, so the runner's checkpoints, metrics and evaluation serve it unchanged.
+
+Acting: a_t = clip(mu(s_t) + n_t, -a_max, a_max) with n_t an Ornstein-Uhlenbeck process on the
+acceleration, reset each episode. The env takes the continuous acceleration as it is (clipped
+per axis to its limits, never projected onto the 5x5 grid).
+
+Update, for a minibatch of transitions (s, a, r, s', terminated):
+
+    y      = r + gamma (1 - terminated) Q'(s', mu'(s'))          (target actor and critic)
+    L_Q    = mean 0.5 (y - Q(s, a))^2                            (critic step, Adam)
+    L_mu   = mean -Q(s, mu(s))                                   (actor step through the new critic)
+    theta' <- tau theta + (1 - tau) theta'                       (soft target updates, both nets)
+
+A time-limit cut bootstraps (the discount is gamma (1 - terminated)).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from gdqn_jax.agents import exploration, losses, replay
+from gdqn_jax.agents.gdqn import ChunkMetrics, TrainConfig, Trainer, obs_scale
+from gdqn_jax.agents.networks import Actor, Critic
+from gdqn_jax.env import EnvParams, StrikeEnv, step_autoreset
+from gdqn_jax.env.params import OBS_SIZE
+
+ACTION_DIM = 2
+
+
+@struct.dataclass
+class HParams:
+    """Traced hyper-parameters of DDPG: a sweep is a vmap over a batch of these."""
+
+    actor_lr: jax.Array
+    critic_lr: jax.Array
+    discount: jax.Array
+    tau: jax.Array  # soft target update rate, per gradient step
+    ou_theta: jax.Array
+    ou_sigma: jax.Array  # in acceleration units (0 switches exploration off)
+    ou_dt: jax.Array
+    adam_eps: jax.Array
+
+
+# Lillicrap et al.'s learning rates (1e-4 actor, 1e-3 critic). tau 0.005 rather than their 0.001:
+# our runs are ~1e5 updates, and a 200-update time constant lets the targets follow within a run
+# (TD3's choice). The OU process is GDQN's (theta 0.5, sigma 5, dt 0.05: a stationary std of ~5,
+# half the acceleration limit), so both algorithms explore with the same local noise. discount as
+# GDQN's default (see gdqn.HPARAM_DEFAULTS).
+HPARAM_DEFAULTS: dict[str, dict[str, float]] = {
+    "ddpg": dict(actor_lr=1e-4, critic_lr=1e-3, discount=0.99, tau=0.005, ou_theta=0.5,
+                 ou_sigma=5.0, ou_dt=0.05, adam_eps=1e-8),
+}
+HPARAM_NAMES = tuple(f.name for f in dataclasses.fields(HParams))
+
+
+def make_hparams(algo: str = "ddpg", **overrides: Any) -> HParams:
+    """Defaults for `algo` with overrides, validated on the host (ValueError naming the field)."""
+    if algo not in HPARAM_DEFAULTS:
+        raise ValueError(f"unknown algo {algo!r}; choose one of {sorted(HPARAM_DEFAULTS)}")
+    unknown = sorted(set(overrides) - set(HPARAM_NAMES))
+    if unknown:
+        raise ValueError(f"unknown hyper-parameter(s) {unknown}; valid: {list(HPARAM_NAMES)}")
+    values = {**HPARAM_DEFAULTS[algo], **overrides}
+    hp = HParams(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+    return validate_hparams(hp)
+
+
+def validate_hparams(hp: HParams) -> HParams:
+    def need(name, cond, what):
+        value = np.asarray(getattr(hp, name))
+        if not np.all(cond(value)) or not np.all(np.isfinite(value)):
+            raise ValueError(f"HParams.{name} = {value.tolist()!r}: {what}")
+
+    need("actor_lr", lambda v: v > 0, "must be positive")
+    need("critic_lr", lambda v: v > 0, "must be positive")
+    need("discount", lambda v: (v >= 0) & (v <= 1), "must lie in [0, 1]")
+    need("tau", lambda v: (v > 0) & (v <= 1), "must lie in (0, 1]")
+    need("ou_theta", lambda v: v > 0, "must be positive")
+    need("ou_sigma", lambda v: v >= 0, "must be non-negative")
+    need("ou_dt", lambda v: v > 0, "must be positive")
+    need("ou_theta", lambda v: v * np.asarray(hp.ou_dt) < 2,
+         "theta * dt must be below 2 for a stable OU process")
+    need("adam_eps", lambda v: v > 0, "must be positive")
+    return hp
+
+
+@struct.dataclass
+class TrainState:
+    params: Any  # {"actor": ..., "critic": ...}
+    target_params: Any  # the same structure, soft-updated
+    opt_state: Any  # {"actor": ..., "critic": ...}
+    buffer: replay.BufferState
+    env_state: Any
+    obs: jax.Array
+    ou: exploration.OUState
+    episode_return: jax.Array
+    key: jax.Array
+    env_steps: jax.Array  # int32
+    updates: jax.Array  # int32
+    episodes: jax.Array  # int32, finished episodes
+
+
+def soft_update(target, online, tau):
+    """theta' <- tau theta + (1 - tau) theta', leaf by leaf (tau may be traced)."""
+    return jax.tree.map(lambda t, o: tau * o + (1.0 - tau) * t, target, online)
+
+
+def make_optimizer():
+    # Adam with the learning rate and eps in the state (inject_hyperparams), so they vmap.
+    return optax.inject_hyperparams(optax.adam)(learning_rate=1e-3, eps=1e-8)
+
+
+def _set_opt_hparams(opt_state, learning_rate, eps):
+    hyper = dict(opt_state.hyperparams)
+    hyper["learning_rate"] = jnp.asarray(learning_rate, jnp.float32)
+    hyper["eps"] = jnp.asarray(eps, jnp.float32)
+    return opt_state._replace(hyperparams=hyper)
+
+
+def make_networks(config: TrainConfig, env_params: EnvParams):
+    """(actor, critic, mu(params, obs) -> accel [..., 2], q(params, obs, accel) -> [...]).
+
+    Both take the Q-network's hidden sizes and input scaling; the critic sees the action divided
+    by the acceleration limit, so its inputs are all of order one."""
+    actor = Actor(hidden=tuple(config.hidden), action_dim=ACTION_DIM)
+    critic = Critic(hidden=tuple(config.hidden))
+    scale = obs_scale(env_params)
+    max_accel = jnp.asarray(env_params.max_accel, jnp.float32)
+
+    def mu(actor_params, obs):
+        return actor.apply(actor_params, obs, max_accel, scale)
+
+    def q(critic_params, obs, accel):
+        return critic.apply(critic_params, obs, accel / max_accel, scale)
+
+    return actor, critic, mu, q
+
+
+def make_losses(mu, q):
+    """(critic_loss(critic_params, target_params, batch, discount),
+    actor_loss(actor_params, critic_params, obs)) over a minibatch, both means of the per-example
+    losses in `losses`. target_params = {"actor", "critic"}: y uses the target actor and critic."""
+
+    def critic_loss(critic_params, target_params, batch, discount):
+        q_tm1 = q(critic_params, batch.obs, batch.action)
+        a_t = mu(target_params["actor"], batch.next_obs)
+        q_t = q(target_params["critic"], batch.next_obs, a_t)
+        discount_t = discount * (1.0 - batch.terminated.astype(jnp.float32))
+        per_example = jax.vmap(losses.ddpg_critic_loss)(q_tm1, batch.reward, discount_t, q_t)
+        return jnp.mean(per_example)
+
+    def actor_loss(actor_params, critic_params, obs):
+        q_value = q(critic_params, obs, mu(actor_params, obs))
+        return jnp.mean(jax.vmap(losses.ddpg_actor_loss)(q_value))
+
+    return critic_loss, actor_loss
+
+
+def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Trainer:
+    config = config.validate()
+    actor, critic, mu, q = make_networks(config, env_params)
+    critic_loss_fn, actor_loss_fn = make_losses(mu, q)
+    buffer = replay.make_replay(config.buffer_size, config.batch_size)
+    optimizer = make_optimizer()
+    max_accel = jnp.asarray(env_params.max_accel, jnp.float32)
+
+    def policy(params, obs):
+        """The greedy (noise-free) acceleration mu(s), float32 [..., 2] within the limits."""
+        return mu(params["actor"], obs)
+
+    def value(params, obs):
+        """Q(s, mu(s)) [...], the DDPG counterpart of max_a Q."""
+        return q(params["critic"], obs, mu(params["actor"], obs))
+
+    def init(key, hp: HParams) -> TrainState:
+        key, actor_key, critic_key, env_key = jax.random.split(key, 4)
+        zeros_obs = jnp.zeros(OBS_SIZE, jnp.float32)
+        zeros_act = jnp.zeros(ACTION_DIM, jnp.float32)
+        scale = obs_scale(env_params)
+        params = {
+            "actor": actor.init(actor_key, zeros_obs, max_accel, scale),
+            "critic": critic.init(critic_key, zeros_obs, zeros_act, scale),
+        }
+        opt_state = {
+            "actor": _set_opt_hparams(optimizer.init(params["actor"]), hp.actor_lr, hp.adam_eps),
+            "critic": _set_opt_hparams(optimizer.init(params["critic"]), hp.critic_lr,
+                                       hp.adam_eps),
+        }
+        obs, env_state = env.reset(env_key, env_params)
+        example = replay.Transition(
+            obs=obs, action=zeros_act, reward=jnp.float32(0), next_obs=obs,
+            terminated=jnp.bool_(False),
+        )
+        return TrainState(
+            params=params,
+            target_params=params,
+            opt_state=opt_state,
+            buffer=buffer.init(example),
+            env_state=env_state,
+            obs=obs,
+            ou=exploration.ou_init(ACTION_DIM),
+            episode_return=jnp.float32(0),
+            key=key,
+            env_steps=jnp.int32(0),
+            updates=jnp.int32(0),
+            episodes=jnp.int32(0),
+        )
+
+    def update(ts: TrainState, hp: HParams, key):
+        batch = buffer.sample(ts.buffer, key)
+        critic_loss, critic_grads = jax.value_and_grad(critic_loss_fn)(
+            ts.params["critic"], ts.target_params, batch, hp.discount
+        )
+        upd, critic_opt = optimizer.update(critic_grads, ts.opt_state["critic"],
+                                           ts.params["critic"])
+        critic_params = optax.apply_updates(ts.params["critic"], upd)
+        # The actor ascends the freshly updated critic (Lillicrap et al.'s Algorithm 1 order).
+        actor_loss, actor_grads = jax.value_and_grad(actor_loss_fn)(
+            ts.params["actor"], critic_params, batch.obs
+        )
+        upd, actor_opt = optimizer.update(actor_grads, ts.opt_state["actor"], ts.params["actor"])
+        actor_params = optax.apply_updates(ts.params["actor"], upd)
+        params = {"actor": actor_params, "critic": critic_params}
+        opt_state = {"actor": actor_opt, "critic": critic_opt}
+        target_params = soft_update(ts.target_params, params, hp.tau)
+        return params, target_params, opt_state, critic_loss, actor_loss
+
+    def step(ts: TrainState, hp: HParams):
+        key, ou_key, sample_key, reset_key = jax.random.split(ts.key, 4)
+        ou = exploration.ou_step(ts.ou, ou_key, hp.ou_theta, hp.ou_sigma, hp.ou_dt)
+        # Clipped to the limits (what the env would do anyway), so the buffer stores the
+        # acceleration that was applied; never projected onto the grid.
+        accel = jnp.clip(policy(ts.params, ts.obs) + ou.x, -max_accel, max_accel)
+        obs, env_state, reward, terminated, truncated, info = step_autoreset(
+            env, reset_key, ts.env_state, None, env_params, accel=accel
+        )
+        transition = replay.Transition(
+            obs=ts.obs, action=accel, reward=reward, next_obs=info["final_obs"],
+            terminated=terminated,
+        )
+        buf = buffer.add(ts.buffer, transition)
+        env_steps = ts.env_steps + 1
+
+        learning = env_steps >= config.learning_starts
+        new_params, new_target, new_opt, critic_loss, _ = update(
+            ts.replace(buffer=buf), hp, sample_key
+        )
+        params = _select(learning, new_params, ts.params)
+        target_params = _select(learning, new_target, ts.target_params)
+        opt_state = _select(learning, new_opt, ts.opt_state)
+
+        done = terminated | truncated
+        episode_return = ts.episode_return + reward
+        ts = ts.replace(
+            params=params,
+            target_params=target_params,
+            opt_state=opt_state,
+            buffer=buf,
+            env_state=env_state,
+            obs=obs,
+            ou=jax.tree.map(lambda x: jnp.where(done, 0.0, x), ou),
+            episode_return=jnp.where(done, 0.0, episode_return),
+            key=key,
+            env_steps=env_steps,
+            updates=ts.updates + learning.astype(jnp.int32),
+            episodes=ts.episodes + done.astype(jnp.int32),
+        )
+        out = dict(
+            done=done,
+            ret=episode_return,
+            goal=info["goal"],
+            loss=jnp.where(learning, critic_loss, 0.0),
+            learning=learning,
+            bad=learning & ~jnp.isfinite(critic_loss),
+            step=env_steps,
+        )
+        return ts, out
+
+    def run_chunk(ts: TrainState, hp: HParams):
+        ts, out = jax.lax.scan(lambda c, _: step(c, hp), ts, None, length=config.chunk_steps)
+        n_done = jnp.sum(out["done"])
+        n_learn = jnp.maximum(jnp.sum(out["learning"]), 1)
+        first_bad = jnp.where(
+            jnp.any(out["bad"]), out["step"][jnp.argmax(out["bad"])], -1
+        ).astype(jnp.int32)
+        metrics = ChunkMetrics(
+            episodes=n_done,
+            train_return=jnp.sum(jnp.where(out["done"], out["ret"], 0.0))
+            / jnp.maximum(n_done, 1),
+            train_goal_rate=jnp.sum(out["done"] & out["goal"]) / jnp.maximum(n_done, 1),
+            loss=jnp.sum(jnp.where(out["bad"], 0.0, out["loss"])) / n_learn,  # the critic's
+            first_bad_step=first_bad,
+            # No epsilon-greedy in DDPG; the target fields carry the soft update's time constant
+            # 1 / tau (in updates) and the number of soft updates made.
+            epsilon=jnp.float32(0.0),
+            target_period=1.0 / hp.tau,
+            target_copies=ts.updates,
+        )
+        return ts, metrics
+
+    return Trainer(
+        config=config,
+        env_params=env_params,
+        init=init,
+        run_chunk=run_chunk,
+        # No action grid: Q(s, mu(s)) as a one-column "Q-vector", so max over it is `value`.
+        q_values=lambda params, obs: value(params, obs)[..., None],
+        policy=policy,
+        value=value,
+        continuous=True,
+    )
+
+
+def _select(pred, on_true, on_false):
+    return jax.tree.map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
+
+
+def train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams):
+    """`train(key, hparams) -> (TrainState, ChunkMetrics per chunk)`: the whole run as one pure
+    function, for users who vmap or jit it themselves."""
+    trainer = make_train(config, env, env_params)
+
+    def run(key, hp: HParams):
+        chex.assert_shape(hp.actor_lr, ())
+        ts = trainer.init(key, hp)
+        return jax.lax.scan(
+            lambda c, _: trainer.run_chunk(c, hp), ts, None, length=config.num_chunks
+        )
+
+    return run

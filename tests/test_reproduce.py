@@ -1,0 +1,228 @@
+"""The reproduction driver: tiny DDQN and DDPG runs end to end, resuming an interrupted target,
+refusing a folder that holds another run, the shipped experiment files, and the summary tables
+computed by hand from synthetic metrics rows."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from gdqn_jax import io, reproduce, runner
+from gdqn_jax.reproduce import (
+    ExperimentError,
+    load_experiment,
+    max_drop,
+    parse_experiment,
+    run_experiment,
+    summarize,
+)
+
+TINY = {"total_steps": 100, "chunk_steps": 50, "buffer_size": 500, "batch_size": 16,
+        "hidden": [16, 16], "learning_starts": 32, "num_eval_layouts": 8}
+TWO_ALGOS = {
+    "title": "tiny",
+    "config": TINY,
+    "runs": [
+        {"dir": "ddqn", "algo": "ddqn", "seeds": 2,
+         "points": [{"label": "DDQN_20", "target_first": 20}]},
+        {"dir": "ddpg", "algo": "ddpg", "seeds": 2, "points": [{"label": "DDPG"}]},
+    ],
+}
+
+
+class Interrupted(Exception):
+    pass
+
+
+@pytest.fixture(scope="module")
+def interrupted_then_resumed(tmp_path_factory):
+    """The tiny experiment killed right after DDPG's first checkpoint, then run again."""
+    results = tmp_path_factory.mktemp("results")
+    exp = parse_experiment(TWO_ALGOS, "tiny")
+    real_save = io.save_checkpoint
+    calls = []
+
+    def save_then_die(folder, state, meta):
+        real_save(folder, state, meta)
+        if folder.name == "ddpg":
+            raise Interrupted
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(runner.io, "save_checkpoint", save_then_die)
+        with pytest.raises(Interrupted):
+            run_experiment(exp, results, progress=False, log=lambda *a: None)
+    before = (results / "tiny" / "ddpg" / "metrics.csv").read_text()
+    real_train = runner.train_run
+
+    def spy(spec, out, **kw):
+        calls.append((out.name, kw["resume"]))
+        return real_train(spec, out, **kw)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(runner, "train_run", spy)
+        found = run_experiment(exp, results, progress=False, log=lambda *a: None)
+    return results, found, calls, before
+
+
+def test_each_algorithm_runs_end_to_end(interrupted_then_resumed):
+    results, *_ = interrupted_then_resumed
+    for algo in ("ddqn", "ddpg"):
+        rows = io.read_csv(results / "tiny" / algo / "metrics.csv")
+        assert [(r["seed"], r["env_steps"]) for r in rows] == [
+            ("0", "0"), ("1", "0"), ("0", "50"), ("1", "50"), ("0", "100"), ("1", "100")]
+        last = rows[-1]
+        assert int(last["updates"]) == 100 - TINY["learning_starts"] + 1
+        assert np.isfinite(float(last["loss"])) and np.isfinite(float(last["mean_q"]))
+        assert reproduce.checkpoint_steps(results / "tiny" / algo) == 100
+    cfg = io.read_json(results / "tiny" / "ddpg" / "config.json")
+    assert cfg["config"]["algo"] == "ddpg"
+    assert cfg["hparams_resolved"][0]["tau"] == pytest.approx(0.005)
+    # the DDQN point's fixed period: 69 updates, a copy every 20
+    assert io.read_csv(results / "tiny" / "ddqn" / "metrics.csv")[-1]["target_copies"] == "3"
+
+
+def test_an_interrupted_target_resumes(interrupted_then_resumed):
+    results, found, calls, before = interrupted_then_resumed
+    # the finished run is skipped; the interrupted one resumes at its checkpoint
+    assert found == {"ddqn": "done", "ddpg": "resume"}
+    assert calls == [("ddpg", True)]
+    after = (results / "tiny" / "ddpg" / "metrics.csv").read_text()
+    assert after.startswith(before)  # the rows up to the checkpoint were kept, not re-made
+    assert len(io.read_csv(results / "tiny" / "ddpg" / "timings.csv")) == 2
+    # both sessions of the interrupted run count towards its wall time
+    sessions = io.read_csv(results / "tiny" / "ddpg" / reproduce.WALL_FILE)
+    assert [(r["from_step"], r["to_step"]) for r in sessions] == [("0", "50"), ("50", "100")]
+    assert reproduce.folder_wall_seconds(results / "tiny" / "ddpg") == pytest.approx(
+        sum(float(r["seconds"]) for r in sessions))
+    # and a third invocation trains nothing
+    again = run_experiment(parse_experiment(TWO_ALGOS, "tiny"), results, progress=False,
+                           log=lambda *a: None)
+    assert again == {"ddqn": "done", "ddpg": "done"}
+    assert (results / "tiny" / "ddpg" / "metrics.csv").read_text() == after
+
+
+def test_a_folder_holding_another_run_is_refused(interrupted_then_resumed):
+    results, *_ = interrupted_then_resumed
+    other = json.loads(json.dumps(TWO_ALGOS))
+    other["runs"][1]["seeds"] = 3
+    with pytest.raises(ExperimentError, match="differs in seeds"):
+        run_experiment(parse_experiment(other, "tiny"), results, progress=False)
+    other = json.loads(json.dumps(TWO_ALGOS))
+    other["config"]["batch_size"] = 8
+    with pytest.raises(ExperimentError, match="config.batch_size"):
+        run_experiment(parse_experiment(other, "tiny"), results, progress=False)
+
+
+def test_summary_of_a_results_folder(interrupted_then_resumed):
+    results, *_ = interrupted_then_resumed
+    text = reproduce.summary_markdown(results)
+    assert "| tiny/ddqn: DDQN_20 | 2 | 100 |" in text
+    assert "| tiny/ddpg: DDPG | 2 | 100 |" in text
+
+
+def test_the_shipped_experiments_are_valid():
+    ddqn = load_experiment("fig-ddqn")
+    (run,) = ddqn.runs
+    assert run.algo == "ddqn" and run.seeds == [0, 1, 2, 3, 4]
+    assert [p["target_first"] for p in run.points] == [200, 1000, 5000]
+    assert run.labels == ["DDQN_200", "DDQN_1000", "DDQN_5000"]
+    fig_all = load_experiment("fig-all")
+    assert [r.algo for r in fig_all.runs] == ["gdqn", "ddqn", "ddpg"]
+    abl = load_experiment("ablations").runs[0]
+    switches = {(p["eps_p"] > 0, p["ou_sigma"] > 0, p["target_growth"] > 1) for p in abl.points}
+    assert len(switches) == 8  # every combination of the three switches, once
+    sweep = load_experiment("sweep-core")
+    assert sweep.kind == "sweep" and len(sweep.runs[0].points) == 8
+    assert sweep.runs[0].labels[0] == "eps_p=0.05, learning_rate=0.0001, target_growth=1.1"
+    quick = load_experiment("fig-all", quick=True)
+    assert all(r.config["total_steps"] == reproduce.QUICK["total_steps"] and len(r.seeds) == 2
+               for r in quick.runs)
+    for name in ("sweep-wide", "sweep-ddpg"):
+        load_experiment(name)  # every point validates
+    with pytest.raises(ExperimentError, match="no experiment"):
+        load_experiment("fig-nothing")
+    bad = {**TWO_ALGOS, "runs": [{"algo": "ddpg", "points": [{"tau": 2.0}]}]}
+    with pytest.raises(ValueError, match="tau"):
+        parse_experiment(bad, "bad")
+    with pytest.raises(ExperimentError, match="unknown key"):
+        parse_experiment({**TWO_ALGOS, "runs": [{"algo": "ddpg", "seed": 3}]}, "bad")
+
+
+def _row(point, seed, step, rnd, fixed, goal, fixed_goal, q=0.0):
+    row = {"point": point, "seed": seed, "env_steps": step, "eval_random_return": rnd,
+           "eval_random_goal_rate": goal, "mean_q": q}
+    for name, ret, g in zip(("left", "middle", "right"), fixed, fixed_goal, strict=True):
+        row[f"eval_{name}_return"] = ret
+        row[f"eval_{name}_goal"] = g
+    return row
+
+
+def test_summary_matches_hand_computed_values():
+    rows = [
+        # point 0, seed 0: random return -75, 100, 40; seed 1: -75, 20, 60
+        _row(0, 0, 0, -75, (-75, -75, -75), 0.0, (0, 0, 0), q=0.0),
+        _row(0, 0, 50, 100, (300, 0, -60), 0.5, (1, 0, 0), q=10.0),
+        _row(0, 0, 100, 40, (30, 60, 90), 0.25, (1, 1, 0), q=4.0),
+        _row(0, 1, 0, -75, (-75, -75, -75), 0.0, (0, 0, 0), q=0.0),
+        _row(0, 1, 50, 20, (0, 0, 0), 0.0, (0, 0, 0), q=2.0),
+        _row(0, 1, 100, 60, (60, 60, 60), 0.75, (1, 1, 1), q=8.0),
+        # point 1, one seed (7), evaluated as strings, as read back from metrics.csv
+        *[{k: str(v) for k, v in _row(1, 7, s, r, (r, r, r), 0.0, (0, 0, 0)).items()}
+          for s, r in ((0, -75), (50, -10), (100, -75))],
+    ]
+    e0, e1 = summarize(rows, ["A", "B"])
+    assert (e0["label"], e0["seeds"], e0["env_steps"]) == ("A", 2, 100)
+    # final 40, 60; best 100, 60 (mean and sample sd)
+    assert e0["random_return_final_mean"] == pytest.approx(50.0)
+    assert e0["random_return_final_sd"] == pytest.approx(np.sqrt(200.0))
+    assert e0["random_return_best_mean"] == pytest.approx(80.0)
+    assert e0["random_return_best_sd"] == pytest.approx(np.sqrt(800.0))
+    # fixed: the mean over the three layouts; final 60 and 60, best max(-75, 80, 60) = 80, 60
+    assert e0["fixed_return_final_mean"] == pytest.approx(60.0)
+    assert e0["fixed_return_final_sd"] == pytest.approx(0.0)
+    assert e0["fixed_return_best_mean"] == pytest.approx(70.0)
+    assert e0["fixed_goal_final_mean"] == pytest.approx((2 / 3 + 1) / 2)
+    assert e0["fixed_goal_best_mean"] == pytest.approx((2 / 3 + 1) / 2)
+    assert e0["random_goal_final_mean"] == pytest.approx(0.5)
+    assert e0["random_goal_best_mean"] == pytest.approx(0.625)
+    # drops: seed 0 falls 100 -> 40 (60), seed 1 never falls (0)
+    assert e0["drop_mean"] == pytest.approx(30.0)
+    assert e0["drop_sd"] == pytest.approx(np.sqrt(1800.0))
+    # average value: last 4 and 8; swing over the second half (evaluations 1 and 2): 6 and 6
+    assert e0["q_final_mean"] == pytest.approx(6.0)
+    assert e0["q_swing_mean"] == pytest.approx(6.0)
+    assert (e1["label"], e1["seeds"]) == ("B", 1)
+    assert e1["random_return_final_mean"] == -75.0 and e1["random_return_final_sd"] == 0.0
+    assert e1["random_return_best_mean"] == -10.0 and e1["drop_mean"] == 65.0
+    cells = reproduce.table_cells(e0, "A", 3725.0, 5)
+    assert cells[:6] == ["A", "2", "100", "1h02m (5 runs)", "50.0 ± 14.1", "80.0 ± 28.3"]
+    assert cells[-1] == "30.0 ± 42.4"
+
+
+def test_max_drop_and_wall_time():
+    assert max_drop([1, 5, 2, 7, 0, 3]) == 7.0  # 7 -> 0
+    assert max_drop([1, 2, 3]) == 0.0
+    timings = [{"chunk_seconds": "10.5", "eval_seconds": "0.5"},
+               {"chunk_seconds": "4.0", "eval_seconds": "1.0"}]
+    assert reproduce.wall_seconds(timings) == 16.0
+
+
+def test_sweep_table_is_sorted_by_final_score(tmp_path):
+    from gdqn_jax.agents.gdqn import TrainConfig
+
+    points = [{"learning_rate": 1e-4}, {"learning_rate": 1e-3}]
+    spec = runner.RunSpec(TrainConfig(total_steps=100, chunk_steps=50), points, [0])
+    io.write_json(tmp_path / "config.json", spec.to_json())
+    rows = [_row(0, 0, 100, -20, (0, 0, 0), 0, (0, 0, 0)),
+            _row(1, 0, 100, 35, (0, 0, 0), 0, (0, 0, 0))]
+    io.write_csv(tmp_path / "metrics.csv", rows, list(rows[0]))
+    io.write_csv(tmp_path / "timings.csv", [{"chunk_seconds": 3, "eval_seconds": 1}],
+                 ["chunk_seconds", "eval_seconds"])
+    path = reproduce.write_sweep_summary(tmp_path, ["lr=1e-4", "lr=1e-3"])
+    lines = path.read_text().splitlines()
+    assert lines[0].startswith("| learning_rate | run |")
+    assert lines[2].startswith("| 0.001 | lr=1e-3 |") and lines[3].startswith("| 0.0001 |")
+    table = io.read_csv(tmp_path / "summary.csv")
+    assert [r["label"] for r in table] == ["lr=1e-3", "lr=1e-4"]
