@@ -5,6 +5,7 @@
     gdqn-jax train --resume DIR [--total-steps N]
     gdqn-jax eval DIR
     gdqn-jax oracle --layouts fixed|random --out FILE.json
+    gdqn-jax bench [--out FILE.json] [--quick] [--only PARTS]
 
 Bad input exits with status 2 and a message naming what was wrong, before anything is written.
 """
@@ -126,7 +127,19 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
     for p in points:
         make_hparams(config.algo, **p)
     seeds = list(range(args.seed, args.seed + args.num_seeds))
-    spec = RunSpec(config, points, seeds, part_index, part_count)
+    from gdqn_jax.runner import default_oracle
+
+    if getattr(args, "oracle", None):
+        from gdqn_jax.oracle import load_oracle
+
+        try:
+            table = load_oracle(args.oracle)
+            oracle = {n: float(table[n]) for n in ("left", "middle", "right")}
+        except (OSError, KeyError, TypeError, ValueError) as err:
+            raise UsageError(f"--oracle {args.oracle}: no fixed-layout oracle ({err})") from None
+    else:
+        oracle = default_oracle(config)
+    spec = RunSpec(config, points, seeds, part_index, part_count, oracle)
     if not spec.batch:
         raise UsageError(f"--process-id {part_index}: no sweep element for this process "
                          f"({len(spec.full_batch)} elements over {part_count} processes)")
@@ -173,7 +186,8 @@ def finish(spec, out: Path, result, gif: bool = True) -> None:
     rows = io.read_csv(out / "metrics.csv")
     labels = [", ".join(f"{k}={v:g}" for k, v in p.items()) or spec.config.algo
               for p in spec.points]
-    plot_curves(rows, out / "curves.png", labels=labels,
+    oracle = {f"eval_{n}_return": v for n, v in (spec.oracle or {}).items()}
+    plot_curves(rows, out / "curves.png", labels=labels, oracle=oracle,
                 title=f"{spec.config.algo} on {spec.config.preset}")
     if gif:
         _learned_gif(result, out)
@@ -228,6 +242,12 @@ def cmd_oracle(argv) -> int:
     return oracle.main(argv)
 
 
+def cmd_bench(argv) -> int:
+    from gdqn_jax import bench
+
+    return bench.main(argv)
+
+
 def _train_flags(t) -> None:
     t.add_argument("--algo", choices=["gdqn", "ddqn", "ddpg"], default="gdqn")
     t.add_argument("--preset", choices=["paper", "si"], default="paper")
@@ -237,6 +257,9 @@ def _train_flags(t) -> None:
     t.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="a hyper-parameter (a comma list makes a grid), env or config value")
     t.add_argument("--out", default=None)
+    t.add_argument("--oracle", default=None, metavar="FILE.json",
+                   help="fixed-layout oracle for the optimality columns (default: the shipped "
+                        "one for an unmodified preset)")
     t.add_argument("--no-progress", action="store_true")
     t.add_argument("--no-gif", action="store_true")
 
@@ -256,6 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("eval", help="re-evaluate the last checkpoint of a run folder")
     e.add_argument("dir")
     sub.add_parser("oracle", help="plan the best strike per layout", add_help=False)
+    sub.add_parser("bench", help="the speed benchmarks, side by side", add_help=False)
     return parser
 
 
@@ -266,6 +290,12 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_oracle(argv[1:])
         except UsageError as err:
             print(f"gdqn-jax oracle: error: {err}", file=sys.stderr)
+            return EXIT_USAGE
+    if argv[:1] == ["bench"]:
+        try:
+            return cmd_bench(argv[1:])
+        except ValueError as err:
+            print(f"gdqn-jax bench: error: {err}", file=sys.stderr)
             return EXIT_USAGE
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -31,6 +31,7 @@ METRIC_COLUMNS = [
     "eval_random_return", "eval_random_goal_rate", "eval_random_strike_rate", "eval_random_steps",
     *[f"eval_{n}_{k}" for n in FIXED_NAMES for k in ("return", "goal", "strike", "steps")],
     "mean_q",
+    *[f"optimality_{n}" for n in (*FIXED_NAMES, "mean")],
 ]
 TIMING_COLUMNS = ["env_steps", "chunk_seconds", "eval_seconds", "steps_per_second",
                   "compile_seconds"]
@@ -65,6 +66,9 @@ class RunSpec:
     # A multi-process sweep: this process owns every part_count-th element from part_index.
     part_index: int = 0
     part_count: int = 1
+    # The oracle's best returns on the fixed layouts ({name: return}); metrics.csv then gains
+    # optimality = policy's return / oracle's, per layout and averaged. None: see default_oracle.
+    oracle: dict[str, float] | None = None
 
     @property
     def full_batch(self) -> list[tuple[int, int]]:
@@ -81,7 +85,8 @@ class RunSpec:
         cfg["hidden"] = list(cfg["hidden"])
         cfg["env_overrides"] = [list(kv) for kv in cfg["env_overrides"]]
         return {"config": cfg, "points": self.points, "seeds": self.seeds,
-                "part_index": self.part_index, "part_count": self.part_count}
+                "part_index": self.part_index, "part_count": self.part_count,
+                "oracle": self.oracle}
 
     @staticmethod
     def from_json(obj: dict) -> RunSpec:
@@ -90,7 +95,8 @@ class RunSpec:
             cfg["hidden"] = tuple(cfg["hidden"])
             cfg["env_overrides"] = tuple(tuple(kv) for kv in cfg["env_overrides"])
             return RunSpec(gdqn.TrainConfig(**cfg), list(obj["points"]), list(obj["seeds"]),
-                           int(obj.get("part_index", 0)), int(obj.get("part_count", 1)))
+                           int(obj.get("part_index", 0)), int(obj.get("part_count", 1)),
+                           obj.get("oracle"))
         except (KeyError, TypeError) as err:
             raise io.RunFolderError(f"config.json is not a gdqn_jax run spec ({err})") from None
 
@@ -131,6 +137,25 @@ def build(spec: RunSpec):
     )
 
 
+def default_oracle(config: gdqn.TrainConfig) -> dict[str, float] | None:
+    """The planner's best fixed-layout returns shipped for an unmodified preset
+    (gdqn_jax/oracle/data/, written by `gdqn-jax oracle --layouts fixed`), else None: with env
+    overrides the optimum moves, and only a new oracle run can say where."""
+    if config.env_overrides:
+        return None
+    from importlib import resources
+
+    path = resources.files("gdqn_jax.oracle") / "data" / f"{config.preset}_fixed.json"
+    if not path.is_file():
+        return None
+    from gdqn_jax.oracle import load_oracle
+
+    with resources.as_file(path) as p:
+        table = load_oracle(p)
+    return {n: float(table[n]) for n in FIXED_NAMES} if all(n in table for n in FIXED_NAMES) \
+        else None
+
+
 def batch_sharding(batch_size: int):
     """Split the leading (seeds x points) axis over this process's devices: a 1-D Mesh and a
     NamedSharding, so the same program uses every local GPU, or every forced host device on a
@@ -161,6 +186,10 @@ def _rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
                        target_period=cm["target_period"][b],
                        target_copies=int(cm["target_copies"][b]))
         row.update({k: v[b] for k, v in ev.items()})
+        if spec.oracle:
+            ratios = [float(row[f"eval_{n}_return"]) / spec.oracle[n] for n in FIXED_NAMES]
+            row.update({f"optimality_{n}": r for n, r in zip(FIXED_NAMES, ratios, strict=True)})
+            row["optimality_mean"] = float(np.mean(ratios))
         rows.append(row)
     return rows
 
@@ -259,12 +288,20 @@ def final_table(rows: list[dict], spec: RunSpec) -> str:
     for r in rows:
         last[(int(r["point"]), int(r["seed"]))] = r
     head = f"{'point':>5} {'seed':>5} {'steps':>8} {'random':>8} {'goal%':>6} " + " ".join(
-        f"{n:>8}" for n in FIXED_NAMES) + f" {'mean_q':>8}"
+        f"{n:>8}" for n in FIXED_NAMES) + f" {'mean_q':>8} {'optimal':>8}"
     lines = [head]
     for (p, s), r in sorted(last.items()):
         fixed = " ".join(f"{float(r[f'eval_{n}_return']):8.1f}" for n in FIXED_NAMES)
         lines.append(
             f"{p:>5} {s:>5} {int(r['env_steps']):>8} {float(r['eval_random_return']):8.1f} "
-            f"{100 * float(r['eval_random_goal_rate']):6.1f} {fixed} {float(r['mean_q']):8.1f}"
+            f"{100 * float(r['eval_random_goal_rate']):6.1f} {fixed} {float(r['mean_q']):8.1f} "
+            f"{_fmt_ratio(r.get('optimality_mean'))}"
         )
+    if spec.oracle:
+        lines.append("optimal: the mean over left, middle, right of the return over the oracle's ("
+                     + ", ".join(f"{n} {spec.oracle[n]:.1f}" for n in FIXED_NAMES) + ")")
     return "\n".join(lines)
+
+
+def _fmt_ratio(value) -> str:
+    return f"{float(value):8.3f}" if value not in (None, "") else f"{'-':>8}"

@@ -36,6 +36,13 @@ def test_run_folder_contents(full_run):
     assert cfg["seeds"] == [3, 4] and cfg["config"]["chunk_steps"] == 50
     assert "jax" in cfg["versions"] and cfg["hparams_resolved"][0]["eps_p"] == pytest.approx(0.1)
     assert "steps_per_second" not in rows[0]  # timings live in timings.csv only
+    # optimality against the shipped oracle of the paper preset's fixed layouts
+    oracle = cfg["oracle"]
+    assert set(oracle) == {"left", "middle", "right"} and oracle["left"] > 600
+    for r in rows:
+        ratios = [float(r[f"eval_{n}_return"]) / oracle[n] for n in ("left", "middle", "right")]
+        assert float(r["optimality_left"]) == pytest.approx(ratios[0], rel=1e-6)
+        assert float(r["optimality_mean"]) == pytest.approx(sum(ratios) / 3, rel=1e-6)
 
 
 def test_resume_is_byte_identical(full_run, tmp_path):

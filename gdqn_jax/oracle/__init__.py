@@ -1,0 +1,56 @@
+"""The model-based oracle: the best open-loop strike per layout, searched with the true simulator,
+so that a learned policy's return can be read as a fraction of the best possible (issue 5).
+
+    data = gdqn_jax.oracle.plan_layouts(gdqn_jax.fixed_layouts("paper"), preset="paper")
+    best = gdqn_jax.oracle.load_oracle("runs/oracle.json")       # name -> best_return
+    gdqn_jax.oracle.optimality({"left": 540.0}, best)            # {"left": ..., "mean": ...}
+
+`gdqn-jax oracle --layouts fixed|random --out FILE.json` calls `main`.
+"""
+
+from gdqn_jax.oracle.bound import Bound, strike_upper_bound
+from gdqn_jax.oracle.planner import (
+    NO_OP,
+    Episode,
+    OracleConfig,
+    OraclePlan,
+    episode,
+    make_planner,
+    teacher_plan,
+)
+from gdqn_jax.oracle.profile import plot_profile
+from gdqn_jax.oracle.results import (
+    Replay,
+    load_oracle,
+    main,
+    optimality,
+    oracle_for_layouts,
+    plan_layouts,
+    random_layouts,
+    read_oracle,
+    replay,
+    write_json,
+)
+
+__all__ = [
+    "NO_OP",
+    "Bound",
+    "Episode",
+    "OracleConfig",
+    "OraclePlan",
+    "Replay",
+    "episode",
+    "load_oracle",
+    "main",
+    "make_planner",
+    "optimality",
+    "oracle_for_layouts",
+    "plan_layouts",
+    "plot_profile",
+    "random_layouts",
+    "read_oracle",
+    "replay",
+    "strike_upper_bound",
+    "teacher_plan",
+    "write_json",
+]

@@ -1,0 +1,408 @@
+"""Host side of the oracle: plan a named set of layouts, replay and check each plan, write and read
+the oracle file, and the `gdqn-jax oracle` command.
+
+The oracle file (JSON):
+
+    {"preset": "paper", "kind": "grid" | "continuous",
+     "layouts": [{"name": "left", "puck_xy": [x, y], "best_return": float, "actions": [...],
+                  "goal": bool, "strike": bool, "steps": int, "teacher_return": float,
+                  "upper_bound": float, "history": [float, ...]}, ...],
+     "settings": {...}, "timing": {...}}
+
+`actions` holds the plan trimmed to its episode (grid indices, or [a_x, a_y] accelerations for
+the continuous kind); `best_return` is the return of replaying exactly those actions through
+`env.step` from `env.reset_at(params, puck_xy)`, summed in float32 in step order.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gdqn_jax.env.params import fixed_layouts, make_params
+from gdqn_jax.env.strike import StrikeEnv, sample_layout
+from gdqn_jax.oracle.bound import strike_upper_bound
+from gdqn_jax.oracle.planner import OracleConfig, make_planner
+
+FORMAT_VERSION = 1
+PRESETS = ("paper", "si")
+
+
+@dataclasses.dataclass
+class Replay:
+    """An open-loop plan played through `env.step` on the host, one jitted step at a time."""
+
+    ret: float  # float32 sum of the rewards, in step order
+    steps: int
+    goal: bool
+    strike: bool
+    states: list  # EnvState (host numpy) per step: states[0] is the layout
+    actions: np.ndarray  # the actions played ([steps] int32 or [steps, 2] float32)
+    rewards: np.ndarray  # [steps] float32
+    infos: list  # the env's info dict per step (host numpy)
+
+
+_STEP_GRID = jax.jit(lambda state, action, params: StrikeEnv().step(None, state, action, params))
+_STEP_ACCEL = jax.jit(
+    lambda state, accel, params: StrikeEnv().step_accel(None, state, accel, params)
+)
+_RESET_AT = jax.jit(lambda params, xy: StrikeEnv().reset_at(params, xy))
+
+
+def replay(params, puck_xy, actions) -> Replay:
+    """Play `actions` ([n] grid indices or [n, 2] accelerations) from reset_at until the episode
+    ends (or the actions run out). This is the check behind every reported `best_return`."""
+    actions = np.asarray(actions)
+    continuous = actions.ndim == 2
+    if continuous and actions.shape[-1] != 2:
+        raise ValueError(f"replay: accelerations must be [n, 2], got shape {actions.shape}")
+    _, state = _RESET_AT(params, jnp.asarray(puck_xy, jnp.float32))
+    states = [jax.device_get(state)]
+    ret = np.float32(0.0)
+    rewards, infos, played = [], [], []
+    goal = strike = False
+    for action in actions:
+        if continuous:
+            action = np.asarray(action, np.float32)
+            _, state, reward, terminated, truncated, info = _STEP_ACCEL(state, action, params)
+        else:
+            action = np.int32(action)
+            _, state, reward, terminated, truncated, info = _STEP_GRID(state, action, params)
+        state_h, reward, terminated, truncated, info = jax.device_get(
+            (state, reward, terminated, truncated, info)
+        )
+        ret = np.float32(ret + np.float32(reward))
+        states.append(state_h)
+        rewards.append(np.float32(reward))
+        infos.append(info)
+        played.append(action)
+        goal, strike = bool(info["goal"]), bool(info["strike"])
+        if bool(terminated) or bool(truncated):
+            break
+    dtype = np.float32 if continuous else np.int32
+    return Replay(ret=float(ret), steps=len(played), goal=goal, strike=strike, states=states,
+                  actions=np.asarray(played, dtype).reshape((len(played),) + actions.shape[1:]),
+                  rewards=np.asarray(rewards, np.float32), infos=infos)
+
+
+def random_layouts(params, num: int, seed: int = 0) -> dict[str, tuple[float, float]]:
+    """`num` layouts drawn from the spawn box: random_000, random_001, ... (key: fold_in(seed, 1),
+    so they do not share randomness with the planner's key(seed))."""
+    if not isinstance(num, int) or num < 1:
+        raise ValueError(f"num = {num!r}: the number of random layouts must be an integer >= 1")
+    keys = jax.random.split(jax.random.fold_in(jax.random.key(seed), 1), num)
+    xy = np.asarray(jax.vmap(lambda k: sample_layout(k, params))(keys), np.float64)
+    width = max(3, len(str(num - 1)))
+    return {f"random_{i:0{width}d}": (float(x), float(y)) for i, (x, y) in enumerate(xy)}
+
+
+def _as_layouts(layouts) -> dict[str, tuple[float, float]]:
+    if isinstance(layouts, Mapping):
+        items = list(layouts.items())
+    else:
+        arr = np.asarray(layouts, np.float64)
+        if arr.ndim != 2 or arr.shape[1] != 2:
+            raise ValueError(f"layouts: expected a mapping name -> (x, y) or an [L, 2] array, "
+                             f"got shape {arr.shape}")
+        items = [(f"layout_{i:03d}", tuple(row)) for i, row in enumerate(arr)]
+    if not items:
+        raise ValueError("layouts: no layouts given")
+    out = {}
+    for name, xy in items:
+        xy = np.asarray(xy, np.float64)
+        if xy.shape != (2,) or not np.all(np.isfinite(xy)):
+            raise ValueError(f"layout {name!r}: puck_xy must be two finite numbers, got {xy!r}")
+        out[str(name)] = (float(xy[0]), float(xy[1]))
+    return out
+
+
+def _check_on_table(layouts, params):
+    lo, hi = (np.asarray(b, np.float64) for b in params.puck_box)
+    for name, xy in layouts.items():
+        if not (np.all(np.asarray(xy) >= lo) and np.all(np.asarray(xy) <= hi)):
+            raise ValueError(f"layout {name!r}: puck_xy {list(xy)} is off the table "
+                             f"(x in [{lo[0]:g}, {hi[0]:g}], y in [{lo[1]:g}, {hi[1]:g}])")
+
+
+def plan_layouts(layouts, *, preset: str = "paper", params=None,
+                 config: OracleConfig | None = None, seed: int = 0, layouts_per_call: int = 8,
+                 bound: bool = True, progress=None) -> dict:
+    """Plan every layout and return the oracle file's content (see the module docstring).
+
+    layouts: a mapping name -> (x, y) or an [L, 2] array (named layout_000, ...). params: the
+    env's (default: the preset's). The layouts are planned `layouts_per_call` at a time in one
+    compiled call each (the last batch is padded), with the one key jax.random.key(seed), so a
+    layout's plan does not depend on which others are planned with it."""
+    config = OracleConfig() if config is None else config
+    if not isinstance(layouts_per_call, int) or layouts_per_call < 1:
+        raise ValueError(f"layouts_per_call = {layouts_per_call!r}: must be an integer >= 1")
+    params = make_params(preset) if params is None else params
+    layouts = _as_layouts(layouts)
+    _check_on_table(layouts, params)
+    env = StrikeEnv(preset)
+    planner = make_planner(env, params, config)
+    names = list(layouts)
+    xy = np.asarray([layouts[n] for n in names], np.float32)
+    batch = min(layouts_per_call, len(names))
+    key = jax.random.key(seed)
+
+    params = jax.tree.map(jnp.asarray, params)
+    t0 = time.perf_counter()
+    compiled = planner.compiled(key, params, batch)
+    compile_s = time.perf_counter() - t0
+
+    plans = []
+    t0 = time.perf_counter()
+    for start in range(0, len(names), batch):
+        chunk = xy[start:start + batch]
+        pad = batch - len(chunk)
+        padded = np.concatenate([chunk, np.repeat(chunk[-1:], pad, axis=0)]) if pad else chunk
+        out = jax.device_get(compiled(key, params, jnp.asarray(padded)))
+        plans.extend(jax.tree.map(lambda a, i=i: a[i], out) for i in range(len(chunk)))
+        if progress is not None:
+            progress(min(start + batch, len(names)), len(names))
+    plan_s = time.perf_counter() - t0
+
+    bounds = None
+    bound_s = 0.0
+    if bound:
+        t0 = time.perf_counter()
+        max_steps = planner.max_steps
+        bounds = jax.device_get(jax.jit(jax.vmap(
+            lambda p: strike_upper_bound(params, p, max_steps)))(jnp.asarray(xy)))
+        bound_s = time.perf_counter() - t0
+
+    entries = []
+    for i, (name, plan) in enumerate(zip(names, plans, strict=True)):
+        steps = int(plan.steps)
+        actions = np.asarray(plan.actions)[:steps]
+        check = replay(params, xy[i], actions)
+        planned = float(plan.best_return)
+        if check.steps != steps or not math.isclose(check.ret, planned, rel_tol=1e-5,
+                                                    abs_tol=1e-4):
+            raise RuntimeError(
+                f"layout {name!r}: the plan replays to {check.ret} in {check.steps} steps but "
+                f"the planner scored {planned} in {steps}: the rollout and env.step disagree"
+            )
+        entry = {
+            "name": name,
+            "puck_xy": [float(v) for v in layouts[name]],
+            "best_return": check.ret,
+            "actions": actions.tolist(),
+            "goal": check.goal,
+            "strike": check.strike,
+            "steps": steps,
+            "teacher_return": float(plan.teacher_return),
+            "history": [round(float(h), 4) for h in np.asarray(plan.history)],
+        }
+        if bounds is not None:
+            entry["upper_bound"] = float(bounds.value[i])
+        entries.append(entry)
+
+    steps_per_layout = config.env_steps_per_layout(planner.max_steps)
+    return {
+        "format": FORMAT_VERSION,
+        "preset": preset,
+        "kind": "continuous" if config.continuous else "grid",
+        "layouts": entries,
+        "settings": {
+            **dataclasses.asdict(config),
+            "seed": seed,
+            "layouts_per_call": batch,
+            "max_steps_in_episode": planner.max_steps,
+            "backend": jax.default_backend(),
+            "device": str(jax.devices()[0].device_kind),
+            "jax": jax.__version__,
+        },
+        "timing": {
+            "compile_s": round(compile_s, 3),
+            "plan_s": round(plan_s, 3),
+            "per_layout_s": round(plan_s / len(names), 4),
+            "env_steps_per_layout": steps_per_layout,
+            "env_steps_per_s": round(steps_per_layout * len(names) / max(plan_s, 1e-9)),
+            "bound_s": round(bound_s, 3),
+            "num_layouts": len(names),
+        },
+    }
+
+
+def write_json(data: dict, path) -> Path:
+    """Write `data` as JSON atomically: a temp file in the same folder, then os.replace."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh, indent=1)
+            fh.write("\n")
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def read_oracle(path) -> dict:
+    """The oracle file's content, checked for the fields the trainer relies on."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"oracle file {str(path)!r} does not exist") from None
+    except json.JSONDecodeError as err:
+        raise ValueError(f"oracle file {str(path)!r} is not valid JSON: {err}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("layouts"), list):
+        raise ValueError(f"oracle file {str(path)!r}: expected an object with a list 'layouts'")
+    for i, entry in enumerate(data["layouts"]):
+        if not isinstance(entry, dict) or not {"name", "best_return"} <= set(entry):
+            raise ValueError(f"oracle file {str(path)!r}: layouts[{i}] lacks name/best_return")
+    return data
+
+
+def load_oracle(path) -> dict[str, float]:
+    """name -> best_return from an oracle file (`gdqn-jax oracle --out FILE.json`)."""
+    return {str(e["name"]): float(e["best_return"]) for e in read_oracle(path)["layouts"]}
+
+
+def oracle_for_layouts(layouts, *, preset: str = "paper", params=None,
+                       config: OracleConfig | None = None, seed: int = 0) -> dict[str, float]:
+    """Plan `layouts` (mapping name -> (x, y), or [L, 2]) and return name -> best_return."""
+    data = plan_layouts(layouts, preset=preset, params=params, config=config, seed=seed,
+                        bound=False)
+    return {e["name"]: e["best_return"] for e in data["layouts"]}
+
+
+def optimality(returns: Mapping[str, float], oracle: Mapping[str, float]) -> dict[str, float]:
+    """A policy's return over the oracle's, per layout in both, and their mean under "mean".
+
+    The ratio is 1 at the oracle's score and can exceed 1 only if the oracle missed a better
+    strike. It is NaN where the oracle's return is not positive (no meaningful scale)."""
+    shared = [name for name in returns if name in oracle]
+    if not shared:
+        raise ValueError(f"optimality: no layout in common between {sorted(returns)} and "
+                         f"{sorted(oracle)}")
+    out = {}
+    for name in shared:
+        best = float(oracle[name])
+        out[name] = float(returns[name]) / best if best > 0 else math.nan
+    values = [v for v in out.values() if not math.isnan(v)]
+    out["mean"] = float(np.mean(values)) if values else math.nan
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = OracleConfig()
+    p = argparse.ArgumentParser(
+        prog="gdqn-jax oracle",
+        description="Plan the best open-loop strike per layout with the true simulator and "
+                    "write the best returns (the oracle file the trainer's `optimality` uses).",
+    )
+    p.add_argument("--layouts", choices=("fixed", "random"), required=True,
+                   help="the three fixed test layouts (left, middle, right) or random ones")
+    p.add_argument("--out", required=True, help="the JSON file to write")
+    p.add_argument("--preset", choices=PRESETS, default="paper")
+    p.add_argument("--num-random", type=int, default=None,
+                   help="number of random layouts (with --layouts random; default 32)")
+    p.add_argument("--seed", type=int, default=0, help="planner key (and random layouts)")
+    p.add_argument("--continuous", action="store_true",
+                   help="plan accelerations in the box instead of grid actions")
+    p.add_argument("--samples", type=int, default=d.samples, help="candidates per iteration")
+    p.add_argument("--iterations", type=int, default=d.iterations,
+                   help="step-level CEM iterations (warm-started from the best so far)")
+    p.add_argument("--profile-iterations", type=int, default=d.profile_iterations,
+                   help="CEM iterations over per-axis bang-coast-bang profiles")
+    p.add_argument("--polish", type=int, default=d.polish, help="local-search iterations")
+    p.add_argument("--restarts", type=int, default=d.restarts,
+                   help="independent searches per layout (the best is kept)")
+    p.add_argument("--elites", type=int, default=d.elites)
+    p.add_argument("--horizon", type=int, default=None,
+                   help="planned steps (default: the whole episode); later steps do nothing")
+    p.add_argument("--layouts-per-call", type=int, default=8,
+                   help="layouts planned together in one compiled call")
+    p.add_argument("--no-bound", action="store_true", help="skip the per-layout upper bound")
+    p.add_argument("--quiet", action="store_true")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """`gdqn-jax oracle`: exit 0 on success, 2 on bad input (nothing written)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exit_:  # argparse has printed its message (or --help)
+        return int(exit_.code or 0)
+
+    def fail(message: str) -> int:
+        print(f"{parser.prog}: error: {message}", file=sys.stderr)
+        return 2
+
+    out = Path(args.out)
+    if out.exists() and out.is_dir():
+        return fail(f"--out {args.out!r} is a directory; give a file name")
+    if args.layouts == "fixed" and args.num_random is not None:
+        return fail("--num-random only applies to --layouts random")
+    if args.seed < 0:
+        return fail(f"--seed {args.seed}: must be >= 0")
+    if args.layouts_per_call < 1:
+        return fail(f"--layouts-per-call {args.layouts_per_call}: must be >= 1")
+    try:
+        config = OracleConfig(samples=args.samples, iterations=args.iterations,
+                              profile_iterations=args.profile_iterations, polish=args.polish,
+                              restarts=args.restarts, elites=args.elites, horizon=args.horizon,
+                              continuous=args.continuous)
+        params = make_params(args.preset)
+        if args.layouts == "fixed":
+            layouts = fixed_layouts(args.preset)
+        else:
+            num = 32 if args.num_random is None else args.num_random
+            layouts = random_layouts(params, num, args.seed)
+    except ValueError as err:
+        return fail(str(err))
+
+    def progress(done, total):
+        if not args.quiet:
+            print(f"planned {done}/{total} layouts", file=sys.stderr, flush=True)
+
+    data = plan_layouts(layouts, preset=args.preset, params=params, config=config,
+                        seed=args.seed, layouts_per_call=args.layouts_per_call,
+                        bound=not args.no_bound, progress=progress)
+    data["settings"]["layouts"] = args.layouts
+    write_json(data, out)
+    if not args.quiet:
+        t = data["timing"]
+        for e in data["layouts"]:
+            bound = f"  bound {e['upper_bound']:8.2f}" if "upper_bound" in e else ""
+            print(f"{e['name']:>12}  best {e['best_return']:8.2f}  teacher "
+                  f"{e['teacher_return']:8.2f}{bound}  steps {e['steps']:3d}  "
+                  f"goal {str(e['goal']):5}")
+        print(f"{t['per_layout_s']:.2f} s and {t['env_steps_per_layout'] / 1e6:.1f}M env steps "
+              f"per layout (compile {t['compile_s']:.1f} s) -> {out}")
+    return 0
+
+
+__all__ = [
+    "Replay",
+    "load_oracle",
+    "main",
+    "optimality",
+    "oracle_for_layouts",
+    "plan_layouts",
+    "random_layouts",
+    "read_oracle",
+    "replay",
+    "write_json",
+]

@@ -1,0 +1,200 @@
+"""The oracle planner: hand-solvable strikes, exact replays, determinism, batching, the bound and
+the command line. One small planner config is compiled once (for batches of 3) and shared."""
+
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import gdqn_jax
+from gdqn_jax import oracle
+from gdqn_jax.oracle.bound import _max_speed_from
+
+PRESET = "paper"
+# Only fields the command line sets, so `main` below reuses this compilation.
+SMALL = dict(samples=96, elites=12, profile_iterations=6, iterations=2, polish=6, restarts=2)
+CLI_SMALL = ["--samples", "96", "--elites", "12", "--profile-iterations", "6", "--iterations",
+             "2", "--polish", "6", "--restarts", "2"]
+NO_OP = oracle.NO_OP
+FULL_X = 4 * 5 + 2  # grid action (+a_max, 0): level index 4 on x, 2 (zero) on y
+
+
+@pytest.fixture(scope="module")
+def setup():
+    env, params = gdqn_jax.make("AirHockeyStrike-v0", preset=PRESET)
+    layouts = gdqn_jax.fixed_layouts(PRESET)
+    names = list(layouts)
+    xy = jnp.asarray([layouts[n] for n in names], jnp.float32)
+    planner = oracle.make_planner(env, params, oracle.OracleConfig(**SMALL))
+    result = jax.device_get(planner(jax.random.key(0), params, xy))
+    return dict(env=env, params=params, names=names, xy=xy, planner=planner, result=result)
+
+
+def _row(result, i):
+    return jax.tree.map(lambda a: np.asarray(a)[i], result)
+
+
+def _hand_middle(params, puck_xy):
+    """The best direct strike from the middle layout, by brute force over the one-parameter
+    family "full thrust along x for k steps, then coast" (k = 0 .. H)."""
+    horizon = int(params.max_steps_in_episode)
+    best = -math.inf
+    for k in range(0, 40):
+        plan = [FULL_X] * k + [NO_OP] * (horizon - k)
+        rep = oracle.replay(params, puck_xy, plan)
+        best = max(best, rep.ret)
+    return best
+
+
+def test_finds_a_goal_within_one_percent_of_the_hand_solution(setup):
+    i = setup["names"].index("middle")
+    assert setup["names"][i] == "middle" and tuple(setup["xy"][i].tolist()) == (-5.0, 0.0)
+    hand = _hand_middle(setup["params"], setup["xy"][i])
+    row = _row(setup["result"], i)
+    assert bool(row.goal)
+    assert float(row.best_return) >= 0.99 * hand
+    # Full thrust for k >= 20 steps is the same strike (the speed saturates): about 531.5.
+    assert 520.0 < hand < 540.0
+
+
+def test_reported_return_is_the_replayed_return(setup):
+    for i, name in enumerate(setup["names"]):
+        row = _row(setup["result"], i)
+        steps = int(row.steps)
+        rep = oracle.replay(setup["params"], setup["xy"][i], np.asarray(row.actions)[:steps])
+        assert rep.steps == steps, name
+        assert rep.ret == pytest.approx(float(row.best_return), rel=1e-6, abs=1e-4), name
+        assert rep.goal == bool(row.goal) and rep.strike == bool(row.strike), name
+    # A plain loop over the un-jitted env.step gives the same return (float32 sum).
+    for i, name in enumerate(setup["names"][1:2], start=1):
+        row = _row(setup["result"], i)
+        steps = int(row.steps)
+        _, state = setup["env"].reset_at(setup["params"], setup["xy"][i])
+        total = np.float32(0.0)
+        for a in np.asarray(row.actions)[:steps]:
+            _, state, r, term, trunc, _ = setup["env"].step(None, state, int(a), setup["params"])
+            total = np.float32(total + np.float32(r))
+        assert float(total) == pytest.approx(float(row.best_return), rel=1e-6, abs=1e-4), name
+
+
+def test_never_worse_than_the_teacher_and_better_where_the_teacher_is_poor(setup):
+    res = setup["result"]
+    assert np.all(res.best_return >= res.teacher_return)
+    left = setup["names"].index("left")
+    # The teacher's projected heading zig-zags from the left layout (about 385).
+    assert float(res.best_return[left]) > float(res.teacher_return[left]) + 50.0
+    assert np.all(np.diff(res.history, axis=-1) >= 0)  # the best never decreases
+
+
+def test_same_key_same_plan_and_batching_does_not_change_a_plan(setup):
+    planner, params, xy, res = setup["planner"], setup["params"], setup["xy"], setup["result"]
+    again = jax.device_get(planner(jax.random.key(0), params, xy))
+    np.testing.assert_array_equal(again.actions, res.actions)
+    np.testing.assert_array_equal(again.best_return, res.best_return)
+    # Each layout planned in a batch of its own copies equals it planned among the others.
+    for i in range(xy.shape[0]):
+        alone = jax.device_get(planner(jax.random.key(0), params, jnp.stack([xy[i]] * 3)))
+        for j in range(3):
+            np.testing.assert_array_equal(alone.actions[j], res.actions[i])
+            assert alone.best_return[j] == res.best_return[i]
+    other = jax.device_get(planner(jax.random.key(1), params, xy))
+    assert not np.array_equal(other.actions, res.actions)
+
+
+def test_upper_bound_inverts_the_distance_to_speed_map_and_bounds_every_return(setup):
+    params = setup["params"]
+    # From rest, 20 steps of full thrust reach 10 = v_max after T sum_m (10 - m T a)+ = 4.75.
+    speeds = _max_speed_from(jnp.asarray([0.0, 4.75, 4.7, 100.0]), params)
+    np.testing.assert_allclose(np.asarray(speeds)[[0, 1, 3]], [0.5, 10.0, 10.0], atol=1e-5)
+    assert float(speeds[2]) < 10.0
+    horizon = int(params.max_steps_in_episode)
+    bounds = jax.jit(jax.vmap(lambda p: oracle.strike_upper_bound(params, p, horizon, 1 << 14)))(
+        setup["xy"])
+    assert np.all(np.asarray(bounds.value) >= setup["result"].best_return)
+    hand = _hand_middle(params, setup["xy"][1])
+    assert float(bounds.value[1]) >= hand
+
+
+def test_command_line_writes_the_oracle_file(setup, tmp_path):
+    out = tmp_path / "sub" / "oracle.json"
+    assert oracle.main(["--layouts", "fixed", "--out", str(out), "--no-bound", "--quiet",
+                        *CLI_SMALL]) == 0
+    data = json.loads(out.read_text())
+    assert [e["name"] for e in data["layouts"]] == ["left", "middle", "right"]
+    best = oracle.load_oracle(out)
+    np.testing.assert_allclose([best[n] for n in setup["names"]], setup["result"].best_return,
+                               rtol=1e-6)
+    for e in data["layouts"]:
+        assert len(e["actions"]) == e["steps"]
+        assert oracle.replay(setup["params"], e["puck_xy"], e["actions"]).ret == e["best_return"]
+    assert data["timing"]["env_steps_per_layout"] > 0 and data["preset"] == PRESET
+    ratio = oracle.optimality({"left": best["left"] / 2, "middle": best["middle"]}, best)
+    assert ratio["left"] == pytest.approx(0.5) and ratio["middle"] == pytest.approx(1.0)
+    assert ratio["mean"] == pytest.approx(0.75)
+
+
+def test_random_layouts_are_named_and_drawn_from_the_spawn_box(setup, tmp_path):
+    out = tmp_path / "random.json"
+    assert oracle.main(["--layouts", "random", "--num-random", "3", "--seed", "4", "--out",
+                        str(out), "--no-bound", "--quiet", *CLI_SMALL]) == 0
+    data = oracle.read_oracle(out)
+    assert [e["name"] for e in data["layouts"]] == ["random_000", "random_001", "random_002"]
+    p = setup["params"]
+    for e in data["layouts"]:
+        x, y = e["puck_xy"]
+        assert float(p.spawn_x_lo) <= x <= float(p.spawn_x_hi)
+        assert float(p.spawn_y_lo) <= y <= float(p.spawn_y_hi)
+        assert e["best_return"] >= e["teacher_return"]
+
+
+def test_continuous_plans_replay_exactly_and_beat_both_teachers(setup):
+    env, params = setup["env"], setup["params"]
+    config = oracle.OracleConfig(samples=64, elites=8, profile_iterations=3, iterations=3,
+                                 polish=3, restarts=1, continuous=True, init_std=0.1)
+    xy = setup["xy"][:1]  # left: the grid teacher zig-zags there
+    res = jax.device_get(oracle.make_planner(env, params, config)(jax.random.key(0), params, xy))
+    steps = int(res.steps[0])
+    actions = np.asarray(res.actions[0])[:steps]
+    assert actions.shape == (steps, 2) and np.all(np.abs(actions) <= float(params.max_accel))
+    rep = oracle.replay(params, xy[0], actions)
+    assert rep.ret == pytest.approx(float(res.best_return[0]), rel=1e-6, abs=1e-4)
+    horizon = int(params.max_steps_in_episode)
+    smooth = oracle.replay(params, xy[0], oracle.teacher_plan(env, params, xy[0], horizon, True))
+    assert float(res.best_return[0]) >= max(float(res.teacher_return[0]), smooth.ret)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--layouts", "sideways"], "invalid choice"),
+    (["--layouts", "fixed", "--samples", "0"], "samples"),
+    (["--layouts", "fixed", "--num-random", "4"], "--num-random"),
+    (["--layouts", "random", "--num-random", "0"], "random layouts"),
+    (["--layouts", "fixed", "--preset", "moon"], "invalid choice"),
+    (["--layouts", "fixed", "--elites", "500", "--samples", "10"], "elites"),
+    (["--layouts", "fixed", "--seed", "-1"], "--seed"),
+])
+def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, argv, message):
+    out = tmp_path / "oracle.json"
+    assert oracle.main([*argv, "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_load_oracle_rejects_a_file_without_layouts(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"preset": "paper"}))
+    with pytest.raises(ValueError, match="layouts"):
+        oracle.load_oracle(bad)
+    with pytest.raises(ValueError, match="does not exist"):
+        oracle.load_oracle(tmp_path / "missing.json")
+
+
+def test_config_rejects_bad_values_by_name():
+    with pytest.raises(ValueError, match="restarts"):
+        oracle.OracleConfig(restarts=0)
+    with pytest.raises(ValueError, match="smoothing"):
+        oracle.OracleConfig(smoothing=1.5)
+    with pytest.raises(ValueError, match="iterations"):
+        oracle.OracleConfig(iterations=0, polish=0, profile_iterations=0)
