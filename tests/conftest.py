@@ -1,0 +1,19 @@
+"""Test-session settings.
+
+Many tests build the same tiny programs (a run and its resumed copy compile identical XLA
+programs), so a persistent compilation cache, fresh for each session, saves much of the suite's
+compile time without letting a stale entry from elsewhere in.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+import jax
+
+_CACHE = tempfile.mkdtemp(prefix="gdqn-jax-xla-cache-")
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)  # subprocesses share it
+jax.config.update("jax_compilation_cache_dir", _CACHE)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
