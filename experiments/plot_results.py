@@ -238,6 +238,11 @@ def plot_experiment(results: Path | str, name: str, oracle_path: Path | None = N
     out = results / exp.name
     if oracle_path is None and (results / "oracle-fixed.json").is_file():
         oracle_path = results / "oracle-fixed.json"
+    if oracle_path is None:  # the planner's results shipped with the package (paper preset)
+        from importlib import resources
+
+        shipped = resources.files("gdqn_jax.oracle") / "data" / "paper_fixed.json"
+        oracle_path = Path(str(shipped)) if shipped.is_file() else None
     oracle = read_oracle(oracle_path)
     written = []
     if "curves" in exp.figures:
