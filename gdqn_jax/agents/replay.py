@@ -7,14 +7,22 @@ and then overwrite the oldest, so the written slots are always [0, size).
 
 Sampling is uniform with replacement by `jax.random.randint` over [0, size): O(batch_size),
 independent of the capacity (never `choice(..., p=...)`, which is O(capacity) per minibatch).
+
+Storage is one uint32 array [capacity, width]: each transition packed into one row (32-bit leaves
+bit-cast, bools as 0/1), so an add writes one row in place and a sample gathers whole rows.
+With one array per leaf, XLA on the CPU fuses the one-element write of a scalar leaf (action,
+reward, terminated) into the minibatch gather that reads it, and must then keep the old leaf
+alive: it copies every scalar leaf, the whole capacity of it, at every step (measured: 3x slower
+training at a 200k buffer). `BufferState.data` still gives the transition pytree view.
 """
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 
@@ -36,15 +44,72 @@ class Transition:
     terminated: jax.Array
 
 
+@dataclasses.dataclass(frozen=True)
+class Layout:
+    """Static: how one transition maps onto a row of 32-bit words (hashable, so it can sit in
+    a pytree's structure)."""
+
+    treedef: Any
+    shapes: tuple[tuple[int, ...], ...]
+    dtypes: tuple[str, ...]
+
+    @property
+    def sizes(self) -> tuple[int, ...]:
+        return tuple(int(np.prod(s, dtype=np.int64)) for s in self.shapes)
+
+    @property
+    def width(self) -> int:
+        return sum(self.sizes)
+
+
+def _layout(example: Any) -> Layout:
+    leaves, treedef = jax.tree.flatten(jax.tree.map(jnp.asarray, example))
+    for x in leaves:
+        if not (x.dtype == jnp.bool_ or x.dtype.itemsize == 4):
+            raise ValueError(f"transition leaf of dtype {x.dtype}: the buffer stores 32-bit "
+                             "leaves (float32, int32, uint32) and bools")
+    return Layout(treedef, tuple(x.shape for x in leaves), tuple(x.dtype.name for x in leaves))
+
+
+def _pack(layout: Layout, items: Any, leading: tuple[int, ...]) -> jax.Array:
+    """items (with `leading` axes on every leaf) -> uint32 [*leading, width]."""
+    leaves = jax.tree.leaves(items)
+
+    def word(x):
+        x = jnp.asarray(x)
+        x = x.astype(jnp.uint32) if x.dtype == jnp.bool_ else jax.lax.bitcast_convert_type(
+            x, jnp.uint32)
+        return x.reshape((*leading, -1))
+
+    return jnp.concatenate([word(x) for x in leaves], axis=-1)
+
+
+def _unpack(layout: Layout, rows: jax.Array) -> Any:
+    """uint32 [..., width] -> the transition pytree with the leading axes of `rows`."""
+    leading, out, start = rows.shape[:-1], [], 0
+    for shape, dtype, size in zip(layout.shapes, layout.dtypes, layout.sizes, strict=True):
+        w = rows[..., start:start + size]
+        x = w != 0 if dtype == "bool" else jax.lax.bitcast_convert_type(w, jnp.dtype(dtype))
+        out.append(x.reshape((*leading, *shape)))
+        start += size
+    return jax.tree.unflatten(layout.treedef, out)
+
+
 @struct.dataclass
 class BufferState:
-    """data: the transition pytree with a leading [capacity] axis on every leaf.
+    """rows: uint32 [capacity, width], one packed transition per slot.
     insert_pos: int32, the slot the next transition goes to. size: int32, slots written so far
-    (saturates at capacity)."""
+    (saturates at capacity). layout: static, how a row unpacks."""
 
-    data: Any
+    rows: jax.Array
     insert_pos: jax.Array
     size: jax.Array
+    layout: Layout = struct.field(pytree_node=False)
+
+    @property
+    def data(self) -> Any:
+        """The transition pytree with a leading [capacity] axis on every leaf (a copy)."""
+        return _unpack(self.layout, self.rows)
 
 
 class Replay(NamedTuple):
@@ -63,19 +128,19 @@ def _check_positive_int(name: str, value: Any) -> None:
         raise ValueError(f"{name} must be a positive int, got {value!r}")
 
 
-def _check_leaves(data: Any, items: Any, leading: tuple[int, ...]) -> None:
+def _check_leaves(layout: Layout, items: Any, leading: tuple[int, ...]) -> None:
     """items must match the buffer's structure, dtypes and per-slot shapes (after `leading`)."""
-    chex.assert_trees_all_equal_structs(data, items)
-
-    def check(buf, x):
-        expected = leading + buf.shape[1:]
-        if x.shape != expected or x.dtype != buf.dtype:
+    leaves, treedef = jax.tree.flatten(items)
+    if treedef != layout.treedef:
+        raise AssertionError(f"transition structure {treedef} differs from the buffer's "
+                             f"{layout.treedef}")
+    for x, shape, dtype in zip(leaves, layout.shapes, layout.dtypes, strict=True):
+        expected = leading + shape
+        if x.shape != expected or x.dtype.name != dtype:
             raise ValueError(
                 f"transition leaf has shape {x.shape} and dtype {x.dtype}; the buffer expects "
-                f"shape {expected} and dtype {buf.dtype}"
+                f"shape {expected} and dtype {dtype}"
             )
-
-    jax.tree.map(check, data, items)
 
 
 def make_replay(capacity: int, batch_size: int) -> Replay:
@@ -98,19 +163,16 @@ def make_replay(capacity: int, batch_size: int) -> Replay:
         raise ValueError(f"batch_size must be <= capacity ({capacity}), got {batch_size}")
 
     def init(example_transition: Any) -> BufferState:
-        data = jax.tree.map(
-            lambda x: jnp.zeros((capacity, *jnp.shape(x)), jnp.asarray(x).dtype),
-            example_transition,
-        )
-        return BufferState(data=data, insert_pos=jnp.int32(0), size=jnp.int32(0))
+        layout = _layout(example_transition)
+        rows = jnp.zeros((capacity, layout.width), jnp.uint32)
+        return BufferState(rows=rows, insert_pos=jnp.int32(0), size=jnp.int32(0), layout=layout)
 
     def add(state: BufferState, transition: Any) -> BufferState:
         transition = jax.tree.map(jnp.asarray, transition)
-        _check_leaves(state.data, transition, ())
+        _check_leaves(state.layout, transition, ())
         pos = state.insert_pos
-        data = jax.tree.map(lambda buf, x: buf.at[pos].set(x), state.data, transition)
-        return BufferState(
-            data=data,
+        return state.replace(
+            rows=state.rows.at[pos].set(_pack(state.layout, transition, ())),
             insert_pos=(pos + 1) % capacity,
             size=jnp.minimum(state.size + 1, capacity),
         )
@@ -118,22 +180,21 @@ def make_replay(capacity: int, batch_size: int) -> Replay:
     def add_batch(state: BufferState, transitions: Any) -> BufferState:
         transitions = jax.tree.map(jnp.asarray, transitions)
         num = jax.tree.leaves(transitions)[0].shape[0]
-        _check_leaves(state.data, transitions, (num,))
+        _check_leaves(state.layout, transitions, (num,))
         # Of more than `capacity` new items only the last `capacity` survive; dropping the rest
         # first keeps the scatter free of duplicate indices, whose write order is unspecified.
         keep = min(num, capacity)
         kept = jax.tree.map(lambda x: x[num - keep :], transitions)
         idx = (state.insert_pos + (num - keep) + jnp.arange(keep, dtype=jnp.int32)) % capacity
-        data = jax.tree.map(lambda buf, x: buf.at[idx].set(x), state.data, kept)
-        return BufferState(
-            data=data,
+        return state.replace(
+            rows=state.rows.at[idx].set(_pack(state.layout, kept, (keep,))),
             insert_pos=(state.insert_pos + num) % capacity,
             size=jnp.minimum(state.size + num, capacity),
         )
 
     def sample(state: BufferState, key: jax.Array) -> Any:
         idx = jax.random.randint(key, (batch_size,), 0, state.size)
-        return jax.tree.map(lambda buf: buf[idx], state.data)
+        return _unpack(state.layout, state.rows[idx])
 
     return Replay(
         init=init,
