@@ -148,12 +148,15 @@ def load_average() -> list[float] | None:
 
 
 def package_versions() -> dict[str, str]:
-    out = {"python": platform.python_version(), "gdqn_jax": gdqn_jax.__version__}
+    from gdqn_jax.runner import package_versions as core_versions
+
+    out = core_versions()
     for name in PACKAGES:
-        try:
-            out[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            out[name] = "not installed"
+        if name not in out:
+            try:
+                out[name] = importlib.metadata.version(name)
+            except importlib.metadata.PackageNotFoundError:
+                out[name] = "missing"
     return out
 
 

@@ -9,8 +9,7 @@ Nothing here is traced. The trainer, the evaluation and the Gymnasium face all d
 
 from __future__ import annotations
 
-import os
-import tempfile
+import io
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -214,17 +213,12 @@ def write_gif(frames: Sequence[np.ndarray], path, fps: float = 20, hold_last: fl
     images = [Image.fromarray(np.asarray(f, np.uint8)) for f in frames]
     ms = max(10, int(round(1000.0 / fps)))  # GIF delays are in hundredths of a second
     durations = [ms] * (len(images) - 1) + [max(ms, int(round(1000.0 * hold_last)))]
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            images[0].save(fh, format="GIF", save_all=True, append_images=images[1:],
-                           duration=durations, loop=0, disposal=1)
-        os.chmod(tmp, 0o644)  # mkstemp makes it private; a GIF is for sharing
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    from gdqn_jax.io import atomic_write_bytes
+
+    buf = io.BytesIO()
+    images[0].save(buf, format="GIF", save_all=True, append_images=images[1:],
+                   duration=durations, loop=0, disposal=1)
+    atomic_write_bytes(path, buf.getvalue())
     return path
 
 
