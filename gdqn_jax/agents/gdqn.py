@@ -21,10 +21,12 @@ from typing import Any, NamedTuple
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import struct
 
 from gdqn_jax.agents import exploration, losses, replay, schedules
+from gdqn_jax.agents.hyper import build_hparams, checker
 from gdqn_jax.agents.networks import QNetwork
 from gdqn_jax.env import EnvParams, StrikeEnv, step_autoreset
 from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE
@@ -115,23 +117,12 @@ HPARAM_NAMES = tuple(f.name for f in dataclasses.fields(HParams))
 
 def make_hparams(algo: str = "gdqn", **overrides: Any) -> HParams:
     """Defaults for `algo` with overrides, validated on the host (ValueError naming the field)."""
-    if algo not in HPARAM_DEFAULTS:
-        raise ValueError(f"unknown algo {algo!r}; choose one of {sorted(HPARAM_DEFAULTS)}")
-    unknown = sorted(set(overrides) - set(HPARAM_NAMES))
-    if unknown:
-        raise ValueError(f"unknown hyper-parameter(s) {unknown}; valid: {list(HPARAM_NAMES)}")
-    values = {**HPARAM_DEFAULTS[algo], **overrides}
-    hp = HParams(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+    hp = build_hparams(HParams, HPARAM_DEFAULTS, HPARAM_NAMES, algo, overrides)
     return validate_hparams(hp)
 
 
 def validate_hparams(hp: HParams) -> HParams:
-    import numpy as np
-
-    def need(name, cond, what):
-        value = np.asarray(getattr(hp, name))
-        if not np.all(cond(value)) or not np.all(np.isfinite(value)):
-            raise ValueError(f"HParams.{name} = {value.tolist()!r}: {what}")
+    need = checker(hp)
 
     need("learning_rate", lambda v: v > 0, "must be positive")
     need("discount", lambda v: (v >= 0) & (v <= 1), "must lie in [0, 1]")
