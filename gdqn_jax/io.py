@@ -72,6 +72,19 @@ def save_checkpoint(folder: Path | str, state: Any, meta: dict) -> None:
     atomic_write_bytes(Path(folder) / CHECKPOINT, MAGIC + record)
 
 
+def _check_shapes(path: Path, template: Any, restored: Any) -> None:
+    """flax restores leaves by name only; a leaf of another shape (a resized buffer, another number
+    of seeds) would otherwise slip through and fail, or worse run, much later."""
+    flat_t, _ = jax.tree_util.tree_flatten_with_path(template)
+    flat_r = jax.tree.leaves(restored)
+    for (where, t), r in zip(flat_t, flat_r, strict=True):
+        if np.shape(t) != np.shape(r):
+            raise RunFolderError(
+                f"{path}: leaf {jax.tree_util.keystr(where)} has shape {np.shape(r)} in the "
+                f"checkpoint but {np.shape(t)} in this run's train state; the checkpoint belongs "
+                f"to another config or version of gdqn_jax: train into a new folder")
+
+
 def load_checkpoint(folder: Path | str, template: Any) -> tuple[Any, dict]:
     """Read a checkpoint into the structure of `template` (which fixes shapes and key leaves)."""
     path = Path(folder) / CHECKPOINT
@@ -89,7 +102,14 @@ def load_checkpoint(folder: Path | str, template: Any) -> tuple[Any, dict]:
     if hashlib.sha256(payload).hexdigest() != record.get("sha256"):
         raise RunFolderError(f"{path}: checksum mismatch, the checkpoint is damaged")
     host_template = _to_host(template)
-    restored = serialization.from_bytes(host_template, payload)
+    try:
+        restored = serialization.from_bytes(host_template, payload)
+    except (ValueError, KeyError, TypeError) as err:
+        raise RunFolderError(
+            f"{path}: the checkpoint's train state does not match this version of gdqn_jax or this "
+            f"run's config ({err}); it was written by another version or config, so it cannot be "
+            f"resumed: train into a new folder") from None
+    _check_shapes(path, host_template, restored)
 
     def back(t, r):
         if _is_key(t):
