@@ -329,10 +329,13 @@ def summarize(rows: list[dict], labels: list[str] | None = None) -> list[dict]:
     For each seed of a point: `final` is the score at its last evaluation, `best` its largest
     score over all evaluations (each score on its own), `drop` the largest fall of the random-
     layout return from its running best (`max_drop`), `q_final` the last average value and
-    `q_swing` its range (max - min) over the second half of the evaluations. Evaluations at env
-    step 0 count (the untrained network). Returns one dict per point (in point order) with keys
-    label, point, seeds, env_steps and <score>_<final|best>_<mean|sd>, drop_<mean|sd>,
-    q_final_<mean|sd>, q_swing_<mean|sd>."""
+    `q_swing` its range (max - min) over the second half of the evaluations, and `stall` the
+    fraction of fixed-layout evaluations in that second half where the greedy policy never
+    touched the puck (the paper's collapse: the mallet dithers in place and the episode pays its
+    whole time penalty). Evaluations at env step 0 count (the untrained network). Returns one
+    dict per point (in point order) with keys label, point, seeds, env_steps and
+    <score>_<final|best>_<mean|sd>, drop_<mean|sd>, q_final_<mean|sd>, q_swing_<mean|sd>,
+    stall_<mean|sd>."""
     by_point: dict[int, dict[int, list[dict]]] = {}
     for r in rows:
         by_point.setdefault(int(r["point"]), {}).setdefault(int(r["seed"]), []).append(r)
@@ -356,6 +359,9 @@ def summarize(rows: list[dict], labels: list[str] | None = None) -> list[dict]:
         entry["q_final_mean"], entry["q_final_sd"] = _mean_sd([v[-1] for v in q])
         swings = [max(v[len(v) // 2:]) - min(v[len(v) // 2:]) for v in q]
         entry["q_swing_mean"], entry["q_swing_sd"] = _mean_sd(swings)
+        stalls = [1.0 - float(np.mean([_fixed(r, "strike") for r in rs[len(rs) // 2:]]))
+                  for rs in series.values()]
+        entry["stall_mean"], entry["stall_sd"] = _mean_sd(stalls)
         out.append(entry)
     return out
 
@@ -389,7 +395,7 @@ def _hms(seconds: float) -> str:
 TABLE_HEAD = ["run", "seeds", "env steps / seed", "program wall time",
               "random return final", "random return best", "random goal final",
               "random goal best", "fixed return final", "fixed return best", "fixed goal final",
-              "fixed goal best", "largest drop"]
+              "fixed goal best", "largest drop", "fixed stalls (2nd half)"]
 
 
 def table_cells(entry: dict, run_name: str, wall: float, batch: int) -> list[str]:
@@ -400,6 +406,7 @@ def table_cells(entry: dict, run_name: str, wall: float, batch: int) -> list[str
         for what in ("final", "best"):
             cells.append(_pm(entry[f"{name}_{what}_mean"], entry[f"{name}_{what}_sd"], digits))
     cells.append(_pm(entry["drop_mean"], entry["drop_sd"], 1))
+    cells.append(_pm(entry["stall_mean"], entry["stall_sd"], 2))
     return cells
 
 
@@ -498,7 +505,9 @@ def summary_markdown(results: Path | str) -> str:
         "Scores are the greedy policy's return and goal rate, on 256 random layouts and on the "
         "three fixed layouts (their mean), as mean ± sample sd over seeds. *final*: at the last "
         "evaluation; *best*: the largest value over the run (per seed, then averaged); "
-        "*largest drop*: the largest fall of the random-layout return from its running best. "
+        "*largest drop*: the largest fall of the random-layout return from its running best; "
+        "*fixed stalls*: the fraction of fixed-layout evaluations over the second half of the run "
+        "in which the greedy policy never touched the puck. "
         "Program wall time is that of the whole vmapped batch the point belongs to (every "
         "session of the driver: compilation, evaluation and checkpoints included).",
         "",
@@ -519,7 +528,8 @@ def _facts(name: str, e: dict, folder: Path) -> str:
             f"final {e['random_return_final_mean']:.1f} (a whole episode's time penalty is "
             f"{floor:g}), largest drop {e['drop_mean']:.1f}; fixed-layout goal rate final "
             f"{e['fixed_goal_final_mean']:.2f}; average value final {e['q_final_mean']:.1f}, "
-            f"swing over the second half {e['q_swing_mean']:.1f}.")
+            f"swing over the second half {e['q_swing_mean']:.1f}; fixed-layout evaluations "
+            f"without a strike over the second half {e['stall_mean']:.2f}.")
 
 
 def write_summary(results: Path | str) -> Path:

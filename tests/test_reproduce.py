@@ -150,12 +150,14 @@ def test_the_shipped_experiments_are_valid():
         parse_experiment({**TWO_ALGOS, "runs": [{"algo": "ddpg", "seed": 3}]}, "bad")
 
 
-def _row(point, seed, step, rnd, fixed, goal, fixed_goal, q=0.0):
+def _row(point, seed, step, rnd, fixed, goal, fixed_goal, q=0.0, strike=(1, 1, 1)):
     row = {"point": point, "seed": seed, "env_steps": step, "eval_random_return": rnd,
            "eval_random_goal_rate": goal, "mean_q": q}
-    for name, ret, g in zip(("left", "middle", "right"), fixed, fixed_goal, strict=True):
+    for name, ret, g, hit in zip(("left", "middle", "right"), fixed, fixed_goal, strike,
+                                 strict=True):
         row[f"eval_{name}_return"] = ret
         row[f"eval_{name}_goal"] = g
+        row[f"eval_{name}_strike"] = hit
     return row
 
 
@@ -163,10 +165,10 @@ def test_summary_matches_hand_computed_values():
     rows = [
         # point 0, seed 0: random return -75, 100, 40; seed 1: -75, 20, 60
         _row(0, 0, 0, -75, (-75, -75, -75), 0.0, (0, 0, 0), q=0.0),
-        _row(0, 0, 50, 100, (300, 0, -60), 0.5, (1, 0, 0), q=10.0),
+        _row(0, 0, 50, 100, (300, 0, -60), 0.5, (1, 0, 0), q=10.0, strike=(1, 1, 0)),
         _row(0, 0, 100, 40, (30, 60, 90), 0.25, (1, 1, 0), q=4.0),
         _row(0, 1, 0, -75, (-75, -75, -75), 0.0, (0, 0, 0), q=0.0),
-        _row(0, 1, 50, 20, (0, 0, 0), 0.0, (0, 0, 0), q=2.0),
+        _row(0, 1, 50, 20, (0, 0, 0), 0.0, (0, 0, 0), q=2.0, strike=(0, 0, 0)),
         _row(0, 1, 100, 60, (60, 60, 60), 0.75, (1, 1, 1), q=8.0),
         # point 1, one seed (7), evaluated as strings, as read back from metrics.csv
         *[{k: str(v) for k, v in _row(1, 7, s, r, (r, r, r), 0.0, (0, 0, 0)).items()}
@@ -193,12 +195,15 @@ def test_summary_matches_hand_computed_values():
     # average value: last 4 and 8; swing over the second half (evaluations 1 and 2): 6 and 6
     assert e0["q_final_mean"] == pytest.approx(6.0)
     assert e0["q_swing_mean"] == pytest.approx(6.0)
+    # stalls over the second half (evaluations 1 and 2): seed 0 misses 1 of 6, seed 1 3 of 6
+    assert e0["stall_mean"] == pytest.approx((1 / 6 + 1 / 2) / 2)
+    assert e0["stall_sd"] == pytest.approx(np.std([1 / 6, 1 / 2], ddof=1))
     assert (e1["label"], e1["seeds"]) == ("B", 1)
     assert e1["random_return_final_mean"] == -75.0 and e1["random_return_final_sd"] == 0.0
     assert e1["random_return_best_mean"] == -10.0 and e1["drop_mean"] == 65.0
     cells = reproduce.table_cells(e0, "A", 3725.0, 5)
     assert cells[:6] == ["A", "2", "100", "1h02m (5 runs)", "50.0 ± 14.1", "80.0 ± 28.3"]
-    assert cells[-1] == "30.0 ± 42.4"
+    assert cells[-2:] == ["30.0 ± 42.4", "0.33 ± 0.24"]
 
 
 def test_max_drop_and_wall_time():
