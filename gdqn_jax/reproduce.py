@@ -69,7 +69,7 @@ class Run:
 
     def spec(self):
         from gdqn_jax.agents.gdqn import TrainConfig
-        from gdqn_jax.runner import RunSpec
+        from gdqn_jax.runner import RunSpec, default_oracle
 
         cfg = dict(self.config)
         if "hidden" in cfg:
@@ -78,7 +78,9 @@ class Run:
             cfg["env_overrides"] = tuple(sorted((k, float(v))
                                                 for k, v in dict(cfg["env_overrides"]).items()))
         config = TrainConfig(algo=self.algo, **cfg).validate()
-        return RunSpec(config, [dict(p) for p in self.points], list(self.seeds))
+        # the shipped oracle, as `gdqn-jax train` uses it: metrics.csv gains the optimality columns
+        return RunSpec(config, [dict(p) for p in self.points], list(self.seeds),
+                       oracle=default_oracle(config))
 
 
 @dataclasses.dataclass
@@ -261,6 +263,9 @@ def run_experiment(exp: Experiment, results: Path | str, *, progress: bool = Tru
         state, steps = states[run.dir]
         found[run.dir] = state
         spec = run.spec()
+        if state == "resume":  # keep the oracle the folder started with: one ruler per file
+            stored = io.read_json(folder / "config.json").get("oracle")
+            spec = dataclasses.replace(spec, oracle=stored)
         where = f"{exp.name}/{run.dir}" if run.dir != "." else exp.name
         b = len(spec.batch)
         if state == "done":

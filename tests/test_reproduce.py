@@ -79,6 +79,9 @@ def test_each_algorithm_runs_end_to_end(interrupted_then_resumed):
     cfg = io.read_json(results / "tiny" / "ddpg" / "config.json")
     assert cfg["config"]["algo"] == "ddpg"
     assert cfg["hparams_resolved"][0]["tau"] == pytest.approx(0.005)
+    # optimality against the shipped oracle, as `gdqn-jax train` reports it
+    assert set(cfg["oracle"]) == {"left", "middle", "right"}
+    assert all(r["optimality_mean"] != "" for r in rows)
     # the DDQN point's fixed period: 69 updates, a copy every 20
     assert io.read_csv(results / "tiny" / "ddqn" / "metrics.csv")[-1]["target_copies"] == "3"
 
