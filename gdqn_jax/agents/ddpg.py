@@ -23,7 +23,6 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -31,7 +30,15 @@ import optax
 from flax import struct
 
 from gdqn_jax.agents import exploration, losses, replay
-from gdqn_jax.agents.gdqn import ChunkMetrics, TrainConfig, Trainer, obs_scale
+from gdqn_jax.agents.gdqn import (
+    ChunkMetrics,
+    TrainConfig,
+    Trainer,
+    obs_scale,
+    summarize_chunk,
+    tree_select,
+    whole_run,
+)
 from gdqn_jax.agents.hyper import build_hparams, checker
 from gdqn_jax.agents.networks import Actor, Critic
 from gdqn_jax.env import EnvParams, StrikeEnv, step_autoreset
@@ -249,9 +256,9 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         new_params, new_target, new_opt, critic_loss, _ = update(
             ts.replace(buffer=buf), hp, sample_key
         )
-        params = _select(learning, new_params, ts.params)
-        target_params = _select(learning, new_target, ts.target_params)
-        opt_state = _select(learning, new_opt, ts.opt_state)
+        params = tree_select(learning, new_params, ts.params)
+        target_params = tree_select(learning, new_target, ts.target_params)
+        opt_state = tree_select(learning, new_opt, ts.opt_state)
 
         done = terminated | truncated
         episode_return = ts.episode_return + reward
@@ -282,18 +289,8 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
 
     def run_chunk(ts: TrainState, hp: HParams):
         ts, out = jax.lax.scan(lambda c, _: step(c, hp), ts, None, length=config.chunk_steps)
-        n_done = jnp.sum(out["done"])
-        n_learn = jnp.maximum(jnp.sum(out["learning"]), 1)
-        first_bad = jnp.where(
-            jnp.any(out["bad"]), out["step"][jnp.argmax(out["bad"])], -1
-        ).astype(jnp.int32)
         metrics = ChunkMetrics(
-            episodes=n_done,
-            train_return=jnp.sum(jnp.where(out["done"], out["ret"], 0.0))
-            / jnp.maximum(n_done, 1),
-            train_goal_rate=jnp.sum(out["done"] & out["goal"]) / jnp.maximum(n_done, 1),
-            loss=jnp.sum(jnp.where(out["bad"], 0.0, out["loss"])) / n_learn,  # the critic's
-            first_bad_step=first_bad,
+            **summarize_chunk(out),  # its loss is the critic's
             # No epsilon-greedy in DDPG; the target fields carry the soft update's time constant
             # 1 / tau (in updates) and the number of soft updates made.
             epsilon=jnp.float32(0.0),
@@ -315,20 +312,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
     )
 
 
-def _select(pred, on_true, on_false):
-    return jax.tree.map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
-
-
 def train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams):
     """`train(key, hparams) -> (TrainState, ChunkMetrics per chunk)`: the whole run as one pure
     function, for users who vmap or jit it themselves."""
-    trainer = make_train(config, env, env_params)
-
-    def run(key, hp: HParams):
-        chex.assert_shape(hp.actor_lr, ())
-        ts = trainer.init(key, hp)
-        return jax.lax.scan(
-            lambda c, _: trainer.run_chunk(c, hp), ts, None, length=config.num_chunks
-        )
-
-    return run
+    return whole_run(make_train(config, env, env_params))

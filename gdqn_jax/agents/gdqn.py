@@ -286,7 +286,6 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
 
     def step(ts: TrainState, hp: HParams):
         key, act_key, sample_key, reset_key, guide_key = jax.random.split(ts.key, 5)
-        was_guided = ts.guided
         action, ou, epsilon = act(ts, hp, act_key)
         obs, env_state, reward, terminated, truncated, info = step_autoreset(
             env, reset_key, ts.env_state, action, env_params
@@ -302,8 +301,8 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         # A select rather than a cond: under vmap a cond would run both branches anyway.
         learning = env_steps >= config.learning_starts
         new_params, new_opt, loss = update(ts.replace(buffer=buf), hp, sample_key)
-        params = _select(learning, new_params, ts.params)
-        opt_state = _select(learning, new_opt, ts.opt_state)
+        params = tree_select(learning, new_params, ts.params)
+        opt_state = tree_select(learning, new_opt, ts.opt_state)
         updates = ts.updates + learning.astype(jnp.int32)
 
         done = terminated | truncated
@@ -313,8 +312,8 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             ts.target, counter, hp.target_growth, hp.target_grow_every
         )
         do_copy = do_copy & learning
-        target = _select(learning, target, ts.target)
-        target_params = _select(do_copy, params, ts.target_params)
+        target = tree_select(learning, target, ts.target)
+        target_params = tree_select(do_copy, params, ts.target_params)
 
         episode_return = ts.episode_return + reward
         new_guided = jax.random.bernoulli(guide_key, hp.eps_p)
@@ -338,7 +337,6 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             done=done,
             ret=episode_return,
             goal=info["goal"],
-            greedy_done=done & ~was_guided,
             loss=jnp.where(learning, loss, 0.0),
             learning=learning,
             bad=learning & ~jnp.isfinite(loss),
@@ -349,18 +347,8 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
 
     def run_chunk(ts: TrainState, hp: HParams):
         ts, out = jax.lax.scan(lambda c, _: step(c, hp), ts, None, length=config.chunk_steps)
-        n_done = jnp.sum(out["done"])
-        n_learn = jnp.maximum(jnp.sum(out["learning"]), 1)
-        first_bad = jnp.where(
-            jnp.any(out["bad"]), out["step"][jnp.argmax(out["bad"])], -1
-        ).astype(jnp.int32)
         metrics = ChunkMetrics(
-            episodes=n_done,
-            train_return=jnp.sum(jnp.where(out["done"], out["ret"], 0.0))
-            / jnp.maximum(n_done, 1),
-            train_goal_rate=jnp.sum(out["done"] & out["goal"]) / jnp.maximum(n_done, 1),
-            loss=jnp.sum(jnp.where(out["bad"], 0.0, out["loss"])) / n_learn,
-            first_bad_step=first_bad,
+            **summarize_chunk(out),
             epsilon=out["epsilon"][-1],
             target_period=ts.target.period,
             target_copies=ts.target.copies,
@@ -378,8 +366,25 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
     )
 
 
-def _select(pred, on_true, on_false):
+def tree_select(pred, on_true, on_false):
+    """`on_true` where `pred`, else `on_false`, leaf by leaf (both trees already computed)."""
     return jax.tree.map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
+
+
+def summarize_chunk(out: dict) -> dict:
+    """The algorithm-independent ChunkMetrics fields from a chunk's stacked per-step outputs
+    (done, ret, goal, loss, learning, bad, step): means over the episodes finished and the
+    updates made, with non-finite losses left out and the env step of the first one recorded."""
+    n_done = jnp.sum(out["done"])
+    n_learn = jnp.maximum(jnp.sum(out["learning"]), 1)
+    first_bad = jnp.where(jnp.any(out["bad"]), out["step"][jnp.argmax(out["bad"])], -1)
+    return dict(
+        episodes=n_done,
+        train_return=jnp.sum(jnp.where(out["done"], out["ret"], 0.0)) / jnp.maximum(n_done, 1),
+        train_goal_rate=jnp.sum(out["done"] & out["goal"]) / jnp.maximum(n_done, 1),
+        loss=jnp.sum(jnp.where(out["bad"], 0.0, out["loss"])) / n_learn,
+        first_bad_step=first_bad.astype(jnp.int32),
+    )
 
 
 def _set_opt_hparams(opt_state, hp: HParams):
@@ -391,16 +396,20 @@ def _set_opt_hparams(opt_state, hp: HParams):
     return opt_state._replace(hyperparams=hyper)
 
 
-def train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams):
-    """`train(key, hparams) -> (TrainState, ChunkMetrics per chunk)`: the whole run as one pure
-    function (chunks under an outer scan), for users who vmap or jit it themselves."""
-    trainer = make_train(config, env, env_params)
+def whole_run(trainer: Trainer):
+    """`run(key, hparams) -> (TrainState, ChunkMetrics per chunk)`: a trainer's whole run as one
+    pure function (chunks under an outer scan), for one seed's hparams (vmap for many)."""
 
-    def run(key, hp: HParams):
-        chex.assert_shape(hp.learning_rate, ())
+    def run(key, hp):
+        chex.assert_rank(jax.tree.leaves(hp), 0)
         ts = trainer.init(key, hp)
-        return jax.lax.scan(
-            lambda c, _: trainer.run_chunk(c, hp), ts, None, length=config.num_chunks
-        )
+        return jax.lax.scan(lambda c, _: trainer.run_chunk(c, hp), ts, None,
+                            length=trainer.config.num_chunks)
 
     return run
+
+
+def train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams):
+    """`train(key, hparams) -> (TrainState, ChunkMetrics per chunk)`: the whole run as one pure
+    function, for users who vmap or jit it themselves."""
+    return whole_run(make_train(config, env, env_params))
