@@ -134,6 +134,18 @@ def _check_on_table(layouts, params):
                              f"(x in [{lo[0]:g}, {hi[0]:g}], y in [{lo[1]:g}, {hi[1]:g}])")
 
 
+def eval_layouts(params, num: int, num_eval_layouts: int = 256,
+                 eval_seed: int = 2024) -> dict[str, tuple[float, float]]:
+    """The first `num` of the trainer's random evaluation layouts (`evaluate.make_eval_set` with
+    `num_eval_layouts` and `eval_seed`, the TrainConfig defaults): eval_000, eval_001, ...
+    An oracle file of these gives the `optimality_random` column."""
+    if not isinstance(num, int) or not 1 <= num <= num_eval_layouts:
+        raise ValueError(f"num = {num!r}: must be an integer in [1, {num_eval_layouts}]")
+    keys = jax.random.split(jax.random.key(eval_seed), num_eval_layouts)
+    xy = np.asarray(jax.vmap(lambda k: sample_layout(k, params))(keys), np.float64)[:num]
+    return {f"eval_{i:03d}": (float(x), float(y)) for i, (x, y) in enumerate(xy)}
+
+
 def plan_layouts(layouts, *, preset: str = "paper", params=None,
                  config: OracleConfig | None = None, seed: int = 0, layouts_per_call: int = 8,
                  bound: bool = True, progress=None) -> dict:
@@ -300,8 +312,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Plan the best open-loop strike per layout with the true simulator and "
                     "write the best returns (the oracle file the trainer's `optimality` uses).",
     )
-    p.add_argument("--layouts", choices=("fixed", "random"), required=True,
-                   help="the three fixed test layouts (left, middle, right) or random ones")
+    p.add_argument("--layouts", choices=("fixed", "random", "eval"), required=True,
+                   help="the three fixed test layouts (left, middle, right), random ones, or "
+                        "the first --num-random of the trainer's random evaluation layouts")
     p.add_argument("--out", required=True, help="the JSON file to write")
     p.add_argument("--preset", choices=PRESETS, default="paper")
     p.add_argument("--num-random", type=int, default=None,
@@ -356,6 +369,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         params = make_params(args.preset)
         if args.layouts == "fixed":
             layouts = fixed_layouts(args.preset)
+        elif args.layouts == "eval":
+            num = 64 if args.num_random is None else args.num_random
+            layouts = eval_layouts(params, num)
         else:
             num = 32 if args.num_random is None else args.num_random
             layouts = random_layouts(params, num, args.seed)
@@ -385,6 +401,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 __all__ = [
     "Replay",
+    "eval_layouts",
     "load_oracle",
     "main",
     "optimality",
