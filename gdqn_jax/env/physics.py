@@ -51,14 +51,26 @@ def time_of_impact(rel_pos, rel_vel, contact_dist, horizon):
     return hit, jnp.where(hit, tau, horizon)
 
 
+def unit(normal):
+    """normal / |normal|, and 0 (not NaN) for a zero-length normal."""
+    return normal / jnp.maximum(jnp.linalg.norm(normal), _TINY)
+
+
+def closing_speed(v_mallet, v_puck, normal):
+    """The normal relative velocity at contact, (v_m - v_puck) . n, n the unit normal from mallet
+    to puck: positive when the discs press together. A contact with a closing speed <= 0 (a
+    tangent graze, or discs touching while they separate) transmits no impulse."""
+    return jnp.dot(v_mallet - v_puck, unit(normal))
+
+
 def impact(v_mallet, v_puck, normal, params: EnvParams):
     """Puck velocity after an instantaneous, frictionless hit by a driven (infinitely heavy) mallet.
 
     Ideal model (impact_model 0): v' = v + (1 + e) max(0, (v_m - v) . n) n, with n the unit normal
     from mallet to puck at contact. The authors' model (impact_model 1): v' = e |v_m| n.
     """
-    n = normal / jnp.maximum(jnp.linalg.norm(normal), _TINY)
-    closing = jnp.maximum(0.0, jnp.dot(v_mallet - v_puck, n))
+    n = unit(normal)
+    closing = jnp.maximum(0.0, closing_speed(v_mallet, v_puck, normal))
     ideal = v_puck + (1.0 + params.restitution) * closing * n
     authors = params.restitution * jnp.linalg.norm(v_mallet) * n
     return jnp.where(params.impact_model == 1, authors, ideal)

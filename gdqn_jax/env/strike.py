@@ -62,7 +62,9 @@ def transition(state: EnvState, accel, params: EnvParams):
 
     Within the step both bodies move linearly; the strike is the earliest time of impact of the
     two discs in [0, T], so a fast mallet can neither pass through the puck nor graze it unseen.
-    A wall contact earlier in the step than the impact pre-empts the strike.
+    A wall contact earlier in the step than the impact pre-empts the strike. A contact that
+    imparts no impulse (closing speed <= 0 at contact: an exact tangent graze) is not a strike:
+    it pays nothing, ends nothing, and the mallet goes on through its step.
     Returns (state', reward, terminated, truncated, info).
     """
     dt = params.dt
@@ -75,14 +77,14 @@ def transition(state: EnvState, accel, params: EnvParams):
     hit, tau_hit = physics.time_of_impact(
         state.puck_pos - m_pos, state.puck_vel - m_vel, contact, dt
     )
-    strike = hit & (tau_hit <= tau_wall)
-    wall = left_box & ~strike
-
     # The puck: straight until the impact (it is at rest in this task), then the impulse, then a
     # free flight with wall bounces for the rest of the step. Without a strike it flies (with
     # bounces) for the whole step.
     puck_at = state.puck_pos + state.puck_vel * tau_hit
     mallet_at = m_pos + m_vel * tau_hit
+    pushes = physics.closing_speed(m_vel, state.puck_vel, puck_at - mallet_at) > 0.0
+    strike = hit & pushes & (tau_hit <= tau_wall)
+    wall = left_box & ~strike
     v_after = physics.impact(m_vel, state.puck_vel, puck_at - mallet_at, params)
     puck_pos, puck_vel = physics.fly(
         jnp.where(strike, puck_at, state.puck_pos),
