@@ -63,7 +63,7 @@ def split_sets(sets: dict[str, str], algo: str = "gdqn"):
         elif name in FIELD_NAMES:
             env[name] = _number(name, text)
         elif name in config_fields:
-            if name == "target_unit":
+            if isinstance(getattr(TrainConfig(), name), str):
                 cfg[name] = text
             elif name == "hidden":
                 cfg[name] = tuple(int(t) for t in text.split(","))
@@ -81,6 +81,21 @@ def split_sets(sets: dict[str, str], algo: str = "gdqn"):
     points = [dict(zip(names, combo, strict=True))
               for combo in itertools.product(*(hp[n] for n in names))]
     return points or [{}], env, cfg
+
+
+def apply_option_set(name: str, algo: str, points, env, cfg):
+    """The option set `name` under the --set values (which win where both give a name)."""
+    from gdqn_jax.agents.option_sets import option_set
+
+    base = option_set(name)
+    sets = {k: str(v) for k, v in {**base["hparams"], **base["config"], **base["env"]}.items()}
+    if "hidden" in base["config"] and not isinstance(base["config"]["hidden"], str):
+        sets["hidden"] = ",".join(str(h) for h in base["config"]["hidden"])
+    try:
+        b_points, b_env, b_cfg = split_sets(sets, algo)
+    except UsageError as err:
+        raise UsageError(f"--hparams {name!r}: {err}") from None
+    return ([{**b_points[0], **p} for p in points], {**b_env, **env}, {**b_cfg, **cfg})
 
 
 def cmd_train(args) -> int:
@@ -115,6 +130,8 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
     from gdqn_jax.runner import RunSpec
 
     points, env, cfg = split_sets(_parse_sets(args.set), args.algo)
+    if getattr(args, "hparams", None):
+        points, env, cfg = apply_option_set(args.hparams, args.algo, points, env, cfg)
     make_hparams = algo_module(args.algo).make_hparams
     if args.num_seeds < 1:
         raise UsageError(f"--num-seeds {args.num_seeds}: must be at least 1")
@@ -139,7 +156,8 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
             raise UsageError(f"--oracle {args.oracle}: no fixed-layout oracle ({err})") from None
     else:
         oracle = default_oracle(config)
-    spec = RunSpec(config, points, seeds, part_index, part_count, oracle)
+    spec = RunSpec(config, points, seeds, part_index, part_count, oracle,
+                   getattr(args, "hparams", None))
     if not spec.batch:
         raise UsageError(f"--process-id {part_index}: no sweep element for this process "
                          f"({len(spec.full_batch)} elements over {part_count} processes)")
@@ -254,6 +272,9 @@ def _train_flags(t) -> None:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--num-seeds", type=int, default=1)
     t.add_argument("--total-steps", type=int, default=None)
+    t.add_argument("--hparams", default=None, metavar="NAME|FILE.json",
+                   help="a named option set (paper, authors, ...) or a JSON file of one; "
+                        "--set values apply on top")
     t.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="a hyper-parameter (a comma list makes a grid), env or config value")
     t.add_argument("--out", default=None)

@@ -69,6 +69,7 @@ class RunSpec:
     # The oracle's best returns on the fixed layouts ({name: return}); metrics.csv then gains
     # optimality = policy's return / oracle's, per layout and averaged. None: see default_oracle.
     oracle: dict[str, float] | None = None
+    option_set: str | None = None  # the --hparams set the run was built from (a record only)
 
     @property
     def full_batch(self) -> list[tuple[int, int]]:
@@ -86,7 +87,7 @@ class RunSpec:
         cfg["env_overrides"] = [list(kv) for kv in cfg["env_overrides"]]
         return {"config": cfg, "points": self.points, "seeds": self.seeds,
                 "part_index": self.part_index, "part_count": self.part_count,
-                "oracle": self.oracle}
+                "oracle": self.oracle, "option_set": self.option_set}
 
     @staticmethod
     def from_json(obj: dict) -> RunSpec:
@@ -96,7 +97,7 @@ class RunSpec:
             cfg["env_overrides"] = tuple(tuple(kv) for kv in cfg["env_overrides"])
             return RunSpec(gdqn.TrainConfig(**cfg), list(obj["points"]), list(obj["seeds"]),
                            int(obj.get("part_index", 0)), int(obj.get("part_count", 1)),
-                           obj.get("oracle"))
+                           obj.get("oracle"), obj.get("option_set"))
         except (KeyError, TypeError) as err:
             raise io.RunFolderError(f"config.json is not a gdqn_jax run spec ({err})") from None
 
@@ -141,7 +142,11 @@ def default_oracle(config: gdqn.TrainConfig) -> dict[str, float] | None:
     """The planner's best fixed-layout returns shipped for an unmodified preset
     (gdqn_jax/oracle/data/, written by `gdqn-jax oracle --layouts fixed`), else None: with env
     overrides the optimum moves, and only a new oracle run can say where."""
-    if config.env_overrides:
+    # A longer episode cap cannot raise the optimum (the oracle's strikes end in under 60 steps
+    # and every later step costs r_time), so the preset's oracle still holds for it.
+    overrides = dict(config.env_overrides)
+    cap = overrides.pop("max_steps_in_episode", None)
+    if overrides or (cap is not None and cap < 150):
         return None
     from importlib import resources
 

@@ -37,14 +37,18 @@ def ou_step(
     sigma: float | jax.Array,
     dt: float | jax.Array,
     mu: float | jax.Array = 0.0,
+    repel: bool | jax.Array = False,
 ) -> OUState:
     """One Euler-Maruyama step x <- x + theta (mu - x) dt + sigma sqrt(dt) N(0, 1).
 
-    Returns the new state; its `.x` is the noise to add at this step.
+    `repel` (may be traced) flips the drift to the authors' x <- x + theta (x - mu) dt + ...,
+    which pushes the noise away from mu, so it grows like (1 + theta dt)^t: offered to replicate
+    their runs, never as the default. Returns the new state; its `.x` is the noise to add.
     """
     x = state.x
     noise = jax.random.normal(key, x.shape, x.dtype)
-    x = x + theta * (mu - x) * dt + sigma * jnp.sqrt(dt) * noise
+    pull = jnp.where(jnp.asarray(repel, bool), x - mu, mu - x)
+    x = x + theta * pull * dt + sigma * jnp.sqrt(dt) * noise
     return OUState(x=x.astype(state.x.dtype))
 
 

@@ -11,6 +11,15 @@ a_t = P_A{A[argmax_a Q(s_t, a)] + n_t} with n_t an Ornstein-Uhlenbeck process re
 
 Update: y = r + gamma (1 - terminated) Q_target(s', argmax_a Q(s', a)) (double DQN); a truncated
 step bootstraps. Every C updates theta^- <- theta and C <- C * C_r (Section 4.6).
+
+Beyond the paper (each off by default, so the defaults are Algorithm 1 exactly):
+- `num_envs` tables, stepped by one vmapped env call per scan step, each with its own key,
+  guided flag, OU state and episode return; `updates_per_step` gradient steps per scan step.
+  At num_envs = 1 the state has no table axis and the program is the one-table one.
+- `n_step` > 1: n-step double-DQN targets over windows of one table's consecutive transitions,
+  cut exactly at a terminal (no bootstrap) or a truncation (bootstrap from the true final obs).
+- `teacher`: the guide of the guided episodes, the paper's (Section 4.5), the aimed one, or the
+  shipped oracle plans replayed on the fixed layouts.
 """
 
 from __future__ import annotations
@@ -45,6 +54,11 @@ class TrainConfig:
     hidden: tuple[int, ...] = (100, 100, 40)
     learning_starts: int = 1_000  # env steps stored before the first update
     target_unit: str = "updates"  # what the target period counts: "updates" or "episodes"
+    learning_starts_episodes: int = 0  # also wait for this many finished episodes (authors: 5)
+    num_envs: int = 1  # tables stepped together; N transitions stored per scan step
+    updates_per_step: int = 1  # gradient steps per scan step (of num_envs env steps)
+    n_step: int = 1  # n-step targets (1: the paper's one-step double-DQN target)
+    teacher: str = "paper"  # the guide: "paper" (Section 4.5), "aimed" or "oracle"
     num_eval_layouts: int = 256
     eval_seed: int = 2024  # the fixed evaluation layouts are the same for every seed
     env_overrides: tuple[tuple[str, float], ...] = ()
@@ -56,14 +70,33 @@ class TrainConfig:
 
         need(self.algo in ("gdqn", "ddqn", "ddpg"), "algo", "choose 'gdqn', 'ddqn' or 'ddpg'")
         for name in ("total_steps", "chunk_steps", "buffer_size", "batch_size",
-                     "num_eval_layouts"):
+                     "num_eval_layouts", "num_envs", "updates_per_step", "n_step"):
             value = getattr(self, name)
-            need(isinstance(value, int) and value > 0, name, "must be a positive integer")
+            need(isinstance(value, int) and not isinstance(value, bool) and value > 0, name,
+                 "must be a positive integer")
         need(self.total_steps % self.chunk_steps == 0, "total_steps",
              f"must be a multiple of chunk_steps ({self.chunk_steps})")
+        need(self.chunk_steps % self.num_envs == 0, "chunk_steps",
+             f"must be a multiple of num_envs ({self.num_envs}): a chunk counts every table's "
+             "env steps")
+        need(self.buffer_size % self.num_envs == 0, "buffer_size",
+             f"must be a multiple of num_envs ({self.num_envs}), so each table keeps its slots")
+        need(isinstance(self.learning_starts_episodes, int)
+             and self.learning_starts_episodes >= 0, "learning_starts_episodes",
+             "must be a non-negative integer")
+        need(self.teacher in TEACHERS, "teacher", f"choose one of {list(TEACHERS)}")
+        if self.algo == "ddpg":
+            for name, plain in (("num_envs", 1), ("updates_per_step", 1), ("n_step", 1),
+                                ("teacher", "paper"), ("learning_starts_episodes", 0)):
+                need(getattr(self, name) == plain, name, f"DDPG supports only {plain!r}")
         need(self.batch_size <= self.buffer_size, "batch_size", "larger than the buffer")
         need(isinstance(self.learning_starts, int) and self.learning_starts >= self.batch_size,
              "learning_starts", f"must be an integer >= batch_size ({self.batch_size})")
+        reach = (self.n_step - 1) * self.num_envs
+        need(self.learning_starts > reach, "learning_starts",
+             f"must exceed (n_step - 1) * num_envs = {reach}, so full n-step windows exist")
+        need(self.buffer_size > reach, "buffer_size",
+             f"must exceed (n_step - 1) * num_envs = {reach}")
         need(self.target_unit in ("updates", "episodes"), "target_unit",
              "choose 'updates' or 'episodes'")
         need(len(self.hidden) > 0 and all(int(h) > 0 for h in self.hidden), "hidden",
@@ -73,6 +106,14 @@ class TrainConfig:
     @property
     def num_chunks(self) -> int:
         return self.total_steps // self.chunk_steps
+
+    @property
+    def scan_steps(self) -> int:
+        """Scan steps per chunk: each steps every table once."""
+        return self.chunk_steps // self.num_envs
+
+
+TEACHERS = ("paper", "aimed", "oracle")
 
 
 @struct.dataclass
@@ -88,6 +129,7 @@ class HParams:
     ou_theta: jax.Array
     ou_sigma: jax.Array  # 0 switches the local exploration off
     ou_dt: jax.Array
+    ou_repel: jax.Array  # 1: the authors' mean-repelling update x += theta (x - mu) dt
     target_first: jax.Array  # the first target period C_0 (in target_unit)
     target_growth: jax.Array  # C_r; 1 gives the fixed period of DQN
     target_grow_every: jax.Array  # grow C only at every k-th copy (the authors' code: 2)
@@ -103,7 +145,7 @@ HPARAM_DEFAULTS: dict[str, dict[str, float]] = {
     "gdqn": dict(
         learning_rate=2.5e-4, discount=0.99, epsilon_start=1.0, epsilon_end=0.1,
         epsilon_warmup=10_000, eps_p=0.1, ou_theta=0.5, ou_sigma=5.0, ou_dt=0.05,
-        target_first=200, target_growth=1.2, target_grow_every=1, rms_decay=0.999,
+        ou_repel=0.0, target_first=200, target_growth=1.2, target_grow_every=1, rms_decay=0.999,
         rms_eps=1e-6,
     ),
 }
@@ -132,6 +174,7 @@ def validate_hparams(hp: HParams) -> HParams:
     need("ou_theta", lambda v: v > 0, "must be positive")
     need("ou_sigma", lambda v: v >= 0, "must be non-negative")
     need("ou_dt", lambda v: v > 0, "must be positive")
+    need("ou_repel", lambda v: (v == 0) | (v == 1), "must be 0 (mean-reverting) or 1")
     need("target_first", lambda v: v >= 1, "must be at least 1")
     need("target_growth", lambda v: v >= 1, "C_r must be >= 1")
     need("target_grow_every", lambda v: (v >= 1) & (v == np.round(v)), "a positive integer")
@@ -151,11 +194,12 @@ class TrainState:
     ou: exploration.OUState
     guided: jax.Array  # bool: the current episode is played by the teacher
     episode_return: jax.Array
-    key: jax.Array
-    env_steps: jax.Array  # int32
+    key: jax.Array  # one key, or with num_envs > 1 one per table [num_envs]
+    env_steps: jax.Array  # int32, env steps of every table
     updates: jax.Array  # int32
     episodes: jax.Array  # int32, finished episodes
     target: schedules.TargetSchedule
+    plan: Any = None  # teacher="oracle": each table's guided fixed layout (int32), else None
 
 
 class ChunkMetrics(NamedTuple):
@@ -207,12 +251,70 @@ def make_optimizer():
     return optax.inject_hyperparams(optax.rmsprop)(learning_rate=1e-3, decay=0.999, eps=1e-6)
 
 
+def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams):
+    """The guided episodes' teacher: (guide(env_state, plan) -> grid action, plans or None).
+
+    "paper": the Section 4.5 teacher (head for the puck at top speed). "aimed": the aimed
+    teacher of `gdqn_jax.env.aimed` (comes round onto the puck-goal line at full diagonal speed).
+    "oracle": the shipped oracle plans of the preset's fixed layouts, replayed open loop; a guided
+    episode then starts on one of those layouts (`plan` is its index)."""
+    if config.teacher == "paper":
+        return (lambda state, plan: env.teacher_action(state, env_params)), None
+    if config.teacher == "aimed":
+        from gdqn_jax.env import aimed
+
+        return (lambda state, plan: aimed.aimed_teacher_action(state, env_params)), None
+    from gdqn_jax.evaluate import FIXED_NAMES
+    from gdqn_jax.oracle import NO_OP
+
+    table = shipped_oracle_plans(config.preset)
+    horizon = int(env_params.max_steps_in_episode)
+    actions = np.full((len(FIXED_NAMES), horizon), NO_OP, np.int32)
+    for i, name in enumerate(FIXED_NAMES):
+        plan = table[name]["actions"][:horizon]
+        actions[i, :len(plan)] = plan
+    actions = jnp.asarray(actions)
+    xy = jnp.asarray([table[n]["puck_xy"] for n in FIXED_NAMES], jnp.float32)
+
+    def guide(state, plan):
+        t = jnp.minimum(state.time, horizon - 1)
+        return actions[jnp.maximum(plan, 0), t]
+
+    return guide, xy
+
+
+def shipped_oracle_plans(preset: str) -> dict[str, dict]:
+    """name -> the shipped fixed-layout oracle entry (puck_xy, actions, best_return, ...)."""
+    import json
+    from importlib import resources
+
+    path = resources.files("gdqn_jax.oracle") / "data" / f"{preset}_fixed.json"
+    if not path.is_file():
+        raise ValueError(f"teacher='oracle': no shipped oracle plans for preset {preset!r}")
+    data = json.loads(path.read_text())
+    return {e["name"]: e for e in data["layouts"]}
+
+
+class Table(NamedTuple):
+    """What each table carries between steps (a leading [num_envs] axis when num_envs > 1)."""
+
+    env_state: Any
+    obs: jax.Array
+    ou: exploration.OUState
+    guided: jax.Array
+    episode_return: jax.Array
+    plan: Any  # int32: the fixed layout of an oracle-guided episode (teacher="oracle"), or None
+
+
 def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Trainer:
     config = config.validate()
     net, q_values = make_q_network(config, env_params)
     buffer = replay.make_replay(config.buffer_size, config.batch_size)
     optimizer = make_optimizer()
     grid = env.action_grid(env_params)
+    guide, guide_xy = make_guide(config, env, env_params)
+    # One table runs unbatched (the one-table program, bit for bit); more run under one vmap.
+    num_envs, n_step = config.num_envs, config.n_step
 
     def greedy_action(params, obs):
         return jnp.argmax(q_values(params, obs)).astype(jnp.int32)
@@ -220,50 +322,101 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
     def value(params, obs):
         return jnp.max(q_values(params, obs), axis=-1)
 
+    def start_guided(key, obs, env_state, guided):
+        """With teacher="oracle" a guided episode starts on one of the fixed layouts."""
+        if guide_xy is None:
+            return obs, env_state, None
+        plan = jax.random.randint(jax.random.fold_in(key, 1), (), 0, guide_xy.shape[0])
+        g_obs, g_state = env.reset_at(env_params, guide_xy[plan])
+        env_state = jax.tree.map(lambda a, b: jnp.where(guided, a, b), g_state, env_state)
+        return jnp.where(guided, g_obs, obs), env_state, jnp.where(guided, plan, -1)
+
+    def init_table(env_key, guide_key, hp):
+        obs, env_state = env.reset(env_key, env_params)
+        guided = jax.random.bernoulli(guide_key, hp.eps_p)
+        obs, env_state, plan = start_guided(guide_key, obs, env_state, guided)
+        return Table(env_state, obs, exploration.ou_init(2), guided, jnp.float32(0), plan)
+
     def init(key, hp: HParams) -> TrainState:
         key, net_key, env_key = jax.random.split(key, 3)
         params = net.init(net_key, jnp.zeros(OBS_SIZE, jnp.float32))
         opt_state = optimizer.init(params)
         opt_state = _set_opt_hparams(opt_state, hp)
-        obs, env_state = env.reset(env_key, env_params)
-        example = replay.Transition(
-            obs=obs, action=jnp.int32(0), reward=jnp.float32(0), next_obs=obs,
-            terminated=jnp.bool_(False),
-        )
         key, guide_key = jax.random.split(key)
+        if num_envs == 1:
+            tab = init_table(env_key, guide_key, hp)
+        else:
+            env_keys = jax.random.split(env_key, num_envs)
+            guide_keys = jax.random.split(guide_key, num_envs)
+            tab = jax.vmap(init_table, in_axes=(0, 0, None))(env_keys, guide_keys, hp)
+            key = jax.random.split(key, num_envs)  # each table draws from its own key
+        one_obs = tab.obs if num_envs == 1 else tab.obs[0]
+        example = replay.Transition(
+            obs=one_obs, action=jnp.int32(0), reward=jnp.float32(0), next_obs=one_obs,
+            terminated=jnp.bool_(False), done=jnp.bool_(False) if n_step > 1 else None,
+        )
         return TrainState(
             params=params,
             target_params=params,
             opt_state=opt_state,
             buffer=buffer.init(example),
-            env_state=env_state,
-            obs=obs,
-            ou=exploration.ou_init(2),
-            guided=jax.random.bernoulli(guide_key, hp.eps_p),
-            episode_return=jnp.float32(0),
+            env_state=tab.env_state,
+            obs=tab.obs,
+            ou=tab.ou,
+            guided=tab.guided,
+            episode_return=tab.episode_return,
             key=key,
             env_steps=jnp.int32(0),
             updates=jnp.int32(0),
             episodes=jnp.int32(0),
             target=schedules.target_init(hp.target_first),
+            plan=tab.plan,
         )
 
-    def act(ts: TrainState, hp: HParams, key):
-        """The behaviour policy of Algorithm 1 for one step; returns (action, new OU state)."""
+    def act(tab: Table, params, hp: HParams, epsilon, key):
+        """The behaviour policy of Algorithm 1 for one table and step: (action, new OU state)."""
         ou_key, eps_key = jax.random.split(key)
-        ou = exploration.ou_step(ts.ou, ou_key, hp.ou_theta, hp.ou_sigma, hp.ou_dt)
-        q = q_values(ts.params, ts.obs)
+        ou = exploration.ou_step(tab.ou, ou_key, hp.ou_theta, hp.ou_sigma, hp.ou_dt,
+                                 repel=hp.ou_repel > 0.5)
+        q = q_values(params, tab.obs)
         greedy = jnp.argmax(q)
         noisy = env.project(grid[greedy] + ou.x, env_params)
-        epsilon = schedules.linear_epsilon(
-            ts.env_steps, hp.epsilon_start, hp.epsilon_end, hp.epsilon_warmup
-        )
         explore = exploration.epsilon_greedy(eps_key, q, epsilon)
         # epsilon_greedy returns argmax when it does not explore: swap in the noisy greedy one.
         behaviour = jnp.where(explore == greedy, noisy, explore)
-        teacher = env.teacher_action(ts.env_state, env_params)
-        action = jnp.where(ts.guided, teacher, behaviour).astype(jnp.int32)
-        return action, ou, epsilon
+        teacher = guide(tab.env_state, tab.plan)
+        action = jnp.where(tab.guided, teacher, behaviour).astype(jnp.int32)
+        return action, ou
+
+    def table_step(tab: Table, params, hp: HParams, epsilon, act_key, reset_key, guide_key):
+        """Act, step the table (auto-reset), and start the next episode where one ended."""
+        action, ou = act(tab, params, hp, epsilon, act_key)
+        obs, env_state, reward, terminated, truncated, info = step_autoreset(
+            env, reset_key, tab.env_state, action, env_params
+        )
+        done = terminated | truncated
+        transition = replay.Transition(
+            obs=tab.obs, action=action, reward=reward, next_obs=info["final_obs"],
+            terminated=terminated, done=done if n_step > 1 else None,
+        )
+        episode_return = tab.episode_return + reward
+        new_guided = jax.random.bernoulli(guide_key, hp.eps_p)
+        guided = jnp.where(done, new_guided, tab.guided)
+        plan = tab.plan
+        if guide_xy is not None:
+            s_obs, s_state, s_plan = start_guided(guide_key, obs, env_state, done & new_guided)
+            obs, env_state = s_obs, s_state
+            plan = jnp.where(done, s_plan, plan)
+        new_tab = Table(
+            env_state=env_state,
+            obs=obs,
+            ou=jax.tree.map(lambda x: jnp.where(done, 0.0, x), ou),
+            guided=guided,
+            episode_return=jnp.where(done, 0.0, episode_return),
+            plan=plan,
+        )
+        out = dict(done=done, ret=episode_return, goal=info["goal"])
+        return new_tab, transition, out
 
     def loss_fn(params, target_params, batch, discount):
         q_tm1 = q_values(params, batch.obs)
@@ -275,58 +428,93 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         )
         return jnp.mean(per_example)
 
-    def update(ts: TrainState, hp: HParams, key):
-        batch = buffer.sample(ts.buffer, key)
-        loss, grads = jax.value_and_grad(loss_fn)(
-            ts.params, ts.target_params, batch, hp.discount
+    def n_step_batch(buf, key, discount):
+        """A minibatch of n-step targets' inputs: the window's first transition with its reward
+        replaced by the n-step return, the bootstrap obs, and a discount that already holds
+        gamma^m (1 - terminated); `terminated` is then False so loss_fn keeps that discount."""
+        win = buffer.sample_windows(buf, key, n_step, num_envs)
+        g, disc, last = jax.vmap(losses.n_step_return, in_axes=(0, 0, 0, None))(
+            win.reward, win.terminated, win.done, discount
         )
-        updates, opt_state = optimizer.update(grads, ts.opt_state, ts.params)
-        params = optax.apply_updates(ts.params, updates)
+        rows = jnp.arange(g.shape[0])
+        batch = replay.Transition(
+            obs=win.obs[:, 0], action=win.action[:, 0], reward=g,
+            next_obs=win.next_obs[rows, last], terminated=jnp.zeros_like(win.terminated[:, 0]),
+        )
+        return batch, disc
+
+    def update(params, target_params, opt_state, buf, hp: HParams, key):
+        if n_step == 1:
+            batch, discount = buffer.sample(buf, key), hp.discount
+        else:
+            batch, discount = n_step_batch(buf, key, hp.discount)
+        loss, grads = jax.value_and_grad(loss_fn)(params, target_params, batch, discount)
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        params = optax.apply_updates(params, updates)
         return params, opt_state, loss
 
+    def learn(ts: TrainState, buf, hp: HParams, key, episodes):
+        """updates_per_step gradient steps, each followed by the target schedule's check."""
+
+        def one(carry, k):
+            params, opt_state, target_params, target, n_updates = carry
+            params, opt_state, loss = update(params, target_params, opt_state, buf, hp, k)
+            n_updates = n_updates + 1
+            counter = n_updates if config.target_unit == "updates" else episodes
+            target, do_copy = schedules.target_update(
+                target, counter, hp.target_growth, hp.target_grow_every
+            )
+            target_params = tree_select(do_copy, params, target_params)
+            return (params, opt_state, target_params, target, n_updates), loss
+
+        carry = (ts.params, ts.opt_state, ts.target_params, ts.target, ts.updates)
+        if config.updates_per_step == 1:
+            carry, loss = one(carry, key)
+        else:
+            carry, loss = jax.lax.scan(one, carry, jax.random.split(key, config.updates_per_step))
+            loss = jnp.mean(loss)
+        return carry, loss
+
     def step(ts: TrainState, hp: HParams):
-        key, act_key, sample_key, reset_key, guide_key = jax.random.split(ts.key, 5)
-        action, ou, epsilon = act(ts, hp, act_key)
-        obs, env_state, reward, terminated, truncated, info = step_autoreset(
-            env, reset_key, ts.env_state, action, env_params
+        epsilon = schedules.linear_epsilon(
+            ts.env_steps, hp.epsilon_start, hp.epsilon_end, hp.epsilon_warmup
         )
-        transition = replay.Transition(
-            obs=ts.obs, action=action, reward=reward, next_obs=info["final_obs"],
-            terminated=terminated,
-        )
-        buf = buffer.add(ts.buffer, transition)
-        env_steps = ts.env_steps + 1
+        tab = Table(ts.env_state, ts.obs, ts.ou, ts.guided, ts.episode_return, ts.plan)
+        if num_envs == 1:
+            key, act_key, sample_key, reset_key, guide_key = jax.random.split(ts.key, 5)
+            tab, transition, out = table_step(tab, ts.params, hp, epsilon, act_key, reset_key,
+                                              guide_key)
+            buf = buffer.add(ts.buffer, transition)
+        else:
+            keys = jax.vmap(lambda k: jax.random.split(k, 5))(ts.key)
+            key, sample_key = keys[:, 0], keys[0, 2]  # the learner draws from table 0's key
+            tab, transition, out = jax.vmap(table_step, in_axes=(0, None, None, None, 0, 0, 0))(
+                tab, ts.params, hp, epsilon, keys[:, 1], keys[:, 3], keys[:, 4]
+            )
+            buf = buffer.add_batch(ts.buffer, transition)
+        env_steps = ts.env_steps + num_envs
+        episodes = ts.episodes + jnp.sum(out["done"]).astype(jnp.int32)
 
-        # One gradient step per env step once the buffer holds learning_starts transitions.
-        # A select rather than a cond: under vmap a cond would run both branches anyway.
+        # Gradient steps once the buffer holds learning_starts transitions. A select rather than
+        # a cond: under vmap a cond would run both branches anyway.
         learning = env_steps >= config.learning_starts
-        new_params, new_opt, loss = update(ts.replace(buffer=buf), hp, sample_key)
-        params = tree_select(learning, new_params, ts.params)
-        opt_state = tree_select(learning, new_opt, ts.opt_state)
-        updates = ts.updates + learning.astype(jnp.int32)
-
-        done = terminated | truncated
-        episodes = ts.episodes + done.astype(jnp.int32)
-        counter = updates if config.target_unit == "updates" else episodes
-        target, do_copy = schedules.target_update(
-            ts.target, counter, hp.target_growth, hp.target_grow_every
+        if config.learning_starts_episodes:
+            learning = learning & (episodes >= config.learning_starts_episodes)
+        learned, loss = learn(ts, buf, hp, sample_key, episodes)
+        params, opt_state, target_params, target, updates = tree_select(
+            learning, learned, (ts.params, ts.opt_state, ts.target_params, ts.target, ts.updates)
         )
-        do_copy = do_copy & learning
-        target = tree_select(learning, target, ts.target)
-        target_params = tree_select(do_copy, params, ts.target_params)
-
-        episode_return = ts.episode_return + reward
-        new_guided = jax.random.bernoulli(guide_key, hp.eps_p)
         ts = ts.replace(
             params=params,
             target_params=target_params,
             opt_state=opt_state,
             buffer=buf,
-            env_state=env_state,
-            obs=obs,
-            ou=jax.tree.map(lambda x: jnp.where(done, 0.0, x), ou),
-            guided=jnp.where(done, new_guided, ts.guided),
-            episode_return=jnp.where(done, 0.0, episode_return),
+            env_state=tab.env_state,
+            obs=tab.obs,
+            ou=tab.ou,
+            guided=tab.guided,
+            episode_return=tab.episode_return,
+            plan=tab.plan,
             key=key,
             env_steps=env_steps,
             updates=updates,
@@ -334,9 +522,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             target=target,
         )
         out = dict(
-            done=done,
-            ret=episode_return,
-            goal=info["goal"],
+            **out,
             loss=jnp.where(learning, loss, 0.0),
             learning=learning,
             bad=learning & ~jnp.isfinite(loss),
@@ -346,7 +532,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         return ts, out
 
     def run_chunk(ts: TrainState, hp: HParams):
-        ts, out = jax.lax.scan(lambda c, _: step(c, hp), ts, None, length=config.chunk_steps)
+        ts, out = jax.lax.scan(lambda c, _: step(c, hp), ts, None, length=config.scan_steps)
         metrics = ChunkMetrics(
             **summarize_chunk(out),
             epsilon=out["epsilon"][-1],

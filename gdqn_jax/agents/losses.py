@@ -39,6 +39,34 @@ def double_q_target(
     return r_t + discount_t * q_t_target[a_t]
 
 
+def n_step_return(
+    rewards: jax.Array, terminated: jax.Array, done: jax.Array, gamma: jax.Array
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The n-step return of a window of one table's consecutive transitions, cut at the first
+    episode end inside it.
+
+    rewards, terminated, done: [n] (done = terminated or truncated). With m the number of steps
+    up to and including the first done (n if none):
+
+        G = sum_{j < m} gamma^j r_j,   discount = gamma^m (1 - terminated_{m-1}),
+
+    and the bootstrap state is next_obs of step m - 1 (returned as its index m - 1). A terminal
+    inside the window stops the return and does not bootstrap; a truncation stops it and
+    bootstraps from the true final observation. n = 1 gives (r_0, gamma (1 - terminated_0), 0).
+    """
+    chex.assert_rank([rewards, terminated, done, gamma], [1, 1, 1, 0])
+    done = done.astype(jnp.float32)
+    n = rewards.shape[0]
+    # alive_j: no episode end among steps 0..j-1, so step j belongs to the first row's episode
+    alive = jnp.concatenate([jnp.ones(1, jnp.float32), jnp.cumprod(1.0 - done)[:-1]])
+    powers = gamma ** jnp.arange(n, dtype=jnp.float32)
+    g = jnp.sum(alive * powers * rewards)
+    m = jnp.sum(alive).astype(jnp.int32)
+    last = m - 1
+    discount = gamma ** m.astype(jnp.float32) * (1.0 - terminated[last].astype(jnp.float32))
+    return g, discount, last
+
+
 def double_q_td_error(
     q_tm1: jax.Array,
     a_tm1: jax.Array,

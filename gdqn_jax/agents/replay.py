@@ -42,6 +42,9 @@ class Transition:
     reward: jax.Array
     next_obs: jax.Array
     terminated: jax.Array
+    # bool: the episode ended here (terminated or truncated). Stored only for n-step targets,
+    # which must stop their window at an episode's end; None (no leaf) otherwise.
+    done: Any = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,6 +122,7 @@ class Replay(NamedTuple):
     add: Callable[[BufferState, Any], BufferState]
     add_batch: Callable[[BufferState, Any], BufferState]
     sample: Callable[[BufferState, jax.Array], Any]
+    sample_windows: Callable[[BufferState, jax.Array, int, int], Any]
     capacity: int
     batch_size: int
 
@@ -196,11 +200,25 @@ def make_replay(capacity: int, batch_size: int) -> Replay:
         idx = jax.random.randint(key, (batch_size,), 0, state.size)
         return _unpack(state.layout, state.rows[idx])
 
+    def sample_windows(state: BufferState, key: jax.Array, n: int, stride: int) -> Any:
+        """Windows of `n` consecutive transitions of one table: [batch_size, n] on every leaf.
+
+        With `stride` tables adding one row each per step (`add_batch` of `stride` rows, the
+        capacity a multiple of `stride`), a table's next transition sits `stride` rows after
+        its last one. The window's first row is uniform over the written rows that have n - 1
+        successors written, so no window reaches past the newest row."""
+        reach = (n - 1) * stride
+        age = jax.random.randint(key, (batch_size,), reach, jnp.maximum(state.size, reach + 1))
+        offsets = jnp.arange(n, dtype=jnp.int32) * stride
+        idx = (state.insert_pos - 1 - age[:, None] + offsets[None, :]) % capacity
+        return _unpack(state.layout, state.rows[idx])
+
     return Replay(
         init=init,
         add=add,
         add_batch=add_batch,
         sample=sample,
+        sample_windows=sample_windows,
         capacity=capacity,
         batch_size=batch_size,
     )

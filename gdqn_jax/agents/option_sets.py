@@ -1,0 +1,51 @@
+"""Named option sets: a whole training setup (hyper-parameters, static settings, env values)
+under one name, for `gdqn-jax train --hparams NAME` (or `--hparams FILE.json` of the same shape).
+`--set` flags apply on top of a set.
+
+- "paper": Algorithm 1 as the paper states it, with this project's defaults where the paper is
+  silent (discount 0.99, target period in updates, C_0 = 200, C_r = 1.2, correct OU noise).
+- "authors": the authors' published training code where it differs (shared/CONSTANTS.md):
+  discount 0.999, learning rate 2.5e-5, target period in episodes (first copy after 10,
+  C <- 1.2 C every 2 copies), a 300-step episode cap, 5 observation episodes before learning,
+  and their mean-repelling OU update with sigma 50 driven by N(0, 0.3^2), i.e. sigma 15 here.
+  Its purpose is to say whether the paper's result depends on these settings.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+OPTION_SETS: dict[str, dict[str, dict[str, Any]]] = {
+    "paper": {"hparams": {}, "config": {}, "env": {}},
+    "authors": {
+        "hparams": dict(
+            discount=0.999, learning_rate=2.5e-5, target_first=10, target_growth=1.2,
+            target_grow_every=2, ou_theta=0.5, ou_sigma=15.0, ou_dt=0.05, ou_repel=1.0,
+        ),
+        "config": dict(target_unit="episodes", learning_starts_episodes=5),
+        "env": dict(max_steps_in_episode=300),
+    },
+}
+KEYS = ("hparams", "config", "env")
+
+
+def option_set(name: str) -> dict[str, dict[str, Any]]:
+    """The named set, or one read from a JSON file {"hparams": {}, "config": {}, "env": {}}.
+    ValueError naming the set on an unknown name, an unreadable file or an unknown section."""
+    if name in OPTION_SETS:
+        return {k: dict(v) for k, v in OPTION_SETS[name].items()}
+    path = Path(name)
+    if not name.endswith(".json"):
+        raise ValueError(f"--hparams {name!r}: unknown option set; choose one of "
+                         f"{sorted(OPTION_SETS)} or give a FILE.json")
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise ValueError(f"--hparams {name!r}: cannot read the option set ({err})") from None
+    if not isinstance(data, dict) or set(data) - set(KEYS) or not all(
+            isinstance(data.get(k, {}), dict) for k in KEYS):
+        raise ValueError(f"--hparams {name!r}: an option set is a JSON object with the "
+                         f"sections {list(KEYS)}, each an object of name: value")
+    return {k: dict(data.get(k, {})) for k in KEYS}
