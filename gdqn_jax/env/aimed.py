@@ -1,0 +1,241 @@
+"""An aimed guidance policy: come round behind the puck on a chosen line and drive through it.
+
+The naive teacher of Section 4.5 heads for the puck and hits it wherever it arrives. This one
+chooses the strike first and then flies it, closed-loop, on the 5x5 grid:
+
+1. **The aim** (a function of the puck and the params only, so it stays fixed over the episode).
+   For a candidate contact normal n (the puck leaves along n: it is at rest, so
+   v' = (1 + e) max(0, v_m . n) n), the mallet touches the puck with its centre at
+   c = p - (r_puck + r_mallet) n. The fastest mallet motion under per-axis speed limits is the
+   diagonal one, v_m = (v_x, sign(n_y) v_y), each component as fast as the run-up room behind c
+   allows (a run-up from rest at S_i over the distance d_i reaches min(v_max, ~sqrt(2 a d_i))).
+   Each candidate is scored with the env's own reward (impact, flight with bounces, r_c + V^2 +
+   r_d) at n and at n turned by +-`AIM_MARGIN`, the worst of the three, minus the time penalty
+   of the estimated steps from home; the best candidate wins. Bank shots come out of the same
+   search, because the crossing is followed with its wall bounces.
+2. **Two synchronised double integrators.** Each axis i must reach c_i at speed v_i* in its
+   strike direction s_i, at the same instant as the other axis (then the mallet's centre is at c
+   when it first touches the puck, and the normal is n). Per axis, a state is *ready* when full
+   acceleration towards s_i from now on reaches c_i at no less than v_i* (minus a tolerance)
+   without leaving the table; its time to go E_i is then that arrival time, computed on the
+   discrete dynamics exactly (the sub-step crossing included). Otherwise E_i is the minimum time
+   to come to rest at the run-up start S_i plus the run-up's own time.
+3. **Each step**: the axis with the larger E_i (the critical one) takes the grid level that
+   minimises its next E_i (full effort once ready). The other axis, when ready, takes the level
+   whose next E_i is nearest the critical axis's next E_i, so the two arrival times agree to a
+   fraction of a step; it waits rather than backing away (it never adds speed away from its
+   strike direction). Not ready, it heads for its run-up start at its own best pace.
+
+Everything is closed form or a fixed-length vectorised sum: pure jnp, jit- and vmap-safe.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from gdqn_jax.env import physics, rewards
+from gdqn_jax.env.params import GRID_LEVELS, EnvParams
+
+HORIZON = 128  # steps of the full-effort prediction (6.4 s at T = 0.05, beyond any run-up)
+AIM_COARSE = jnp.deg2rad(jnp.arange(-70.0, 70.01, 1.0))  # candidate normal angles, first pass
+AIM_FINE = jnp.deg2rad(jnp.arange(-1.0, 1.001, 0.05))  # offsets around the best, second pass
+AIM_MARGIN = 0.012  # rad: the aim must still pay off with the normal turned by this much
+WALL_MARGIN = 0.1  # fraction of max_speed * dt kept clear of the mallet box (paper: 0.05)
+READY_TOL = 0.03  # fraction of max_speed the run-up may lose and still count as ready
+RUNUP_EXTRA = 0.5  # run-up coast beyond the distance that reaches max_speed, in steps at v_max
+_BIG = 1e6
+
+
+def state_from_obs(obs):
+    """The EnvState of an observation [m_x, m_vx, m_y, m_vy, p_x, p_vx, p_y, p_vy] (time 0: the
+    policy does not use it)."""
+    from gdqn_jax.env.strike import EnvState
+
+    obs = jnp.asarray(obs, jnp.float32)
+    return EnvState(
+        mallet_pos=jnp.stack([obs[0], obs[2]]),
+        mallet_vel=jnp.stack([obs[1], obs[3]]),
+        puck_pos=jnp.stack([obs[4], obs[6]]),
+        puck_vel=jnp.stack([obs[5], obs[7]]),
+        time=jnp.zeros((), jnp.int32),
+    )
+
+
+def grid_levels(params: EnvParams) -> jnp.ndarray:
+    """The per-axis acceleration levels of the grid, ascending."""
+    return jnp.linspace(-1.0, 1.0, GRID_LEVELS) * params.max_accel
+
+
+def run_up(x, v, c, lo, params: EnvParams):
+    """Full acceleration in +x from (x, v) on the discrete dynamics, until the crossing of c.
+
+    Everything in the frame where the strike direction is +x. The step k moves the body from x_k
+    by T v_k (v_k the velocity entering the step), with v_{k+1} = min(v_max, v_k + T a_max).
+    Returns (tau, v_arrive, ok): the sub-step time at which x = c is crossed moving forward, the
+    velocity of that step (what the impact sees) and whether the crossing happens within
+    HORIZON steps with the body never behind lo. tau = _BIG where not ok.
+    """
+    dt, vmax, amax = params.dt, params.max_speed, params.max_accel
+    k = jnp.arange(HORIZON, dtype=jnp.float32)
+    vk = jnp.minimum(vmax, v + k * dt * amax)
+    vk = jnp.where(v > vmax, v, vk)  # never the case after a clipped step; kept exact anyway
+    xk = x + dt * (jnp.cumsum(vk) - vk)
+    cross = (xk < c) & (xk + dt * vk >= c) & (vk > 0.0)
+    first = jnp.argmax(cross)
+    found = jnp.any(cross)
+    v_arr = vk[first]
+    tau = first * dt + (c - xk[first]) / jnp.where(v_arr > 0.0, v_arr, 1.0)
+    lowest = jnp.min(jnp.where(k <= first, xk, jnp.inf))
+    ok = found & (lowest >= lo)
+    return jnp.where(ok, tau, _BIG), jnp.where(ok, v_arr, 0.0), ok
+
+
+def time_to_rest(x, v, target, params: EnvParams):
+    """Minimum time of a continuous double integrator (|a| <= a_max, |v| <= v_max) from (x, v) to
+    rest at target: bang(-coast)-bang."""
+    amax, vmax = params.max_accel, params.max_speed
+    e = target - x
+    # Mirror so that the first arc accelerates towards +: the stopping point under full braking
+    # is short of the target.
+    flip = (e - v * jnp.abs(v) / (2.0 * amax)) < 0.0
+    e = jnp.where(flip, -e, e)
+    v = jnp.where(flip, -v, v)
+    vp = jnp.sqrt(jnp.maximum(amax * e + 0.5 * v * v, 0.0))
+    bang = (2.0 * vp - v) / amax
+    coast = (vmax - v) / amax + vmax / amax + (e - (2.0 * vmax**2 - v * v) / (2.0 * amax)) / vmax
+    return jnp.where(vp > vmax, coast, bang)
+
+
+def _runup_distance(params: EnvParams):
+    """The distance from rest to max_speed under full acceleration (discrete), plus a short
+    coast."""
+    dt, vmax, amax = params.dt, params.max_speed, params.max_accel
+    steps = jnp.ceil(vmax / (dt * amax))
+    return dt * dt * amax * steps * (steps - 1.0) / 2.0 + RUNUP_EXTRA * vmax * dt
+
+
+def _axis_box(params: EnvParams):
+    lo, hi = params.mallet_box
+    margin = WALL_MARGIN * params.max_speed * params.dt
+    return lo + margin, hi - margin
+
+
+def _plan_axes(puck_pos, theta, params: EnvParams):
+    """Contact point, strike signs, run-up starts and (continuous) strike speeds of a normal."""
+    n = jnp.stack([jnp.cos(theta), jnp.sin(theta)])
+    c = puck_pos - (params.puck_radius + params.mallet_radius) * n
+    sign = jnp.stack([jnp.float32(1.0), jnp.where(n[1] >= 0.0, 1.0, -1.0)])
+    lo, hi = _axis_box(params)
+    start = jnp.clip(c - sign * _runup_distance(params), lo, hi)
+    room = jnp.maximum(sign * (c - start), 0.0)
+    inside = jnp.all((c >= lo) & (c <= hi))
+    return n, c, sign, start, room, inside
+
+
+def _aim_score(puck_pos, theta, params: EnvParams):
+    """Worst-case reward of the strike along normal angle theta (over theta +- AIM_MARGIN) at the
+    speed its run-up room allows, minus the time penalty from home; -_BIG if infeasible."""
+    n, c, sign, start, room, inside = _plan_axes(puck_pos, theta, params)
+    amax, vmax = params.max_accel, params.max_speed
+    speed = jnp.minimum(vmax, jnp.sqrt(2.0 * amax * room))
+    v_m = sign * speed
+
+    def reward_at(t):
+        nt = jnp.stack([jnp.cos(t), jnp.sin(t)])
+        v_after = physics.impact(v_m, jnp.zeros(2), nt, params)
+        cross = physics.goal_crossing(puck_pos, v_after, params)
+        return rewards.strike_reward(v_after, puck_pos, cross, params)
+
+    worst = jnp.minimum(
+        reward_at(theta), jnp.minimum(reward_at(theta - AIM_MARGIN), reward_at(theta + AIM_MARGIN))
+    )
+    # Time from home: each axis to rest at its run-up start, then the run-up.
+    runup_t = speed / amax + jnp.maximum(room - speed**2 / (2.0 * amax), 0.0) / vmax
+    # A mallet at home already behind its start (strike frame) just runs up from there.
+    home = params.home
+    ahead = sign * (start - home)
+    go = jnp.where(ahead >= 0.0, ahead / vmax,
+                   jax.vmap(time_to_rest, in_axes=(0, None, 0, None))(home, 0.0, start, params))
+    steps = jnp.max(go + runup_t) / params.dt
+    return jnp.where(inside & (n[0] > 0.0), worst - params.time_penalty * steps, -_BIG)
+
+
+def aim(puck_pos, params: EnvParams):
+    """The chosen contact normal angle for a puck at rest at puck_pos (coarse then fine search)."""
+    score = jax.vmap(_aim_score, in_axes=(None, 0, None))
+    coarse = score(puck_pos, AIM_COARSE, params)
+    best = AIM_COARSE[jnp.argmax(coarse)]
+    fine = best + AIM_FINE
+    return fine[jnp.argmax(score(puck_pos, fine, params))]
+
+
+def _axis_eval(x, v, c, start, sign, v_star, runup_t, lo, hi, params: EnvParams):
+    """Time to go E and readiness of one axis state (raw frame), for the target (c, v_star)."""
+    back = jnp.where(sign > 0, lo, -hi)  # the wall behind, in the strike frame
+    tau, v_arr, ok = run_up(sign * x, sign * v, sign * c, back, params)
+    ready = ok & (v_arr >= v_star - READY_TOL * params.max_speed)
+    rest = time_to_rest(x, v, start, params) + runup_t
+    return jnp.where(ready, tau, rest), ready
+
+
+def aimed_accel_levels(state, params: EnvParams):
+    """(ix, iy): the grid level indices of the aimed teacher's action, and the plan's angle."""
+    theta = aim(state.puck_pos, params)
+    n, c, sign, start, room, inside = _plan_axes(state.puck_pos, theta, params)
+    lo, hi = _axis_box(params)
+    dt, vmax = params.dt, params.max_speed
+    levels = grid_levels(params)
+
+    # The run-up from rest at each start, on the discrete dynamics.
+    back = jnp.where(sign > 0, lo, -hi)
+    runup_t, v_star, _ = jax.vmap(run_up, in_axes=(0, None, 0, 0, None))(
+        sign * start, 0.0, sign * c, back - 1.0, params
+    )
+    pos, vel = state.mallet_pos, state.mallet_vel
+
+    def axis(i):
+        now, ready_now = _axis_eval(pos[i], vel[i], c[i], start[i], sign[i], v_star[i],
+                                    runup_t[i], lo[i], hi[i], params)
+        x1 = pos[i] + dt * vel[i]
+        v1 = jnp.clip(vel[i] + dt * levels, -vmax, vmax)
+        nxt, _ = jax.vmap(_axis_eval, in_axes=(None, 0) + (None,) * 8)(
+            x1, v1, c[i], start[i], sign[i], v_star[i], runup_t[i], lo[i], hi[i], params
+        )
+        nxt = nxt + dt
+        # Safe: the wall behind can still be avoided (full effort forward stops short of it).
+        sv1, sx1 = sign[i] * v1, sign[i] * x1
+        brake = jnp.where(sv1 < 0.0, sv1 * sv1 / (2.0 * params.max_accel) - 0.5 * dt * sv1, 0.0)
+        safe = (sx1 - brake) >= back[i]
+        # Never add speed away from the strike direction while waiting.
+        sv0 = sign[i] * vel[i]
+        backing = sv1 < jnp.minimum(sv0, 0.0) - 1e-6
+        effort = sign[i] * levels / params.max_accel  # prefer full effort on ties
+        return now, ready_now, nxt, safe, backing, effort
+
+    ex, rx, nx, sx, bx, fx = axis(0)
+    ey, ry, ny, sy, by, fy = axis(1)
+
+    def best_own(nxt, safe, effort):
+        return jnp.argmin(nxt + _BIG * ~safe - 1e-6 * effort)
+
+    def follow(nxt, safe, backing, effort, target):
+        cost = jnp.abs(nxt - target) + _BIG * ~safe + 1e3 * backing - 1e-7 * effort
+        return jnp.argmin(cost)
+
+    x_crit = ex >= ey
+    # Critical axis: its own fastest level.
+    ix_own = best_own(nx, sx, fx)
+    iy_own = best_own(ny, sy, fy)
+    # The other axis: match the critical axis's next time to go, when it is ready.
+    iy_follow = follow(ny, sy, by, fy, nx[ix_own])
+    ix_follow = follow(nx, sx, bx, fx, ny[iy_own])
+    ix = jnp.where(x_crit | ~rx, ix_own, ix_follow)
+    iy = jnp.where(~x_crit | ~ry, iy_own, iy_follow)
+    return ix, iy, theta
+
+
+def aimed_teacher_action(state, params: EnvParams) -> jnp.ndarray:
+    """The aimed teacher's grid action (int32 in [0, 25)) for an env state."""
+    ix, iy, _ = aimed_accel_levels(state, params)
+    return (ix * GRID_LEVELS + iy).astype(jnp.int32)
