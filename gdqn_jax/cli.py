@@ -4,6 +4,7 @@
                    [--total-steps N] [--set name=value ...] [--out DIR]
     gdqn-jax train --resume DIR [--total-steps N]
     gdqn-jax eval DIR
+    gdqn-jax migrate DIR                  # rewrite an older checkpoint in the current format
     gdqn-jax oracle --layouts fixed|random --out FILE.json
     gdqn-jax bench [--out FILE.json] [--quick] [--only PARTS]
 
@@ -254,6 +255,30 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_migrate(args) -> int:
+    """Rewrite the checkpoint of a run folder (or of each part of a sweep folder) in the current
+    format, keeping the old file beside it."""
+    from gdqn_jax import io
+
+    folder = Path(args.dir)
+    folders = [folder] if (folder / io.CHECKPOINT).is_file() else sorted(
+        p.parent for p in folder.glob(f"part-*-of-*/{io.CHECKPOINT}"))
+    if not folders:
+        raise UsageError(f"{folder}: not a run folder (no {io.CHECKPOINT}, no sweep parts)")
+    for f in folders:  # every file checked before any is rewritten
+        why = io.format_refusal(f / io.CHECKPOINT, io.checkpoint_format(f))
+        if why:
+            raise io.RunFolderError(why)
+    for f in folders:
+        old, new = io.migrate_checkpoint(f)
+        if old == new:
+            print(f"{f / io.CHECKPOINT}: already format {new}, nothing to do")
+        else:
+            print(f"{f / io.CHECKPOINT}: format {old} -> {new} (the old file kept as "
+                  f"checkpoint.format{old}.msgpack)")
+    return 0
+
+
 def cmd_oracle(argv) -> int:
     from gdqn_jax import oracle
 
@@ -299,6 +324,8 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--merge", default=None, metavar="DIR", help="join the parts of DIR")
     e = sub.add_parser("eval", help="re-evaluate the last checkpoint of a run folder")
     e.add_argument("dir")
+    m = sub.add_parser("migrate", help="rewrite an older checkpoint in the current format")
+    m.add_argument("dir")
     sub.add_parser("oracle", help="plan the best strike per layout", add_help=False)
     sub.add_parser("bench", help="the speed benchmarks, side by side", add_help=False)
     return parser
@@ -322,7 +349,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from gdqn_jax.runner import NonFiniteLoss
 
-    commands = {"train": cmd_train, "eval": cmd_eval, "sweep": cmd_sweep}
+    commands = {"train": cmd_train, "eval": cmd_eval, "sweep": cmd_sweep,
+                "migrate": cmd_migrate}
     try:
         return commands[args.command](args)
     except ValueError as err:  # UsageError, RunFolderError and the validators' errors

@@ -1,0 +1,233 @@
+"""Checkpoints carry a format version; older ones migrate, newer or unknown ones are refused
+(issue 12, item 4).
+
+tests/data/checkpoint_format1 and checkpoint_format2 are the same tiny run (GDQN, paper preset,
+seed 0, 200 env steps in chunks of 100, buffer 64, batch 16, hidden 16-16, 2 evaluation layouts)
+written before checkpoints had a format field: format 1 by the code before the packed replay rows
+(one array per transition field), format 2 by the code after them (one uint32 row per
+transition). Their metrics.csv files are identical.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import msgpack
+import numpy as np
+import pytest
+from flax import serialization
+
+from gdqn_jax import io
+from gdqn_jax.cli import main
+
+DATA = Path(__file__).parent / "data"
+FORMAT1 = DATA / "checkpoint_format1"
+FORMAT2 = DATA / "checkpoint_format2"
+
+
+def _record(folder):
+    blob = (Path(folder) / io.CHECKPOINT).read_bytes()
+    return msgpack.unpackb(blob[len(io.MAGIC):], raw=False)
+
+
+def _raw_state(folder):
+    return serialization.msgpack_restore(_record(folder)["state"])
+
+
+def _assert_same_tree(a, b):
+    fa, ta = jax.tree_util.tree_flatten_with_path(a)
+    fb, tb = jax.tree_util.tree_flatten_with_path(b)
+    assert ta == tb
+    for (where, x), (_, y) in zip(fa, fb, strict=True):
+        assert np.asarray(x).dtype == np.asarray(y).dtype, jax.tree_util.keystr(where)
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y),
+                                      err_msg=jax.tree_util.keystr(where))
+
+
+def _write_raw(folder, record):
+    """A checkpoint file from a hand-made record (the checksum made to match)."""
+    record = {**record, "sha256": hashlib.sha256(record["state"]).hexdigest()}
+    io.atomic_write_bytes(Path(folder) / io.CHECKPOINT,
+                          io.MAGIC + msgpack.packb(record, use_bin_type=True))
+
+
+def _copy(src, dst):
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_a_new_checkpoint_records_the_current_format(tmp_path):
+    assert io.CHECKPOINT_FORMAT == 3
+    io.save_checkpoint(tmp_path, {"x": jnp.arange(3)}, {"env_steps": 5})
+    record = _record(tmp_path)
+    assert record["format"] == 3
+    assert io.checkpoint_format(tmp_path) == 3
+    with _no_warning():
+        restored, meta = io.load_checkpoint(tmp_path, {"x": jnp.zeros(3, jnp.int32)})
+    assert meta == {"env_steps": 5}
+    np.testing.assert_array_equal(restored["x"], [0, 1, 2])
+
+
+def test_the_fixtures_have_no_format_field_and_are_told_apart_by_their_buffer():
+    assert "format" not in _record(FORMAT1) and "format" not in _record(FORMAT2)
+    assert set(_raw_state(FORMAT1)["buffer"]) == {"data", "insert_pos", "size"}
+    assert set(_raw_state(FORMAT2)["buffer"]) == {"rows", "insert_pos", "size"}
+    assert io.checkpoint_format(FORMAT1) == 1
+    assert io.checkpoint_format(FORMAT2) == 2
+    assert (FORMAT1 / "metrics.csv").read_bytes() == (FORMAT2 / "metrics.csv").read_bytes()
+
+
+def test_pack_rows_by_hand():
+    """Two slots of a one-float observation: obs 1.0 / -2.0, action 3 / 0, reward -0.5 / 0.25,
+    next_obs 2.0 / 0.0, terminated True / False. IEEE-754 bits: 1.0 = 0x3F800000,
+    -2.0 = 0xC0000000, -0.5 = 0xBF000000, 0.25 = 0x3E800000, 2.0 = 0x40000000."""
+    data = {"obs": np.float32([[1.0], [-2.0]]), "action": np.int32([3, 0]),
+            "reward": np.float32([-0.5, 0.25]), "next_obs": np.float32([[2.0], [0.0]]),
+            "terminated": np.bool_([True, False])}
+    rows = io.pack_rows(data)
+    assert rows.dtype == np.uint32
+    np.testing.assert_array_equal(rows, np.uint32([
+        [0x3F800000, 3, 0xBF000000, 0x40000000, 1],
+        [0xC0000000, 0, 0x3E800000, 0x00000000, 0],
+    ]))
+
+
+def test_format_1_migrates_to_exactly_the_format_2_state():
+    migrated = io.MIGRATIONS[1](_raw_state(FORMAT1))
+    _assert_same_tree(migrated, _raw_state(FORMAT2))
+
+
+def test_format_2_to_3_adds_the_empty_plan_of_the_paper_teacher():
+    state = io.MIGRATIONS[2](_raw_state(FORMAT2))
+    assert "plan" in state and state["plan"] is None
+    # a train state without a guide (DDPG's) is left as it is
+    assert io.MIGRATIONS[2]({"params": {}, "buffer": {}}) == {"params": {}, "buffer": {}}
+
+
+@pytest.fixture(scope="module")
+def program():
+    """The current program of the fixtures' run (init and evaluation compiled once)."""
+    from gdqn_jax.runner import RunSpec, build
+
+    spec = RunSpec.from_json(io.read_json(FORMAT1 / "config.json"))
+    prog = build(spec)
+    return spec, prog, prog["init"](prog["keys"], prog["hparams"])
+
+
+@pytest.mark.parametrize("folder", [FORMAT1, FORMAT2], ids=["format1", "format2"])
+def test_an_old_checkpoint_loads_with_a_notice_into_the_current_train_state(folder, program):
+    spec, prog, template = program
+    version = io.checkpoint_format(folder)
+    with pytest.warns(io.CheckpointMigrated,
+                      match=rf"checkpoint format {version} migrated in memory to format 3; "
+                            r"`gdqn-jax migrate .*` rewrites the file"):
+        ts, meta = io.load_checkpoint(folder, template)
+    assert meta == {"env_steps": 200}
+    raw = _raw_state(folder)
+    _assert_same_tree(jax.device_get(ts.params), raw["params"])
+    assert ts.plan is None
+    if version == 1:  # the buffer, unpacked by the replay code, holds the stored fields
+        data = jax.device_get(ts.buffer.data)
+        for name in ("obs", "action", "reward", "next_obs", "terminated"):
+            np.testing.assert_array_equal(getattr(data, name), raw["buffer"]["data"][name],
+                                          err_msg=name)
+    else:
+        np.testing.assert_array_equal(ts.buffer.rows, raw["buffer"]["rows"])
+    # and the loaded networks evaluate to the run's own last evaluation, bit for bit
+    from gdqn_jax.runner import _rows
+
+    row = _rows(spec, ts, None, prog["evaluate"](ts.params))[0]
+    last = io.read_csv(folder / "metrics.csv")[-1]
+    for name in ("eval_random_return", "eval_left_return", "eval_middle_return", "mean_q"):
+        assert io.format_value(row[name]) == last[name], name
+
+
+def test_migrate_false_refuses_an_old_format_naming_both_and_the_command():
+    with pytest.raises(io.RunFolderError,
+                       match=r"checkpoint format 2, but this gdqn_jax reads format 3: run "
+                             r"`gdqn-jax migrate .*checkpoint_format2` to rewrite it"):
+        io.load_checkpoint(FORMAT2, {}, migrate=False)
+
+
+def test_a_newer_format_is_refused_naming_both(tmp_path):
+    record = {**_record(FORMAT2), "format": 4}
+    _write_raw(tmp_path, record)
+    with pytest.raises(io.RunFolderError,
+                       match=r"checkpoint format 4, but this gdqn_jax reads format 3 .*written by "
+                             r"a newer gdqn_jax"):
+        io.load_checkpoint(tmp_path, {})
+
+
+@pytest.mark.parametrize("value", ["3", 0, True], ids=["text", "zero", "bool"])
+def test_an_unknown_format_value_is_refused(tmp_path, value):
+    _write_raw(tmp_path, {**_record(FORMAT2), "format": value})
+    with pytest.raises(io.RunFolderError,
+                       match=rf"unknown checkpoint format {value!r}; this gdqn_jax reads "
+                             r"format 3"):
+        io.load_checkpoint(tmp_path, {})
+
+
+def test_a_format_without_a_migration_is_refused(tmp_path, monkeypatch):
+    monkeypatch.delitem(io.MIGRATIONS, 1)
+    with pytest.raises(io.RunFolderError,
+                       match=r"checkpoint format 1, but this gdqn_jax reads format 3 and has no "
+                             r"migration from format 1: .*train into a new folder"):
+        io.load_checkpoint(FORMAT1, {})
+
+
+def test_cli_migrate_rewrites_in_place_and_keeps_the_old_file(tmp_path, capsys, program):
+    run = _copy(FORMAT1, tmp_path / "run")
+    assert main(["migrate", str(run)]) == 0
+    assert "checkpoint.msgpack: format 1 -> 3" in capsys.readouterr().out
+    assert io.checkpoint_format(run) == 3
+    assert (run / "checkpoint.format1.msgpack").read_bytes() == \
+        (FORMAT1 / io.CHECKPOINT).read_bytes()
+    new = _record(run)
+    assert json.loads(new["meta"]) == {"env_steps": 200}
+    _assert_same_tree(_raw_state(run), io.migrate_state(_raw_state(FORMAT1), 1))
+    with _no_warning():  # the rewritten file loads as it is, no migration
+        ts, _ = io.load_checkpoint(run, program[2], migrate=False)
+    _assert_same_tree(jax.device_get(ts.params), _raw_state(FORMAT1)["params"])
+    assert main(["migrate", str(run)]) == 0
+    assert "already format 3, nothing to do" in capsys.readouterr().out
+
+
+def test_cli_migrate_each_part_of_a_sweep_folder(tmp_path, capsys):
+    for i in range(2):
+        _copy(FORMAT2, tmp_path / f"part-{i}-of-2")
+    assert main(["migrate", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("format 2 -> 3") == 2
+    assert [io.checkpoint_format(tmp_path / f"part-{i}-of-2") for i in range(2)] == [3, 3]
+
+
+def test_cli_migrate_refuses_a_non_run_folder_and_a_newer_format(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("x")
+    assert main(["migrate", str(tmp_path)]) == 2
+    assert "not a run folder (no checkpoint.msgpack, no sweep parts)" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+    _write_raw(tmp_path, {**_record(FORMAT2), "format": 7})
+    before = (tmp_path / io.CHECKPOINT).read_bytes()
+    assert main(["migrate", str(tmp_path)]) == 2
+    assert "checkpoint format 7, but this gdqn_jax reads format 3" in capsys.readouterr().err
+    assert (tmp_path / io.CHECKPOINT).read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == [io.CHECKPOINT, "notes.txt"]
+
+
+class _no_warning:
+    """Fail if a CheckpointMigrated warning is raised inside the block."""
+
+    def __enter__(self):
+        import warnings
+
+        self._ctx = warnings.catch_warnings()
+        self._ctx.__enter__()
+        warnings.simplefilter("error", io.CheckpointMigrated)
+
+    def __exit__(self, *exc):
+        return self._ctx.__exit__(*exc)
