@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# The learning study of issue 10: one arm per call, pinned to one core, resumable.
+#   experiments/study.sh ARM CORE [extra gdqn-jax flags]
+# Results: runs/study/ARM/metrics.csv; `python experiments/study_table.py runs/study` tabulates.
+set -euo pipefail
+arm=$1; core=$2; shift 2
+out=runs/study/$arm
+LEFT="--set spawn_x_lo=-5 --set spawn_x_hi=-5 --set spawn_y_lo=-4 --set spawn_y_hi=-4"
+ORACLE="--oracle gdqn_jax/oracle/data/paper_fixed.json"
+if [ -f "$out/checkpoint.msgpack" ]; then
+    exec taskset -c "$core" .venv/bin/gdqn-jax train --resume "$out" --no-progress --no-gif
+fi
+case $arm in
+    # one layout (left), the shipped oracle plans as the guide: exploration or not?
+    left-oracle-n1) F="$LEFT $ORACLE --set teacher=oracle --set num_envs=16" ;;
+    left-oracle-n5) F="$LEFT $ORACLE --set teacher=oracle --set num_envs=16 --set n_step=5" ;;
+    left-paper-n5)  F="$LEFT $ORACLE --set num_envs=16 --set n_step=5" ;;
+    left-aimed-n5)  F="$LEFT $ORACLE --set teacher=aimed --set num_envs=16 --set n_step=5" ;;
+    *) F="" ;;
+esac
+exec taskset -c "$core" .venv/bin/gdqn-jax train $F --set num_eval_layouts=16 \
+    --no-progress --no-gif --out "$out" "$@"

@@ -1,0 +1,202 @@
+"""Many tables per seed, several updates per step and n-step targets.
+
+- One table with one update per step is the one-table trainer: the golden metrics.csv files in
+  tests/data/golden (written before the many-tables trainer existed) come out byte for byte.
+- With learning off, table k of N stores exactly the transitions a one-table run stores from
+  that table's state and key: the vmapped acting is the single-table acting.
+- The n-step return and the replay windows, by hand, with a terminal and a truncation inside
+  the window.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import gdqn_jax
+from gdqn_jax import cli
+from gdqn_jax.agents import losses, replay
+from gdqn_jax.agents.gdqn import TrainConfig, TrainState, make_hparams, make_train
+
+GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden"
+GOLDEN_RUNS = {
+    "gdqn_metrics.csv": [
+        "--total-steps", "3000", "--set", "chunk_steps=1000", "--set", "buffer_size=4000",
+        "--set", "num_eval_layouts=8", "--set", "learning_starts=200",
+        "--set", "max_steps_in_episode=40", "--set", "learning_rate=2.5e-4,1e-3",
+        "--num-seeds", "2"],
+    "episodes_metrics.csv": [
+        "--total-steps", "3000", "--set", "chunk_steps=1500", "--set", "buffer_size=4000",
+        "--set", "num_eval_layouts=8", "--set", "learning_starts=300",
+        "--set", "target_unit=episodes", "--set", "target_first=3", "--set", "eps_p=0.5",
+        "--seed", "3"],
+}
+
+
+@pytest.mark.parametrize("name", sorted(GOLDEN_RUNS))
+def test_one_table_gives_the_golden_metrics_byte_for_byte(tmp_path, name):
+    out = tmp_path / "run"
+    flags = [*GOLDEN_RUNS[name], "--set", "num_envs=1", "--set", "updates_per_step=1",
+             "--set", "n_step=1"]
+    assert cli.main(["train", *flags, "--no-progress", "--no-gif", "--out", str(out)]) == 0
+    assert (out / "metrics.csv").read_bytes() == (GOLDEN / name).read_bytes()
+
+
+SMALL = TrainConfig(total_steps=240, chunk_steps=60, buffer_size=480, batch_size=8,
+                    hidden=(8,), learning_starts=100_000, num_eval_layouts=2)
+TABLES = 4
+
+
+@pytest.fixture(scope="module")
+def env_and_params():
+    # a short cap, so episodes end (truncations and auto-resets) inside the run
+    return gdqn_jax.make(max_steps_in_episode=12)
+
+
+def _table_slice(ts: TrainState, k: int, one: TrainState) -> TrainState:
+    """Table k of a many-tables state as a one-table state (the one-table run's fresh buffer)."""
+    pick = lambda x: x[k]
+    return one.replace(
+        params=ts.params, target_params=ts.target_params, opt_state=ts.opt_state,
+        env_state=jax.tree.map(pick, ts.env_state), obs=ts.obs[k],
+        ou=jax.tree.map(pick, ts.ou), guided=ts.guided[k],
+        episode_return=ts.episode_return[k], key=ts.key[k],
+    )
+
+
+def test_table_k_of_n_stores_what_a_one_table_run_stores(env_and_params):
+    env, params = env_and_params
+    # constant epsilon (the ramp counts every table's steps), teacher and OU noise both on
+    hp = make_hparams("gdqn", epsilon_warmup=0, epsilon_end=0.3, eps_p=0.5, ou_sigma=5.0)
+    many = make_train(dataclasses.replace(SMALL, num_envs=TABLES), env, params)
+    one = make_train(SMALL, env, params)
+    ts = many.init(jax.random.key(7), hp)
+    assert ts.obs.shape == (TABLES, 8) and ts.key.shape == (TABLES,)
+    # the tables start on different layouts, so the check below compares distinct streams
+    assert len({tuple(np.asarray(o)) for o in ts.obs}) == TABLES
+    steps = SMALL.chunk_steps  # one-table steps; the many-tables chunk is chunk_steps / N steps
+    many_cfg = dataclasses.replace(SMALL, num_envs=TABLES, chunk_steps=steps * TABLES)
+    ts_many, m_many = jax.jit(make_train(many_cfg, env, params).run_chunk)(ts, hp)
+    assert int(ts_many.env_steps) == steps * TABLES and int(ts_many.updates) == 0
+    rows = np.asarray(ts_many.buffer.rows)
+    run_one = jax.jit(one.run_chunk)
+    ends = 0
+    for k in range(TABLES):
+        solo = _table_slice(ts, k, one.init(jax.random.key(0), hp))
+        solo, m_solo = run_one(solo, hp)
+        solo_rows = np.asarray(solo.buffer.rows)[:steps]
+        np.testing.assert_array_equal(rows[k::TABLES][:steps], solo_rows)
+        assert int(solo.episodes) >= 1  # episodes ended, so resets were compared too
+        ends += int(solo.episodes)
+        np.testing.assert_array_equal(np.asarray(ts_many.obs[k]), np.asarray(solo.obs))
+    assert int(ts_many.episodes) == ends  # the episode counter sums over the tables
+    assert int(m_many.episodes) == ends
+
+
+def test_updates_per_step_counts_every_gradient_step(env_and_params):
+    env, params = env_and_params
+    cfg = dataclasses.replace(SMALL, num_envs=2, updates_per_step=3, learning_starts=20,
+                              chunk_steps=60, total_steps=60)
+    trainer = make_train(cfg, env, params)
+    hp = make_hparams("gdqn", target_first=7, target_growth=1.0)
+    ts, _ = jax.jit(trainer.run_chunk)(trainer.init(jax.random.key(1), hp), hp)
+    # 30 scan steps of 2 tables; learning from env step 20, i.e. from scan step 10 on: 21 steps
+    assert int(ts.env_steps) == 60
+    assert int(ts.updates) == 21 * 3
+    # a fixed period of 7 updates, counted update by update: copies at 7, 14, ..., 63
+    assert int(ts.target.copies) == 63 // 7
+
+
+def test_n_step_return_by_hand():
+    g = jnp.float32(0.9)
+    r = jnp.array([1.0, 2.0, 4.0], jnp.float32)
+    no = jnp.zeros(3, bool)
+    # no episode end: G = 1 + 0.9 * 2 + 0.81 * 4, bootstrap from step 2 with 0.9^3
+    ret, disc, last = losses.n_step_return(r, no, no, g)
+    np.testing.assert_allclose([float(ret), float(disc)], [1 + 1.8 + 3.24, 0.729], rtol=1e-6)
+    assert int(last) == 2
+    # a terminal at step 1: G = 1 + 0.9 * 2, no bootstrap; step 2 (the next episode) is ignored
+    term = jnp.array([False, True, False])
+    ret, disc, last = losses.n_step_return(r, term, term, g)
+    np.testing.assert_allclose([float(ret), float(disc)], [2.8, 0.0], rtol=1e-6)
+    assert int(last) == 1
+    # a truncation at step 1: the same G, bootstrapped from step 1's true final obs with 0.9^2
+    trunc = jnp.array([False, True, False])
+    ret, disc, last = losses.n_step_return(r, no, trunc, g)
+    np.testing.assert_allclose([float(ret), float(disc)], [2.8, 0.81], rtol=1e-6)
+    assert int(last) == 1
+    # an end at the first step: the one-step target r_0 + 0 (terminal) or r_0 + 0.9 Q (cut)
+    first = jnp.array([True, False, False])
+    assert [float(x) for x in losses.n_step_return(r, first, first, g)[:2]] == [1.0, 0.0]
+    np.testing.assert_allclose(float(losses.n_step_return(r, no, first, g)[1]), 0.9, rtol=1e-6)
+    # n = 1 is the paper's one-step target
+    one = losses.n_step_return(r[:1], no[:1], no[:1], g)
+    np.testing.assert_allclose([float(one[0]), float(one[1])], [1.0, 0.9], rtol=1e-6)
+
+
+def test_windows_are_one_tables_consecutive_rows_and_stop_at_the_newest():
+    stride, cap, n = 2, 10, 3
+    buf = replay.make_replay(cap, 8)
+    example = replay.Transition(obs=jnp.zeros(1), action=jnp.int32(0), reward=jnp.float32(0),
+                                next_obs=jnp.zeros(1), terminated=jnp.bool_(False),
+                                done=jnp.bool_(False))
+    state = buf.init(example)
+    # 7 steps of 2 tables: reward = 10 * step + table; the ring (10 slots) keeps steps 2..6
+    for t in range(7):
+        items = jax.tree.map(lambda x: jnp.stack([x, x]), example).replace(
+            reward=jnp.array([10.0 * t, 10.0 * t + 1]))
+        state = buf.add_batch(state, items)
+    keys = jax.random.split(jax.random.key(0), 32)
+    win = np.concatenate([np.asarray(buf.sample_windows(state, k, n, stride).reward)
+                          for k in keys])
+    step, table = win // 10, win % 10
+    assert np.all(table == table[:, :1])  # one table per window
+    np.testing.assert_array_equal(step, step[:, :1] + np.arange(n))  # consecutive steps
+    assert step.min() == 2 and step.max() == 6  # only kept rows, never past the newest
+    assert set(step[:, 0]) == {2, 3, 4}  # every start that has n - 1 successors, only those
+    assert set(table[:, 0]) == {0, 1}
+
+
+def test_n_step_trainer_runs_and_uses_the_window(env_and_params):
+    env, params = env_and_params
+    cfg = dataclasses.replace(SMALL, num_envs=2, n_step=4, learning_starts=40)
+    trainer = make_train(cfg, env, params)
+    hp = make_hparams("gdqn")
+    ts = trainer.init(jax.random.key(2), hp)
+    assert ts.buffer.layout.width == 8 + 1 + 1 + 8 + 1 + 1  # the done flag is stored
+    ts, m = jax.jit(trainer.run_chunk)(ts, hp)
+    assert int(ts.updates) == 30 - 19 and np.isfinite(float(m.loss)) and float(m.loss) > 0
+
+
+@pytest.mark.parametrize("flag, name", [
+    ("num_envs=0", "num_envs"), ("n_step=0", "n_step"), ("updates_per_step=0",
+                                                         "updates_per_step"),
+    ("num_envs=7", "chunk_steps"), ("teacher=nobody", "teacher"),
+])
+def test_bad_table_settings_exit_2_naming_them(tmp_path, capsys, flag, name):
+    out = tmp_path / "run"
+    assert cli.main(["train", "--set", flag, "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert f"TrainConfig.{name} =" in err
+    assert not out.exists()
+
+
+def test_an_unknown_option_set_exits_2_and_the_authors_set_resolves(tmp_path, capsys):
+    assert cli.main(["train", "--hparams", "nobody", "--out", str(tmp_path / "x")]) == 2
+    assert "--hparams 'nobody': unknown option set" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+    args = cli.build_parser().parse_args(["train", "--hparams", "authors",
+                                          "--set", "learning_rate=1e-4"])
+    spec = cli.spec_from_args(args)
+    assert spec.points == [dict(discount=0.999, learning_rate=1e-4, target_first=10.0,
+                                target_growth=1.2, target_grow_every=2.0, ou_theta=0.5,
+                                ou_sigma=15.0, ou_dt=0.05, ou_repel=1.0)]
+    assert spec.config.target_unit == "episodes" and spec.config.learning_starts_episodes == 5
+    assert dict(spec.config.env_overrides) == {"max_steps_in_episode": 300.0}
+    assert spec.oracle is not None  # a longer cap keeps the preset's oracle
+    assert spec.option_set == "authors"
