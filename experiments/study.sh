@@ -15,6 +15,8 @@ case $arm in
     left-oracle-n1) F="$LEFT $ORACLE --set teacher=oracle --set num_envs=16" ;;
     left-oracle-n5) F="$LEFT $ORACLE --set teacher=oracle --set num_envs=16 --set n_step=5" ;;
     left-paper-n5)  F="$LEFT $ORACLE --set num_envs=16 --set n_step=5" ;;
+    left-oracle-u4)  F="$LEFT $ORACLE --set teacher=oracle --set num_envs=16 --set n_step=5 --set updates_per_step=4" ;;
+    left-oracle-u4-spread) F="$LEFT $ORACLE --set teacher=oracle --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set explore_spread=4.6" ;;
     left-aimed-n5)  F="$LEFT $ORACLE --set teacher=aimed --set num_envs=16 --set n_step=5" ;;
     *) F="" ;;
 esac

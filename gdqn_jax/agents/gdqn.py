@@ -130,6 +130,10 @@ class HParams:
     ou_sigma: jax.Array  # 0 switches the local exploration off
     ou_dt: jax.Array
     ou_repel: jax.Array  # 1: the authors' mean-repelling update x += theta (x - mu) dt
+    # With num_envs > 1, table k explores with epsilon and OU sigma scaled by
+    # exp(-explore_spread k / (N - 1)) (Ape-X style: some tables near greedy, some wide); 0: all
+    # tables alike.
+    explore_spread: jax.Array
     target_first: jax.Array  # the first target period C_0 (in target_unit)
     target_growth: jax.Array  # C_r; 1 gives the fixed period of DQN
     target_grow_every: jax.Array  # grow C only at every k-th copy (the authors' code: 2)
@@ -145,8 +149,8 @@ HPARAM_DEFAULTS: dict[str, dict[str, float]] = {
     "gdqn": dict(
         learning_rate=2.5e-4, discount=0.99, epsilon_start=1.0, epsilon_end=0.1,
         epsilon_warmup=10_000, eps_p=0.1, ou_theta=0.5, ou_sigma=5.0, ou_dt=0.05,
-        ou_repel=0.0, target_first=200, target_growth=1.2, target_grow_every=1, rms_decay=0.999,
-        rms_eps=1e-6,
+        ou_repel=0.0, explore_spread=0.0, target_first=200, target_growth=1.2,
+        target_grow_every=1, rms_decay=0.999, rms_eps=1e-6,
     ),
 }
 # Plain double DQN: no teacher, no OU noise, a fixed period (the paper's DDQN_1000).
@@ -175,6 +179,7 @@ def validate_hparams(hp: HParams) -> HParams:
     need("ou_sigma", lambda v: v >= 0, "must be non-negative")
     need("ou_dt", lambda v: v > 0, "must be positive")
     need("ou_repel", lambda v: (v == 0) | (v == 1), "must be 0 (mean-reverting) or 1")
+    need("explore_spread", lambda v: v >= 0, "must be non-negative")
     need("target_first", lambda v: v >= 1, "must be at least 1")
     need("target_growth", lambda v: v >= 1, "C_r must be >= 1")
     need("target_grow_every", lambda v: (v >= 1) & (v == np.round(v)), "a positive integer")
@@ -373,10 +378,13 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             plan=tab.plan,
         )
 
-    def act(tab: Table, params, hp: HParams, epsilon, key):
-        """The behaviour policy of Algorithm 1 for one table and step: (action, new OU state)."""
+    def act(tab: Table, params, hp: HParams, epsilon, key, scale):
+        """The behaviour policy of Algorithm 1 for one table and step: (action, new OU state).
+        `scale` (None for one table) multiplies this table's epsilon and OU sigma."""
         ou_key, eps_key = jax.random.split(key)
-        ou = exploration.ou_step(tab.ou, ou_key, hp.ou_theta, hp.ou_sigma, hp.ou_dt,
+        sigma = hp.ou_sigma if scale is None else hp.ou_sigma * scale
+        epsilon = epsilon if scale is None else epsilon * scale
+        ou = exploration.ou_step(tab.ou, ou_key, hp.ou_theta, sigma, hp.ou_dt,
                                  repel=hp.ou_repel > 0.5)
         q = q_values(params, tab.obs)
         greedy = jnp.argmax(q)
@@ -388,9 +396,10 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         action = jnp.where(tab.guided, teacher, behaviour).astype(jnp.int32)
         return action, ou
 
-    def table_step(tab: Table, params, hp: HParams, epsilon, act_key, reset_key, guide_key):
+    def table_step(tab: Table, params, hp: HParams, epsilon, act_key, reset_key, guide_key,
+                   scale=None):
         """Act, step the table (auto-reset), and start the next episode where one ended."""
-        action, ou = act(tab, params, hp, epsilon, act_key)
+        action, ou = act(tab, params, hp, epsilon, act_key, scale)
         obs, env_state, reward, terminated, truncated, info = step_autoreset(
             env, reset_key, tab.env_state, action, env_params
         )
@@ -488,9 +497,11 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         else:
             keys = jax.vmap(lambda k: jax.random.split(k, 5))(ts.key)
             key, sample_key = keys[:, 0], keys[0, 2]  # the learner draws from table 0's key
-            tab, transition, out = jax.vmap(table_step, in_axes=(0, None, None, None, 0, 0, 0))(
-                tab, ts.params, hp, epsilon, keys[:, 1], keys[:, 3], keys[:, 4]
-            )
+            rank = jnp.arange(num_envs, dtype=jnp.float32) / (num_envs - 1)
+            scale = jnp.exp(-hp.explore_spread * rank)
+            tab, transition, out = jax.vmap(
+                table_step, in_axes=(0, None, None, None, 0, 0, 0, 0)
+            )(tab, ts.params, hp, epsilon, keys[:, 1], keys[:, 3], keys[:, 4], scale)
             buf = buffer.add_batch(ts.buffer, transition)
         env_steps = ts.env_steps + num_envs
         episodes = ts.episodes + jnp.sum(out["done"]).astype(jnp.int32)
