@@ -87,11 +87,13 @@ def greedy_rollout(env: StrikeEnv, params: EnvParams, policy, max_steps: int, pu
 
 
 def make_evaluate(env: StrikeEnv, params: EnvParams, eval_set: EvalSet, policy, value,
-                  continuous: bool = False):
+                  continuous: bool = False, oracle_count: int = 0):
     """`evaluate(net_params) -> dict of scalars`, one seed (vmap for many), pure and jit-able.
 
     policy(net_params, obs) -> the greedy action; value(net_params, obs[N, 8]) -> [N] its value
-    (max_a Q for DQN, Q(s, mu(s)) for DDPG), averaged over the fixed sample as `mean_q`."""
+    (max_a Q for DQN, Q(s, mu(s)) for DDPG), averaged over the fixed sample as `mean_q`.
+    oracle_count K > 0 adds the mean return and goal rate over the first K random layouts, the
+    ones a shipped random-layout oracle planned (`eval_oracle_set_return`, `_goal_rate`)."""
     max_steps = int(params.max_steps_in_episode)
 
     def evaluate(net_params) -> dict[str, Any]:
@@ -111,6 +113,10 @@ def make_evaluate(env: StrikeEnv, params: EnvParams, eval_set: EvalSet, policy, 
             out[f"eval_{name}_strike"] = fix.strike[i].astype(jnp.float32)
             out[f"eval_{name}_steps"] = fix.steps[i].astype(jnp.float32)
         out["mean_q"] = jnp.mean(value(net_params, eval_set.q_states))
+        if oracle_count:
+            out["eval_oracle_set_return"] = jnp.mean(rnd.ret[:oracle_count])
+            out["eval_oracle_set_goal_rate"] = jnp.mean(
+                rnd.goal[:oracle_count].astype(jnp.float32))
         return out
 
     return evaluate

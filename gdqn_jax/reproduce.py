@@ -69,7 +69,7 @@ class Run:
 
     def spec(self):
         from gdqn_jax.agents.gdqn import TrainConfig
-        from gdqn_jax.runner import RunSpec, default_oracle
+        from gdqn_jax.runner import RunSpec, default_oracle, default_oracle_random
 
         cfg = dict(self.config)
         if "hidden" in cfg:
@@ -80,7 +80,8 @@ class Run:
         config = TrainConfig(algo=self.algo, **cfg).validate()
         # the shipped oracle, as `gdqn-jax train` uses it: metrics.csv gains the optimality columns
         return RunSpec(config, [dict(p) for p in self.points], list(self.seeds),
-                       oracle=default_oracle(config))
+                       oracle=default_oracle(config),
+                       oracle_random=default_oracle_random(config))
 
 
 @dataclasses.dataclass
@@ -264,8 +265,9 @@ def run_experiment(exp: Experiment, results: Path | str, *, progress: bool = Tru
         found[run.dir] = state
         spec = run.spec()
         if state == "resume":  # keep the oracle the folder started with: one ruler per file
-            stored = io.read_json(folder / "config.json").get("oracle")
-            spec = dataclasses.replace(spec, oracle=stored)
+            stored = io.read_json(folder / "config.json")
+            spec = dataclasses.replace(spec, oracle=stored.get("oracle"),
+                                       oracle_random=stored.get("oracle_random"))
         where = f"{exp.name}/{run.dir}" if run.dir != "." else exp.name
         b = len(spec.batch)
         if state == "done":

@@ -32,6 +32,9 @@ METRIC_COLUMNS = [
     *[f"eval_{n}_{k}" for n in FIXED_NAMES for k in ("return", "goal", "strike", "steps")],
     "mean_q",
     *[f"optimality_{n}" for n in (*FIXED_NAMES, "mean")],
+    # on the first K random evaluation layouts, which the shipped random-layout oracle planned
+    "eval_oracle_set_return", "eval_oracle_set_goal_rate", "optimality_random",
+    "oracle_random_goal_rate",
 ]
 TIMING_COLUMNS = ["env_steps", "chunk_seconds", "eval_seconds", "steps_per_second",
                   "compile_seconds"]
@@ -70,6 +73,9 @@ class RunSpec:
     # optimality = policy's return / oracle's, per layout and averaged. None: see default_oracle.
     oracle: dict[str, float] | None = None
     option_set: str | None = None  # the --hparams set the run was built from (a record only)
+    # The oracle on the first `count` random evaluation layouts: {"count", "best_return" (their
+    # mean), "goal_rate"}; metrics.csv then gains optimality_random. None: see default_oracle.
+    oracle_random: dict[str, float] | None = None
 
     @property
     def full_batch(self) -> list[tuple[int, int]]:
@@ -87,7 +93,8 @@ class RunSpec:
         cfg["env_overrides"] = [list(kv) for kv in cfg["env_overrides"]]
         return {"config": cfg, "points": self.points, "seeds": self.seeds,
                 "part_index": self.part_index, "part_count": self.part_count,
-                "oracle": self.oracle, "option_set": self.option_set}
+                "oracle": self.oracle, "option_set": self.option_set,
+                "oracle_random": self.oracle_random}
 
     @staticmethod
     def from_json(obj: dict) -> RunSpec:
@@ -97,7 +104,8 @@ class RunSpec:
             cfg["env_overrides"] = tuple(tuple(kv) for kv in cfg["env_overrides"])
             return RunSpec(gdqn.TrainConfig(**cfg), list(obj["points"]), list(obj["seeds"]),
                            int(obj.get("part_index", 0)), int(obj.get("part_count", 1)),
-                           obj.get("oracle"), obj.get("option_set"))
+                           obj.get("oracle"), obj.get("option_set"),
+                           obj.get("oracle_random"))
         except (KeyError, TypeError) as err:
             raise io.RunFolderError(f"config.json is not a gdqn_jax run spec ({err})") from None
 
@@ -111,7 +119,8 @@ def build(spec: RunSpec):
     eval_set = make_eval_set(env, env_params, config.preset, config.num_eval_layouts,
                              config.eval_seed)
     evaluate = make_evaluate(env, env_params, eval_set, trainer.policy, trainer.value,
-                             trainer.continuous)
+                             trainer.continuous,
+                             int(spec.oracle_random["count"]) if spec.oracle_random else 0)
     hp_points = [algo.make_hparams(config.algo, **p) for p in spec.points]
     batch = spec.batch
     if not batch:
@@ -161,6 +170,27 @@ def default_oracle(config: gdqn.TrainConfig) -> dict[str, float] | None:
         else None
 
 
+def default_oracle_random(config: gdqn.TrainConfig) -> dict[str, float] | None:
+    """The shipped oracle of the first random evaluation layouts (`gdqn-jax oracle --layouts
+    eval`, gdqn_jax/oracle/data/PRESET_eval.json): {"count", "best_return", "goal_rate"}, for the
+    default evaluation set (256 layouts from eval_seed 2024) of an unmodified preset, else None."""
+    plain = gdqn.TrainConfig()
+    if default_oracle(config) is None or (config.num_eval_layouts, config.eval_seed) != (
+            plain.num_eval_layouts, plain.eval_seed):
+        return None
+    from importlib import resources
+
+    path = resources.files("gdqn_jax.oracle") / "data" / f"{config.preset}_eval.json"
+    if not path.is_file():
+        return None
+    import json
+
+    entries = json.loads(path.read_text())["layouts"]
+    return {"count": len(entries),
+            "best_return": float(np.mean([e["best_return"] for e in entries])),
+            "goal_rate": float(np.mean([bool(e["goal"]) for e in entries]))}
+
+
 def batch_sharding(batch_size: int):
     """Split the leading (seeds x points) axis over this process's devices: a 1-D Mesh and a
     NamedSharding, so the same program uses every local GPU, or every forced host device on a
@@ -195,6 +225,10 @@ def _rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
             ratios = [float(row[f"eval_{n}_return"]) / spec.oracle[n] for n in FIXED_NAMES]
             row.update({f"optimality_{n}": r for n, r in zip(FIXED_NAMES, ratios, strict=True)})
             row["optimality_mean"] = float(np.mean(ratios))
+        if spec.oracle_random:
+            row["optimality_random"] = (float(row["eval_oracle_set_return"])
+                                        / spec.oracle_random["best_return"])
+            row["oracle_random_goal_rate"] = spec.oracle_random["goal_rate"]
         rows.append(row)
     return rows
 

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import gdqn_jax
-from gdqn_jax import cli
+from gdqn_jax import cli, runner
 from gdqn_jax.agents import losses, replay
 from gdqn_jax.agents.gdqn import TrainConfig, TrainState, make_hparams, make_train
 
@@ -44,7 +44,14 @@ def test_one_table_gives_the_golden_metrics_byte_for_byte(tmp_path, name):
     flags = [*GOLDEN_RUNS[name], "--set", "num_envs=1", "--set", "updates_per_step=1",
              "--set", "n_step=1"]
     assert cli.main(["train", *flags, "--no-progress", "--no-gif", "--out", str(out)]) == 0
-    assert (out / "metrics.csv").read_bytes() == (GOLDEN / name).read_bytes()
+    new = (out / "metrics.csv").read_text().splitlines()
+    gold = (GOLDEN / name).read_text().splitlines()
+    assert len(new) == len(gold)
+    # every column of the golden file, byte for byte; the random-oracle columns come after
+    extra = len(runner.METRIC_COLUMNS) - len(gold[0].split(","))
+    assert extra == 4
+    for n, g in zip(new, gold, strict=True):
+        assert n.startswith(g + ",") and n.count(",") == g.count(",") + extra
 
 
 SMALL = TrainConfig(total_steps=240, chunk_steps=60, buffer_size=480, batch_size=8,
