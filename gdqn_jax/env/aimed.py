@@ -43,7 +43,9 @@ AIM_FINE = jnp.deg2rad(jnp.arange(-1.0, 1.001, 0.05))  # offsets around the best
 AIM_MARGIN = 0.012  # rad: the aim must still pay off with the normal turned by this much
 WALL_MARGIN = 0.1  # fraction of max_speed * dt kept clear of the mallet box (paper: 0.05)
 READY_TOL = 0.03  # fraction of max_speed the run-up may lose and still count as ready
-RUNUP_EXTRA = 0.5  # run-up coast beyond the distance that reaches max_speed, in steps at v_max
+COMMIT_FRACTION = 0.7  # an axis under way stays in its run-up down to this fraction of v_i*
+OVERSHOOT = 20.0  # weight of the follower falling behind the critical axis, against staying ahead
+RUNUP_EXTRA = 2.0  # run-up coast beyond the distance that reaches max_speed, in steps at v_max
 _BIG = 1e6
 
 
@@ -107,6 +109,15 @@ def time_to_rest(x, v, target, params: EnvParams):
     return jnp.where(vp > vmax, coast, bang)
 
 
+def braking_distance(u, params: EnvParams):
+    """How far a body moving at speed u >= 0 still travels under full braking, on the discrete
+    dynamics: T (K u - T a K (K - 1) / 2) with K = ceil(u / (T a)) steps; 0 for u <= 0."""
+    dt, amax = params.dt, params.max_accel
+    u = jnp.maximum(u, 0.0)
+    k = jnp.ceil(u / (dt * amax) - 1e-6)
+    return dt * (k * u - dt * amax * k * (k - 1.0) / 2.0)
+
+
 def _runup_distance(params: EnvParams):
     """The distance from rest to max_speed under full acceleration (discrete), plus a short
     coast."""
@@ -115,9 +126,11 @@ def _runup_distance(params: EnvParams):
     return dt * dt * amax * steps * (steps - 1.0) / 2.0 + RUNUP_EXTRA * vmax * dt
 
 
-def _axis_box(params: EnvParams):
+def _axis_box(params: EnvParams, fraction=1.0):
+    """The mallet box less `fraction` of the wall margin (and a hair): run-up starts keep the
+    whole margin, the safety guards none, so a start overshot by a grid step is still safe."""
     lo, hi = params.mallet_box
-    margin = WALL_MARGIN * params.max_speed * params.dt
+    margin = fraction * WALL_MARGIN * params.max_speed * params.dt + 1e-4 * params.max_speed
     return lo + margin, hi - margin
 
 
@@ -174,16 +187,19 @@ def _axis_eval(x, v, c, start, sign, v_star, runup_t, lo, hi, params: EnvParams)
     """Time to go E and readiness of one axis state (raw frame), for the target (c, v_star)."""
     back = jnp.where(sign > 0, lo, -hi)  # the wall behind, in the strike frame
     tau, v_arr, ok = run_up(sign * x, sign * v, sign * c, back, params)
-    ready = ok & (v_arr >= v_star - READY_TOL * params.max_speed)
+    armed = ok & (v_arr >= v_star - READY_TOL * params.max_speed)
+    # Already under way (moving forward): a slower run-up still counts, so that an axis that
+    # gave up some speed to keep in step with the other one stays in its run-up.
+    going = ok & (v_arr >= COMMIT_FRACTION * v_star) & (sign * v > 0.0)
     rest = time_to_rest(x, v, start, params) + runup_t
-    return jnp.where(ready, tau, rest), ready
+    return tau, armed, going, rest
 
 
 def aimed_accel_levels(state, params: EnvParams):
     """(ix, iy): the grid level indices of the aimed teacher's action, and the plan's angle."""
     theta = aim(state.puck_pos, params)
     n, c, sign, start, room, inside = _plan_axes(state.puck_pos, theta, params)
-    lo, hi = _axis_box(params)
+    lo, hi = _axis_box(params, 0.0)
     dt, vmax = params.dt, params.max_speed
     levels = grid_levels(params)
 
@@ -195,17 +211,21 @@ def aimed_accel_levels(state, params: EnvParams):
     pos, vel = state.mallet_pos, state.mallet_vel
 
     def axis(i):
-        now, ready_now = _axis_eval(pos[i], vel[i], c[i], start[i], sign[i], v_star[i],
-                                    runup_t[i], lo[i], hi[i], params)
+        tau, armed, going, rest = _axis_eval(pos[i], vel[i], c[i], start[i], sign[i],
+                                             v_star[i], runup_t[i], lo[i], hi[i], params)
+        ready_now = armed | going
+        now = jnp.where(ready_now, tau, rest)
         x1 = pos[i] + dt * vel[i]
         v1 = jnp.clip(vel[i] + dt * levels, -vmax, vmax)
-        nxt, _ = jax.vmap(_axis_eval, in_axes=(None, 0) + (None,) * 8)(
+        tau1, armed1, going1, rest1 = jax.vmap(_axis_eval, in_axes=(None, 0) + (None,) * 8)(
             x1, v1, c[i], start[i], sign[i], v_star[i], runup_t[i], lo[i], hi[i], params
         )
-        nxt = nxt + dt
+        # A slower run-up counts only for an axis already in its run-up: one still getting into
+        # position must reach its full run-up start first.
+        nxt = jnp.where(armed1 | (going1 & ready_now), tau1, rest1) + dt
         # Safe: the wall behind can still be avoided (full effort forward stops short of it).
         sv1, sx1 = sign[i] * v1, sign[i] * x1
-        brake = jnp.where(sv1 < 0.0, sv1 * sv1 / (2.0 * params.max_accel) - 0.5 * dt * sv1, 0.0)
+        brake = braking_distance(-sv1, params)
         safe = (sx1 - brake) >= back[i]
         # Never add speed away from the strike direction while waiting.
         sv0 = sign[i] * vel[i]
@@ -220,7 +240,11 @@ def aimed_accel_levels(state, params: EnvParams):
         return jnp.argmin(nxt + _BIG * ~safe - 1e-6 * effort)
 
     def follow(nxt, safe, backing, effort, target):
-        cost = jnp.abs(nxt - target) + _BIG * ~safe + 1e3 * backing - 1e-7 * effort
+        # Falling behind the critical axis would make it the follower in turn: each would
+        # give up speed for the other. Stay ahead, closing the gap as far as a level allows.
+        gap = nxt - target
+        cost = jnp.where(gap > 0.0, OVERSHOOT * gap, -gap)
+        cost = cost + _BIG * ~safe + 1e3 * backing - 1e-7 * effort
         return jnp.argmin(cost)
 
     x_crit = ex >= ey
