@@ -37,6 +37,16 @@ def as_gymnax(env: StrikeEnv):
     return GymnaxView(env)
 
 
+def load_policy(run_dir, seed: int | None = None, point: int | None = None):
+    """The greedy policy of one seed (and sweep point) of a run folder: a `gdqn_jax.policy.Policy`
+    with the network `params`, a pure jittable `act(obs) -> action` and `q(obs)` (DDPG runs:
+    the continuous actor and Q(s, mu(s))). RunFolderError (a ValueError) for a folder that is
+    not a run, ValueError for a seed or point the run does not hold."""
+    from gdqn_jax.policy import load_policy as load
+
+    return load(run_dir, seed=seed, point=point)
+
+
 def _register() -> None:
     from gdqn_jax.env.gym import register_envs
 
@@ -52,6 +62,7 @@ __all__ = [
     "StrikeEnv",
     "as_gymnax",
     "fixed_layouts",
+    "load_policy",
     "make",
     "make_params",
     "step_autoreset",

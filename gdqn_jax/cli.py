@@ -5,6 +5,7 @@
     gdqn-jax train --resume DIR [--total-steps N]
     gdqn-jax eval DIR
     gdqn-jax migrate DIR                  # rewrite an older checkpoint in the current format
+    gdqn-jax play DIR [--seed S] [--point P] [--layout left|middle|right|x,y] [--gif FILE]
     gdqn-jax oracle --layouts fixed|random --out FILE.json
     gdqn-jax bench [--out FILE.json] [--quick] [--only PARTS]
 
@@ -279,6 +280,52 @@ def cmd_migrate(args) -> int:
     return 0
 
 
+def parse_layout(text: str) -> tuple[str, tuple[float, float] | None]:
+    """--layout: a fixed layout's name (its point comes with the run's preset) or x,y."""
+    if text in ("left", "middle", "right"):
+        return text, None
+    parts = text.split(",")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        xy = (float(parts[0]), float(parts[1]))
+    except ValueError:
+        raise UsageError(f"--layout {text!r}: expected left, middle, right or x,y (two numbers)"
+                         ) from None
+    return text, xy
+
+
+def cmd_play(args) -> int:
+    """The greedy policy of one seed of a run from a layout: its return, steps and goal, and
+    with --gif the strike drawn. Everything is checked before anything is written."""
+    from gdqn_jax.env import fixed_layouts
+    from gdqn_jax.policy import check_layout, load_policy, play
+
+    name, xy = parse_layout(args.layout)
+    if args.gif is not None and not args.gif.lower().endswith(".gif"):
+        raise UsageError(f"--gif {args.gif!r}: the file name must end in .gif")
+    policy = load_policy(args.dir, seed=args.seed, point=args.point)
+    if xy is None:
+        xy = fixed_layouts(policy.preset)[name]
+    try:
+        xy = check_layout(xy, policy.env_params)
+    except ValueError as err:
+        raise UsageError(f"--layout {args.layout}: {err}") from None
+    played = play(policy, xy)
+    print(f"{policy.folder}: {policy.algo}, point {policy.point}, seed {policy.seed}, "
+          f"checkpoint at env step {policy.env_steps}")
+    yes = lambda b: "yes" if b else "no"
+    print(f"layout {name} ({xy[0]:g}, {xy[1]:g}): return {played.ret:.4f}, steps {played.steps}, "
+          f"goal {yes(played.goal)} (strike {yes(played.strike)}, wall {yes(played.wall)})")
+    if args.gif is not None:
+        from gdqn_jax.env import render
+
+        frames = render.episode_frames(policy.env_params, played.episode)
+        path = render.write_gif(frames, args.gif, fps=1.0 / float(policy.env_params.dt))
+        print(f"wrote {path}")
+    return 0
+
+
 def cmd_oracle(argv) -> int:
     from gdqn_jax import oracle
 
@@ -326,6 +373,13 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("dir")
     m = sub.add_parser("migrate", help="rewrite an older checkpoint in the current format")
     m.add_argument("dir")
+    pl = sub.add_parser("play", help="play a run's greedy policy from a layout")
+    pl.add_argument("dir")
+    pl.add_argument("--seed", type=int, default=None, help="needed when the run has several")
+    pl.add_argument("--point", type=int, default=None, help="needed when the run has several")
+    pl.add_argument("--layout", default="left", metavar="left|middle|right|x,y",
+                    help="a fixed layout or the puck's x,y (a negative x as --layout=-5,1)")
+    pl.add_argument("--gif", default=None, metavar="FILE.gif", help="write the strike as a GIF")
     sub.add_parser("oracle", help="plan the best strike per layout", add_help=False)
     sub.add_parser("bench", help="the speed benchmarks, side by side", add_help=False)
     return parser
@@ -350,7 +404,7 @@ def main(argv: list[str] | None = None) -> int:
     from gdqn_jax.runner import NonFiniteLoss
 
     commands = {"train": cmd_train, "eval": cmd_eval, "sweep": cmd_sweep,
-                "migrate": cmd_migrate}
+                "migrate": cmd_migrate, "play": cmd_play}
     try:
         return commands[args.command](args)
     except ValueError as err:  # UsageError, RunFolderError and the validators' errors

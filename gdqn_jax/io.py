@@ -252,12 +252,8 @@ def _check_shapes(path: Path, template: Any, restored: Any) -> None:
                 f"to another config or version of gdqn_jax: train into a new folder")
 
 
-def load_checkpoint(folder: Path | str, template: Any, *, migrate: bool = True
-                    ) -> tuple[Any, dict]:
-    """Read a checkpoint into the structure of `template` (which fixes shapes and key leaves).
-
-    A checkpoint of an older format is migrated in memory, with a `CheckpointMigrated` warning
-    (with migrate=False it is refused instead); the file itself is left as it is."""
+def _current_state(folder: Path | str, migrate: bool, stacklevel: int = 3) -> tuple[Any, dict]:
+    """(raw state dict in the current format, meta) of a folder's checkpoint."""
     path, record, payload = _read_record(folder)
     meta = json.loads(record["meta"])
     state, version = _raw_state(path, record, payload)
@@ -273,7 +269,25 @@ def load_checkpoint(folder: Path | str, template: Any, *, migrate: bool = True
         warnings.warn(
             f"{path}: checkpoint format {version} migrated in memory to format "
             f"{CHECKPOINT_FORMAT}; `gdqn-jax migrate {folder}` rewrites the file",
-            CheckpointMigrated, stacklevel=2)
+            CheckpointMigrated, stacklevel=stacklevel)
+    return state, meta
+
+
+def read_state(folder: Path | str, *, migrate: bool = True) -> tuple[Any, dict]:
+    """(state, meta) of a folder's checkpoint without a template: the train state as nested dicts
+    of numpy arrays, in the current format (migrated as `load_checkpoint` does), PRNG keys as
+    their raw uint32 data. For reading a part of it, such as the networks."""
+    return _current_state(folder, migrate)
+
+
+def load_checkpoint(folder: Path | str, template: Any, *, migrate: bool = True
+                    ) -> tuple[Any, dict]:
+    """Read a checkpoint into the structure of `template` (which fixes shapes and key leaves).
+
+    A checkpoint of an older format is migrated in memory, with a `CheckpointMigrated` warning
+    (with migrate=False it is refused instead); the file itself is left as it is."""
+    state, meta = _current_state(folder, migrate)
+    path = Path(folder) / CHECKPOINT
     host_template = _to_host(template)
     try:
         restored = serialization.from_state_dict(host_template, state)

@@ -1,0 +1,251 @@
+"""A trained striker from a run folder, as pure JAX functions.
+
+    policy = gdqn_jax.load_policy("runs/train", seed=0)
+    action = policy.act(obs)             # jittable; obs [..., 8]
+    q = policy.q(obs)                    # [..., 25] Q-values (DDPG: Q(s, mu(s)) [...])
+    ep = play(policy, (-5.0, -4.0))      # one greedy episode from a layout, on the host
+
+`act` and `q` close over the loaded parameters; `act_fn(params, obs)` and `q_fn(params, obs)`
+take them as an argument. For GDQN and DDQN runs `act` is the greedy grid action (int32); for a
+DDPG run it is the actor's acceleration (float32 [..., 2]), and `grid_act` its nearest grid
+action P_A for the Discrete(25) Gymnasium face.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization
+
+from gdqn_jax import io
+
+_PARTS = "part-*-of-*"
+
+
+@dataclasses.dataclass(frozen=True)
+class Policy:
+    """One batch element's greedy policy from a run folder's last checkpoint."""
+
+    params: Any  # the network parameters (DDPG: {"actor": ..., "critic": ...})
+    act: Callable[[jax.Array], jax.Array]  # obs [..., 8] -> greedy action
+    q: Callable[[jax.Array], jax.Array]  # obs [..., 8] -> Q [..., 25] (DDPG: Q(s, mu(s)))
+    grid_act: Callable[[jax.Array], jax.Array]  # obs [..., 8] -> grid action (int32)
+    act_fn: Callable[[Any, jax.Array], jax.Array]  # (params, obs) -> greedy action
+    q_fn: Callable[[Any, jax.Array], jax.Array]  # (params, obs) -> Q
+    continuous: bool  # act gives accelerations (DDPG), not grid indices
+    algo: str
+    preset: str
+    point: int
+    seed: int
+    env_steps: int  # the checkpoint's env step
+    env_overrides: dict  # the run's env parameter overrides: gym.make(..., **env_overrides)
+    env: Any  # the run's StrikeEnv and EnvParams (preset and overrides applied)
+    env_params: Any
+    folder: Path  # the folder holding the checkpoint (a part of a sweep folder, or the run)
+
+
+def _run_folders(run_dir: Path) -> list[Path]:
+    """The folders under run_dir that hold a config and a checkpoint (the run, or its parts)."""
+    if not run_dir.is_dir():
+        raise io.RunFolderError(f"{run_dir}: no such folder")
+    if (run_dir / "config.json").is_file():
+        if not (run_dir / io.CHECKPOINT).is_file():
+            raise io.RunFolderError(
+                f"{run_dir}: a run folder without a {io.CHECKPOINT} (the run stopped before its "
+                f"first chunk ended): there is no trained policy to load")
+        return [run_dir]
+    parts = sorted(p.parent for p in run_dir.glob(f"{_PARTS}/{io.CHECKPOINT}")
+                   if (p.parent / "config.json").is_file())
+    if not parts:
+        raise io.RunFolderError(
+            f"{run_dir}: not a run folder (no config.json and {io.CHECKPOINT}, no sweep parts); "
+            f"a run folder is what `gdqn-jax train --out DIR` writes")
+    return parts
+
+
+def _choose(name: str, value: int | None, available: list[int], run_dir: Path) -> int:
+    if value is None:
+        if len(available) == 1:
+            return available[0]
+        raise ValueError(f"{name}: the run {run_dir} has {name}s {available}; choose one "
+                         f"({name}=...)")
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} = {value!r}: expected an integer")
+    if int(value) not in available:
+        raise ValueError(f"{name} {value}: not in the run {run_dir} (its {name}s: {available})")
+    return int(value)
+
+
+def locate(run_dir: Path | str, seed: int | None = None, point: int | None = None):
+    """(folder, spec, batch index, point, seed) of one element of a run; RunFolderError for a
+    folder that is not a run, ValueError naming a seed or point the run does not hold."""
+    from gdqn_jax.runner import RunSpec
+
+    run_dir = Path(run_dir)
+    owners = []
+    for folder in _run_folders(run_dir):
+        spec = RunSpec.from_json(io.read_json(folder / "config.json"))
+        owners += [(folder, spec, b, p, s) for b, (p, s) in enumerate(spec.batch)]
+    point = _choose("point", point, sorted({o[3] for o in owners}), run_dir)
+    seed = _choose("seed", seed, sorted({o[4] for o in owners if o[3] == point}), run_dir)
+    return next(o for o in owners if o[3] == point and o[4] == seed)
+
+
+def _restore_params(folder: Path, template: Any, raw: Any, index: int) -> Any:
+    """Batch element `index` of the checkpoint's networks, in the structure of `template`."""
+    try:
+        element = jax.tree.map(lambda x: np.asarray(x)[index], raw)
+        params = serialization.from_state_dict(template, element)
+    except (KeyError, ValueError, TypeError, IndexError) as err:
+        raise io.RunFolderError(
+            f"{folder / io.CHECKPOINT}: its networks do not match the run's config ({err})"
+        ) from None
+    flat_t, _ = jax.tree_util.tree_flatten_with_path(template)
+    flat_p = jax.tree.leaves(params)
+    if len(flat_t) != len(flat_p):
+        raise io.RunFolderError(f"{folder / io.CHECKPOINT}: its networks do not match the run's "
+                                f"config ({len(flat_p)} arrays, expected {len(flat_t)})")
+    for (where, t), x in zip(flat_t, flat_p, strict=True):
+        if np.shape(x) != tuple(t.shape):
+            raise io.RunFolderError(
+                f"{folder / io.CHECKPOINT}: network leaf {jax.tree_util.keystr(where)} has "
+                f"shape {np.shape(x)}, the run's config gives {tuple(t.shape)}")
+    return jax.tree.map(lambda t, x: jnp.asarray(x, t.dtype), template, params)
+
+
+def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None = None
+                ) -> Policy:
+    """The greedy policy of one seed and sweep point of a run folder, at its last checkpoint.
+
+    `seed` and `point` may be left out when the run has only one. A sweep folder (with parts
+    part-i-of-n) is searched for the part that trained the element. An older checkpoint format
+    is read as `gdqn-jax train --resume` reads it (with a CheckpointMigrated warning)."""
+    import gdqn_jax
+    from gdqn_jax.agents.registry import algo_module
+
+    folder, spec, index, point, seed = locate(run_dir, seed, point)
+    config = spec.config
+    env, env_params = gdqn_jax.make(preset=config.preset, **dict(config.env_overrides))
+    algo = algo_module(config.algo)
+    trainer = algo.make_train(config, env, env_params)
+    hp = algo.make_hparams(config.algo, **spec.points[point])
+    template = jax.eval_shape(trainer.init, jax.random.key(0), hp).params
+    state, meta = io.read_state(folder)
+    if not isinstance(state, dict) or "params" not in state:
+        raise io.RunFolderError(f"{folder / io.CHECKPOINT}: no networks in the checkpoint")
+    params = _restore_params(folder, template, state["params"], index)
+
+    if trainer.continuous:
+        act_fn = trainer.policy  # mu(s), float32 [..., 2] within the limits
+        q_fn = trainer.value  # Q(s, mu(s))
+
+        def grid_fn(p, obs):
+            accel = act_fn(p, obs)
+            flat = accel.reshape(-1, 2)
+            return jax.vmap(lambda a: env.project(a, env_params))(flat).reshape(accel.shape[:-1])
+    else:
+        q_fn = trainer.q_values
+
+        def act_fn(p, obs):
+            return jnp.argmax(q_fn(p, obs), axis=-1).astype(jnp.int32)
+
+        grid_fn = act_fn
+
+    return Policy(
+        params=params,
+        act=lambda obs: act_fn(params, obs),
+        q=lambda obs: q_fn(params, obs),
+        grid_act=lambda obs: grid_fn(params, obs),
+        act_fn=act_fn,
+        q_fn=q_fn,
+        continuous=bool(trainer.continuous),
+        algo=config.algo,
+        preset=config.preset,
+        point=point,
+        seed=seed,
+        env_steps=int(meta["env_steps"]),
+        env_overrides=dict(config.env_overrides),
+        env=env,
+        env_params=env_params,
+        folder=folder,
+    )
+
+
+@dataclasses.dataclass
+class Played:
+    """One greedy episode: its return (a float32 sum, as the evaluation adds it), steps, outcome,
+    and the render.Episode for drawing it."""
+
+    ret: float
+    steps: int
+    goal: bool
+    strike: bool
+    wall: bool
+    episode: Any
+
+
+def check_layout(puck_xy, env_params) -> tuple[float, float]:
+    """A layout for `play`: the puck on the table in the agent's half, clear of the mallet at
+    home. ValueError naming the point otherwise."""
+    x, y = (float(v) for v in puck_xy)
+    lo, hi = (np.asarray(b, np.float64) for b in env_params.puck_box)
+    r = float(env_params.puck_radius)
+    if not (np.isfinite(x) and np.isfinite(y)):
+        raise ValueError(f"layout ({x}, {y}): not finite")
+    if not (lo[0] <= x <= -r and lo[1] <= y <= hi[1]):
+        raise ValueError(f"layout ({x:g}, {y:g}): the puck must lie on the table in the agent's "
+                         f"half, x in [{lo[0]:g}, {-r:g}], y in [{lo[1]:g}, {hi[1]:g}]")
+    home = np.asarray(env_params.home, np.float64)
+    if np.hypot(x - home[0], y - home[1]) <= r + float(env_params.mallet_radius):
+        raise ValueError(f"layout ({x:g}, {y:g}): the puck touches the mallet at home "
+                         f"({home[0]:g}, {home[1]:g})")
+    return x, y
+
+
+@jax.jit
+def _step(state, action, params):
+    """One env step under a grid action (int) or a continuous acceleration ([2])."""
+    from gdqn_jax.env.strike import StrikeEnv
+
+    env = StrikeEnv()  # the step is the pure env's: params carry everything that differs
+    if jnp.issubdtype(jnp.asarray(action).dtype, jnp.integer):
+        return env.step(None, state, action, params)
+    return env.step_accel(None, state, action, params)
+
+
+def play(policy: Policy, puck_xy, max_steps: int | None = None) -> Played:
+    """The greedy policy's episode from a layout (host loop, jitted steps)."""
+    from gdqn_jax.env.render import Episode
+
+    env, params = policy.env, policy.env_params
+    xy = check_layout(puck_xy, params)
+    act = jax.jit(policy.act_fn)
+    obs, state = env.reset_at(params, jnp.asarray(xy, jnp.float32))
+    ep = Episode(states=[jax.device_get(state)])
+    ret = np.float32(0.0)
+    limit = int(params.max_steps_in_episode) if max_steps is None else int(max_steps)
+    for _ in range(limit):
+        action = act(policy.params, obs)
+        prev_puck = np.asarray(ep.states[-1].puck_pos, np.float64)
+        obs, state, reward, terminated, truncated, info = _step(state, action, params)
+        state_h, reward, terminated, truncated, info = jax.device_get(
+            (state, reward, terminated, truncated, info))
+        ret = np.float32(ret + np.float32(reward))
+        ep.states.append(state_h)
+        ep.actions.append(np.asarray(jax.device_get(action)))
+        ep.rewards.append(float(reward))
+        ep.infos.append({k: np.asarray(v) for k, v in info.items()})
+        if bool(info["strike"]):
+            ep.strike_pos = prev_puck  # the puck rests until the impact in this task
+            ep.strike_vel = np.asarray(info["puck_vel_after"], np.float64)
+        if bool(terminated) or bool(truncated):
+            ep.terminated, ep.truncated = bool(terminated), bool(truncated)
+            break
+    return Played(ret=float(ret), steps=ep.steps, goal=ep.goal, strike=ep.strike, wall=ep.wall,
+                  episode=ep)
