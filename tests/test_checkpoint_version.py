@@ -110,18 +110,26 @@ def test_format_2_to_3_adds_the_empty_plan_of_the_paper_teacher():
 
 
 @pytest.fixture(scope="module")
-def program():
-    """The current program of the fixtures' run (init and evaluation compiled once)."""
-    from gdqn_jax.runner import RunSpec, build
+def template():
+    """A train state of the fixtures' run as this version of gdqn_jax builds it: the template a
+    resume reads a checkpoint into (the trainer's init, batched as the runner batches it)."""
+    import gdqn_jax
+    from gdqn_jax.agents.registry import algo_module
+    from gdqn_jax.runner import RunSpec, stack_points
 
     spec = RunSpec.from_json(io.read_json(FORMAT1 / "config.json"))
-    prog = build(spec)
-    return spec, prog, prog["init"](prog["keys"], prog["hparams"])
+    config = spec.config
+    env, env_params = gdqn_jax.make(preset=config.preset)
+    algo = algo_module(config.algo)
+    trainer = algo.make_train(config, env, env_params)
+    hparams = stack_points([algo.make_hparams(config.algo, **spec.points[p])
+                            for p, _ in spec.batch])
+    keys = jnp.stack([jax.random.key(s) for _, s in spec.batch])
+    return jax.jit(jax.vmap(trainer.init))(keys, hparams)
 
 
 @pytest.mark.parametrize("folder", [FORMAT1, FORMAT2], ids=["format1", "format2"])
-def test_an_old_checkpoint_loads_with_a_notice_into_the_current_train_state(folder, program):
-    spec, prog, template = program
+def test_an_old_checkpoint_loads_with_a_notice_into_the_current_train_state(folder, template):
     version = io.checkpoint_format(folder)
     with pytest.warns(io.CheckpointMigrated,
                       match=rf"checkpoint format {version} migrated in memory to format 3; "
@@ -138,13 +146,8 @@ def test_an_old_checkpoint_loads_with_a_notice_into_the_current_train_state(fold
                                           err_msg=name)
     else:
         np.testing.assert_array_equal(ts.buffer.rows, raw["buffer"]["rows"])
-    # and the loaded networks evaluate to the run's own last evaluation, bit for bit
-    from gdqn_jax.runner import _rows
-
-    row = _rows(spec, ts, None, prog["evaluate"](ts.params))[0]
-    last = io.read_csv(folder / "metrics.csv")[-1]
-    for name in ("eval_random_return", "eval_left_return", "eval_middle_return", "mean_q"):
-        assert io.format_value(row[name]) == last[name], name
+    np.testing.assert_array_equal(ts.env_steps, [200])
+    # (tests/test_policy.py plays the loaded network of format 1 to the run's own evaluation)
 
 
 def test_migrate_false_refuses_an_old_format_naming_both_and_the_command():
@@ -180,7 +183,7 @@ def test_a_format_without_a_migration_is_refused(tmp_path, monkeypatch):
         io.load_checkpoint(FORMAT1, {})
 
 
-def test_cli_migrate_rewrites_in_place_and_keeps_the_old_file(tmp_path, capsys, program):
+def test_cli_migrate_rewrites_in_place_and_keeps_the_old_file(tmp_path, capsys, template):
     run = _copy(FORMAT1, tmp_path / "run")
     assert main(["migrate", str(run)]) == 0
     assert "checkpoint.msgpack: format 1 -> 3" in capsys.readouterr().out
@@ -191,7 +194,7 @@ def test_cli_migrate_rewrites_in_place_and_keeps_the_old_file(tmp_path, capsys, 
     assert json.loads(new["meta"]) == {"env_steps": 200}
     _assert_same_tree(_raw_state(run), io.migrate_state(_raw_state(FORMAT1), 1))
     with _no_warning():  # the rewritten file loads as it is, no migration
-        ts, _ = io.load_checkpoint(run, program[2], migrate=False)
+        ts, _ = io.load_checkpoint(run, template, migrate=False)
     _assert_same_tree(jax.device_get(ts.params), _raw_state(FORMAT1)["params"])
     assert main(["migrate", str(run)]) == 0
     assert "already format 3, nothing to do" in capsys.readouterr().out
