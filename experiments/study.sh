@@ -17,6 +17,8 @@ case $arm in
     left-paper-n5)  F="$LEFT $ORACLE --set num_envs=16 --set n_step=5" ;;
     left-oracle-u4)  F="$LEFT $ORACLE --set teacher=oracle --set num_envs=16 --set n_step=5 --set updates_per_step=4" ;;
     left-oracle-u4-spread) F="$LEFT $ORACLE --set teacher=oracle --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set explore_spread=4.6" ;;
+    left-oracle-u4-g999) F="$LEFT $ORACLE --set teacher=oracle --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set discount=0.999" ;;
+    left-paper-u4) F="$LEFT $ORACLE --set num_envs=16 --set n_step=5 --set updates_per_step=4" ;;
     left-aimed-n5)  F="$LEFT $ORACLE --set teacher=aimed --set num_envs=16 --set n_step=5" ;;
     *) F="" ;;
 esac
