@@ -10,6 +10,7 @@ ORACLE="--oracle gdqn_jax/oracle/data/paper_fixed.json"
 if [ -f "$out/checkpoint.msgpack" ]; then
     exec taskset -c "$core" .venv/bin/gdqn-jax train --resume "$out" --no-progress --no-gif
 fi
+EVAL="--set num_eval_layouts=16"
 case $arm in
     # one layout (left), the shipped oracle plans as the guide: exploration or not?
     left-oracle-n1) F="$LEFT $ORACLE --set teacher=oracle --set num_envs=16" ;;
@@ -19,8 +20,10 @@ case $arm in
     left-oracle-u4-spread) F="$LEFT $ORACLE --set teacher=oracle --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set explore_spread=4.6" ;;
     left-oracle-u4-g999) F="$LEFT $ORACLE --set teacher=oracle --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set discount=0.999" ;;
     left-paper-u4) F="$LEFT $ORACLE --set num_envs=16 --set n_step=5 --set updates_per_step=4" ;;
+    rand-aimed-u4-g999) EVAL=""; F="--set teacher=aimed --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set discount=0.999" ;;
+    rand-paper-u4-g999) EVAL=""; F="--set num_envs=16 --set n_step=5 --set updates_per_step=4 --set discount=0.999" ;;
     left-aimed-n5)  F="$LEFT $ORACLE --set teacher=aimed --set num_envs=16 --set n_step=5" ;;
-    *) F="" ;;
+    *) echo "unknown arm: $arm" >&2; exit 2 ;;
 esac
-exec taskset -c "$core" .venv/bin/gdqn-jax train $F --set num_eval_layouts=16 \
+exec taskset -c "$core" .venv/bin/gdqn-jax train $F $EVAL \
     --no-progress --no-gif --out "$out" "$@"
