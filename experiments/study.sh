@@ -22,6 +22,8 @@ case $arm in
     left-paper-u4) F="$LEFT $ORACLE --set num_envs=16 --set n_step=5 --set updates_per_step=4" ;;
     rand-aimed-u4-g999) EVAL=""; F="--set teacher=aimed --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set discount=0.999" ;;
     rand-paper-u4-g999) EVAL=""; F="--set num_envs=16 --set n_step=5 --set updates_per_step=4 --set discount=0.999" ;;
+    rand-aimed-u4) EVAL=""; F="--set teacher=aimed --set num_envs=16 --set n_step=5 --set updates_per_step=4" ;;
+    rand-aimed-u4-g995) EVAL=""; F="--set teacher=aimed --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set discount=0.995" ;;
     left-aimed-n5)  F="$LEFT $ORACLE --set teacher=aimed --set num_envs=16 --set n_step=5" ;;
     *) echo "unknown arm: $arm" >&2; exit 2 ;;
 esac
