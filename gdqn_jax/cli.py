@@ -100,6 +100,13 @@ def apply_option_set(name: str, algo: str, points, env, cfg):
     return ([{**b_points[0], **p} for p in points], {**b_env, **env}, {**b_cfg, **cfg})
 
 
+def _threads(spec) -> None:
+    """Lay the run out on this process's cores before JAX's backend starts (gdqn_jax.threads)."""
+    from gdqn_jax import threads
+
+    print(f"threading: {threads.configure(len(spec.batch))}", file=sys.stderr)
+
+
 def cmd_train(args) -> int:
     from gdqn_jax import io
     from gdqn_jax.runner import RunSpec, train_run
@@ -109,6 +116,7 @@ def cmd_train(args) -> int:
         if not (folder / "config.json").is_file() or not (folder / io.CHECKPOINT).is_file():
             raise UsageError(f"--resume {folder}: not a run folder (no config.json/checkpoint)")
         spec = RunSpec.from_json(io.read_json(folder / "config.json"))
+        _threads(spec)
         if args.total_steps is not None:
             spec.config = dataclasses.replace(spec.config, total_steps=args.total_steps)
             spec.config.validate()
@@ -127,6 +135,7 @@ def cmd_train(args) -> int:
 def spec_from_args(args, part_index: int = 0, part_count: int = 1):
     """A validated RunSpec from the train flags (ValueError naming what is wrong)."""
     import gdqn_jax
+    from gdqn_jax import threads
     from gdqn_jax.agents.gdqn import TrainConfig
     from gdqn_jax.agents.registry import algo_module
     from gdqn_jax.runner import RunSpec
@@ -142,6 +151,10 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
     if args.total_steps is not None:
         config = dataclasses.replace(config, total_steps=args.total_steps)
     config.validate()
+    # before the first array: JAX's CPU backend starts with the threading chosen here
+    full = len(points) * args.num_seeds
+    print(f"threading: {threads.configure(len(range(part_index, full, part_count)))}",
+          file=sys.stderr)
     gdqn_jax.make(preset=config.preset, **env)  # validates the env overrides
     for p in points:
         make_hparams(config.algo, **p)
@@ -158,8 +171,10 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
             raise UsageError(f"--oracle {args.oracle}: no fixed-layout oracle ({err})") from None
     else:
         oracle = default_oracle(config)
+    from gdqn_jax.runner import default_oracle_random
+
     spec = RunSpec(config, points, seeds, part_index, part_count, oracle,
-                   getattr(args, "hparams", None))
+                   getattr(args, "hparams", None), default_oracle_random(config))
     if not spec.batch:
         raise UsageError(f"--process-id {part_index}: no sweep element for this process "
                          f"({len(spec.full_batch)} elements over {part_count} processes)")
