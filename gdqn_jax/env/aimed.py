@@ -33,18 +33,22 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from gdqn_jax.env import physics, rewards
 from gdqn_jax.env.params import GRID_LEVELS, EnvParams
 
-HORIZON = 128  # steps of the full-effort prediction (6.4 s at T = 0.05, beyond any run-up)
-AIM_COARSE = jnp.deg2rad(jnp.arange(-70.0, 70.01, 1.0))  # candidate normal angles, first pass
-AIM_FINE = jnp.deg2rad(jnp.arange(-1.0, 1.001, 0.05))  # offsets around the best, second pass
+HORIZON = 64  # steps of the full-effort prediction (3.2 s at T = 0.05, beyond any run-up)
+AIM_COARSE_STEP = float(np.deg2rad(1.0))  # candidate normal angles, first pass: 1 degree apart
+AIM_COARSE = jnp.asarray(np.arange(-70, 71) * AIM_COARSE_STEP, jnp.float32)
+AIM_FINE_STEP = float(np.deg2rad(0.05))  # second pass: +-2 degrees around the best
+AIM_FINE = jnp.asarray(np.arange(-40, 41) * AIM_FINE_STEP, jnp.float32)
 AIM_MARGIN = 0.012  # rad: the aim must still pay off with the normal turned by this much
 WALL_MARGIN = 0.1  # fraction of max_speed * dt kept clear of the mallet box (paper: 0.05)
-READY_TOL = 0.03  # fraction of max_speed the run-up may lose and still count as ready
+READY_TOL = 0.01  # fraction of max_speed the run-up may lose and still count as ready
 COMMIT_FRACTION = 0.7  # an axis under way stays in its run-up down to this fraction of v_i*
 OVERSHOOT = 20.0  # weight of the follower falling behind the critical axis, against staying ahead
+RUNUP_SLACK = 0.25  # steps at v_max: an armed run-up reaches its speed this far before contact
 RUNUP_EXTRA = 2.0  # run-up coast beyond the distance that reaches max_speed, in steps at v_max
 _BIG = 1e6
 
@@ -74,15 +78,20 @@ def run_up(x, v, c, lo, params: EnvParams):
 
     Everything in the frame where the strike direction is +x. The step k moves the body from x_k
     by T v_k (v_k the velocity entering the step), with v_{k+1} = min(v_max, v_k + T a_max).
-    Returns (tau, v_arrive, ok): the sub-step time at which x = c is crossed moving forward, the
-    velocity of that step (what the impact sees) and whether the crossing happens within
-    HORIZON steps with the body never behind lo. tau = _BIG where not ok.
+    Returns (tau, v_arrive, ok, v_early): the sub-step time at which x = c is crossed moving
+    forward, the velocity of that step (what the impact sees), whether the crossing happens
+    within HORIZON steps with the body never behind lo (tau = _BIG where not), and the velocity
+    of the step that crosses c - RUNUP_SLACK v_max T: a run-up judged by v_early reaches its
+    speed a little before the contact, which leaves the other axis room to keep in step.
     """
     dt, vmax, amax = params.dt, params.max_speed, params.max_accel
     k = jnp.arange(HORIZON, dtype=jnp.float32)
-    vk = jnp.minimum(vmax, v + k * dt * amax)
-    vk = jnp.where(v > vmax, v, vk)  # never the case after a clipped step; kept exact anyway
-    xk = x + dt * (jnp.cumsum(vk) - vk)
+    dv = dt * amax
+    vk = jnp.maximum(jnp.minimum(vmax, v + k * dv), jnp.minimum(v, vmax))
+    # x_k = x + T sum_{j<k} v_j in closed form: v + j dv up to the step ks that saturates.
+    ks = jnp.clip(jnp.ceil((vmax - v) / dv), 0.0, HORIZON)
+    kk = jnp.minimum(k, ks)
+    xk = x + dt * (kk * v + dv * kk * (kk - 1.0) / 2.0 + (k - kk) * vmax)
     cross = (xk < c) & (xk + dt * vk >= c) & (vk > 0.0)
     first = jnp.argmax(cross)
     found = jnp.any(cross)
@@ -90,7 +99,10 @@ def run_up(x, v, c, lo, params: EnvParams):
     tau = first * dt + (c - xk[first]) / jnp.where(v_arr > 0.0, v_arr, 1.0)
     lowest = jnp.min(jnp.where(k <= first, xk, jnp.inf))
     ok = found & (lowest >= lo)
-    return jnp.where(ok, tau, _BIG), jnp.where(ok, v_arr, 0.0), ok
+    early = c - RUNUP_SLACK * vmax * dt
+    v_early = vk[jnp.argmax((xk + dt * vk >= early) & (vk > 0.0))]
+    v_early = jnp.minimum(v_early, v_arr)
+    return jnp.where(ok, tau, _BIG), jnp.where(ok, v_arr, 0.0), ok, jnp.where(ok, v_early, 0.0)
 
 
 def time_to_rest(x, v, target, params: EnvParams):
@@ -146,48 +158,51 @@ def _plan_axes(puck_pos, theta, params: EnvParams):
     return n, c, sign, start, room, inside
 
 
-def _aim_score(puck_pos, theta, params: EnvParams):
-    """Worst-case reward of the strike along normal angle theta (over theta +- AIM_MARGIN) at the
-    speed its run-up room allows, minus the time penalty from home; -_BIG if infeasible."""
+def _aim_score(puck_pos, theta, params: EnvParams, goal_bonus=0.0):
+    """Reward of the strike along normal angle theta at the speed its run-up room allows, minus
+    the time penalty of the estimated steps from home; -_BIG if infeasible. `goal_bonus` is
+    added where it is a goal (0: the env's reward alone)."""
     n, c, sign, start, room, inside = _plan_axes(puck_pos, theta, params)
     amax, vmax = params.max_accel, params.max_speed
     speed = jnp.minimum(vmax, jnp.sqrt(2.0 * amax * room))
-    v_m = sign * speed
-
-    def reward_at(t):
-        nt = jnp.stack([jnp.cos(t), jnp.sin(t)])
-        v_after = physics.impact(v_m, jnp.zeros(2), nt, params)
-        cross = physics.goal_crossing(puck_pos, v_after, params)
-        return rewards.strike_reward(v_after, puck_pos, cross, params)
-
-    worst = jnp.minimum(
-        reward_at(theta), jnp.minimum(reward_at(theta - AIM_MARGIN), reward_at(theta + AIM_MARGIN))
-    )
-    # Time from home: each axis to rest at its run-up start, then the run-up.
+    v_after = physics.impact(sign * speed, jnp.zeros(2), n, params)
+    cross = physics.goal_crossing(puck_pos, v_after, params)
+    bonus = jnp.where(rewards.is_goal(cross, params), goal_bonus, 0.0)
+    reward = rewards.strike_reward(v_after, puck_pos, cross, params) + bonus
+    # Time from home: each axis to rest at its run-up start, then the run-up; an axis at home
+    # already behind its start (strike frame) just runs up from there.
     runup_t = speed / amax + jnp.maximum(room - speed**2 / (2.0 * amax), 0.0) / vmax
-    # A mallet at home already behind its start (strike frame) just runs up from there.
     home = params.home
     ahead = sign * (start - home)
     go = jnp.where(ahead >= 0.0, ahead / vmax,
                    jax.vmap(time_to_rest, in_axes=(0, None, 0, None))(home, 0.0, start, params))
     steps = jnp.max(go + runup_t) / params.dt
-    return jnp.where(inside & (n[0] > 0.0), worst - params.time_penalty * steps, -_BIG)
+    return jnp.where(inside & (n[0] > 0.0), reward - params.time_penalty * steps, -_BIG)
 
 
-def aim(puck_pos, params: EnvParams):
-    """The chosen contact normal angle for a puck at rest at puck_pos (coarse then fine search)."""
-    score = jax.vmap(_aim_score, in_axes=(None, 0, None))
-    coarse = score(puck_pos, AIM_COARSE, params)
-    best = AIM_COARSE[jnp.argmax(coarse)]
-    fine = best + AIM_FINE
-    return fine[jnp.argmax(score(puck_pos, fine, params))]
+def _robust_best(thetas, spacing, puck_pos, params: EnvParams, goal_bonus):
+    """The angle of `thetas` (evenly spaced by `spacing` rad) whose worst score within
+    +-AIM_MARGIN is the highest: a strike that still pays off with the normal turned a little."""
+    score = jax.vmap(_aim_score, in_axes=(None, 0, None, None))(puck_pos, thetas, params,
+                                                                goal_bonus)
+    half = max(1, int(round(AIM_MARGIN / spacing)))
+    worst = jax.lax.reduce_window(score, jnp.inf, jax.lax.min, (2 * half + 1,), (1,),
+                                  [(half, half)])
+    return thetas[jnp.argmax(worst)]
+
+
+def aim(puck_pos, params: EnvParams, goal_bonus=0.0):
+    """The chosen contact normal angle for a puck at rest at puck_pos (coarse then fine search).
+    A positive `goal_bonus` prefers a goal to a harder near miss worth up to that much more."""
+    best = _robust_best(AIM_COARSE, AIM_COARSE_STEP, puck_pos, params, goal_bonus)
+    return _robust_best(best + AIM_FINE, AIM_FINE_STEP, puck_pos, params, goal_bonus)
 
 
 def _axis_eval(x, v, c, start, sign, v_star, runup_t, lo, hi, params: EnvParams):
     """Time to go E and readiness of one axis state (raw frame), for the target (c, v_star)."""
     back = jnp.where(sign > 0, lo, -hi)  # the wall behind, in the strike frame
-    tau, v_arr, ok = run_up(sign * x, sign * v, sign * c, back, params)
-    armed = ok & (v_arr >= v_star - READY_TOL * params.max_speed)
+    tau, v_arr, ok, v_early = run_up(sign * x, sign * v, sign * c, back, params)
+    armed = ok & (v_early >= v_star - READY_TOL * params.max_speed)
     # Already under way (moving forward): a slower run-up still counts, so that an axis that
     # gave up some speed to keep in step with the other one stays in its run-up.
     going = ok & (v_arr >= COMMIT_FRACTION * v_star) & (sign * v > 0.0)
@@ -195,9 +210,9 @@ def _axis_eval(x, v, c, start, sign, v_star, runup_t, lo, hi, params: EnvParams)
     return tau, armed, going, rest
 
 
-def aimed_accel_levels(state, params: EnvParams):
+def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0):
     """(ix, iy): the grid level indices of the aimed teacher's action, and the plan's angle."""
-    theta = aim(state.puck_pos, params)
+    theta = aim(state.puck_pos, params, goal_bonus)
     n, c, sign, start, room, inside = _plan_axes(state.puck_pos, theta, params)
     lo, hi = _axis_box(params, 0.0)
     dt, vmax = params.dt, params.max_speed
@@ -205,7 +220,7 @@ def aimed_accel_levels(state, params: EnvParams):
 
     # The run-up from rest at each start, on the discrete dynamics.
     back = jnp.where(sign > 0, lo, -hi)
-    runup_t, v_star, _ = jax.vmap(run_up, in_axes=(0, None, 0, 0, None))(
+    runup_t, _, _, v_star = jax.vmap(run_up, in_axes=(0, None, 0, 0, None))(
         sign * start, 0.0, sign * c, back - 1.0, params
     )
     pos, vel = state.mallet_pos, state.mallet_vel
@@ -259,7 +274,8 @@ def aimed_accel_levels(state, params: EnvParams):
     return ix, iy, theta
 
 
-def aimed_teacher_action(state, params: EnvParams) -> jnp.ndarray:
-    """The aimed teacher's grid action (int32 in [0, 25)) for an env state."""
-    ix, iy, _ = aimed_accel_levels(state, params)
+def aimed_teacher_action(state, params: EnvParams, goal_bonus=0.0) -> jnp.ndarray:
+    """The aimed teacher's grid action (int32 in [0, 25)) for an env state. With the default
+    `goal_bonus` = 0 it aims for the env's reward; a positive one trades reward for goals."""
+    ix, iy, _ = aimed_accel_levels(state, params, goal_bonus)
     return (ix * GRID_LEVELS + iy).astype(jnp.int32)
