@@ -207,3 +207,20 @@ def test_an_unknown_option_set_exits_2_and_the_authors_set_resolves(tmp_path, ca
     assert dict(spec.config.env_overrides) == {"max_steps_in_episode": 300.0}
     assert spec.oracle is not None  # a longer cap keeps the preset's oracle
     assert spec.option_set == "authors"
+
+
+def test_oracle_guided_episodes_replay_the_shipped_plans(env_and_params):
+    from gdqn_jax.agents.gdqn import shipped_oracle_plans
+
+    env, _ = env_and_params
+    params = env.default_params  # the full 150-step cap: the plans take 54-59 steps
+    best = sorted(e["best_return"] for e in shipped_oracle_plans("paper").values())
+    cfg = dataclasses.replace(SMALL, teacher="oracle", chunk_steps=600, total_steps=600,
+                              buffer_size=600)
+    trainer = make_train(cfg, env, params)
+    hp = make_hparams("gdqn", eps_p=1.0)
+    ts, m = jax.jit(trainer.run_chunk)(trainer.init(jax.random.key(3), hp), hp)
+    assert int(m.episodes) >= 9  # 600 steps of 54-59-step episodes
+    assert float(m.train_goal_rate) == 1.0  # every guided episode is the oracle's goal
+    assert best[0] - 1e-3 <= float(m.train_return) <= best[-1] + 1e-3
+    assert 0 <= int(ts.plan) < 3
