@@ -172,6 +172,11 @@ class StrikeEnv:
             state.mallet_pos, state.mallet_vel, state.puck_pos, params
         )
 
+    def aimed_teacher_action(self, state: EnvState, params: EnvParams) -> jnp.ndarray:
+        from gdqn_jax.env.aimed import aimed_teacher_action  # noqa: PLC0415
+
+        return aimed_teacher_action(state, params)
+
     def observation(self, state: EnvState) -> jnp.ndarray:
         return observation(state)
 
