@@ -6,7 +6,7 @@ steps and goal per fixed layout, and mean return, goal rate and strike rate on t
 next to the shipped oracle's fixed-layout best returns.
 
     python experiments/aimed_teacher.py [--preset paper] [--num-layouts 256] [--seed 2024]
-                                        [--out runs/aimed_teacher.json]
+                                        [--goal-bonus 100] [--out runs/aimed_teacher.json]
 """
 
 from __future__ import annotations
@@ -27,11 +27,15 @@ from gdqn_jax.evaluate import FIXED_NAMES, greedy_rollout, make_eval_set
 ORACLE_FILE = Path(gdqn_jax.__file__).parent / "oracle" / "data" / "{preset}_fixed.json"
 
 
-def teachers(env, params):
-    return {
+def teachers(env, params, goal_bonus: float):
+    out = {
         "naive": lambda obs: env.teacher_action(state_from_obs(obs), params),
         "aimed": lambda obs: aimed_teacher_action(state_from_obs(obs), params),
     }
+    if goal_bonus:
+        out["aimed+goal"] = lambda obs: aimed_teacher_action(state_from_obs(obs), params,
+                                                             goal_bonus)
+    return out
 
 
 def evaluate(env, params, policy, layouts):
@@ -53,6 +57,8 @@ def main(argv=None) -> dict:
     parser.add_argument("--preset", default="paper")
     parser.add_argument("--num-layouts", type=int, default=256)
     parser.add_argument("--seed", type=int, default=2024)
+    parser.add_argument("--goal-bonus", type=float, default=100.0,
+                        help="also play the aimed teacher preferring goals by this much (0: not)")
     parser.add_argument("--out", default=None, help="write the numbers as JSON here")
     args = parser.parse_args(argv)
 
@@ -61,7 +67,7 @@ def main(argv=None) -> dict:
     oracle = oracle_fixed(args.preset)
     result: dict = {"preset": args.preset, "num_layouts": args.num_layouts, "seed": args.seed,
                     "teachers": {}}
-    for name, policy in teachers(env, params).items():
+    for name, policy in teachers(env, params, args.goal_bonus).items():
         t0 = time.perf_counter()
         fix = evaluate(env, params, policy, eval_set.fixed_layouts)
         rnd = evaluate(env, params, policy, eval_set.random_layouts)
@@ -80,7 +86,7 @@ def main(argv=None) -> dict:
                                   "steps": oracle[lay]["steps"], "goal": oracle[lay]["goal"]}
                             for lay in FIXED_NAMES}
 
-    head = f"{'':8s}" + "".join(f"{lay:>22s}" for lay in FIXED_NAMES) + f"{'random':>30s}"
+    head = f"{'':11s}" + "".join(f"{lay:>22s}" for lay in FIXED_NAMES) + f"{'random':>30s}"
     print(head)
     rows = dict(result["teachers"])
     if oracle:
@@ -92,12 +98,13 @@ def main(argv=None) -> dict:
         rnd = row.get("random")
         tail = (f"   return {rnd['mean_return']:6.1f}  goals {rnd['goal_rate']:.3f}"
                 if rnd else "")
-        print(f"{name:8s}{cells}{tail}")
+        print(f"{name:11s}{cells}{tail}")
     if oracle:
-        ratio = {lay: result["teachers"]["aimed"][lay]["return"] / oracle[lay]["best_return"]
-                 for lay in FIXED_NAMES}
-        result["aimed_over_oracle"] = ratio
-        print("aimed / oracle: " + "  ".join(f"{k} {v:.3f}" for k, v in ratio.items()))
+        for name in [n for n in result["teachers"] if n.startswith("aimed")]:
+            ratio = {lay: result["teachers"][name][lay]["return"] / oracle[lay]["best_return"]
+                     for lay in FIXED_NAMES}
+            result[f"{name}_over_oracle"] = ratio
+            print(f"{name} / oracle: " + "  ".join(f"{k} {v:.3f}" for k, v in ratio.items()))
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(result, indent=2) + "\n")

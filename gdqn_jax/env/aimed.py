@@ -10,9 +10,10 @@ chooses the strike first and then flies it, closed-loop, on the 5x5 grid:
    diagonal one, v_m = (v_x, sign(n_y) v_y), each component as fast as the run-up room behind c
    allows (a run-up from rest at S_i over the distance d_i reaches min(v_max, ~sqrt(2 a d_i))).
    Each candidate is scored with the env's own reward (impact, flight with bounces, r_c + V^2 +
-   r_d) at n and at n turned by +-`AIM_MARGIN`, the worst of the three, minus the time penalty
-   of the estimated steps from home; the best candidate wins. Bank shots come out of the same
-   search, because the crossing is followed with its wall bounces.
+   r_d) minus the time penalty of the estimated steps from home, and the candidate whose worst
+   score within +-`AIM_MARGIN` of its angle is the highest wins (a 1-degree search, then a
+   0.05-degree one around the best). Bank shots come out of the same search, because the
+   crossing is followed with its wall bounces. `goal_bonus` > 0 prefers goals to near misses.
 2. **Two synchronised double integrators.** Each axis i must reach c_i at speed v_i* in its
    strike direction s_i, at the same instant as the other axis (then the mallet's centre is at c
    when it first touches the puck, and the normal is n). Per axis, a state is *ready* when full
