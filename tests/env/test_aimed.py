@@ -19,8 +19,9 @@ ORACLE = {"left": 643.2, "middle": 633.6, "right": 640.2}
 # The fraction of the oracle a fixed-layout strike must reach. A strike along the puck-goal line
 # at the full diagonal speed (10, 10) would give V ~ 1.99 (10 |u_x| + 10 |u_y|), V^2 ~ 519 from
 # the left layout: 50 + 519 + 100 - 0.5 * 56 = 641, 0.997 of the oracle. Arriving one grid notch
-# (0.5) slower on both axes costs ~5% of V^2 (~26); two more steps cost 1. So 0.95 allows about
-# one notch of speed lost to the grid, while the naive teacher (385 / 531 / 385) is far below it.
+# (0.5) slower costs 2 V * 1.99 * 0.5 |u_i| of V^2: ~45 on x, ~7 on y; two more steps cost 1.
+# So 0.95 (~32 below the oracle) leaves room for a notch on y and a few steps, not for a notch
+# on x; the naive teacher (385 / 531 / 385) is far below it. (Measured: 0.97 to 0.99.)
 FRACTION = 0.95
 
 # Everything jitted: run eagerly, each small op of the search would be compiled on its own.
