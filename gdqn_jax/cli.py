@@ -67,6 +67,10 @@ def split_sets(sets: dict[str, str], algo: str = "gdqn"):
         elif name in config_fields:
             if isinstance(getattr(TrainConfig(), name), str):
                 cfg[name] = text
+            elif isinstance(getattr(TrainConfig(), name), bool):
+                if text not in ("0", "1"):
+                    raise UsageError(f"--set {name}={text!r}: must be 0 or 1")
+                cfg[name] = text == "1"
             elif name == "hidden":
                 cfg[name] = tuple(int(t) for t in text.split(","))
             else:

@@ -59,6 +59,7 @@ class TrainConfig:
     updates_per_step: int = 1  # gradient steps per scan step (of num_envs env steps)
     n_step: int = 1  # n-step targets (1: the paper's one-step double-DQN target)
     teacher: str = "paper"  # the guide: "paper" (Section 4.5), "aimed" or "oracle"
+    imitation: bool = False  # add DQfD's large-margin loss on the guided (teacher's) steps
     num_eval_layouts: int = 256
     eval_seed: int = 2024  # the fixed evaluation layouts are the same for every seed
     env_overrides: tuple[tuple[str, float], ...] = ()
@@ -85,9 +86,11 @@ class TrainConfig:
              and self.learning_starts_episodes >= 0, "learning_starts_episodes",
              "must be a non-negative integer")
         need(self.teacher in TEACHERS, "teacher", f"choose one of {list(TEACHERS)}")
+        need(self.imitation in (False, True, 0, 1), "imitation", "must be 0 or 1")
         if self.algo == "ddpg":
             for name, plain in (("num_envs", 1), ("updates_per_step", 1), ("n_step", 1),
-                                ("teacher", "paper"), ("learning_starts_episodes", 0)):
+                                ("teacher", "paper"), ("learning_starts_episodes", 0),
+                                ("imitation", False)):
                 need(getattr(self, name) == plain, name, f"DDPG supports only {plain!r}")
         need(self.batch_size <= self.buffer_size, "batch_size", "larger than the buffer")
         need(isinstance(self.learning_starts, int) and self.learning_starts >= self.batch_size,
@@ -134,6 +137,8 @@ class HParams:
     # exp(-explore_spread k / (N - 1)) (Ape-X style: some tables near greedy, some wide); 0: all
     # tables alike.
     explore_spread: jax.Array
+    demo_weight: jax.Array  # lambda of the imitation loss (with TrainConfig.imitation)
+    demo_margin: jax.Array  # its margin, in return units
     target_first: jax.Array  # the first target period C_0 (in target_unit)
     target_growth: jax.Array  # C_r; 1 gives the fixed period of DQN
     target_grow_every: jax.Array  # grow C only at every k-th copy (the authors' code: 2)
@@ -149,8 +154,8 @@ HPARAM_DEFAULTS: dict[str, dict[str, float]] = {
     "gdqn": dict(
         learning_rate=2.5e-4, discount=0.99, epsilon_start=1.0, epsilon_end=0.1,
         epsilon_warmup=10_000, eps_p=0.1, ou_theta=0.5, ou_sigma=5.0, ou_dt=0.05,
-        ou_repel=0.0, explore_spread=0.0, target_first=200, target_growth=1.2,
-        target_grow_every=1, rms_decay=0.999, rms_eps=1e-6,
+        ou_repel=0.0, explore_spread=0.0, demo_weight=1.0, demo_margin=10.0, target_first=200,
+        target_growth=1.2, target_grow_every=1, rms_decay=0.999, rms_eps=1e-6,
     ),
 }
 # Plain double DQN: no teacher, no OU noise, a fixed period (the paper's DDQN_1000).
@@ -180,6 +185,8 @@ def validate_hparams(hp: HParams) -> HParams:
     need("ou_dt", lambda v: v > 0, "must be positive")
     need("ou_repel", lambda v: (v == 0) | (v == 1), "must be 0 (mean-reverting) or 1")
     need("explore_spread", lambda v: v >= 0, "must be non-negative")
+    need("demo_weight", lambda v: v >= 0, "must be non-negative")
+    need("demo_margin", lambda v: v >= 0, "must be non-negative")
     need("target_first", lambda v: v >= 1, "must be at least 1")
     need("target_growth", lambda v: v >= 1, "C_r must be >= 1")
     need("target_grow_every", lambda v: (v >= 1) & (v == np.round(v)), "a positive integer")
@@ -359,6 +366,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         example = replay.Transition(
             obs=one_obs, action=jnp.int32(0), reward=jnp.float32(0), next_obs=one_obs,
             terminated=jnp.bool_(False), done=jnp.bool_(False) if n_step > 1 else None,
+            guided=jnp.bool_(False) if config.imitation else None,
         )
         return TrainState(
             params=params,
@@ -407,6 +415,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         transition = replay.Transition(
             obs=tab.obs, action=action, reward=reward, next_obs=info["final_obs"],
             terminated=terminated, done=done if n_step > 1 else None,
+            guided=tab.guided if config.imitation else None,
         )
         episode_return = tab.episode_return + reward
         new_guided = jax.random.bernoulli(guide_key, hp.eps_p)
@@ -427,7 +436,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         out = dict(done=done, ret=episode_return, goal=info["goal"])
         return new_tab, transition, out
 
-    def loss_fn(params, target_params, batch, discount):
+    def loss_fn(params, target_params, batch, discount, hp):
         q_tm1 = q_values(params, batch.obs)
         q_t_online = q_values(params, batch.next_obs)
         q_t_target = q_values(target_params, batch.next_obs)
@@ -435,7 +444,13 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         per_example = jax.vmap(losses.double_q_loss)(
             q_tm1, batch.action, batch.reward, discount_t, q_t_target, q_t_online
         )
-        return jnp.mean(per_example)
+        loss = jnp.mean(per_example)
+        if config.imitation:  # the teacher's steps: its action must beat the others by a margin
+            demo = batch.guided.astype(jnp.float32)
+            margin = jax.vmap(losses.large_margin_loss, in_axes=(0, 0, None))(
+                q_tm1, batch.action, hp.demo_margin)
+            loss = loss + hp.demo_weight * jnp.sum(demo * margin) / jnp.maximum(jnp.sum(demo), 1)
+        return loss
 
     def n_step_batch(buf, key, discount):
         """A minibatch of n-step targets' inputs: the window's first transition with its reward
@@ -449,6 +464,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         batch = replay.Transition(
             obs=win.obs[:, 0], action=win.action[:, 0], reward=g,
             next_obs=win.next_obs[rows, last], terminated=jnp.zeros_like(win.terminated[:, 0]),
+            guided=None if win.guided is None else win.guided[:, 0],
         )
         return batch, disc
 
@@ -457,7 +473,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             batch, discount = buffer.sample(buf, key), hp.discount
         else:
             batch, discount = n_step_batch(buf, key, hp.discount)
-        loss, grads = jax.value_and_grad(loss_fn)(params, target_params, batch, discount)
+        loss, grads = jax.value_and_grad(loss_fn)(params, target_params, batch, discount, hp)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         params = optax.apply_updates(params, updates)
         return params, opt_state, loss

@@ -67,6 +67,18 @@ def n_step_return(
     return g, discount, last
 
 
+def large_margin_loss(q: jax.Array, a_e: jax.Array, margin: jax.Array) -> jax.Array:
+    """The supervised loss of DQfD (Hester et al. 2018) for one demonstrated state:
+
+        J_E = max_a [Q(s, a) + margin * (a != a_E)] - Q(s, a_E)  >= 0,
+
+    zero exactly when the demonstrated action a_E beats every other action by at least `margin`.
+    q: [num_actions]; a_e: int scalar; margin: scalar. Gradients reach q (both terms)."""
+    chex.assert_rank([q, a_e, margin], [1, 0, 0])
+    penalty = margin * (jnp.arange(q.shape[0]) != a_e).astype(q.dtype)
+    return jnp.max(q + penalty) - q[a_e]
+
+
 def double_q_td_error(
     q_tm1: jax.Array,
     a_tm1: jax.Array,

@@ -45,6 +45,8 @@ class Transition:
     # bool: the episode ended here (terminated or truncated). Stored only for n-step targets,
     # which must stop their window at an episode's end; None (no leaf) otherwise.
     done: Any = None
+    # bool: the step was the teacher's (a guided episode). Stored only for the imitation loss.
+    guided: Any = None
 
 
 @dataclasses.dataclass(frozen=True)

@@ -224,3 +224,36 @@ def test_oracle_guided_episodes_replay_the_shipped_plans(env_and_params):
     assert float(m.train_goal_rate) == 1.0  # every guided episode is the oracle's goal
     assert best[0] - 1e-3 <= float(m.train_return) <= best[-1] + 1e-3
     assert 0 <= int(ts.plan) < 3
+
+
+def test_large_margin_loss_by_hand():
+    q = jnp.array([1.0, 5.0, 3.0])
+    # the teacher's action 2: max(1 + 10, 5 + 10, 3 + 0) - 3 = 12
+    assert float(losses.large_margin_loss(q, jnp.int32(2), jnp.float32(10.0))) == 12.0
+    # the teacher's action already best by more than the margin: zero
+    q = jnp.array([1.0, 20.0, 3.0])
+    assert float(losses.large_margin_loss(q, jnp.int32(1), jnp.float32(10.0))) == 0.0
+    # a margin of 0: the plain gap to the best action
+    assert float(losses.large_margin_loss(q, jnp.int32(0), jnp.float32(0.0))) == 19.0
+
+
+def test_imitation_stores_the_guided_flag_and_only_it_changes_the_loss(env_and_params):
+    env, params = env_and_params
+    hp = make_hparams("gdqn", eps_p=0.5)
+    base = dataclasses.replace(SMALL, learning_starts=40)
+    plain = make_train(base, env, params)
+    imit = make_train(dataclasses.replace(base, imitation=True), env, params)
+    ts_p = plain.init(jax.random.key(4), hp)
+    ts_i = imit.init(jax.random.key(4), hp)
+    assert ts_i.buffer.layout.width == ts_p.buffer.layout.width + 1
+    ts_p, m_p = jax.jit(plain.run_chunk)(ts_p, hp)
+    ts_i, m_i = jax.jit(imit.run_chunk)(ts_i, hp)
+    guided = np.asarray(ts_i.buffer.data.guided[:60])
+    assert guided.any() and not guided.all()  # both kinds of episode were stored
+    # the same transitions up to the first update, then the extra loss term moves the params
+    np.testing.assert_array_equal(np.asarray(ts_p.buffer.rows[:40]),
+                                  np.asarray(ts_i.buffer.rows[:40, :-1]))
+    zero = make_hparams("gdqn", eps_p=0.5, demo_weight=0.0)
+    ts_z, m_z = jax.jit(imit.run_chunk)(imit.init(jax.random.key(4), zero), zero)
+    assert float(m_z.loss) == float(m_p.loss)  # lambda = 0 is the plain loss
+    assert float(m_i.loss) != float(m_p.loss)
