@@ -26,6 +26,9 @@ case $arm in
     rand-aimed-u4-g995) EVAL=""; F="--set teacher=aimed --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set discount=0.995" ;;
     rand-aimed-imit) EVAL=""; F="--set teacher=aimed --set imitation=1 --set num_envs=16 --set n_step=5 --set updates_per_step=4" ;;
     rand-aimed-imit-p3) EVAL=""; F="--set teacher=aimed --set imitation=1 --set eps_p=0.3 --set num_envs=16 --set n_step=5 --set updates_per_step=4" ;;
+    rand-aimed-imit-n20) EVAL=""; F="--set teacher=aimed --set imitation=1 --set num_envs=16 --set n_step=20 --set updates_per_step=4" ;;
+    rand-aimed-imit-n20-big) EVAL=""; F="--set teacher=aimed --set imitation=1 --set num_envs=16 --set n_step=20 --set updates_per_step=4 --set hidden=256,256,128" ;;
+    left-aimed-imit-n20) F="$LEFT $ORACLE --set teacher=aimed --set imitation=1 --set num_envs=16 --set n_step=20 --set updates_per_step=4" ;;
     left-aimed-n5)  F="$LEFT $ORACLE --set teacher=aimed --set num_envs=16 --set n_step=5" ;;
     *) echo "unknown arm: $arm" >&2; exit 2 ;;
 esac
