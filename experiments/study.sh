@@ -1,10 +1,15 @@
 #!/usr/bin/env bash
 # The learning study of issue 10: one arm per call, pinned to one core, resumable.
-#   experiments/study.sh ARM CORE [extra gdqn-jax flags]
-# Results: runs/study/ARM/metrics.csv; `python experiments/study_table.py runs/study` tabulates.
+#   experiments/study.sh ARM CORE [SEED] [extra gdqn-jax flags]
+# Results: runs/study/ARM[-sSEED]/metrics.csv; `python experiments/study_table.py runs/study`
+# tabulates. Every arm of the README's study table ran with the flags below and
+# --total-steps 3200000 (or 4800000) --set chunk_steps=160000.
 set -euo pipefail
 arm=$1; core=$2; shift 2
+seed=0
+if [[ $# -gt 0 && $1 =~ ^[0-9]+$ ]]; then seed=$1; shift; fi
 out=runs/study/$arm
+if [ "$seed" != 0 ]; then out=$out-s$seed; fi
 LEFT="--set spawn_x_lo=-5 --set spawn_x_hi=-5 --set spawn_y_lo=-4 --set spawn_y_hi=-4"
 ORACLE="--oracle gdqn_jax/oracle/data/paper_fixed.json"
 if [ -f "$out/checkpoint.msgpack" ]; then
@@ -29,8 +34,9 @@ case $arm in
     rand-aimed-imit-n20) EVAL=""; F="--set teacher=aimed --set imitation=1 --set num_envs=16 --set n_step=20 --set updates_per_step=4" ;;
     rand-aimed-imit-n20-big) EVAL=""; F="--set teacher=aimed --set imitation=1 --set num_envs=16 --set n_step=20 --set updates_per_step=4 --set hidden=256,256,128" ;;
     left-aimed-imit-n20) F="$LEFT $ORACLE --set teacher=aimed --set imitation=1 --set num_envs=16 --set n_step=20 --set updates_per_step=4" ;;
+    rand-aimed-imit-n20-w20) EVAL=""; F="--set teacher=aimed --set imitation=1 --set demo_weight=20 --set num_envs=16 --set n_step=20 --set updates_per_step=4" ;;
     left-aimed-n5)  F="$LEFT $ORACLE --set teacher=aimed --set num_envs=16 --set n_step=5" ;;
     *) echo "unknown arm: $arm" >&2; exit 2 ;;
 esac
 exec taskset -c "$core" .venv/bin/gdqn-jax train $F $EVAL \
-    --no-progress --no-gif --out "$out" "$@"
+    --seed "$seed" --no-progress --no-gif --out "$out" "$@"
