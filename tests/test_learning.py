@@ -27,3 +27,24 @@ def test_gdqn_learns_a_hard_strike_from_the_middle_layout(tmp_path):
     assert all(float(r["eval_middle_strike"]) == 1.0 for r in last)
     assert all(float(r["eval_middle_steps"]) <= 30 for r in last)
     assert np.mean([float(r["eval_middle_return"]) for r in last]) > 380.0
+
+
+def test_guided_by_the_oracle_plans_gdqn_learns_the_aimed_swing_on_the_left_layout(tmp_path):
+    """Issue 10's single-layout check: with the oracle's plans as the guide (teacher="oracle"),
+    16 tables, 5-step targets and 4 updates per step, the greedy policy finds the oracle's slow
+    swing (a strike after 45+ steps) and scores goals from the left layout, which the paper's
+    teacher never shows it (with that teacher the same run stays at the 29-31-step strike).
+    About 3 minutes on one core."""
+    left = (("spawn_x_hi", -5.0), ("spawn_x_lo", -5.0), ("spawn_y_hi", -4.0), ("spawn_y_lo", -4.0))
+    config = TrainConfig(total_steps=1_280_000, chunk_steps=160_000, num_eval_layouts=16,
+                         env_overrides=left, teacher="oracle", num_envs=16, n_step=5,
+                         updates_per_step=4)
+    spec = RunSpec(config, points=[{}], seeds=[0])
+    rows = train_run(spec, tmp_path, progress=False)["rows"][1:]
+    late = rows[len(rows) // 2:]
+    # a goal from the left layout in the second half of the run (the oracle's 643.2 is one)
+    assert any(float(r["eval_left_goal"]) == 1.0 for r in late)
+    # the swing, not the teacher's dash: late strikes take 45 steps or more
+    assert np.median([float(r["eval_left_steps"]) for r in late]) >= 45
+    # and they pay more than the paper's teacher (385.4 from this layout) in every late evaluation
+    assert min(float(r["eval_left_return"]) for r in late) > 385.4
