@@ -25,6 +25,13 @@ def oracle_fixed() -> dict[str, float]:
     return {e["name"]: float(e["best_return"]) for e in data["layouts"]}
 
 
+def oracle_random() -> float:
+    """The oracle's mean best return on the first 64 random evaluation layouts: the ruler of the
+    random-layout optimality here (the mean over all 256 is not known; this is an estimate)."""
+    data = json.loads((ORACLE.parent / "paper_eval.json").read_text())
+    return float(np.mean([e["best_return"] for e in data["layouts"]]))
+
+
 def summarize(rows: list[dict], layout: str, best: dict[str, float]) -> dict:
     def ret(r):
         if layout == "fixed":
@@ -38,7 +45,8 @@ def summarize(rows: list[dict], layout: str, best: dict[str, float]) -> dict:
             return float(r["eval_random_goal_rate"])
         return float(r[f"eval_{layout}_goal"])
 
-    ref = (np.mean(list(best.values())) if layout == "fixed" else best.get(layout))
+    ref = {"fixed": np.mean(list(best.values())), "random": oracle_random()}.get(
+        layout, best.get(layout))
     rets = np.array([ret(r) for r in rows])
     quarter = rows[len(rows) * 3 // 4:]
     q = np.array([ret(r) for r in quarter])
