@@ -133,7 +133,7 @@ def build(spec: RunSpec):
     # The chunk must compile once per run: assert_max_traces turns a silent retrace into an error.
     # chex counts traces per wrapped function's code, so a new run in this process starts at 0.
     chex.clear_trace_counter()
-    run_chunk = jax.jit(jax.vmap(chex.assert_max_traces(trainer.run_chunk, n=1)))
+    run_chunk = jax.jit(jax.vmap(chex.assert_max_traces(trainer.run_chunk, n=1)), donate_argnums=0)
     return dict(
         env=env,
         env_params=env_params,
