@@ -73,6 +73,8 @@ def split_sets(sets: dict[str, str], algo: str = "gdqn"):
                 cfg[name] = text == "1"
             elif name == "hidden":
                 cfg[name] = tuple(int(t) for t in text.split(","))
+            elif isinstance(getattr(TrainConfig(), name), float):
+                cfg[name] = _number(name, text)
             else:
                 value = _number(name, text)
                 if value != int(value):

@@ -60,6 +60,8 @@ class TrainConfig:
     n_step: int = 1  # n-step targets (1: the paper's one-step double-DQN target)
     teacher: str = "paper"  # the guide: "paper" (Section 4.5), "aimed" or "oracle"
     imitation: bool = False  # add DQfD's large-margin loss on the guided (teacher's) steps
+    layer_norm: bool = False  # LayerNorm in the Q-network's hidden layers
+    huber_delta: float = 0.0  # > 0: a Huber TD loss with this delta (0: the paper's squared)
     num_eval_layouts: int = 256
     eval_seed: int = 2024  # the fixed evaluation layouts are the same for every seed
     env_overrides: tuple[tuple[str, float], ...] = ()
@@ -87,10 +89,14 @@ class TrainConfig:
              "must be a non-negative integer")
         need(self.teacher in TEACHERS, "teacher", f"choose one of {list(TEACHERS)}")
         need(self.imitation in (False, True, 0, 1), "imitation", "must be 0 or 1")
+        need(self.layer_norm in (False, True, 0, 1), "layer_norm", "must be 0 or 1")
+        need(isinstance(self.huber_delta, int | float) and self.huber_delta >= 0, "huber_delta",
+             "must be a non-negative number (0: squared loss)")
         if self.algo == "ddpg":
             for name, plain in (("num_envs", 1), ("updates_per_step", 1), ("n_step", 1),
                                 ("teacher", "paper"), ("learning_starts_episodes", 0),
-                                ("imitation", False)):
+                                ("imitation", False), ("layer_norm", False),
+                                ("huber_delta", 0.0)):
                 need(getattr(self, name) == plain, name, f"DDPG supports only {plain!r}")
         need(self.batch_size <= self.buffer_size, "batch_size", "larger than the buffer")
         need(isinstance(self.learning_starts, int) and self.learning_starts >= self.batch_size,
@@ -249,7 +255,8 @@ def obs_scale(env_params: EnvParams) -> jax.Array:
 
 
 def make_q_network(config: TrainConfig, env_params: EnvParams):
-    net = QNetwork(hidden=tuple(config.hidden), num_actions=NUM_ACTIONS)
+    net = QNetwork(hidden=tuple(config.hidden), num_actions=NUM_ACTIONS,
+                   layer_norm=bool(config.layer_norm))
     scale = obs_scale(env_params)
 
     def q_values(params, obs):
@@ -441,7 +448,8 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         q_t_online = q_values(params, batch.next_obs)
         q_t_target = q_values(target_params, batch.next_obs)
         discount_t = discount * (1.0 - batch.terminated.astype(jnp.float32))
-        per_example = jax.vmap(losses.double_q_loss)(
+        huber = float(config.huber_delta) or None
+        per_example = jax.vmap(lambda *a: losses.double_q_loss(*a, huber_delta=huber))(
             q_tm1, batch.action, batch.reward, discount_t, q_t_target, q_t_online
         )
         loss = jnp.mean(per_example)

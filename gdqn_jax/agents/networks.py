@@ -60,6 +60,7 @@ class MLP(nn.Module):
     hidden: Sequence[int]
     out_dim: int
     out_init_scale: float | None = None  # None: flax's default lecun-normal kernel
+    layer_norm: bool = False  # LayerNorm before each hidden ReLU (as in PQN)
 
     def __post_init__(self):
         _check_hidden(self.hidden)
@@ -69,7 +70,10 @@ class MLP(nn.Module):
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         for size in self.hidden:
-            x = nn.relu(nn.Dense(size)(x))
+            x = nn.Dense(size)(x)
+            if self.layer_norm:
+                x = nn.LayerNorm()(x)
+            x = nn.relu(x)
         if self.out_init_scale is None:
             return nn.Dense(self.out_dim)(x)
         init = _small_uniform(self.out_init_scale)
@@ -85,6 +89,7 @@ class QNetwork(nn.Module):
 
     hidden: Sequence[int] = (100, 100, 40)
     num_actions: int = 25
+    layer_norm: bool = False
 
     def __post_init__(self):
         _check_hidden(self.hidden)
@@ -99,7 +104,7 @@ class QNetwork(nn.Module):
         obs_offset: jax.Array | None = None,
     ) -> jax.Array:
         x = _normalise(obs, obs_scale, obs_offset)
-        return MLP(self.hidden, self.num_actions, name="torso")(x)
+        return MLP(self.hidden, self.num_actions, layer_norm=self.layer_norm, name="torso")(x)
 
 
 class Actor(nn.Module):
