@@ -114,6 +114,12 @@ def test_upper_bound_inverts_the_distance_to_speed_map_and_bounds_every_return(s
     bounds = jax.jit(jax.vmap(lambda p: oracle.strike_upper_bound(params, p, horizon, 1 << 14)))(
         setup["xy"])
     assert np.all(np.asarray(bounds.value) >= setup["result"].best_return)
+    # ...and it is a bound that says something: no strike pays more than r_c + c + V^2 - r_time
+    # with V = (1 + e) |v| at most 1.99 * 10 sqrt(2) (both axes at top speed): 941.52
+    ceiling = 50.0 + 100.0 + (1.99 * 10.0 * math.sqrt(2.0)) ** 2 - 0.5
+    assert ceiling == pytest.approx(941.52)
+    assert np.all(np.asarray(bounds.value) <= ceiling)
+    assert np.all(np.asarray(bounds.steps) >= 2)  # the mallet needs steps to reach any puck
     hand = _hand_middle(params, setup["xy"][1])
     assert float(bounds.value[1]) >= hand
 

@@ -13,7 +13,7 @@ import optax
 import pytest
 
 import gdqn_jax
-from gdqn_jax.agents import exploration, losses, replay, schedules
+from gdqn_jax.agents import exploration, replay, schedules
 from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train
 from gdqn_jax.env import step_autoreset
 
@@ -40,7 +40,9 @@ def _tree_equal(a, b):
 
 def reference_ddqn(env, env_params, config, hp, key, num_steps):
     """Plain double DQN written out step by step, with no teacher, no OU noise and a fixed
-    target period, consuming the keys in the trainer's order. Returns the online parameters."""
+    target period, consuming the keys in the trainer's order, with its own double-DQN target and
+    loss. Returns the online parameters. (tests/agents/test_trainer_features.py also checks the
+    first updates with the network, the gradient and RMSProp written out in float64.)"""
     from gdqn_jax.agents.gdqn import make_optimizer, make_q_network
 
     net, q_values = make_q_network(config, env_params)
@@ -70,11 +72,14 @@ def reference_ddqn(env, env_params, config, hp, key, num_steps):
         batch = buf.sample(b, sample_key)
 
         def loss(p):
-            disc = hp.discount * (1.0 - batch.terminated.astype(jnp.float32))
-            per = jax.vmap(losses.double_q_loss)(
-                q_values(p, batch.obs), batch.action, batch.reward, disc,
-                q_values(target, batch.next_obs), q_values(p, batch.next_obs))
-            return per.mean()
+            # the double-DQN target written out, not the package's loss: the online network
+            # picks the next action, the target network values it; a terminal does not bootstrap
+            rows = jnp.arange(batch.reward.shape[0])
+            pick = jnp.argmax(q_values(p, batch.next_obs), axis=1)
+            boot = q_values(target, batch.next_obs)[rows, pick]
+            live = jnp.where(batch.terminated, 0.0, 1.0)
+            y = jax.lax.stop_gradient(batch.reward + hp.discount * live * boot)
+            return jnp.mean(0.5 * (y - q_values(p, batch.obs)[rows, batch.action]) ** 2)
 
         grads = jax.grad(loss)(params)
         upd, new_opt = opt.update(grads, opt_state, params)
@@ -171,15 +176,21 @@ def test_chunk_bookkeeping(trainer):
 
 
 def test_invalid_hparams_and_config_name_the_field():
-    with pytest.raises(ValueError, match="learning_rate"):
+    with pytest.raises(ValueError, match=r"^HParams\.learning_rate = -1\.0: must be positive"):
         make_hparams("gdqn", learning_rate=-1.0)
-    with pytest.raises(ValueError, match="eps_p"):
+    with pytest.raises(ValueError, match=r"^HParams\.eps_p = 1\.5: a probability"):
         make_hparams("gdqn", eps_p=1.5)
-    with pytest.raises(ValueError, match="target_growth"):
-        make_hparams("gdqn", target_growth=0.9)
-    with pytest.raises(ValueError, match="unknown hyper-parameter"):
+    with pytest.raises(ValueError, match=r"^HParams\.target_growth = 0\.5: C_r must be >= 1"):
+        make_hparams("gdqn", target_growth=0.5)
+    with pytest.raises(ValueError, match=r"^unknown hyper-parameter\(s\) \['lr'\]"):
         make_hparams("gdqn", lr=0.1)
-    with pytest.raises(ValueError, match="batch_size"):
-        dataclasses.replace(TINY, batch_size=1000).validate()
-    with pytest.raises(ValueError, match="total_steps"):
+    # the batch check itself, not the learning_starts one (whose message names batch_size too)
+    with pytest.raises(ValueError,
+                       match=r"^TrainConfig\.batch_size = 1000: larger than the buffer"):
+        dataclasses.replace(TINY, batch_size=1000, learning_starts=2000).validate()
+    with pytest.raises(ValueError, match=r"^TrainConfig\.learning_starts = 8: must be an integer "
+                                         r">= batch_size \(16\)"):
+        dataclasses.replace(TINY, learning_starts=8).validate()
+    with pytest.raises(ValueError, match=r"^TrainConfig\.total_steps = 150: must be a multiple "
+                                         r"of chunk_steps \(100\)"):
         dataclasses.replace(TINY, total_steps=150).validate()

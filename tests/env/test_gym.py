@@ -164,11 +164,23 @@ def test_teacher_through_gym_matches_pure_env_and_the_drawn_path_ends_at_the_cro
     env = AirHockeyStrikeGym()
     pure, params = gdqn_jax.make()
     teacher = jax.jit(lambda s: pure.teacher_action(s, params))
-    for name, layout in LAYOUTS.items():
+    # Both faces step through the same jitted env step (render.step_jit), so the pure side is
+    # also checked against what does not share it: the hand-derived middle strike (531.51 on
+    # step 29, tests/env/test_strike.py) and a scan-compiled greedy rollout of the teacher.
+    from gdqn_jax.evaluate import greedy_rollout
+
+    scan = jax.jit(jax.vmap(lambda xy: greedy_rollout(
+        pure, params, lambda o: _teacher_from_obs(o, params), 150, xy)))(
+        jnp.asarray(list(LAYOUTS.values()), jnp.float32))
+    for i, (name, layout) in enumerate(LAYOUTS.items()):
         _, total, terminated, info = _teacher_episode(env, layout)
         ep = render.play_episode(pure, params, layout, teacher)
         assert terminated and info["strike"] and ep.strike
         assert total == pytest.approx(ep.episode_return, rel=1e-6)
+        assert total == pytest.approx(float(scan.ret[i]), rel=1e-5)
+        assert len(ep.actions) == int(scan.steps[i])
+        if name == "middle":
+            assert total == pytest.approx(531.51, rel=1e-5) and len(ep.actions) == 29
         assert info["goal"] == (name == "middle") == ep.goal
         path = render.puck_path(params, ep.strike_pos, ep.strike_vel)
         assert path[-1, 0] == pytest.approx(float(params.x_max - params.puck_radius), abs=1e-4)

@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 import gdqn_jax
@@ -441,8 +441,7 @@ def _check_against_reference(preset, m0, v, puck, strike, tau=None):
     contact = float(params.puck_radius + params.mallet_radius)
     analytic, sampled = _ref_min_distance(m0, v, puck, 0.05)
     assert abs(analytic - sampled) <= 1e-3 * contact  # the two references agree
-    if abs(analytic - contact) <= 1e-4 * contact:
-        return  # too close to call in float32
+    assume(abs(analytic - contact) > 1e-4 * contact)  # else too close to call in float32
     assert strike == (analytic < contact), (analytic, contact)
 
 
@@ -466,8 +465,7 @@ def test_no_tunnelling_at_top_speed(preset, u, w, signs, s, d):
     along, normal = seg / length, np.array([-seg[1], seg[0]]) / length
     # the puck anywhere in a box around the swept path, out of contact at the start
     puck = m0 + (-contact + s * (length + 2 * contact)) * along + d * contact * normal
-    if np.linalg.norm(puck - m0) <= contact * (1 + 1e-4):
-        return  # starts in contact: another case, tested by hand
+    assume(np.linalg.norm(puck - m0) > contact * (1 + 1e-4))  # in contact: tested by hand
     *_, info = STEP_ACCEL(None, _state(m0, v, puck), a32(0.0, 0.0), params)
     _check_against_reference(preset, m0, v, puck, bool(info["strike"]))
 
