@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 
+import gdqn_jax
 from gdqn_jax import io
 from gdqn_jax.cli import main
 
-TINY = ["--set", "chunk_steps=50", "--set", "buffer_size=500", "--set", "batch_size=16",
-        "--set", "hidden=16,16", "--set", "learning_starts=32", "--set", "num_eval_layouts=8",
+TINY = ["--set", "chunk_steps=50", "--set", "buffer_size=100", "--set", "batch_size=8",
+        "--set", "hidden=8", "--set", "learning_starts=32", "--set", "num_eval_layouts=2",
         "--no-progress", "--no-gif"]
 
 
@@ -38,7 +40,11 @@ def test_run_folder_contents(full_run):
     assert "steps_per_second" not in rows[0]  # timings live in timings.csv only
     # optimality against the shipped oracle of the paper preset's fixed layouts
     oracle = cfg["oracle"]
-    assert set(oracle) == {"left", "middle", "right"} and oracle["left"] > 600
+    # the shipped file's numbers (643.2, 633.6, 640.2 rounded), read here without the package
+    shipped = json.loads((Path(gdqn_jax.__file__).parent / "oracle" / "data" /
+                          "paper_fixed.json").read_text())["layouts"]
+    assert oracle == {e["name"]: e["best_return"] for e in shipped}
+    assert [round(oracle[n], 1) for n in ("left", "middle", "right")] == [643.2, 633.6, 640.2]
     for r in rows:
         ratios = [float(r[f"eval_{n}_return"]) / oracle[n] for n in ("left", "middle", "right")]
         assert float(r["optimality_left"]) == pytest.approx(ratios[0], rel=1e-6)
@@ -65,14 +71,16 @@ def test_eval_reprints_the_last_checkpoint(full_run, capsys):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--set", "learning_rate=-1"], "learning_rate"),
-        (["--set", "eps_p=1.5"], "eps_p"),
-        (["--set", "target_growth=0.5"], "target_growth"),
-        (["--set", "batch_size=1000"], "batch_size"),
-        (["--set", "no_such_thing=1"], "no_such_thing"),
-        (["--set", "restitution=2"], "restitution"),
-        (["--set", "learning_rate=fast"], "not a number"),
-        (["--num-seeds", "0"], "num-seeds"),
+        (["--set", "learning_rate=-1"], "HParams.learning_rate = -1.0: must be positive"),
+        (["--set", "eps_p=1.5"], "HParams.eps_p = 1.5: a probability must lie in [0, 1]"),
+        (["--set", "target_growth=0.5"], "HParams.target_growth = 0.5: C_r must be >= 1"),
+        # the batch check, not the learning_starts one (whose message names batch_size too)
+        (["--set", "batch_size=1000", "--set", "learning_starts=1000"],
+         "TrainConfig.batch_size = 1000: larger than the buffer"),
+        (["--set", "no_such_thing=1"], "--set no_such_thing: unknown name"),
+        (["--set", "restitution=2"], "EnvParams.restitution = 2.0: restitution must lie in"),
+        (["--set", "learning_rate=fast"], "--set learning_rate='fast': not a number"),
+        (["--num-seeds", "0"], "--num-seeds 0: must be at least 1"),
     ],
 )
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, argv, message):

@@ -19,8 +19,8 @@ from gdqn_jax.reproduce import (
     summarize,
 )
 
-TINY = {"total_steps": 100, "chunk_steps": 50, "buffer_size": 500, "batch_size": 16,
-        "hidden": [16, 16], "learning_starts": 32, "num_eval_layouts": 8}
+TINY = {"total_steps": 100, "chunk_steps": 50, "buffer_size": 100, "batch_size": 8,
+        "hidden": [8], "learning_starts": 32, "num_eval_layouts": 2}
 TWO_ALGOS = {
     "title": "tiny",
     "config": TINY,
@@ -113,7 +113,7 @@ def test_a_folder_holding_another_run_is_refused(interrupted_then_resumed):
     with pytest.raises(ExperimentError, match="differs in seeds"):
         run_experiment(parse_experiment(other, "tiny"), results, progress=False)
     other = json.loads(json.dumps(TWO_ALGOS))
-    other["config"]["batch_size"] = 8
+    other["config"]["batch_size"] = 4
     with pytest.raises(ExperimentError, match="config.batch_size"):
         run_experiment(parse_experiment(other, "tiny"), results, progress=False)
 

@@ -1,5 +1,5 @@
-"""A sweep split over two processes on JAX's multi-process runtime (localhost, forced CPU
-devices) merges to the numbers of a single-process run of the same sweep."""
+"""Sweeps over several processes: the merge order on synthetic part folders, and one real sweep
+split over two processes on JAX's multi-process runtime (localhost, forced CPU devices)."""
 
 from __future__ import annotations
 
@@ -8,17 +8,17 @@ import socket
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from gdqn_jax import io
-from gdqn_jax.runner import RunSpec
+from gdqn_jax.agents.gdqn import TrainConfig
+from gdqn_jax.runner import METRIC_COLUMNS, RunSpec
+from gdqn_jax.sweep import merge, part_dir
 
-TINY = ["--total-steps", "60", "--set", "chunk_steps=30", "--set", "buffer_size=300",
-        "--set", "batch_size=8", "--set", "hidden=8", "--set", "learning_starts=16",
-        "--set", "num_eval_layouts=4", "--set", "learning_rate=1e-3,5e-4", "--num-seeds", "2",
-        "--no-progress", "--no-gif"]
-EXACT = ("point", "seed", "env_steps", "episodes", "updates", "target_copies")
+TINY = ["--total-steps", "40", "--set", "chunk_steps=20", "--set", "buffer_size=40",
+        "--set", "batch_size=8", "--set", "hidden=4", "--set", "learning_starts=16",
+        "--set", "num_eval_layouts=2", "--set", "max_steps_in_episode=10",
+        "--set", "learning_rate=1e-3,5e-4", "--num-seeds", "2", "--no-progress", "--no-gif"]
 
 
 def _free_port() -> int:
@@ -46,38 +46,66 @@ def _wait(proc: subprocess.Popen) -> str:
     return out
 
 
-def test_two_processes_merge_to_the_single_process_run(tmp_path):
-    port = _free_port()
-    coord = f"127.0.0.1:{port}"
-    parts = [_sweep("--out", str(tmp_path / "multi"), "--num-processes", "2", "--process-id",
-                    str(i), "--coordinator", coord) for i in range(2)]
-    single = _sweep("--out", str(tmp_path / "single"))
-    for p in parts:
-        _wait(p)
-    _wait(single)
-    spec0 = RunSpec.from_json(io.read_json(tmp_path / "multi" / "part-0-of-2" / "config.json"))
-    assert spec0.batch == [(0, 0), (1, 0)]  # every second element: both points get a share
-    merged = subprocess.run([sys.executable, "-m", "gdqn_jax.cli", "sweep", "--merge",
-                             str(tmp_path / "multi")], env=_env(), capture_output=True, text=True)
-    assert merged.returncode == 0, merged.stderr
-    a = io.read_csv(tmp_path / "multi" / "metrics.csv")
-    b = io.read_csv(tmp_path / "single" / "metrics.csv")
-    assert len(a) == len(b) == 4 * 3
-    for ra, rb in zip(a, b, strict=True):
-        for col in EXACT:
-            assert ra[col] == rb[col], col
-        # the same program on a smaller vmapped batch may round differently in the last bits
-        num = [c for c in ra if c not in EXACT and ra[c] != ""]
-        np.testing.assert_allclose([float(ra[c]) for c in num], [float(rb[c]) for c in num],
-                                   rtol=1e-3, atol=1e-3)
+def _synthetic_parts(root, count, points, seeds, steps, skip=()):
+    """Part folders as `count` processes would write them: part i owns every count-th element
+    of (points x seeds), each row tagged with its element and step."""
+    spec = RunSpec(TrainConfig(total_steps=100, chunk_steps=50), [{}] * points, list(seeds))
+    for i in range(count):
+        if i in skip:
+            continue
+        part = RunSpec(spec.config, spec.points, spec.seeds, i, count)
+        folder = part_dir(root, i, count)
+        folder.mkdir(parents=True)
+        io.write_json(folder / "config.json", part.to_json())
+        rows = [{"point": p, "seed": s, "env_steps": t, "loss": f"{p}-{s}-{t}"}
+                for p, s in part.batch for t in steps]
+        io.write_csv(folder / "metrics.csv", rows, METRIC_COLUMNS)
+
+
+def test_merge_orders_rows_by_step_then_as_a_single_process_would(tmp_path):
+    # 2 points x 3 seeds over 4 processes: part 0 owns (0, 5) and (1, 6), part 1 (0, 6) and
+    # (1, 7), part 2 (0, 7), part 3 (1, 5); each part's file lists its rows element by element
+    _synthetic_parts(tmp_path, 4, 2, [5, 6, 7], [0, 50, 100])
+    rows = merge(tmp_path)
+    want = [(p, s, t) for t in (0, 50, 100) for p in (0, 1) for s in (5, 6, 7)]
+    assert [(int(r["point"]), int(r["seed"]), int(r["env_steps"])) for r in rows] == want
+    on_disk = io.read_csv(tmp_path / "metrics.csv")
+    assert [r["loss"] for r in on_disk] == [f"{p}-{s}-{t}" for p, s, t in want]
+    cfg = io.read_json(tmp_path / "config.json")
+    assert (cfg["part_index"], cfg["part_count"]) == (0, 1)
+    assert cfg["merged_from"] == [f"part-{i}-of-4" for i in range(4)]
 
 
 def test_merge_refuses_an_incomplete_sweep(tmp_path):
-    (tmp_path / "part-0-of-2").mkdir()
-    (tmp_path / "part-0-of-2" / "config.json").write_text(
-        '{"config": {"hidden": [8], "env_overrides": []}, "points": [{}], "seeds": [0, 1],'
-        ' "part_index": 0, "part_count": 2}')
-    with pytest.raises(io.RunFolderError):
-        from gdqn_jax.sweep import merge
-
+    _synthetic_parts(tmp_path, 3, 1, [0, 1, 2], [0], skip=(1,))
+    with pytest.raises(io.RunFolderError, match=r"incomplete sweep, found \['part-0-of-3', "
+                                                r"'part-2-of-3'\]"):
         merge(tmp_path)
+    with pytest.raises(io.RunFolderError, match="no part-"):
+        merge(tmp_path / "part-0-of-3")
+
+
+def test_two_processes_train_their_shares_and_merge(tmp_path):
+    """One real two-process sweep (each process with two forced host devices). The merged
+    metrics have every element at every evaluation in single-process order, with the counts a
+    run of 40 steps gives; the numbers of a single-process run are not compared here (a
+    smaller vmapped batch may round differently, README: Reproducibility)."""
+    coord = f"127.0.0.1:{_free_port()}"
+    parts = [_sweep("--out", str(tmp_path), "--num-processes", "2", "--process-id", str(i),
+                    "--coordinator", coord) for i in range(2)]
+    outs = [_wait(p) for p in parts]
+    assert f"process 0 of 2 wrote {part_dir(tmp_path, 0, 2)}" in outs[0]
+    spec0 = RunSpec.from_json(io.read_json(part_dir(tmp_path, 0, 2) / "config.json"))
+    spec1 = RunSpec.from_json(io.read_json(part_dir(tmp_path, 1, 2) / "config.json"))
+    assert spec0.batch == [(0, 0), (1, 0)] and spec1.batch == [(0, 1), (1, 1)]
+    merged = subprocess.run([sys.executable, "-m", "gdqn_jax.cli", "sweep", "--merge",
+                             str(tmp_path)], env=_env(), capture_output=True, text=True)
+    assert merged.returncode == 0, merged.stderr
+    rows = io.read_csv(tmp_path / "metrics.csv")
+    assert [(r["env_steps"], r["point"], r["seed"]) for r in rows] == [
+        (t, p, s) for t in ("0", "20", "40") for p in ("0", "1") for s in ("0", "1")]
+    last = rows[-4:]
+    # 40 steps, learning from step 16: 25 updates; 4 or more 10-step episodes
+    assert all(r["updates"] == "25" for r in last)
+    assert all(int(r["episodes"]) >= 4 for r in last)
+    assert all(r["eval_random_return"] != "" and r["loss"] != "" for r in last)
