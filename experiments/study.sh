@@ -38,6 +38,8 @@ case $arm in
     rand-aimed-bc) EVAL=""; F="--set teacher=aimed --set imitation=1 --set demo_weight=20 --set eps_p=1 --set num_envs=16 --set n_step=20 --set updates_per_step=4" ;;
     left-oracle-u4-huber) F="$LEFT $ORACLE --set teacher=oracle --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set huber_delta=10" ;;
     left-oracle-u4-ln) F="$LEFT $ORACLE --set teacher=oracle --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set layer_norm=1" ;;
+    rand-aimed-imit-huber) EVAL=""; F="--set teacher=aimed --set imitation=1 --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set huber_delta=10" ;;
+    rand-aimed-huber) EVAL=""; F="--set teacher=aimed --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set huber_delta=10" ;;
     left-aimed-n5)  F="$LEFT $ORACLE --set teacher=aimed --set num_envs=16 --set n_step=5" ;;
     *) echo "unknown arm: $arm" >&2; exit 2 ;;
 esac
