@@ -43,6 +43,8 @@ def _figures(**over):
             "processes": [{"status": "ok", "processes": 2, "seeds_per_process": 1, "seeds": 2,
                            "env_steps_per_second": 9_500.0},
                           {"status": "failed", "seeds_per_process": 4, "error": "x"}],
+            "default": [{"seeds": 2, "devices": 1, "env_steps_per_second": 8_500.0},
+                        {"seeds": 8, "status": "failed", "error": "x"}],
         },
     }
     figures.update(over)
@@ -66,6 +68,8 @@ def test_ratios_are_the_quotients_of_the_figures():
     # the pinned process's own pair, and the default path over the pinned one
     assert r["train_over_ceiling_pinned"] == pytest.approx(5_400 / 6_000)
     assert r["train_default_over_pinned"] == pytest.approx(4_500 / 5_400)
+    # the best default-threading run of 2 or more seeds over one seed on one core
+    assert r["sweep_default_over_1core"] == pytest.approx(8_500 / 5_000)
     met = bench.targets_met(r)
     assert met == {"train_over_ceiling": True, "train_over_sb3": True,
                    "train_over_python_loop": True, "tables32_over_train1": True,

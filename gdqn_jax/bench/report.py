@@ -33,6 +33,8 @@ def compute_ratios(figures: dict) -> dict[str, float | None]:
     sb3 = _sps(_get(figures, "peers", "sb3"))
     tables = figures.get("tables")
     tables32 = _sps(tables_row(tables, 32))
+    default = [r["env_steps_per_second"] for r in _get(figures, "sweep", "default") or []
+               if _ok(r) and r.get("seeds", 0) >= 2]
     return {
         # the trainer and the ceiling measured in the same (default-threading) process
         "train_over_ceiling": _div(trainer, _get(figures, "ceiling", "updates_per_second")),
@@ -47,11 +49,14 @@ def compute_ratios(figures: dict) -> dict[str, float | None]:
         "env_vmapped_over_gym": _div(max(vmapped) if vmapped else None,
                                      _sps(_get(figures, "env", "gym"))),
         # not targets: the same comparison in a process pinned to one core, the default path
-        # over the pinned one, and the cores this run really had (2.0 on an idle 2-core machine)
+        # over the pinned one, `--num-seeds S` with no flags over one seed on one core, and the
+        # cores this run really had (2.0 on an idle 2-core machine)
         "train_over_ceiling_pinned": _div(
             _sps(_get(figures, "pinned", "trainer")),
             _get(figures, "pinned", "ceiling", "updates_per_second")),
         "train_default_over_pinned": _div(trainer, _sps(_get(figures, "pinned", "trainer"))),
+        "sweep_default_over_1core": _div(
+            max(default, default=None), _sps(_get(figures, "sweep", "one_seed_one_core"))),
         "cpu_share_of_sweep_cores": _get(figures, "sweep", "capacity", "speedup"),
     }
 

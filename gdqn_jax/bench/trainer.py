@@ -182,7 +182,8 @@ def run_single(cfg: BenchConfig, threading: str, kinds) -> dict[str, dict]:
     if threading not in THREADINGS:
         raise ValueError(f"threading {threading!r}: choose from {list(THREADINGS)}")
     cores = usable_cores()[:1] if threading == "pinned" else None
+    # on the backend this process has (a GPU where there is one), unlike the CPU layouts
     job = {"kind": "single", "cfg": cfg.to_json(), "kinds": list(kinds),
-           "threading": threading, "batch": 1}
+           "threading": threading, "batch": 1, "cpu": jax.default_backend() == "cpu"}
     rs = run_worker(job, cfg, cores, expect=len(kinds))
     return dict(zip(kinds, rs, strict=True))

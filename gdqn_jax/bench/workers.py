@@ -44,14 +44,17 @@ def _pinned_command(cores: list[int] | None, job: dict) -> list[str]:
     return [sys.executable, "-c", _BOOTSTRAP, cores_arg, json.dumps(job)]
 
 
-def _worker_env(devices: int, threading: str | None = None) -> dict:
+def _worker_env(devices: int, threading: str | None = None, cpu: bool = True) -> dict:
+    """The worker's environment: `devices` forced host devices, the threading's variable, and
+    the CPU backend unless `cpu` is False (then the backend jax picks, as in this process)."""
     env = dict(os.environ)
     flags = [f for f in env.get("XLA_FLAGS", "").split()
              if not f.startswith("--xla_force_host_platform_device_count")]
     if devices > 1:
         flags.append(f"--xla_force_host_platform_device_count={devices}")
     env["XLA_FLAGS"] = " ".join(flags)
-    env.setdefault("JAX_PLATFORMS", "cpu")
+    if cpu:
+        env.setdefault("JAX_PLATFORMS", "cpu")
     if threading == "xla":
         env["GDQN_THREADS"] = "xla"
     elif threading is not None:
@@ -67,7 +70,8 @@ class _Worker:
         self.stderr = tempfile.TemporaryFile(mode="w+")
         self.proc = subprocess.Popen(
             _pinned_command(cores, job), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-            stderr=self.stderr, text=True, env=_worker_env(devices, job.get("threading")))
+            stderr=self.stderr, text=True,
+            env=_worker_env(devices, job.get("threading"), job.get("cpu", True)))
 
     def read_until(self, marker: str, deadline: float) -> str | None:
         """The next stdout line starting with `marker`, None if the worker ended first."""
