@@ -4,6 +4,8 @@ the work it is credited with. Never an assertion on wall time."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 from gdqn_jax import bench, cli
@@ -108,19 +110,20 @@ def test_tables_chunks_are_multiples_of_n_and_pass_learning_starts():
 
 
 def test_the_tables_part_reports_every_n_with_its_work():
-    t = bench.bench_tables(TINY)
-    assert [r["num_envs"] for r in t["rows"]] == list(TINY.tables_envs)
+    cfg = dataclasses.replace(TINY, tables_envs=(4,), buffer_size=254)  # one compile
+    t = bench.bench_tables(cfg)
+    assert [r["num_envs"] for r in t["rows"]] == list(cfg.tables_envs)
     for r in t["rows"]:
         n, scan = r["num_envs"], r["scan_steps"]
-        assert scan == bench.tables_scan_steps(TINY, n) and r["chunk_steps"] == scan * n
-        assert r["buffer_size"] % n == 0 and r["updates_per_step"] == 1
-        calls = 1 + TINY.repeats  # the warm-up and the timed calls
+        assert scan == bench.tables_scan_steps(cfg, n) and r["chunk_steps"] == scan * n
+        assert r["buffer_size"] == 252 and r["updates_per_step"] == 1  # a multiple of N
+        calls = 1 + cfg.repeats  # the warm-up and the timed calls
         assert r["env_steps_after"] == calls * scan * n
         # one update per scan step from the step whose env steps reach learning_starts on
-        assert r["updates_after"] == calls * scan - (-(-TINY.learning_starts // n) - 1)
+        assert r["updates_after"] == calls * scan - (-(-cfg.learning_starts // n) - 1)
         assert r["env_steps_per_second"] == pytest.approx(scan * n / r["seconds"])
         assert r["updates_per_second"] == pytest.approx(scan / r["seconds"])
-    assert bench.tables_row(t, 4)["num_envs"] == 4 and bench.tables_row(t, 32) is None
+    assert bench.tables_row(t, 4)["num_envs"] == 4 and bench.tables_row(t, 1) is None
 
 
 def test_best_sweep_layout_names_the_winner_and_skips_single_seeds_and_failures():
