@@ -2,7 +2,7 @@
 on the three fixed layouts, for the paper's teacher, the oracle's plan, and optionally the greedy
 policy of a trained run (its last checkpoint).
 
-    python experiments/discounted_returns.py [--run DIR --seed S] [--markdown]
+    python experiments/discounted_returns.py [--run DIR ...] [--seed S] [--markdown]
 
 G_gamma = sum_t gamma^t r_t over the episode, at gamma = 1 (the score), 0.99 (this project's
 default) and 0.999 (the authors'). A learner that maximises G_gamma prefers the oracle's slower
@@ -57,7 +57,7 @@ def learned_policy(run_dir: str, seed: int):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--run", default=None)
+    ap.add_argument("--run", action="append", default=[], help="a run folder (repeatable)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--markdown", action="store_true")
     args = ap.parse_args()
@@ -65,16 +65,17 @@ def main() -> None:
     cap = int(params.max_steps_in_episode)
     plans = shipped_oracle_plans("paper")
     teacher = jax.jit(lambda s: env.teacher_action(s, params))
+    aimed = jax.jit(lambda s: env.aimed_teacher_action(s, params))
     rows = []
     for name, entry in plans.items():
         actions = entry["actions"]
         policies = {
             "teacher (Section 4.5)": lambda s, t: teacher(s),
             "oracle plan": lambda s, t, a=actions: a[min(t, len(a) - 1)],
+            "aimed teacher": lambda s, t: aimed(s),
         }
-        if args.run:
-            policies[f"learned ({args.run}, seed {args.seed})"] = learned_policy(args.run,
-                                                                                  args.seed)
+        for run in args.run:
+            policies[f"learned ({run}, seed {args.seed})"] = learned_policy(run, args.seed)
         for who, pol in policies.items():
             r, goal = rollout_rewards(env, params, entry["puck_xy"], pol, cap)
             rows.append([name, who, len(r), goal, *(discounted(r, g) for g in GAMMAS)])
