@@ -133,7 +133,16 @@ def build(spec: RunSpec):
     # The chunk must compile once per run: assert_max_traces turns a silent retrace into an error.
     # chex counts traces per wrapped function's code, so a new run in this process starts at 0.
     chex.clear_trace_counter()
-    run_chunk = jax.jit(jax.vmap(chex.assert_max_traces(trainer.run_chunk, n=1)), donate_argnums=0)
+    # A batch of one skips the vmap (its transposed matmuls cost 15-25% on a CPU); the numbers
+    # are the same bits. The state is donated: the loop never reads a chunk's input again.
+    traced = chex.assert_max_traces(trainer.run_chunk, n=1)
+    if len(batch) == 1:
+        one = lambda x: x[0]
+        batched = lambda ts, hp: jax.tree.map(lambda x: x[None], traced(
+            jax.tree.map(one, ts), jax.tree.map(one, hp)))
+        run_chunk = jax.jit(batched, donate_argnums=0)
+    else:
+        run_chunk = jax.jit(jax.vmap(traced), donate_argnums=0)
     return dict(
         env=env,
         env_params=env_params,
