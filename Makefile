@@ -48,8 +48,10 @@ train: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/python experiments/demo_teacher.py --out runs/demo
 
+# Two workers (one per core of the machines CI runs on), whole files per worker so that a
+# file's module fixtures compile once.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow

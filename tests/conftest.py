@@ -12,6 +12,11 @@ import tempfile
 
 import jax
 
+# The CLI lays a run out on the cores before JAX starts (gdqn_jax.threads): pinning a test worker,
+# or a CLI subprocess, to one core would stack the parallel workers on it. Leave XLA alone here;
+# tests/test_threads.py checks the layout itself.
+os.environ.setdefault("GDQN_THREADS", "xla")
+
 _CACHE = tempfile.mkdtemp(prefix="gdqn-jax-xla-cache-")
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)  # subprocesses share it
 jax.config.update("jax_compilation_cache_dir", _CACHE)

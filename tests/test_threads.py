@@ -23,6 +23,7 @@ def test_configure_leaves_a_started_backend_and_an_explicit_choice_alone(monkeyp
     import jax
 
     jax.devices()  # the backend is up in the test process
+    monkeypatch.delenv("GDQN_THREADS", raising=False)
     assert threads.configure(1) == "unchanged"
     monkeypatch.setenv("GDQN_THREADS", "xla")
     assert threads.configure(1).startswith("left to XLA")
