@@ -248,6 +248,9 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
     out = Path(out)
     prog = build(spec)
     template = prog["init"](prog["keys"], prog["hparams"])
+    sharding = batch_sharding(len(spec.batch))
+    if sharding is not None:  # every leaf on the batch axis, as each chunk returns it
+        template = jax.device_put(template, sharding)
     if resume:
         ts, meta = io.load_checkpoint(out, template)
         # back onto the template's devices, so a sharded run resumes sharded

@@ -73,6 +73,10 @@ def make_batched(cfg: BenchConfig, seeds: int, chunk_steps: int, devices: int = 
         sharding = batch_sharding(seeds)
         if sharding is not None:
             hp, keys = jax.device_put((hp, keys), sharding)
+            # every leaf of the state on the batch sharding, as the chunk's output comes back
+            # (init's outputs may come back replicated, and a compiled chunk takes one layout)
+            ts = jax.device_put(jax.jit(init)(keys, hp), sharding)
+            return jax.jit(run_chunk, donate_argnums=0), ts, hp
     ts = jax.jit(init)(keys, hp)
     return jax.jit(run_chunk, donate_argnums=0), ts, hp
 
