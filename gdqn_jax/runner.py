@@ -130,6 +130,9 @@ def build(spec: RunSpec):
     sharding = batch_sharding(len(batch))
     if sharding is not None:
         hparams, keys = jax.device_put((hparams, keys), sharding)
+    init = jax.jit(jax.vmap(trainer.init))
+    if sharding is not None:  # every leaf on the batch axis, as each chunk returns it
+        init = lambda k, hp, f=init: jax.device_put(f(k, hp), sharding)
     # The chunk must compile once per run: assert_max_traces turns a silent retrace into an error.
     # chex counts traces per wrapped function's code, so a new run in this process starts at 0.
     chex.clear_trace_counter()
@@ -149,7 +152,7 @@ def build(spec: RunSpec):
         trainer=trainer,
         hparams=hparams,
         keys=keys,
-        init=jax.jit(jax.vmap(trainer.init)),
+        init=init,
         run_chunk=run_chunk,
         evaluate=jax.jit(jax.vmap(evaluate)),
         eval_set=eval_set,
@@ -166,17 +169,11 @@ def default_oracle(config: gdqn.TrainConfig) -> dict[str, float] | None:
     cap = overrides.pop("max_steps_in_episode", None)
     if overrides or (cap is not None and cap < 150):
         return None
-    from importlib import resources
+    from gdqn_jax.oracle.results import shipped_oracle
 
-    path = resources.files("gdqn_jax.oracle") / "data" / f"{config.preset}_fixed.json"
-    if not path.is_file():
-        return None
-    from gdqn_jax.oracle import load_oracle
-
-    with resources.as_file(path) as p:
-        table = load_oracle(p)
-    return {n: float(table[n]) for n in FIXED_NAMES} if all(n in table for n in FIXED_NAMES) \
-        else None
+    data = shipped_oracle(config.preset, "fixed")
+    table = {} if data is None else {e["name"]: float(e["best_return"]) for e in data["layouts"]}
+    return {n: table[n] for n in FIXED_NAMES} if all(n in table for n in FIXED_NAMES) else None
 
 
 def default_oracle_random(config: gdqn.TrainConfig) -> dict[str, float] | None:
@@ -187,14 +184,12 @@ def default_oracle_random(config: gdqn.TrainConfig) -> dict[str, float] | None:
     if default_oracle(config) is None or (config.num_eval_layouts, config.eval_seed) != (
             plain.num_eval_layouts, plain.eval_seed):
         return None
-    from importlib import resources
+    from gdqn_jax.oracle.results import shipped_oracle
 
-    path = resources.files("gdqn_jax.oracle") / "data" / f"{config.preset}_eval.json"
-    if not path.is_file():
+    data = shipped_oracle(config.preset, "eval")
+    if data is None:
         return None
-    import json
-
-    entries = json.loads(path.read_text())["layouts"]
+    entries = data["layouts"]
     return {"count": len(entries),
             "best_return": float(np.mean([e["best_return"] for e in entries])),
             "goal_rate": float(np.mean([bool(e["goal"]) for e in entries]))}
@@ -248,9 +243,6 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
     out = Path(out)
     prog = build(spec)
     template = prog["init"](prog["keys"], prog["hparams"])
-    sharding = batch_sharding(len(spec.batch))
-    if sharding is not None:  # every leaf on the batch axis, as each chunk returns it
-        template = jax.device_put(template, sharding)
     if resume:
         ts, meta = io.load_checkpoint(out, template)
         # back onto the template's devices, so a sharded run resumes sharded

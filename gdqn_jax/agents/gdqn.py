@@ -304,13 +304,11 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams):
 
 def shipped_oracle_plans(preset: str) -> dict[str, dict]:
     """name -> the shipped fixed-layout oracle entry (puck_xy, actions, best_return, ...)."""
-    import json
-    from importlib import resources
+    from gdqn_jax.oracle.results import shipped_oracle
 
-    path = resources.files("gdqn_jax.oracle") / "data" / f"{preset}_fixed.json"
-    if not path.is_file():
+    data = shipped_oracle(preset, "fixed")
+    if data is None:
         raise ValueError(f"teacher='oracle': no shipped oracle plans for preset {preset!r}")
-    data = json.loads(path.read_text())
     return {e["name"]: e for e in data["layouts"]}
 
 

@@ -274,6 +274,19 @@ def read_oracle(path) -> dict:
     return data
 
 
+def shipped_oracle(preset: str, kind: str) -> dict | None:
+    """The oracle file shipped in gdqn_jax/oracle/data/ as PRESET_KIND.json (kind "fixed": the
+    three test layouts; "eval": the first random evaluation layouts), read and checked by
+    `read_oracle`; None if the package ships none."""
+    from importlib import resources
+
+    path = resources.files("gdqn_jax.oracle") / "data" / f"{preset}_{kind}.json"
+    if not path.is_file():
+        return None
+    with resources.as_file(path) as p:
+        return read_oracle(p)
+
+
 def load_oracle(path) -> dict[str, float]:
     """name -> best_return from an oracle file (`gdqn-jax oracle --out FILE.json`)."""
     return {str(e["name"]): float(e["best_return"]) for e in read_oracle(path)["layouts"]}
@@ -410,5 +423,6 @@ __all__ = [
     "random_layouts",
     "read_oracle",
     "replay",
+    "shipped_oracle",
     "write_json",
 ]
