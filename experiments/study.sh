@@ -41,6 +41,8 @@ case $arm in
     rand-aimed-imit-huber) EVAL=""; F="--set teacher=aimed --set imitation=1 --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set huber_delta=10" ;;
     rand-aimed-huber) EVAL=""; F="--set teacher=aimed --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set huber_delta=10" ;;
     left-aimed-n5)  F="$LEFT $ORACLE --set teacher=aimed --set num_envs=16 --set n_step=5" ;;
+    # the paper-exact GDQN at the authors' scale: 5 seeds, ~100k episodes (--total-steps 3000000)
+    paper-100k) EVAL=""; F="--num-seeds 5" ;;
     *) echo "unknown arm: $arm" >&2; exit 2 ;;
 esac
 exec taskset -c "$core" .venv/bin/gdqn-jax train $F $EVAL \

@@ -20,6 +20,8 @@ Beyond the paper (each off by default, so the defaults are Algorithm 1 exactly):
   cut exactly at a terminal (no bootstrap) or a truncation (bootstrap from the true final obs).
 - `teacher`: the guide of the guided episodes, the paper's (Section 4.5), the aimed one, or the
   shipped oracle plans replayed on the fixed layouts.
+- `features`: the Q-network's input, the raw observation or it with geometric (or aim) features
+  computed from it (`gdqn_jax.agents.features`); the buffer always stores raw observations.
 """
 
 from __future__ import annotations
@@ -35,10 +37,11 @@ import optax
 from flax import struct
 
 from gdqn_jax.agents import exploration, losses, replay, schedules
+from gdqn_jax.agents.features import FEATURES, feature_size, make_features
 from gdqn_jax.agents.hyper import build_hparams, checker
 from gdqn_jax.agents.networks import QNetwork
 from gdqn_jax.env import EnvParams, StrikeEnv, step_autoreset
-from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE
+from gdqn_jax.env.params import NUM_ACTIONS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,6 +65,7 @@ class TrainConfig:
     imitation: bool = False  # add DQfD's large-margin loss on the guided (teacher's) steps
     layer_norm: bool = False  # LayerNorm in the Q-network's hidden layers
     huber_delta: float = 0.0  # > 0: a Huber TD loss with this delta (0: the paper's squared)
+    features: str = "raw"  # the Q-network's input: "raw", "geom" or "aim" (agents/features.py)
     num_eval_layouts: int = 256
     eval_seed: int = 2024  # the fixed evaluation layouts are the same for every seed
     env_overrides: tuple[tuple[str, float], ...] = ()
@@ -92,11 +96,12 @@ class TrainConfig:
         need(self.layer_norm in (False, True, 0, 1), "layer_norm", "must be 0 or 1")
         need(isinstance(self.huber_delta, int | float) and self.huber_delta >= 0, "huber_delta",
              "must be a non-negative number (0: squared loss)")
+        need(self.features in FEATURES, "features", f"choose one of {list(FEATURES)}")
         if self.algo == "ddpg":
             for name, plain in (("num_envs", 1), ("updates_per_step", 1), ("n_step", 1),
                                 ("teacher", "paper"), ("learning_starts_episodes", 0),
                                 ("imitation", False), ("layer_norm", False),
-                                ("huber_delta", 0.0)):
+                                ("huber_delta", 0.0), ("features", "raw")):
                 need(getattr(self, name) == plain, name, f"DDPG supports only {plain!r}")
         need(self.batch_size <= self.buffer_size, "batch_size", "larger than the buffer")
         need(isinstance(self.learning_starts, int) and self.learning_starts >= self.batch_size,
@@ -255,12 +260,20 @@ def obs_scale(env_params: EnvParams) -> jax.Array:
 
 
 def make_q_network(config: TrainConfig, env_params: EnvParams):
+    """(net, q_values(params, obs[..., 8])). `net.init` takes an input of
+    `feature_size(config.features)`: the raw observation's 8 unless features are on."""
     net = QNetwork(hidden=tuple(config.hidden), num_actions=NUM_ACTIONS,
                    layer_norm=bool(config.layer_norm))
-    scale = obs_scale(env_params)
+    if config.features == "raw":  # the paper's input, scaled inside the network (as always)
+        scale = obs_scale(env_params)
 
-    def q_values(params, obs):
-        return net.apply(params, obs, scale)
+        def q_values(params, obs):
+            return net.apply(params, obs, scale)
+    else:
+        features = make_features(config.features, env_params)
+
+        def q_values(params, obs):
+            return net.apply(params, features(obs))
 
     return net, q_values
 
@@ -356,7 +369,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
 
     def init(key, hp: HParams) -> TrainState:
         key, net_key, env_key = jax.random.split(key, 3)
-        params = net.init(net_key, jnp.zeros(OBS_SIZE, jnp.float32))
+        params = net.init(net_key, jnp.zeros(feature_size(config.features), jnp.float32))
         opt_state = optimizer.init(params)
         opt_state = _set_opt_hparams(opt_state, hp)
         key, guide_key = jax.random.split(key)

@@ -1,0 +1,84 @@
+"""Inputs of the Q-network: the raw observation, or it with features a striker's geometry gives.
+
+The observation [m_x, m_vx, m_y, m_vy, p_x, p_vx, p_y, p_vy] holds everything, but the skill is a
+function of relative quantities: where the mallet is against the puck and against the line from
+the puck to the target. A network fed absolute positions must rebuild those products and
+rotations itself for every layout. The feature sets, each a pure function of one observation
+(any leading axes are vmapped), are:
+
+- ``raw``: the observation scaled by the table's half-length and twice the top speed (the paper's
+  input, and the trainer's default);
+- ``geom``: raw, plus the puck relative to the mallet, the unit vector from the puck to the target
+  point on the goal line, the puck-from-mallet offset and the mallet's velocity in that vector's
+  frame, their distance, and the mallet's clearance to the four walls of its box. Geometry
+  only: nothing here knows how to strike;
+- ``aim``: geom, plus the aimed teacher's chosen contact normal for this puck
+  (`gdqn_jax.env.aimed.aim`: a function of the puck and the params alone) and the contact point
+  and run-up start it implies, relative to the mallet. This hands the network the aim of a
+  hand-made planner; the control (approach, run-up, timing) is still its to learn.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from gdqn_jax.env.params import EnvParams
+
+FEATURES = ("raw", "geom", "aim")
+
+
+def _scale(params: EnvParams) -> jax.Array:
+    pos, vel = params.x_max, 2.0 * params.max_speed
+    return jnp.stack([pos, vel, pos, vel, pos, vel, pos, vel]).astype(jnp.float32)
+
+
+def _geom(obs, params: EnvParams) -> jax.Array:
+    pos, vel = params.x_max, params.max_speed
+    m, mv, p = obs[jnp.array([0, 2])], obs[jnp.array([1, 3])], obs[jnp.array([4, 6])]
+    d = p - m
+    to_target = jnp.stack([params.x_max, params.target_y]) - p
+    u = to_target / jnp.linalg.norm(to_target)
+    rot = lambda v: jnp.stack([u[0] * v[0] + u[1] * v[1], -u[1] * v[0] + u[0] * v[1]])
+    lo, hi = params.mallet_box
+    return jnp.concatenate([
+        d / pos, u, rot(d) / pos, rot(mv) / vel, jnp.linalg.norm(d, keepdims=True) / pos,
+        (m - lo) / pos, (hi - m) / pos,
+    ])
+
+
+def _aim(obs, params: EnvParams) -> jax.Array:
+    from gdqn_jax.env import aimed
+
+    pos = params.x_max
+    m, p = obs[jnp.array([0, 2])], obs[jnp.array([4, 6])]
+    theta = aimed.aim(p, params)
+    n, c, sign, start, _, _ = aimed._plan_axes(p, theta, params)
+    return jnp.concatenate([n, (c - m) / pos, (start - m) / pos, sign[1:]])
+
+
+def feature_size(kind: str) -> int:
+    return {"raw": 8, "geom": 21, "aim": 28}[kind]
+
+
+def make_features(kind: str, params: EnvParams):
+    """`features(obs[..., 8]) -> [..., feature_size(kind)]` float32, for the named set."""
+    if kind not in FEATURES:
+        raise ValueError(f"features must be one of {', '.join(FEATURES)}, got {kind!r}")
+    scale = _scale(params)
+
+    def one(obs):
+        obs = jnp.asarray(obs, jnp.float32)
+        parts = [obs / scale]
+        if kind in ("geom", "aim"):
+            parts.append(_geom(obs, params))
+        if kind == "aim":
+            parts.append(_aim(obs, params))
+        return jnp.concatenate(parts).astype(jnp.float32)
+
+    def features(obs):
+        obs = jnp.asarray(obs, jnp.float32)
+        flat = obs.reshape(-1, obs.shape[-1])
+        return jax.vmap(one)(flat).reshape(obs.shape[:-1] + (-1,))
+
+    return features

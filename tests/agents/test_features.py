@@ -1,0 +1,102 @@
+"""The Q-network's input features (gdqn_jax.agents.features) and the trainer's `features` option.
+
+The geometric features are checked by hand on the left layout with the mallet at home; the aim
+features against the aimed teacher's own plan; the trainer's network takes the wider input.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from gdqn_jax import cli
+from gdqn_jax.agents.features import FEATURES, feature_size, make_features
+from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train
+from gdqn_jax.env import StrikeEnv, aimed, make_params
+
+PARAMS = make_params("paper")
+# mallet at home (-17, 0) moving (3, -4); the puck at rest on the left layout (-5, -4)
+OBS = jnp.asarray([-17.0, 3.0, 0.0, -4.0, -5.0, 0.0, -4.0, 0.0])
+
+
+def test_raw_features_are_the_scaled_observation():
+    f = make_features("raw", PARAMS)(OBS)
+    np.testing.assert_allclose(f, np.asarray(OBS) / np.array([20, 20, 20, 20] * 2), rtol=1e-6)
+
+
+def test_geom_features_by_hand():
+    f = np.asarray(make_features("geom", PARAMS)(OBS))
+    assert f.shape == (feature_size("geom"),) == (21,)
+    g = f[8:]
+    # puck - mallet = (12, -4), over the half-length 20
+    np.testing.assert_allclose(g[0:2], [0.6, -0.2], rtol=1e-6)
+    # puck -> target (20, 0) is (25, 4): u = (25, 4) / sqrt(641)
+    u = np.array([25.0, 4.0]) / np.sqrt(641.0)
+    np.testing.assert_allclose(g[2:4], u, rtol=1e-6)
+    # (12, -4) in u's frame: (u . d, u_perp . d) with u_perp = (-u_y, u_x)
+    d = np.array([12.0, -4.0])
+    np.testing.assert_allclose(g[4:6], [u @ d / 20, (-u[1] * d[0] + u[0] * d[1]) / 20],
+                               rtol=1e-5)
+    v = np.array([3.0, -4.0])
+    np.testing.assert_allclose(g[6:8], [u @ v / 10, (-u[1] * v[0] + u[0] * v[1]) / 10],
+                               rtol=1e-5)
+    np.testing.assert_allclose(g[8], np.sqrt(160.0) / 20, rtol=1e-6)
+    # the mallet box is x in [-18, -2], y in [-8, 8]: clearances 1, 8 behind and 15, 8 ahead
+    np.testing.assert_allclose(g[9:13], np.array([1.0, 8.0, 15.0, 8.0]) / 20, rtol=1e-5)
+
+
+def test_aim_features_are_the_aimed_teachers_plan():
+    f = np.asarray(jax.jit(make_features("aim", PARAMS))(OBS))
+    assert f.shape == (feature_size("aim"),) == (28,)
+    a = f[21:]
+    theta = float(jax.jit(aimed.aim)(jnp.asarray([-5.0, -4.0]), PARAMS))
+    n = np.array([np.cos(theta), np.sin(theta)])
+    np.testing.assert_allclose(a[0:2], n, rtol=1e-5)
+    # the contact point is r_puck + r_mallet = 3 behind the puck along n
+    c = np.array([-5.0, -4.0]) - 3.0 * n
+    np.testing.assert_allclose(a[2:4], (c - np.array([-17.0, 0.0])) / 20, rtol=1e-4, atol=1e-6)
+    assert a[6] == (1.0 if n[1] >= 0 else -1.0)
+
+
+def test_features_take_any_leading_axes_and_match_one_by_one():
+    feats = make_features("geom", PARAMS)
+    batch = jnp.stack([OBS, OBS.at[4].set(-8.0), OBS.at[6].set(3.0)]).reshape(3, 1, 8)
+    out = feats(batch)
+    assert out.shape == (3, 1, 21)
+    for i in range(3):
+        np.testing.assert_array_equal(out[i, 0], feats(batch[i, 0]))
+
+
+def test_an_unknown_feature_set_is_refused_by_name():
+    with pytest.raises(ValueError, match="features must be one of raw, geom, aim"):
+        make_features("polar", PARAMS)
+    with pytest.raises(ValueError, match=r"TrainConfig.features = 'polar'"):
+        TrainConfig(features="polar").validate()
+    with pytest.raises(ValueError, match=r"TrainConfig.features = 'geom': DDPG supports only"):
+        TrainConfig(algo="ddpg", features="geom").validate()
+    assert FEATURES == ("raw", "geom", "aim")
+
+
+def test_the_cli_refuses_an_unknown_feature_set_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli.main(["train", "--set", "features=polar", "--out", str(out),
+                     "--no-progress"]) == 2
+    assert "TrainConfig.features = 'polar'" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_the_trainer_feeds_the_features_to_its_network():
+    cfg = TrainConfig(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8,
+                      hidden=(8,), learning_starts=40, num_eval_layouts=2, features="geom")
+    trainer = make_train(cfg, StrikeEnv(), PARAMS)
+    hp = make_hparams("gdqn")
+    ts = trainer.init(jax.random.key(0), hp)
+    kernel = ts.params["params"]["torso"]["Dense_0"]["kernel"]
+    assert kernel.shape == (21, 8)
+    assert ts.buffer.layout.width == 8 + 1 + 1 + 8 + 1  # raw observations are stored
+    q = trainer.q_values(ts.params, jnp.stack([OBS, OBS]))
+    assert q.shape == (2, 25)
+    ts, m = jax.jit(trainer.run_chunk)(ts, hp)
+    assert int(ts.updates) == 60 - 40 + 1 and np.isfinite(float(m.loss))
