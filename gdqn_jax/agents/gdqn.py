@@ -21,7 +21,7 @@ Beyond the paper (each off by default, so the defaults are Algorithm 1 exactly):
 - `teacher`: the guide of the guided episodes, the paper's (Section 4.5), the aimed one, or the
   shipped oracle plans replayed on the fixed layouts.
 - `features`: the Q-network's input, the raw observation or it with geometric (or aim) features
-  computed from it (`gdqn_jax.agents.features`); the buffer always stores raw observations.
+  computed from it (`gdqn_jax.agents.features`); the buffer then stores the features.
 """
 
 from __future__ import annotations
@@ -339,6 +339,14 @@ class Table(NamedTuple):
 def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Trainer:
     config = config.validate()
     net, q_values = make_q_network(config, env_params)
+    # With features on, the buffer stores each observation's features, computed once as the
+    # step is taken, and the updates feed them to the network as they are: the aim features
+    # cost a search over contact angles per observation, too much to redo for every minibatch.
+    if config.features == "raw":
+        store, q_stored = (lambda obs: obs), q_values
+    else:
+        store = make_features(config.features, env_params)
+        q_stored = net.apply
     buffer = replay.make_replay(config.buffer_size, config.batch_size)
     optimizer = make_optimizer()
     grid = env.action_grid(env_params)
@@ -381,6 +389,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             tab = jax.vmap(init_table, in_axes=(0, 0, None))(env_keys, guide_keys, hp)
             key = jax.random.split(key, num_envs)  # each table draws from its own key
         one_obs = tab.obs if num_envs == 1 else tab.obs[0]
+        one_obs = store(one_obs)
         example = replay.Transition(
             obs=one_obs, action=jnp.int32(0), reward=jnp.float32(0), next_obs=one_obs,
             terminated=jnp.bool_(False), done=jnp.bool_(False) if n_step > 1 else None,
@@ -431,7 +440,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         )
         done = terminated | truncated
         transition = replay.Transition(
-            obs=tab.obs, action=action, reward=reward, next_obs=info["final_obs"],
+            obs=store(tab.obs), action=action, reward=reward, next_obs=store(info["final_obs"]),
             terminated=terminated, done=done if n_step > 1 else None,
             guided=tab.guided if config.imitation else None,
         )
@@ -455,9 +464,9 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         return new_tab, transition, out
 
     def loss_fn(params, target_params, batch, discount, hp):
-        q_tm1 = q_values(params, batch.obs)
-        q_t_online = q_values(params, batch.next_obs)
-        q_t_target = q_values(target_params, batch.next_obs)
+        q_tm1 = q_stored(params, batch.obs)
+        q_t_online = q_stored(params, batch.next_obs)
+        q_t_target = q_stored(target_params, batch.next_obs)
         discount_t = discount * (1.0 - batch.terminated.astype(jnp.float32))
         huber = float(config.huber_delta) or None
         per_example = jax.vmap(lambda *a: losses.double_q_loss(*a, huber_delta=huber))(

@@ -13,7 +13,7 @@ import pytest
 
 from gdqn_jax import cli
 from gdqn_jax.agents.features import FEATURES, feature_size, make_features
-from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train
+from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_q_network, make_train
 from gdqn_jax.env import StrikeEnv, aimed, make_params
 
 PARAMS = make_params("paper")
@@ -95,8 +95,15 @@ def test_the_trainer_feeds_the_features_to_its_network():
     ts = trainer.init(jax.random.key(0), hp)
     kernel = ts.params["params"]["torso"]["Dense_0"]["kernel"]
     assert kernel.shape == (21, 8)
-    assert ts.buffer.layout.width == 8 + 1 + 1 + 8 + 1  # raw observations are stored
+    assert ts.buffer.layout.width == 21 + 1 + 1 + 21 + 1  # the features are stored
     q = trainer.q_values(ts.params, jnp.stack([OBS, OBS]))
     assert q.shape == (2, 25)
+    first_obs = ts.obs
     ts, m = jax.jit(trainer.run_chunk)(ts, hp)
     assert int(ts.updates) == 60 - 40 + 1 and np.isfinite(float(m.loss))
+    # slot 0 holds the features of the first observation, which the network takes as they are
+    stored = ts.buffer.data.obs[0]
+    np.testing.assert_allclose(stored, make_features("geom", PARAMS)(first_obs), rtol=1e-6)
+    net, _ = make_q_network(cfg, PARAMS)
+    np.testing.assert_allclose(trainer.q_values(ts.params, first_obs),
+                               net.apply(ts.params, stored), rtol=1e-5, atol=1e-5)
