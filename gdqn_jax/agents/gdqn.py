@@ -62,7 +62,9 @@ class TrainConfig:
     updates_per_step: int = 1  # gradient steps per scan step (of num_envs env steps)
     n_step: int = 1  # n-step targets (1: the paper's one-step double-DQN target)
     teacher: str = "paper"  # the guide: "paper" (Section 4.5), "aimed" or "oracle"
-    imitation: bool = False  # add DQfD's large-margin loss on the guided (teacher's) steps
+    # DQfD's large-margin loss towards the teacher's action: 0 off, 1 on the guided (teacher's)
+    # steps, 2 on every step (the teacher labels the learner's own states too, as in DAgger)
+    imitation: int = 0
     layer_norm: bool = False  # LayerNorm in the Q-network's hidden layers
     huber_delta: float = 0.0  # > 0: a Huber TD loss with this delta (0: the paper's squared)
     features: str = "raw"  # the Q-network's input: "raw", "geom" or "aim" (agents/features.py)
@@ -92,7 +94,8 @@ class TrainConfig:
              and self.learning_starts_episodes >= 0, "learning_starts_episodes",
              "must be a non-negative integer")
         need(self.teacher in TEACHERS, "teacher", f"choose one of {list(TEACHERS)}")
-        need(self.imitation in (False, True, 0, 1), "imitation", "must be 0 or 1")
+        need(self.imitation in (0, 1, 2), "imitation",
+             "must be 0 (off), 1 (the guided steps) or 2 (every step)")
         need(self.layer_norm in (False, True, 0, 1), "layer_norm", "must be 0 or 1")
         need(isinstance(self.huber_delta, int | float) and self.huber_delta >= 0, "huber_delta",
              "must be a non-negative number (0: squared loss)")
@@ -394,6 +397,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             obs=one_obs, action=jnp.int32(0), reward=jnp.float32(0), next_obs=one_obs,
             terminated=jnp.bool_(False), done=jnp.bool_(False) if n_step > 1 else None,
             guided=jnp.bool_(False) if config.imitation else None,
+            teacher=jnp.int32(0) if config.imitation == 2 else None,
         )
         return TrainState(
             params=params,
@@ -429,12 +433,12 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         behaviour = jnp.where(explore == greedy, noisy, explore)
         teacher = guide(tab.env_state, tab.plan)
         action = jnp.where(tab.guided, teacher, behaviour).astype(jnp.int32)
-        return action, ou
+        return action, ou, teacher.astype(jnp.int32)
 
     def table_step(tab: Table, params, hp: HParams, epsilon, act_key, reset_key, guide_key,
                    scale=None):
         """Act, step the table (auto-reset), and start the next episode where one ended."""
-        action, ou = act(tab, params, hp, epsilon, act_key, scale)
+        action, ou, teacher = act(tab, params, hp, epsilon, act_key, scale)
         obs, env_state, reward, terminated, truncated, info = step_autoreset(
             env, reset_key, tab.env_state, action, env_params
         )
@@ -443,6 +447,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             obs=store(tab.obs), action=action, reward=reward, next_obs=store(info["final_obs"]),
             terminated=terminated, done=done if n_step > 1 else None,
             guided=tab.guided if config.imitation else None,
+            teacher=teacher if config.imitation == 2 else None,
         )
         episode_return = tab.episode_return + reward
         new_guided = jax.random.bernoulli(guide_key, hp.eps_p)
@@ -473,11 +478,15 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             q_tm1, batch.action, batch.reward, discount_t, q_t_target, q_t_online
         )
         loss = jnp.mean(per_example)
-        if config.imitation:  # the teacher's steps: its action must beat the others by a margin
+        if config.imitation == 1:  # the teacher's steps: its action must beat the others
             demo = batch.guided.astype(jnp.float32)
             margin = jax.vmap(losses.large_margin_loss, in_axes=(0, 0, None))(
                 q_tm1, batch.action, hp.demo_margin)
             loss = loss + hp.demo_weight * jnp.sum(demo * margin) / jnp.maximum(jnp.sum(demo), 1)
+        elif config.imitation == 2:  # every step: the teacher's action in it must win
+            margin = jax.vmap(losses.large_margin_loss, in_axes=(0, 0, None))(
+                q_tm1, batch.teacher, hp.demo_margin)
+            loss = loss + hp.demo_weight * jnp.mean(margin)
         return loss
 
     def n_step_batch(buf, key, discount):
@@ -493,6 +502,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             obs=win.obs[:, 0], action=win.action[:, 0], reward=g,
             next_obs=win.next_obs[rows, last], terminated=jnp.zeros_like(win.terminated[:, 0]),
             guided=None if win.guided is None else win.guided[:, 0],
+            teacher=None if win.teacher is None else win.teacher[:, 0],
         )
         return batch, disc
 

@@ -47,6 +47,8 @@ class Transition:
     done: Any = None
     # bool: the step was the teacher's (a guided episode). Stored only for the imitation loss.
     guided: Any = None
+    # int32: the teacher's action in obs, whoever acted. Stored only for imitation on every step.
+    teacher: Any = None
 
 
 @dataclasses.dataclass(frozen=True)
