@@ -245,8 +245,11 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
     template = prog["init"](prog["keys"], prog["hparams"])
     if resume:
         ts, meta = io.load_checkpoint(out, template)
-        # back onto the template's devices, so a sharded run resumes sharded
-        ts = jax.tree.map(lambda t, r: jax.device_put(r, t.sharding), template, ts)
+        # back onto the template's devices, so a sharded run resumes sharded; a leaf the template
+        # leaves uncommitted stays uncommitted, so the chunk and the evaluation get the arguments
+        # of a fresh run (a committed copy is another program: a second compile, same numbers)
+        ts = jax.tree.map(lambda t, r: jax.device_put(r, t.sharding) if t.committed else r,
+                          template, ts)
         rows = [r for r in io.read_csv(out / "metrics.csv")
                 if int(r["env_steps"]) <= meta["env_steps"]]
         timings = [r for r in io.read_csv(out / "timings.csv")
