@@ -97,21 +97,21 @@ def reference_ddqn(env, env_params, config, hp, key, num_steps):
     return params
 
 
-def test_ablation_is_double_dqn_step_for_step(env_and_params):
+def test_ablation_is_double_dqn_step_for_step(env_and_params, trainer):
     """GDQN with eps_p = 0, C_r = 1 and no OU noise gives the numbers of plain double DQN."""
     env, env_params = env_and_params
-    config = dataclasses.replace(TINY, chunk_steps=120, total_steps=120)
+    config = TINY  # the module's trainer: one chunk of 100 steps, 69 updates, 2 target copies
     hp = make_hparams("gdqn", eps_p=0.0, ou_sigma=0.0, target_growth=1.0, target_first=25,
                       epsilon_warmup=50)
-    trainer = make_train(config, env, env_params)
-    ts = trainer.init(jax.random.key(3), hp)
+    ts = jax.jit(trainer.init)(jax.random.key(3), hp)
     ts, _ = jax.jit(trainer.run_chunk)(ts, hp)
-    ref = reference_ddqn(env, env_params, config, hp, jax.random.key(3), 120)
+    ref = reference_ddqn(env, env_params, config, hp, jax.random.key(3), config.chunk_steps)
     chex.assert_trees_all_close(ts.params, ref, rtol=1e-5, atol=1e-6)
-    assert int(ts.target.copies) == (120 - config.learning_starts + 1) // 25
+    assert int(ts.target.copies) == (config.chunk_steps - config.learning_starts + 1) // 25 == 2
     # ...and the switches matter: with the teacher on, the same seed learns something else.
     hp_guided = hp.replace(eps_p=jnp.float32(1.0))
-    ts_g, _ = jax.jit(trainer.run_chunk)(trainer.init(jax.random.key(3), hp_guided), hp_guided)
+    ts_g, _ = jax.jit(trainer.run_chunk)(jax.jit(trainer.init)(jax.random.key(3), hp_guided),
+                                         hp_guided)
     assert not _tree_equal(ts_g.params, ts.params)
 
 
@@ -121,15 +121,19 @@ def test_ddqn_defaults_switch_the_guidance_off():
     assert float(hp.target_growth) == 1.0 and float(hp.target_first) == 1000.0
 
 
-def test_vmapped_seed_starts_like_a_solo_run(trainer):
-    """Seed k inside a vmapped batch starts from the solo run's network, layout and draws."""
+def test_vmapped_seeds_equal_solo_runs(trainer):
+    """Seed k inside a vmapped batch starts from the solo run's network, layout and draws, and
+    a chunk past learning_starts (69 updates) ends where the solo run ends: the same actions, and
+    parameters and metrics within float32 rounding (a vmapped matmul may round differently, so
+    not bit for bit; README: Reproducibility)."""
     hp = make_hparams("gdqn")
     seeds = [5, 6, 7]
     keys = jnp.stack([jax.random.key(s) for s in seeds])
     hps = jax.tree.map(lambda x: jnp.stack([x] * 3), hp)
     batched = jax.jit(jax.vmap(trainer.init))(keys, hps)
-    for i, s in enumerate(seeds):
-        solo = trainer.init(jax.random.key(s), hp)
+    init, run = jax.jit(trainer.init), jax.jit(trainer.run_chunk)
+    solos = [init(jax.random.key(s), hp) for s in seeds]
+    for i, solo in enumerate(solos):
         chex.assert_trees_all_close(jax.tree.map(lambda x, i=i: x[i], batched.params),
                                     solo.params)
         np.testing.assert_allclose(batched.obs[i], solo.obs, rtol=1e-6, atol=1e-6)
@@ -137,16 +141,21 @@ def test_vmapped_seed_starts_like_a_solo_run(trainer):
     assert not np.allclose(batched.obs[0], batched.obs[1])
     w = [leaf for leaf in jax.tree.leaves(batched.params) if leaf.ndim == 3][0]  # a kernel
     assert not np.allclose(w[0], w[1])
-    # the first transitions agree too (a short chunk, vmapped vs solo)
-    short = dataclasses.replace(TINY, chunk_steps=40, total_steps=40)
-    env, env_params = gdqn_jax.make()
-    tr = make_train(short, env, env_params)
-    vb, _ = jax.jit(jax.vmap(tr.run_chunk))(jax.vmap(tr.init)(keys, hps), hps)
-    solo, _ = jax.jit(tr.run_chunk)(tr.init(jax.random.key(6), hp), hp)
-    n = int(solo.buffer.size)
-    np.testing.assert_array_equal(vb.buffer.data.action[1][:n], solo.buffer.data.action[:n])
-    np.testing.assert_allclose(vb.buffer.data.obs[1][:n], solo.buffer.data.obs[:n], rtol=1e-5,
-                               atol=1e-5)
+    vb, vm = jax.jit(jax.vmap(trainer.run_chunk))(batched, hps)
+    assert int(vb.updates[0]) == TINY.chunk_steps - TINY.learning_starts + 1
+    for i, solo in enumerate(solos):
+        solo, m = run(solo, hp)
+        pick = lambda x, i=i: x[i]
+        n = int(solo.buffer.size)
+        np.testing.assert_array_equal(vb.buffer.data.action[i][:n], solo.buffer.data.action[:n])
+        np.testing.assert_allclose(vb.buffer.data.obs[i][:n], solo.buffer.data.obs[:n],
+                                   rtol=1e-5, atol=1e-5)
+        chex.assert_trees_all_close(jax.tree.map(pick, vb.params), solo.params, rtol=1e-5,
+                                    atol=1e-6)
+        chex.assert_trees_all_close(jax.tree.map(pick, vb.target_params), solo.target_params,
+                                    rtol=1e-5, atol=1e-6)
+        chex.assert_trees_all_close(jax.tree.map(pick, vm), m, rtol=1e-5, atol=1e-6)
+        assert int(vb.episodes[i]) == int(solo.episodes)
 
 
 def test_chunk_compiles_once(trainer):
