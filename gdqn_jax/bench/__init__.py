@@ -9,7 +9,7 @@
    network, batch 64, RMSProp) in a lax.scan, on minibatches drawn with the trainer's own
    O(batch) sampling: the limit the full trainer can approach.
 3. trainer (trainer.py): env steps/s of the full GDQN trainer for one seed (one update per env
-   step), run as the CLI runs it (jit(vmap(run_chunk)) over a batch of one).
+   step), run as the CLI runs it (jit(run_chunk): the runner does not vmap a batch of one).
 4. tables (trainer.py): env steps/s and updates/s of the trainer for one seed stepping N = 1, 4,
    16, 32, 64, 256 tables per scan step, one update per scan step.
 5. peers (peers.py), same network, batch, buffer and update ratio: Stable-Baselines3 DQN

@@ -42,7 +42,7 @@ def _one_seed(cfg: BenchConfig, parts, figures: dict, log) -> None:
     with extras, XLA's own threading. The ceiling and the trainer of one threading share a
     process."""
     pair = [k for k in ("ceiling", "trainer") if k in parts]
-    kinds = pair + (["trainer_no_vmap"] if cfg.extras and "trainer" in parts else []) + (
+    kinds = pair + (["trainer_vmap"] if cfg.extras and "trainer" in parts else []) + (
         ["tables"] if "tables" in parts else [])
     if not kinds:
         return
@@ -54,8 +54,9 @@ def _one_seed(cfg: BenchConfig, parts, figures: dict, log) -> None:
         log(f"  bare update: {_fmt_rate(res['ceiling'], 'updates_per_second', 'updates/s')}")
     if "trainer" in res:
         log(f"  trainer: {_fmt_rate(res['trainer'])}")
-    if "trainer_no_vmap" in res:  # not in the ratios: what a batch of one costs over jit alone
-        log(f"  trainer, jit(run_chunk) without vmap: {_fmt_rate(res['trainer_no_vmap'])}")
+    if "trainer_vmap" in res:  # not in the ratios: what a vmap of a batch of one would cost
+        log(f"  trainer, jit(vmap(run_chunk)) over a batch of one: "
+            f"{_fmt_rate(res['trainer_vmap'])}")
     if "tables" in res:
         t = res["tables"]
         if t.get("status", "ok") != "ok":

@@ -1,5 +1,6 @@
 """3. trainer: env steps/s of the full GDQN trainer for one seed (one update per env step), run
-as the CLI runs it (jit(vmap(run_chunk)) over a batch of one).
+as the CLI runs it: jit(run_chunk) for a batch of one (the runner skips the vmap there), and
+jit(vmap(run_chunk)) for more.
 
 The one-seed measurements (the ceiling, the trainer, the tables) run in worker processes laid
 out before jax starts, so that each is measured under a stated threading:
@@ -30,15 +31,16 @@ from gdqn_jax.bench.common import (
 )
 from gdqn_jax.bench.workers import run_worker
 
-SINGLE_KINDS = ("ceiling", "trainer", "trainer_no_vmap", "tables")
+SINGLE_KINDS = ("ceiling", "trainer", "trainer_vmap", "tables")
 
 
 def make_batched(cfg: BenchConfig, seeds: int, chunk_steps: int, devices: int = 1,
-                 vmapped: bool = True, num_envs: int = 1, buffer_size: int | None = None,
+                 vmapped: bool | None = None, num_envs: int = 1, buffer_size: int | None = None,
                  runner_layout: bool = False):
-    """(jitted run_chunk over a batch of `seeds`, initial state, hparams): jit(vmap(run_chunk))
-    as the CLI runs it, or with devices > 1 the same vmapped chunk under shard_map, each device
-    running seeds / devices of the batch. vmapped=False: one seed, jit(run_chunk) alone.
+    """(jitted run_chunk over a batch of `seeds`, initial state, hparams) as the CLI runs it:
+    jit(vmap(run_chunk)), or with devices > 1 the same vmapped chunk under shard_map, each device
+    running seeds / devices of the batch. vmapped=None: as the runner, which runs a batch of one
+    as jit(run_chunk) alone (vmapped=False); vmapped=True vmaps a batch of one all the same.
     runner_layout: the batch placed as the runner places it (`runner.batch_sharding` over this
     process's devices, whole where they do not divide it)."""
     tc = train_config(cfg, chunk_steps, num_envs=num_envs, buffer_size=buffer_size)
@@ -48,6 +50,8 @@ def make_batched(cfg: BenchConfig, seeds: int, chunk_steps: int, devices: int = 
     hp_one = algo.make_hparams(tc.algo)
     hp = jax.tree.map(lambda x: jnp.stack([x] * seeds), hp_one)
     keys = jnp.stack([jax.random.key(s) for s in range(seeds)])
+    if vmapped is None:
+        vmapped = seeds > 1 or devices > 1
     if not vmapped:
         if seeds != 1 or devices != 1:
             raise ValueError("vmapped=False runs one seed on one device")
@@ -86,8 +90,10 @@ def _first(x) -> int:
 
 
 def bench_trainer(cfg: BenchConfig, seeds: int = 1, chunk_steps: int | None = None,
-                  devices: int = 1, vmapped: bool = True) -> dict:
+                  devices: int = 1, vmapped: bool | None = None) -> dict:
     chunk = cfg.train_steps if chunk_steps is None else chunk_steps
+    if vmapped is None:
+        vmapped = seeds > 1 or devices > 1
     fn, ts, hp = make_batched(cfg, seeds, chunk, devices, vmapped)
     compiled, compile_s = compile_aot(fn, ts, hp)
     ts, wall, cpu, walls = timed_calls(lambda s: compiled(s, hp)[0], ts, cfg.repeats)
@@ -116,7 +122,7 @@ def tables_buffer(cfg: BenchConfig, num_envs: int) -> int:
 
 def bench_tables_one(cfg: BenchConfig, num_envs: int) -> dict:
     """One seed stepping `num_envs` tables per scan step, one update per scan step, as the CLI
-    runs it (jit(vmap(run_chunk)) over a batch of one)."""
+    runs it (jit(run_chunk): a batch of one is not vmapped)."""
     scan = tables_scan_steps(cfg, num_envs)
     chunk, buf = scan * num_envs, tables_buffer(cfg, num_envs)
     fn, ts, hp = make_batched(cfg, 1, chunk, num_envs=num_envs, buffer_size=buf)
@@ -171,8 +177,8 @@ def _worker_single(cfg: BenchConfig, kinds, emit, note: dict) -> None:
             r = bench_ceiling(cfg)
         elif kind == "trainer":
             r = bench_trainer(cfg)
-        elif kind == "trainer_no_vmap":
-            r = bench_trainer(cfg, vmapped=False)
+        elif kind == "trainer_vmap":
+            r = bench_trainer(cfg, vmapped=True)
         elif kind == "tables":
             r = bench_tables(cfg)
         else:

@@ -1,0 +1,77 @@
+"""Where a trained striker loses against the oracle, layout by layout.
+
+Plays the greedy policy of each run folder (its last checkpoint, `gdqn_jax.load_policy`) and the
+aimed teacher on the first 64 random evaluation layouts (those of the shipped random-layout
+oracle) and sorts each layout's outcome: a goal, a strike that misses, a wall hit (the episode
+ends with no strike) or a stall (the time limit). For each kind it prints how many layouts and
+the mean return over the oracle's there, so one can tell a few catastrophic failures from
+strikes that are a little weak everywhere.
+
+    python experiments/failures.py RUN_DIR [RUN_DIR ...] [--seed 0] [--markdown]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import jax
+import numpy as np
+
+import gdqn_jax
+from gdqn_jax.env.aimed import aimed_teacher_action, state_from_obs
+from gdqn_jax.evaluate import greedy_rollout, make_eval_set
+from gdqn_jax.oracle.results import shipped_oracle
+
+KINDS = ("goal", "miss", "wall", "stall")
+
+
+def outcomes(act, env, params, layouts) -> dict:
+    max_steps = int(params.max_steps_in_episode)
+    roll = jax.jit(jax.vmap(lambda xy: greedy_rollout(env, params, act, max_steps, xy)))(layouts)
+    ret, goal, strike, steps = (np.asarray(x) for x in roll)
+    kind = np.where(goal, 0, np.where(strike, 1, np.where(steps >= max_steps, 3, 2)))
+    return {"ret": ret, "kind": kind, "steps": steps}
+
+
+def summary(name: str, out: dict, best: np.ndarray) -> dict:
+    ratio = out["ret"] / best
+    row = {"policy": name, "optimality": float(out["ret"].mean() / best.mean()),
+           "median": float(np.median(ratio)), "steps": float(out["steps"].mean())}
+    for i, k in enumerate(KINDS):
+        sel = out["kind"] == i
+        row[k] = int(sel.sum())
+        row[f"{k}_ratio"] = float(ratio[sel].mean()) if sel.any() else float("nan")
+    return row
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("runs", nargs="+")
+    ap.add_argument("--seed", type=int, default=None)
+    ap.add_argument("--markdown", action="store_true")
+    args = ap.parse_args(argv)
+    env, params = gdqn_jax.make(preset="paper")
+    oracle = shipped_oracle("paper", "eval")["layouts"]
+    best = np.array([float(e["best_return"]) for e in oracle])
+    eval_set = make_eval_set(env, params, "paper", 256, 2024)
+    layouts = eval_set.random_layouts[: len(best)]
+    rows = [summary("aimed teacher", outcomes(
+        lambda o: aimed_teacher_action(state_from_obs(o), params), env, params, layouts), best)]
+    for run in args.runs:
+        pol = gdqn_jax.load_policy(run, seed=args.seed)
+        rows.append(summary(run, outcomes(pol.act, pol.env, pol.env_params, layouts), best))
+    cols = ["policy", "optimality", "median", "steps"]
+    cols += [c for k in KINDS for c in (k, f"{k}_ratio")]
+    fmt = lambda v: f"{v:.3f}" if isinstance(v, float) else str(v)
+    if args.markdown:
+        print("| " + " | ".join(cols) + " |")
+        print("|" + "---|" * len(cols))
+        for r in rows:
+            print("| " + " | ".join(fmt(r[c]) for c in cols) + " |")
+    else:
+        for r in rows:
+            print("  ".join(f"{c}={fmt(r[c])}" for c in cols))
+
+
+if __name__ == "__main__":
+    main()
