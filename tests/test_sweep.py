@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from gdqn_jax import io
+from gdqn_jax import cli, io
 from gdqn_jax.agents.gdqn import TrainConfig
 from gdqn_jax.runner import METRIC_COLUMNS, RunSpec
 from gdqn_jax.sweep import merge, part_dir
@@ -98,9 +98,8 @@ def test_two_processes_train_their_shares_and_merge(tmp_path):
     spec0 = RunSpec.from_json(io.read_json(part_dir(tmp_path, 0, 2) / "config.json"))
     spec1 = RunSpec.from_json(io.read_json(part_dir(tmp_path, 1, 2) / "config.json"))
     assert spec0.batch == [(0, 0), (1, 0)] and spec1.batch == [(0, 1), (1, 1)]
-    merged = subprocess.run([sys.executable, "-m", "gdqn_jax.cli", "sweep", "--merge",
-                             str(tmp_path)], env=_env(), capture_output=True, text=True)
-    assert merged.returncode == 0, merged.stderr
+    # the merge reads files only: the command line in this process (no third interpreter)
+    assert cli.main(["sweep", "--merge", str(tmp_path)]) == 0
     rows = io.read_csv(tmp_path / "metrics.csv")
     assert [(r["env_steps"], r["point"], r["seed"]) for r in rows] == [
         (t, p, s) for t in ("0", "20", "40") for p in ("0", "1") for s in ("0", "1")]
