@@ -82,7 +82,7 @@ def test_table_k_of_n_stores_what_a_one_table_run_stores(env_and_params):
     hp = make_hparams("gdqn", epsilon_warmup=0, epsilon_end=0.3, eps_p=0.5, ou_sigma=5.0)
     many = make_train(dataclasses.replace(SMALL, num_envs=TABLES), env, params)
     one = make_train(SMALL, env, params)
-    ts = many.init(jax.random.key(7), hp)
+    ts = jax.jit(many.init)(jax.random.key(7), hp)
     assert ts.obs.shape == (TABLES, 8) and ts.key.shape == (TABLES,)
     # the tables start on different layouts, so the check below compares distinct streams
     assert len({tuple(np.asarray(o)) for o in ts.obs}) == TABLES
@@ -92,9 +92,10 @@ def test_table_k_of_n_stores_what_a_one_table_run_stores(env_and_params):
     assert int(ts_many.env_steps) == steps * TABLES and int(ts_many.updates) == 0
     rows = np.asarray(ts_many.buffer.rows)
     run_one = jax.jit(one.run_chunk)
+    fresh = jax.jit(one.init)(jax.random.key(0), hp)  # only its fresh buffer is kept
     ends = 0
     for k in range(TABLES):
-        solo = _table_slice(ts, k, one.init(jax.random.key(0), hp))
+        solo = _table_slice(ts, k, fresh)
         solo, m_solo = run_one(solo, hp)
         solo_rows = np.asarray(solo.buffer.rows)[:steps]
         np.testing.assert_array_equal(rows[k::TABLES][:steps], solo_rows)
