@@ -46,6 +46,7 @@ case $arm in
     rand-aimed-imit-aim) EVAL=""; F="--set teacher=aimed --set imitation=1 --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set features=aim" ;;
     # the teacher labels every stored step (imitation=2), with the aim features
     rand-aimed-every-aim) EVAL=""; F="--set teacher=aimed --set imitation=2 --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set features=aim" ;;
+    rand-aimed-every-aim-g999) EVAL=""; F="--set teacher=aimed --set imitation=2 --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set features=aim --set discount=0.999" ;;
     # the paper-exact GDQN at the authors' scale: 5 seeds, ~100k episodes (--total-steps 3000000)
     paper-100k) EVAL=""; F="--num-seeds 5" ;;
     *) echo "unknown arm: $arm" >&2; exit 2 ;;
