@@ -9,6 +9,11 @@ under one name, for `gdqn-jax train --hparams NAME` (or `--hparams FILE.json` of
   C <- 1.2 C every 2 copies), a 300-step episode cap, 5 observation episodes before learning,
   and their mean-repelling OU update with sigma 50 driven by N(0, 0.3^2), i.e. sigma 15 here.
   Its purpose is to say whether the paper's result depends on these settings.
+- "striker": the learning study's best recipe so far (README, "Does it learn the aimed
+  strike?"): the aimed teacher guides, the margin loss pulls towards its action on every step
+  (`imitation=2`), the Q-network sees the aim features, 16 tables with 5-step targets and 4
+  updates per scan step. Not the paper's algorithm: a guided DQN with more prior knowledge. Give
+  it millions of env steps (`--total-steps 3200000`).
 """
 
 from __future__ import annotations
@@ -26,6 +31,12 @@ OPTION_SETS: dict[str, dict[str, dict[str, Any]]] = {
         ),
         "config": dict(target_unit="episodes", learning_starts_episodes=5),
         "env": dict(max_steps_in_episode=300),
+    },
+    "striker": {
+        "hparams": {},
+        "config": dict(teacher="aimed", imitation=2, features="aim", num_envs=16, n_step=5,
+                       updates_per_step=4),
+        "env": {},
     },
 }
 KEYS = ("hparams", "config", "env")

@@ -51,3 +51,15 @@ def test_a_zero_weight_is_the_plain_program_and_a_positive_one_is_not():
 def test_an_imitation_mode_out_of_range_is_refused_by_name(bad):
     with pytest.raises(ValueError, match=r"TrainConfig.imitation = .*: must be 0 \(off\)"):
         dataclasses.replace(CFG, imitation=bad).validate()
+
+
+def test_the_striker_option_set_resolves_to_the_studys_recipe():
+    from gdqn_jax import cli
+
+    args = cli.build_parser().parse_args(["train", "--hparams", "striker", "--set", "n_step=3"])
+    spec = cli.spec_from_args(args)
+    c = spec.config
+    assert (c.teacher, c.imitation, c.features, c.num_envs, c.updates_per_step) == (
+        "aimed", 2, "aim", 16, 4)
+    assert c.n_step == 3  # --set applies on top of the set
+    assert spec.points == [{}] and spec.option_set == "striker"
