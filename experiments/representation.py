@@ -96,7 +96,7 @@ def main(argv=None):
     @jax.jit
     def train(net_params, opt_state, obs, labels, key):
         def loss(p, o, y):
-            logits = q(p, o)
+            logits = net.apply(p, o)  # o: features, computed once per round
             return optax.softmax_cross_entropy_with_integer_labels(logits, y).mean()
 
         def body(carry, k):
@@ -108,7 +108,7 @@ def main(argv=None):
 
         (p, s), ls = jax.lax.scan(body, (net_params, opt_state),
                                   jax.random.split(key, args.updates))
-        acc = jnp.mean(jnp.argmax(q(p, obs[:20000]), -1) == labels[:20000])
+        acc = jnp.mean(jnp.argmax(net.apply(p, obs[:20000]), -1) == labels[:20000])
         return p, s, ls[-100:].mean(), acc
 
     eval_set = make_eval_set(env, params, "paper", 256, 2024)
@@ -132,7 +132,8 @@ def main(argv=None):
         data_o.append(np.asarray(obs).reshape(-1, 8)[live])
         data_y.append(np.asarray(labels).reshape(-1)[live])
         all_o, all_y = jnp.asarray(np.concatenate(data_o)), jnp.asarray(np.concatenate(data_y))
-        net_params, opt_state, loss, acc = train(net_params, opt_state, all_o, all_y, tk)
+        all_f = jax.jit(feats)(all_o)
+        net_params, opt_state, loss, acc = train(net_params, opt_state, all_f, all_y, tk)
         rets, goal, fix = evaluate(net_params)
         rets = np.asarray(rets)
         ret, ratio = rets.mean(), rets / np.asarray(best)
