@@ -24,7 +24,8 @@ help:
 	@echo "make bench      the speed benchmarks -> results/bench.json (SB3 peer: pip install -e .[bench])"
 	@echo "make fig-ddqn   DDQN with target periods 200/1000/5000, 5 seeds, and its figure"
 	@echo "make fig-all    GDQN vs DDQN_1000 vs DDPG, 5 seeds; figures, profiles, GIFs"
-	@echo "make ablations  GDQN's teacher / OU / expanding period switched on and off"
+	@echo "make ablations  GDQN's teacher / OU / expanding period switched on and off, and"
+	@echo "                the learning study's fixes one at a time (ablations-striker)"
 	@echo "make sweep SWEEP=core   a named grid from experiments/sweeps/, with its table"
 	@echo "make reproduce  all of the above, the figures and results/summary.md"
 	@echo "                (QUICK=1: a smoke run of everything in minutes, under results/quick)"
@@ -71,8 +72,8 @@ fig-all: $(STAMP)
 	$(REPRO) plot fig-all
 
 ablations: $(STAMP)
-	$(REPRO) run ablations
-	$(REPRO) plot ablations
+	$(REPRO) run ablations ablations-striker
+	$(REPRO) plot ablations ablations-striker
 
 sweep: $(STAMP)
 	$(REPRO) run sweep-$(SWEEP)
@@ -80,19 +81,19 @@ sweep: $(STAMP)
 
 # Re-draw every figure and the summary from the results folders (no training).
 figures: $(STAMP)
-	$(REPRO) plot fig-ddqn fig-all ablations sweep-$(SWEEP)
+	$(REPRO) plot fig-ddqn fig-all ablations ablations-striker sweep-$(SWEEP)
 	$(REPRO) summary
 
 summary: $(STAMP)
 	$(REPRO) summary
 
 plan: $(STAMP)
-	$(REPRO) plan fig-ddqn fig-all ablations sweep-$(SWEEP)
+	$(REPRO) plan fig-ddqn fig-all ablations ablations-striker sweep-$(SWEEP)
 
 # One recipe rather than prerequisites, so `make -j` never trains two programs at once.
 reproduce: $(STAMP)
-	$(REPRO) run fig-ddqn fig-all ablations sweep-$(SWEEP)
-	$(REPRO) plot fig-ddqn fig-all ablations sweep-$(SWEEP)
+	$(REPRO) run fig-ddqn fig-all ablations ablations-striker sweep-$(SWEEP)
+	$(REPRO) plot fig-ddqn fig-all ablations ablations-striker sweep-$(SWEEP)
 	$(REPRO) summary
 
 clean:

@@ -30,7 +30,7 @@ from gdqn_jax.reproduce import (  # noqa: E402
     write_summary,
 )
 
-ALL = ("fig-ddqn", "fig-all", "ablations", "sweep-core")
+ALL = ("fig-ddqn", "fig-all", "ablations", "ablations-striker", "sweep-core")
 
 
 def _names(names):

@@ -173,6 +173,11 @@ def parse_experiment(obj: dict, name: str, quick: bool = False) -> Experiment:
         if quick:
             config.update({k: v for k, v in QUICK.items() if k != "max_seeds"})
             seed_list = seed_list[: QUICK["max_seeds"]]
+            n = int(config.get("num_envs", 1))
+            if n > 1:  # a chunk and the buffer hold whole steps of every table
+                chunk = -(-config["chunk_steps"] // n) * n
+                config.update(chunk_steps=chunk, total_steps=3 * chunk,
+                              buffer_size=config["buffer_size"] // n * n)
         runs.append(Run(dir=r.get("dir", r["algo"]), algo=r["algo"], labels=labels,
                         points=points, seeds=seed_list, config=config))
     dirs = [r.dir for r in runs]

@@ -1,8 +1,8 @@
 """Test-session settings.
 
 Many tests build the same tiny programs (a run and its resumed copy compile identical XLA
-programs), so a persistent compilation cache, fresh for each session, saves much of the suite's
-compile time without letting a stale entry from elsewhere in.
+programs), so a persistent compilation cache, fresh for each session and shared by its
+workers, saves much of the suite's compile time without letting a stale entry from elsewhere in.
 """
 
 from __future__ import annotations
@@ -17,7 +17,14 @@ import jax
 # tests/test_threads.py checks the layout itself.
 os.environ.setdefault("GDQN_THREADS", "xla")
 
-_CACHE = tempfile.mkdtemp(prefix="gdqn-jax-xla-cache-")
+# One cache for the whole session: pytest-xdist's workers of one run share its run id, so a
+# program one worker compiled is not compiled again by the other.
+_RUN = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+if _RUN:
+    _CACHE = os.path.join(tempfile.gettempdir(), f"gdqn-jax-xla-cache-{_RUN}")
+    os.makedirs(_CACHE, exist_ok=True)
+else:
+    _CACHE = tempfile.mkdtemp(prefix="gdqn-jax-xla-cache-")
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)  # subprocesses share it
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)

@@ -144,6 +144,12 @@ def test_the_shipped_experiments_are_valid():
                for r in quick.runs)
     for name in ("sweep-wide", "sweep-ddpg"):
         load_experiment(name)  # every point validates
+    striker = load_experiment("ablations-striker")
+    assert [r.config.get("imitation", 0) for r in striker.runs] == [0, 1, 1, 2]
+    assert [r.config.get("features", "raw") for r in striker.runs] == ["raw", "raw", "aim", "aim"]
+    # quick: a chunk of whole scan steps of the 16 tables, three chunks
+    q = load_experiment("ablations-striker", quick=True).runs[0].config
+    assert (q["chunk_steps"], q["total_steps"], q["buffer_size"]) == (1008, 3024, 10000)
     with pytest.raises(ExperimentError, match="no experiment"):
         load_experiment("fig-nothing")
     bad = {**TWO_ALGOS, "runs": [{"algo": "ddpg", "points": [{"tau": 2.0}]}]}
