@@ -4,7 +4,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 ARGS ?=
 
-.PHONY: help install train test test-slow lint bench demo clean
+.PHONY: help install train striker test test-slow lint bench demo clean
 .PHONY: fig-ddqn fig-all ablations sweep figures summary reproduce plan
 
 # The paper's experiments (experiments/*.json, sweeps in experiments/sweeps/). Each target trains
@@ -18,6 +18,7 @@ REPRO = $(BIN)/python experiments/reproduce.py --results $(RESULTS) $(QUICK_FLAG
 
 help:
 	@echo "make train      train GDQN on the paper preset (creates .venv on first use)"
+	@echo "make striker    the learning study's best recipe (--hparams striker, 3.2M steps)"
 	@echo "make test       the fast test suite"
 	@echo "make test-slow  the learning checks (minutes)"
 	@echo "make demo       the teacher striking from the three fixed layouts"
@@ -44,6 +45,16 @@ train: $(STAMP)
 		$(BIN)/gdqn-jax train --resume runs/train $(ARGS); \
 	else \
 		$(BIN)/gdqn-jax train --out runs/train $(ARGS); \
+	fi
+
+# The learning study's best recipe (README, "Does it learn the aimed strike?"): not the paper's
+# algorithm but a guided DQN with more prior knowledge; 3.2M env steps, resumable like train.
+striker: $(STAMP)
+	@if [ -f runs/striker/checkpoint.msgpack ]; then \
+		$(BIN)/gdqn-jax train --resume runs/striker $(ARGS); \
+	else \
+		$(BIN)/gdqn-jax train --hparams striker --total-steps 3200000 \
+			--set chunk_steps=160000 --out runs/striker $(ARGS); \
 	fi
 
 demo: $(STAMP)

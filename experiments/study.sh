@@ -49,6 +49,7 @@ case $arm in
     rand-aimed-every-aim-g999) EVAL=""; F="--set teacher=aimed --set imitation=2 --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set features=aim --set discount=0.999" ;;
     rand-aimed-every-aim-big) EVAL=""; F="--set teacher=aimed --set imitation=2 --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set features=aim --set hidden=256,256" ;;
     rand-aimed-every-aim-w10) EVAL=""; F="--set teacher=aimed --set imitation=2 --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set features=aim --set demo_weight=10" ;;
+    rand-aimed-every-aim-big-w10) EVAL=""; F="--set teacher=aimed --set imitation=2 --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set features=aim --set hidden=256,256 --set demo_weight=10" ;;
     # the paper-exact GDQN at the authors' scale: 5 seeds, ~100k episodes (--total-steps 3000000)
     paper-100k) EVAL=""; F="--num-seeds 5" ;;
     *) echo "unknown arm: $arm" >&2; exit 2 ;;

@@ -11,9 +11,9 @@ under one name, for `gdqn-jax train --hparams NAME` (or `--hparams FILE.json` of
   Its purpose is to say whether the paper's result depends on these settings.
 - "striker": the learning study's best recipe so far (README, "Does it learn the aimed
   strike?"): the aimed teacher guides, the margin loss pulls towards its action on every step
-  (`imitation=2`), the Q-network sees the aim features, 16 tables with 5-step targets and 4
-  updates per scan step. Not the paper's algorithm: a guided DQN with more prior knowledge. Give
-  it millions of env steps (`--total-steps 3200000`).
+  (`imitation=2`), the Q-network (256-256) sees the aim features, 16 tables with 5-step targets
+  and 4 updates per scan step. Not the paper's algorithm: a guided DQN with more prior
+  knowledge. Give it millions of env steps (`--total-steps 3200000`, as `make striker`).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ OPTION_SETS: dict[str, dict[str, dict[str, Any]]] = {
     "striker": {
         "hparams": {},
         "config": dict(teacher="aimed", imitation=2, features="aim", num_envs=16, n_step=5,
-                       updates_per_step=4),
+                       updates_per_step=4, hidden=(256, 256)),
         "env": {},
     },
 }
