@@ -62,4 +62,4 @@ def test_the_striker_option_set_resolves_to_the_studys_recipe():
     assert (c.teacher, c.imitation, c.features, c.num_envs, c.updates_per_step, c.hidden) == (
         "aimed", 2, "aim", 16, 4, (256, 256))
     assert c.n_step == 3  # --set applies on top of the set
-    assert spec.points == [{}] and spec.option_set == "striker"
+    assert spec.points == [{"demo_weight": 10.0}] and spec.option_set == "striker"
