@@ -23,28 +23,18 @@ import argparse
 import json
 import time
 
-import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
 from gdqn_jax.agents.features import FEATURES, make_features
+from gdqn_jax.agents.networks import MLP
 from gdqn_jax.env import NUM_ACTIONS, StrikeEnv, make_params
 from gdqn_jax.env.aimed import aimed_teacher_action, state_from_obs
 from gdqn_jax.env.strike import observation, sample_layout, state_at
 from gdqn_jax.evaluate import greedy_rollout, make_eval_set
 from gdqn_jax.oracle.results import shipped_oracle
-
-
-class Net(nn.Module):
-    hidden: tuple
-
-    @nn.compact
-    def __call__(self, x):
-        for h in self.hidden:
-            x = nn.relu(nn.Dense(h)(x))
-        return nn.Dense(NUM_ACTIONS)(x)
 
 
 def main(argv=None):
@@ -62,7 +52,7 @@ def main(argv=None):
 
     env, params = StrikeEnv(), make_params("paper")
     feats = make_features(args.features, params)
-    net = Net(tuple(int(h) for h in args.hidden.split(",")))
+    net = MLP(tuple(int(h) for h in args.hidden.split(",")), NUM_ACTIONS)
     key = jax.random.key(args.seed)
     pkey, key = jax.random.split(key)
     net_params = net.init(pkey, feats(jnp.zeros(8)))

@@ -28,7 +28,9 @@ from gdqn_jax.env.params import EnvParams
 FEATURES = ("raw", "geom", "aim")
 
 
-def _scale(params: EnvParams) -> jax.Array:
+def obs_scale(params: EnvParams) -> jax.Array:
+    """Input scaling of the Q-network: positions by the half-length of the table, velocities by
+    twice the mallet's top speed (a struck puck moves up to ~2.8 times faster)."""
     pos, vel = params.x_max, 2.0 * params.max_speed
     return jnp.stack([pos, vel, pos, vel, pos, vel, pos, vel]).astype(jnp.float32)
 
@@ -58,14 +60,18 @@ def _aim(obs, params: EnvParams) -> jax.Array:
 
 
 def feature_size(kind: str) -> int:
-    return {"raw": 8, "geom": 21, "aim": 28}[kind]
+    """The width of the named feature set (read off its function's output shape)."""
+    from gdqn_jax.env.params import OBS_SIZE, make_params
+
+    example = jax.ShapeDtypeStruct((OBS_SIZE,), jnp.float32)
+    return jax.eval_shape(make_features(kind, make_params("paper")), example).shape[-1]
 
 
 def make_features(kind: str, params: EnvParams):
     """`features(obs[..., 8]) -> [..., feature_size(kind)]` float32, for the named set."""
     if kind not in FEATURES:
         raise ValueError(f"features must be one of {', '.join(FEATURES)}, got {kind!r}")
-    scale = _scale(params)
+    scale = obs_scale(params)
 
     def one(obs):
         obs = jnp.asarray(obs, jnp.float32)

@@ -37,11 +37,11 @@ import optax
 from flax import struct
 
 from gdqn_jax.agents import exploration, losses, replay, schedules
-from gdqn_jax.agents.features import FEATURES, feature_size, make_features
+from gdqn_jax.agents.features import FEATURES, make_features, obs_scale
 from gdqn_jax.agents.hyper import build_hparams, checker
 from gdqn_jax.agents.networks import QNetwork
 from gdqn_jax.env import EnvParams, StrikeEnv, step_autoreset
-from gdqn_jax.env.params import NUM_ACTIONS
+from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE
 
 
 @dataclasses.dataclass(frozen=True)
@@ -254,17 +254,9 @@ class Trainer(NamedTuple):
     continuous: bool = False  # the policy's actions are grid indices
 
 
-def obs_scale(env_params: EnvParams) -> jax.Array:
-    """Input scaling of the Q-network: positions by the half-length of the table, velocities by
-    twice the mallet's top speed (a struck puck moves up to ~2.8 times faster)."""
-    pos = env_params.x_max
-    vel = 2.0 * env_params.max_speed
-    return jnp.stack([pos, vel, pos, vel, pos, vel, pos, vel]).astype(jnp.float32)
-
-
 def make_q_network(config: TrainConfig, env_params: EnvParams):
-    """(net, q_values(params, obs[..., 8])). `net.init` takes an input of
-    `feature_size(config.features)`: the raw observation's 8 unless features are on."""
+    """(net, q_values(params, obs[..., 8])). `net.init` takes the raw observation, or with
+    features on an input of `features.feature_size(config.features)`."""
     net = QNetwork(hidden=tuple(config.hidden), num_actions=NUM_ACTIONS,
                    layer_norm=bool(config.layer_norm))
     if config.features == "raw":  # the paper's input, scaled inside the network (as always)
@@ -380,7 +372,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
 
     def init(key, hp: HParams) -> TrainState:
         key, net_key, env_key = jax.random.split(key, 3)
-        params = net.init(net_key, jnp.zeros(feature_size(config.features), jnp.float32))
+        params = net.init(net_key, store(jnp.zeros(OBS_SIZE, jnp.float32)))
         opt_state = optimizer.init(params)
         opt_state = _set_opt_hparams(opt_state, hp)
         key, guide_key = jax.random.split(key)
@@ -417,15 +409,17 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             plan=tab.plan,
         )
 
-    def act(tab: Table, params, hp: HParams, epsilon, key, scale):
-        """The behaviour policy of Algorithm 1 for one table and step: (action, new OU state).
-        `scale` (None for one table) multiplies this table's epsilon and OU sigma."""
+    def act(tab: Table, x, params, hp: HParams, epsilon, key, scale):
+        """The behaviour policy of Algorithm 1 for one table and step: (action, new OU state,
+        the teacher's action). `x` is `store(tab.obs)`, the network's input (computed once for
+        acting and storing); `scale` (None for one table) multiplies this table's epsilon and OU
+        sigma."""
         ou_key, eps_key = jax.random.split(key)
         sigma = hp.ou_sigma if scale is None else hp.ou_sigma * scale
         epsilon = epsilon if scale is None else epsilon * scale
         ou = exploration.ou_step(tab.ou, ou_key, hp.ou_theta, sigma, hp.ou_dt,
                                  repel=hp.ou_repel > 0.5)
-        q = q_values(params, tab.obs)
+        q = q_stored(params, x)
         greedy = jnp.argmax(q)
         noisy = env.project(grid[greedy] + ou.x, env_params)
         explore = exploration.epsilon_greedy(eps_key, q, epsilon)
@@ -438,13 +432,14 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
     def table_step(tab: Table, params, hp: HParams, epsilon, act_key, reset_key, guide_key,
                    scale=None):
         """Act, step the table (auto-reset), and start the next episode where one ended."""
-        action, ou, teacher = act(tab, params, hp, epsilon, act_key, scale)
+        x = store(tab.obs)
+        action, ou, teacher = act(tab, x, params, hp, epsilon, act_key, scale)
         obs, env_state, reward, terminated, truncated, info = step_autoreset(
             env, reset_key, tab.env_state, action, env_params
         )
         done = terminated | truncated
         transition = replay.Transition(
-            obs=store(tab.obs), action=action, reward=reward, next_obs=store(info["final_obs"]),
+            obs=x, action=action, reward=reward, next_obs=store(info["final_obs"]),
             terminated=terminated, done=done if n_step > 1 else None,
             guided=tab.guided if config.imitation else None,
             teacher=teacher if config.imitation == 2 else None,
@@ -478,15 +473,15 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             q_tm1, batch.action, batch.reward, discount_t, q_t_target, q_t_online
         )
         loss = jnp.mean(per_example)
-        if config.imitation == 1:  # the teacher's steps: its action must beat the others
-            demo = batch.guided.astype(jnp.float32)
+        if config.imitation:  # the teacher's action must beat the others by a margin: on its
+            # own (guided) steps, whose action it was, or (2) on every step, by its stored label
+            if config.imitation == 1:
+                label, demo = batch.action, batch.guided.astype(jnp.float32)
+            else:
+                label, demo = batch.teacher, jnp.ones_like(batch.reward)
             margin = jax.vmap(losses.large_margin_loss, in_axes=(0, 0, None))(
-                q_tm1, batch.action, hp.demo_margin)
+                q_tm1, label, hp.demo_margin)
             loss = loss + hp.demo_weight * jnp.sum(demo * margin) / jnp.maximum(jnp.sum(demo), 1)
-        elif config.imitation == 2:  # every step: the teacher's action in it must win
-            margin = jax.vmap(losses.large_margin_loss, in_axes=(0, 0, None))(
-                q_tm1, batch.teacher, hp.demo_margin)
-            loss = loss + hp.demo_weight * jnp.mean(margin)
         return loss
 
     def n_step_batch(buf, key, discount):

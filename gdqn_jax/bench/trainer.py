@@ -34,6 +34,11 @@ from gdqn_jax.bench.workers import run_worker
 SINGLE_KINDS = ("ceiling", "trainer", "trainer_vmap", "tables")
 
 
+def runner_vmaps(seeds: int, devices: int = 1) -> bool:
+    """Whether the runner vmaps a batch of `seeds` on `devices`: not a batch of one."""
+    return seeds > 1 or devices > 1
+
+
 def make_batched(cfg: BenchConfig, seeds: int, chunk_steps: int, devices: int = 1,
                  vmapped: bool | None = None, num_envs: int = 1, buffer_size: int | None = None,
                  runner_layout: bool = False):
@@ -51,7 +56,7 @@ def make_batched(cfg: BenchConfig, seeds: int, chunk_steps: int, devices: int = 
     hp = jax.tree.map(lambda x: jnp.stack([x] * seeds), hp_one)
     keys = jnp.stack([jax.random.key(s) for s in range(seeds)])
     if vmapped is None:
-        vmapped = seeds > 1 or devices > 1
+        vmapped = runner_vmaps(seeds, devices)
     if not vmapped:
         if seeds != 1 or devices != 1:
             raise ValueError("vmapped=False runs one seed on one device")
@@ -93,7 +98,7 @@ def bench_trainer(cfg: BenchConfig, seeds: int = 1, chunk_steps: int | None = No
                   devices: int = 1, vmapped: bool | None = None) -> dict:
     chunk = cfg.train_steps if chunk_steps is None else chunk_steps
     if vmapped is None:
-        vmapped = seeds > 1 or devices > 1
+        vmapped = runner_vmaps(seeds, devices)
     fn, ts, hp = make_batched(cfg, seeds, chunk, devices, vmapped)
     compiled, compile_s = compile_aot(fn, ts, hp)
     ts, wall, cpu, walls = timed_calls(lambda s: compiled(s, hp)[0], ts, cfg.repeats)
