@@ -49,12 +49,12 @@ def _geom(obs, params: EnvParams) -> jax.Array:
     ])
 
 
-def _aim(obs, params: EnvParams) -> jax.Array:
+def _aim(obs, params: EnvParams, goal_bonus: float = 0.0) -> jax.Array:
     from gdqn_jax.env import aimed
 
     pos = params.x_max
     m, p = obs[jnp.array([0, 2])], obs[jnp.array([4, 6])]
-    theta = aimed.aim(p, params)
+    theta = aimed.aim(p, params, goal_bonus)
     n, c, sign, start, _, _ = aimed._plan_axes(p, theta, params)
     return jnp.concatenate([n, (c - m) / pos, (start - m) / pos, sign[1:]])
 
@@ -67,8 +67,10 @@ def feature_size(kind: str) -> int:
     return jax.eval_shape(make_features(kind, make_params("paper")), example).shape[-1]
 
 
-def make_features(kind: str, params: EnvParams):
-    """`features(obs[..., 8]) -> [..., feature_size(kind)]` float32, for the named set."""
+def make_features(kind: str, params: EnvParams, goal_bonus: float = 0.0):
+    """`features(obs[..., 8]) -> [..., feature_size(kind)]` float32, for the named set.
+    `goal_bonus` is the aim's (`gdqn_jax.env.aimed.aim`), so that the aim features show the
+    aim of the teacher that guides (TrainConfig.aim_goal_bonus)."""
     if kind not in FEATURES:
         raise ValueError(f"features must be one of {', '.join(FEATURES)}, got {kind!r}")
     scale = obs_scale(params)
@@ -79,7 +81,7 @@ def make_features(kind: str, params: EnvParams):
         if kind in ("geom", "aim"):
             parts.append(_geom(obs, params))
         if kind == "aim":
-            parts.append(_aim(obs, params))
+            parts.append(_aim(obs, params, goal_bonus))
         return jnp.concatenate(parts).astype(jnp.float32)
 
     def features(obs):

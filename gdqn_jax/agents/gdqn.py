@@ -68,6 +68,9 @@ class TrainConfig:
     layer_norm: bool = False  # LayerNorm in the Q-network's hidden layers
     huber_delta: float = 0.0  # > 0: a Huber TD loss with this delta (0: the paper's squared)
     features: str = "raw"  # the Q-network's input: "raw", "geom" or "aim" (agents/features.py)
+    # The aimed teacher and the aim features prefer a goal to a harder near miss worth up to this
+    # much more return (0: the env's reward alone; 100: a goal from every layout it can score).
+    aim_goal_bonus: float = 0.0
     num_eval_layouts: int = 256
     eval_seed: int = 2024  # the fixed evaluation layouts are the same for every seed
     env_overrides: tuple[tuple[str, float], ...] = ()
@@ -100,11 +103,15 @@ class TrainConfig:
         need(isinstance(self.huber_delta, int | float) and self.huber_delta >= 0, "huber_delta",
              "must be a non-negative number (0: squared loss)")
         need(self.features in FEATURES, "features", f"choose one of {list(FEATURES)}")
+        need(isinstance(self.aim_goal_bonus, int | float) and not isinstance(
+            self.aim_goal_bonus, bool) and self.aim_goal_bonus >= 0, "aim_goal_bonus",
+            "must be a non-negative number")
         if self.algo == "ddpg":
             for name, plain in (("num_envs", 1), ("updates_per_step", 1), ("n_step", 1),
                                 ("teacher", "paper"), ("learning_starts_episodes", 0),
                                 ("imitation", False), ("layer_norm", False),
-                                ("huber_delta", 0.0), ("features", "raw")):
+                                ("huber_delta", 0.0), ("features", "raw"),
+                                ("aim_goal_bonus", 0.0)):
                 need(getattr(self, name) == plain, name, f"DDPG supports only {plain!r}")
         need(self.batch_size <= self.buffer_size, "batch_size", "larger than the buffer")
         need(isinstance(self.learning_starts, int) and self.learning_starts >= self.batch_size,
@@ -158,6 +165,10 @@ class HParams:
     target_grow_every: jax.Array  # grow C only at every k-th copy (the authors' code: 2)
     rms_decay: jax.Array
     rms_eps: jax.Array
+    # The learning rate's factor at the end of the run (config.total_steps), reached linearly in
+    # env steps from 1 at the start; 1 keeps it constant (the paper). Settles a policy that the
+    # updates keep turning over, as supervised training does with a decaying rate.
+    lr_end: jax.Array
 
 
 # Defaults. discount 0.99 rather than the authors' 0.999: with 150-step episodes and a strike
@@ -169,7 +180,7 @@ HPARAM_DEFAULTS: dict[str, dict[str, float]] = {
         learning_rate=2.5e-4, discount=0.99, epsilon_start=1.0, epsilon_end=0.1,
         epsilon_warmup=10_000, eps_p=0.1, ou_theta=0.5, ou_sigma=5.0, ou_dt=0.05,
         ou_repel=0.0, explore_spread=0.0, demo_weight=1.0, demo_margin=10.0, target_first=200,
-        target_growth=1.2, target_grow_every=1, rms_decay=0.999, rms_eps=1e-6,
+        target_growth=1.2, target_grow_every=1, rms_decay=0.999, rms_eps=1e-6, lr_end=1.0,
     ),
 }
 # Plain double DQN: no teacher, no OU noise, a fixed period (the paper's DDQN_1000).
@@ -206,6 +217,7 @@ def validate_hparams(hp: HParams) -> HParams:
     need("target_grow_every", lambda v: (v >= 1) & (v == np.round(v)), "a positive integer")
     need("rms_decay", lambda v: (v > 0) & (v < 1), "must lie in (0, 1)")
     need("rms_eps", lambda v: v > 0, "must be positive")
+    need("lr_end", lambda v: (v >= 0) & (v <= 1), "a fraction of the rate must lie in [0, 1]")
     return hp
 
 
@@ -265,7 +277,7 @@ def make_q_network(config: TrainConfig, env_params: EnvParams):
         def q_values(params, obs):
             return net.apply(params, obs, scale)
     else:
-        features = make_features(config.features, env_params)
+        features = make_features(config.features, env_params, config.aim_goal_bonus)
 
         def q_values(params, obs):
             return net.apply(params, features(obs))
@@ -290,7 +302,8 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams):
     if config.teacher == "aimed":
         from gdqn_jax.env import aimed
 
-        return (lambda state, plan: aimed.aimed_teacher_action(state, env_params)), None
+        bonus = float(config.aim_goal_bonus)
+        return (lambda state, plan: aimed.aimed_teacher_action(state, env_params, bonus)), None
     from gdqn_jax.evaluate import FIXED_NAMES
     from gdqn_jax.oracle import NO_OP
 
@@ -340,7 +353,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
     if config.features == "raw":
         store, q_stored = (lambda obs: obs), q_values
     else:
-        store = make_features(config.features, env_params)
+        store = make_features(config.features, env_params, config.aim_goal_bonus)
         q_stored = net.apply
     buffer = replay.make_replay(config.buffer_size, config.batch_size)
     optimizer = make_optimizer()
@@ -525,7 +538,13 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             target_params = tree_select(do_copy, params, target_params)
             return (params, opt_state, target_params, target, n_updates), loss
 
-        carry = (ts.params, ts.opt_state, ts.target_params, ts.target, ts.updates)
+        # lr_end = 1 gives a factor of exactly 1.0, so the paper's updates keep their bits.
+        frac = jnp.minimum(ts.env_steps.astype(jnp.float32) / config.total_steps, 1.0)
+        hyper = dict(ts.opt_state.hyperparams)
+        hyper["learning_rate"] = jnp.asarray(hp.learning_rate * (1.0 + (hp.lr_end - 1.0) * frac),
+                                             jnp.float32)
+        opt_state = ts.opt_state._replace(hyperparams=hyper)
+        carry = (ts.params, opt_state, ts.target_params, ts.target, ts.updates)
         if config.updates_per_step == 1:
             carry, loss = one(carry, key)
         else:

@@ -107,3 +107,17 @@ def test_the_trainer_feeds_the_features_to_its_network():
     net, _ = make_q_network(cfg, PARAMS)
     np.testing.assert_allclose(trainer.q_values(ts.params, first_obs),
                                net.apply(ts.params, stored), rtol=1e-5, atol=1e-5)
+
+
+def test_aim_features_follow_the_aimed_teachers_goal_bonus():
+    # at (-8, -2) the reward's best normal (22.25 deg) is a near miss; a goal bonus of 100 turns
+    # the aim to a goal (about 36 deg): the features show the aim of the teacher that guides
+    obs = OBS.at[4].set(-8.0).at[6].set(-2.0)
+    puck = jnp.asarray([-8.0, -2.0])
+    normals = {}
+    for bonus in (0.0, 100.0):
+        f = np.asarray(jax.jit(make_features("aim", PARAMS, bonus))(obs))
+        theta = float(jax.jit(aimed.aim)(puck, PARAMS, bonus))
+        np.testing.assert_allclose(f[21:23], [np.cos(theta), np.sin(theta)], rtol=1e-5)
+        normals[bonus] = np.degrees(np.arctan2(f[22], f[21]))
+    assert normals[100.0] - normals[0.0] > 10.0

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -63,3 +64,32 @@ def test_the_striker_option_set_resolves_to_the_studys_recipe():
         "aimed", 2, "aim", 16, 4, (256, 256))
     assert c.n_step == 3  # --set applies on top of the set
     assert spec.points == [{"demo_weight": 10.0}] and spec.option_set == "striker"
+
+
+def test_the_aimed_teachers_goal_bonus_reaches_the_guide():
+    from gdqn_jax.agents.gdqn import make_guide
+    from gdqn_jax.env import aimed
+
+    # the puck at (-8, -2), where a goal bonus turns the aim (tests/agents/test_features.py)
+    _, start = ENV.reset_at(PARAMS, jnp.asarray([-8.0, -2.0]))
+
+    def rollout(policy):
+        def body(state, _):
+            a = policy(state)
+            return ENV.step(None, state, a, PARAMS)[1], a
+        return np.asarray(jax.jit(lambda s: jax.lax.scan(body, s, None, length=40)[1])(start))
+
+    seqs = {}
+    for bonus in (0.0, 100.0):
+        cfg = dataclasses.replace(CFG, teacher="aimed", aim_goal_bonus=bonus).validate()
+        guide, _ = make_guide(cfg, ENV, PARAMS)
+        seqs[bonus] = rollout(lambda s: guide(s, None))
+        np.testing.assert_array_equal(
+            seqs[bonus], rollout(lambda s, b=bonus: aimed.aimed_teacher_action(s, PARAMS, b)))
+    assert (seqs[0.0] != seqs[100.0]).any()  # the two aims fly different run-ups
+
+
+@pytest.mark.parametrize("bad", [-1.0, True])
+def test_a_negative_goal_bonus_is_refused_by_name(bad):
+    with pytest.raises(ValueError, match=r"TrainConfig.aim_goal_bonus = .*: must be a non-neg"):
+        dataclasses.replace(CFG, aim_goal_bonus=bad).validate()
