@@ -83,7 +83,7 @@ def test_the_aimed_teachers_goal_bonus_reaches_the_guide():
     for bonus in (0.0, 100.0):
         cfg = dataclasses.replace(CFG, teacher="aimed", aim_goal_bonus=bonus).validate()
         guide, _ = make_guide(cfg, ENV, PARAMS)
-        seqs[bonus] = rollout(lambda s: guide(s, None))
+        seqs[bonus] = rollout(lambda s, g=guide: g(s, None))
         np.testing.assert_array_equal(
             seqs[bonus], rollout(lambda s, b=bonus: aimed.aimed_teacher_action(s, PARAMS, b)))
     assert (seqs[0.0] != seqs[100.0]).any()  # the two aims fly different run-ups
