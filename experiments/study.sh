@@ -55,6 +55,7 @@ case $arm in
     striker-b256) EVAL=""; F="--hparams striker --set batch_size=256" ;;
     striker-lr01) EVAL=""; F="--hparams striker --set lr_end=0.1" ;;
     striker-gb100) EVAL=""; F="--hparams striker --set aim_goal_bonus=100" ;;
+    striker-512) EVAL=""; F="--hparams striker --set hidden=512,512" ;;
     # the paper-exact GDQN at the authors' scale: 5 seeds, ~100k episodes (--total-steps 3000000)
     paper-100k) EVAL=""; F="--num-seeds 5" ;;
     *) echo "unknown arm: $arm" >&2; exit 2 ;;
