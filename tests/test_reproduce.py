@@ -145,11 +145,16 @@ def test_the_shipped_experiments_are_valid():
     for name in ("sweep-wide", "sweep-ddpg"):
         load_experiment(name)  # every point validates
     striker = load_experiment("ablations-striker")
-    assert [r.config.get("imitation", 0) for r in striker.runs] == [0, 1, 1, 2, 2, 2]
+    assert [r.config.get("imitation", 0) for r in striker.runs] == [0, 1, 1, 2, 2, 2, 2]
     assert [r.config.get("features", "raw") for r in striker.runs] == [
-        "raw", "raw", "aim", "aim", "aim", "aim"]
+        "raw", "raw", "aim", "aim", "aim", "aim", "aim"]
     last = striker.runs[-1].spec()
     assert last.config.hidden == (256, 256) and last.points == [{"demo_weight": 10.0}]
+    # the last row is the striker option set, setting for setting
+    from gdqn_jax.agents.option_sets import option_set
+    recipe = option_set("striker")
+    assert all(getattr(last.config, k) == v for k, v in recipe["config"].items())
+    assert last.points == [recipe["hparams"]]
     # quick: a chunk of whole scan steps of the 16 tables, three chunks
     q = load_experiment("ablations-striker", quick=True).runs[0].config
     assert (q["chunk_steps"], q["total_steps"], q["buffer_size"]) == (1008, 3024, 10000)

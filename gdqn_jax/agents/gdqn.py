@@ -535,7 +535,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             target, do_copy = schedules.target_update(
                 target, counter, hp.target_growth, hp.target_grow_every
             )
-            target_params = tree_select(do_copy, params, target_params)
+            target_params = jax.lax.cond(do_copy, lambda: params, lambda: target_params)
             return (params, opt_state, target_params, target, n_updates), loss
 
         # lr_end = 1 gives a factor of exactly 1.0, so the paper's updates keep their bits.
@@ -574,15 +574,17 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         env_steps = ts.env_steps + num_envs
         episodes = ts.episodes + jnp.sum(out["done"]).astype(jnp.int32)
 
-        # Gradient steps once the buffer holds learning_starts transitions. A select rather than
-        # a cond: under vmap a cond would run both branches anyway.
+        # Gradient steps once the buffer holds learning_starts transitions. A cond: one seed's
+        # program (the runner does not vmap a batch of one) skips the update and the copies a
+        # select would make of the parameters and optimiser state at every step; under vmap it
+        # becomes that select, with the same bits (the golden test runs both).
         learning = env_steps >= config.learning_starts
         if config.learning_starts_episodes:
             learning = learning & (episodes >= config.learning_starts_episodes)
-        learned, loss = learn(ts, buf, hp, sample_key, episodes)
-        params, opt_state, target_params, target, updates = tree_select(
-            learning, learned, (ts.params, ts.opt_state, ts.target_params, ts.target, ts.updates)
-        )
+        old = (ts.params, ts.opt_state, ts.target_params, ts.target, ts.updates)
+        (params, opt_state, target_params, target, updates), loss = jax.lax.cond(
+            learning, lambda: learn(ts, buf, hp, sample_key, episodes),
+            lambda: (old, jnp.float32(0.0)))
         ts = ts.replace(
             params=params,
             target_params=target_params,

@@ -60,8 +60,8 @@ def test_the_striker_option_set_resolves_to_the_studys_recipe():
     args = cli.build_parser().parse_args(["train", "--hparams", "striker", "--set", "n_step=3"])
     spec = cli.spec_from_args(args)
     c = spec.config
-    assert (c.teacher, c.imitation, c.features, c.num_envs, c.updates_per_step, c.hidden) == (
-        "aimed", 2, "aim", 16, 4, (256, 256))
+    assert (c.teacher, c.imitation, c.features, c.num_envs, c.updates_per_step, c.hidden,
+            c.aim_goal_bonus) == ("aimed", 2, "aim", 16, 4, (256, 256), 100.0)
     assert c.n_step == 3  # --set applies on top of the set
     assert spec.points == [{"demo_weight": 10.0}] and spec.option_set == "striker"
 
