@@ -50,12 +50,15 @@ case $arm in
     rand-aimed-every-aim-big) EVAL=""; F="--set teacher=aimed --set imitation=2 --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set features=aim --set hidden=256,256" ;;
     rand-aimed-every-aim-w10) EVAL=""; F="--set teacher=aimed --set imitation=2 --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set features=aim --set demo_weight=10" ;;
     rand-aimed-every-aim-big-w10) EVAL=""; F="--set teacher=aimed --set imitation=2 --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set features=aim --set hidden=256,256 --set demo_weight=10" ;;
-    # round 2 on the striker recipe (--hparams striker = rand-aimed-every-aim-big-w10): one change each
-    striker-w30) EVAL=""; F="--hparams striker --set demo_weight=30" ;;
-    striker-b256) EVAL=""; F="--hparams striker --set batch_size=256" ;;
-    striker-lr01) EVAL=""; F="--hparams striker --set lr_end=0.1" ;;
+    # round 2 on the w10 recipe (rand-aimed-every-aim-big-w10), one change each; --hparams striker
+    # now adds aim_goal_bonus=100, so the other arms set it back to 0
+    striker-w30) EVAL=""; F="--hparams striker --set aim_goal_bonus=0 --set demo_weight=30" ;;
+    striker-b256) EVAL=""; F="--hparams striker --set aim_goal_bonus=0 --set batch_size=256" ;;
+    striker-lr01) EVAL=""; F="--hparams striker --set aim_goal_bonus=0 --set lr_end=0.1" ;;
     striker-gb100) EVAL=""; F="--hparams striker --set aim_goal_bonus=100" ;;
-    striker-512) EVAL=""; F="--hparams striker --set hidden=512,512" ;;
+    striker-512) EVAL=""; F="--hparams striker --set aim_goal_bonus=0 --set hidden=512,512" ;;
+    striker-gb100-lr01) EVAL=""; F="--hparams striker --set aim_goal_bonus=100 --set lr_end=0.1" ;;
+    striker-gb100-u8) EVAL=""; F="--hparams striker --set aim_goal_bonus=100 --set updates_per_step=8" ;;
     # the paper-exact GDQN at the authors' scale: 5 seeds, ~100k episodes (--total-steps 3000000)
     paper-100k) EVAL=""; F="--num-seeds 5" ;;
     *) echo "unknown arm: $arm" >&2; exit 2 ;;
