@@ -4,7 +4,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 ARGS ?=
 
-.PHONY: help install train striker test test-slow lint bench demo clean
+.PHONY: help install train train-paper striker test test-slow lint bench demo clean
 .PHONY: fig-ddqn fig-all ablations sweep figures summary reproduce plan
 
 # The paper's experiments (experiments/*.json, sweeps in experiments/sweeps/). Each target trains
@@ -17,8 +17,9 @@ RESULTS ?= $(if $(QUICK_FLAG),results/quick,results)
 REPRO = $(BIN)/python experiments/reproduce.py --results $(RESULTS) $(QUICK_FLAG)
 
 help:
-	@echo "make train      train GDQN on the paper preset (creates .venv on first use)"
-	@echo "make striker    the learning study's best recipe (--hparams striker, 3.2M steps)"
+	@echo "make train      train the striker: the learning study's recipe (--hparams striker,"
+	@echo "                3.2M env steps, about 15 minutes; creates .venv on first use)"
+	@echo "make train-paper  the paper's GDQN with its defaults (300,000 env steps, 2 minutes)"
 	@echo "make test       the fast test suite"
 	@echo "make test-slow  the learning checks (minutes)"
 	@echo "make demo       the teacher striking from the three fixed layouts"
@@ -40,22 +41,25 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 # An interrupted `make train` resumes from its last checkpoint instead of starting over.
+# The learning study's best recipe (README, "Does it learn the aimed strike?"): a guided DQN with
+# more prior knowledge than the paper's (the aimed teacher, its labels, the aim features).
 train: $(STAMP)
 	@if [ -f runs/train/checkpoint.msgpack ]; then \
 		$(BIN)/gdqn-jax train --resume runs/train $(ARGS); \
 	else \
-		$(BIN)/gdqn-jax train --out runs/train $(ARGS); \
+		$(BIN)/gdqn-jax train --hparams striker --total-steps 3200000 \
+			--set chunk_steps=160000 --out runs/train $(ARGS); \
 	fi
 
-# The learning study's best recipe (README, "Does it learn the aimed strike?"): not the paper's
-# algorithm but a guided DQN with more prior knowledge; 3.2M env steps, resumable like train.
-striker: $(STAMP)
-	@if [ -f runs/striker/checkpoint.msgpack ]; then \
-		$(BIN)/gdqn-jax train --resume runs/striker $(ARGS); \
+# Algorithm 1 as the paper states it, with the CLI's defaults (`gdqn-jax train`).
+train-paper: $(STAMP)
+	@if [ -f runs/train-paper/checkpoint.msgpack ]; then \
+		$(BIN)/gdqn-jax train --resume runs/train-paper $(ARGS); \
 	else \
-		$(BIN)/gdqn-jax train --hparams striker --total-steps 3200000 \
-			--set chunk_steps=160000 --out runs/striker $(ARGS); \
+		$(BIN)/gdqn-jax train --out runs/train-paper $(ARGS); \
 	fi
+
+striker: train  # the earlier name of the recipe's target
 
 demo: $(STAMP)
 	$(BIN)/python experiments/demo_teacher.py --out runs/demo

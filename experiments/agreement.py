@@ -5,7 +5,8 @@ on each of the first 64 random evaluation layouts (those of the shipped random-l
 the learner's own, and the teacher's. Along each it counts the steps on which the learner's
 greedy action is the teacher's action in that state (the teacher with the run's own
 `aim_goal_bonus`). Agreement on the teacher's path says how well the labels were fitted;
-agreement on the learner's own path, how far it drifts from them where it acts.
+agreement on the learner's own path, how far it drifts from them where it acts. The puck's
+speed after each strike and the episode's steps say where the return goes.
 
     python experiments/agreement.py RUN_DIR [RUN_DIR ...] [--seed 0] [--markdown]
 """
@@ -39,12 +40,14 @@ def rollouts(policy, teacher, env, params, layouts, teacher_acts: bool):
             obs2, s2, r, term, trunc, info = env.step(None, s, a_t if teacher_acts else a_l,
                                                       params)
             live = ~done
+            speed = jnp.linalg.norm(info["puck_vel_after"]) * (info["strike"] & live)
             return (s2, obs2, done | term | trunc, ret + jnp.where(live, r, 0.0)), (
-                a_l, a_t, live, info["goal"] & live)
+                a_l, a_t, live, info["goal"] & live, speed)
 
         init = (s, observation(s), jnp.bool_(False), jnp.float32(0))
-        (_, _, _, ret), (a_l, a_t, live, goal) = jax.lax.scan(body, init, None, length=max_steps)
-        return ret, a_l == a_t, live, jnp.any(goal)
+        (_, _, _, ret), (a_l, a_t, live, goal, speed) = jax.lax.scan(body, init, None,
+                                                                    length=max_steps)
+        return ret, a_l == a_t, live, jnp.any(goal), jnp.max(speed)
 
     return [np.asarray(x) for x in jax.jit(jax.vmap(one))(layouts)]
 
@@ -66,9 +69,12 @@ def main(argv=None):
         teacher = lambda o, b=bonus, p=params: aimed_teacher_action(state_from_obs(o), p, b)
         row = {"run": run, "goal_bonus": bonus}
         for who, teacher_acts in (("learner", False), ("teacher", True)):
-            ret, same, live, goal = rollouts(pol.act, teacher, env, params, layouts, teacher_acts)
+            ret, same, live, goal, speed = rollouts(pol.act, teacher, env, params, layouts,
+                                                    teacher_acts)
             row[f"{who}_optimality"] = float(ret.mean() / best.mean())
             row[f"{who}_goal_rate"] = float(goal.mean())
+            row[f"{who}_steps"] = float(live.sum(1).mean())
+            row[f"{who}_strike_speed"] = float(speed[speed > 0].mean())
             row[f"agree_on_{who}_path"] = float((same & live).sum() / live.sum())
         rows.append(row)
     cols = list(rows[0])

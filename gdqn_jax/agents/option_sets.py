@@ -14,7 +14,7 @@ under one name, for `gdqn-jax train --hparams NAME` (or `--hparams FILE.json` of
   (weight 10) pulls towards its action on every step (`imitation=2`), the Q-network (256-256)
   sees the aim features, 16 tables with 5-step targets and 4 updates per scan step. Not the
   paper's algorithm: a guided DQN with more prior knowledge. Give it millions of env steps
-  (`--total-steps 3200000`, as `make striker`).
+  (`--total-steps 3200000`, as `make train` does).
 """
 
 from __future__ import annotations
