@@ -71,9 +71,13 @@ def make_batched(cfg: BenchConfig, seeds: int, chunk_steps: int, devices: int = 
         if seeds % devices:
             raise ValueError(f"seeds = {seeds} is not a multiple of devices = {devices}")
         mesh = jax.make_mesh((devices,), ("batch",), devices=jax.devices()[:devices])
+        # Each device runs its share of the batch alone (no collectives), so the varying-axes
+        # check has nothing to guard; with it on, this JAX refuses the batching of the
+        # trainer's lax.cond (the learning gate) inside the shard.
         run_chunk = jax.shard_map(run_chunk, mesh=mesh, in_specs=P("batch"),
-                                  out_specs=P("batch"))
-        init = jax.shard_map(init, mesh=mesh, in_specs=P("batch"), out_specs=P("batch"))
+                                  out_specs=P("batch"), check_vma=False)
+        init = jax.shard_map(init, mesh=mesh, in_specs=P("batch"), out_specs=P("batch"),
+                             check_vma=False)
         sharding = NamedSharding(mesh, P("batch"))
         hp, keys = jax.device_put((hp, keys), sharding)
     elif runner_layout:
