@@ -24,6 +24,7 @@ from gdqn_jax import io
 from gdqn_jax.env.aimed import aimed_teacher_action, state_from_obs
 from gdqn_jax.evaluate import make_eval_set, observation, state_at
 from gdqn_jax.oracle.results import shipped_oracle
+from gdqn_jax.reproduce import markdown
 
 
 def rollouts(policy, teacher, env, params, layouts, teacher_acts: bool):
@@ -80,10 +81,7 @@ def main(argv=None):
     cols = list(rows[0])
     fmt = lambda v: f"{v:.3f}" if isinstance(v, float) else str(v)
     if args.markdown:
-        print("| " + " | ".join(cols) + " |")
-        print("|" + "---|" * len(cols))
-        for r in rows:
-            print("| " + " | ".join(fmt(r[c]) for c in cols) + " |")
+        print(markdown(cols, [[fmt(r[c]) for c in cols] for r in rows]))
     else:
         for r in rows:
             print("  ".join(f"{c}={fmt(r[c])}" for c in cols))

@@ -21,6 +21,7 @@ import gdqn_jax
 from gdqn_jax.env.aimed import aimed_teacher_action, state_from_obs
 from gdqn_jax.evaluate import greedy_rollout, make_eval_set
 from gdqn_jax.oracle.results import shipped_oracle
+from gdqn_jax.reproduce import markdown
 
 KINDS = ("goal", "miss", "wall", "stall")
 
@@ -64,10 +65,7 @@ def main(argv=None):
     cols += [c for k in KINDS for c in (k, f"{k}_ratio")]
     fmt = lambda v: f"{v:.3f}" if isinstance(v, float) else str(v)
     if args.markdown:
-        print("| " + " | ".join(cols) + " |")
-        print("|" + "---|" * len(cols))
-        for r in rows:
-            print("| " + " | ".join(fmt(r[c]) for c in cols) + " |")
+        print(markdown(cols, [[fmt(r[c]) for c in cols] for r in rows]))
     else:
         for r in rows:
             print("  ".join(f"{c}={fmt(r[c])}" for c in cols))

@@ -678,5 +678,7 @@ def whole_run(trainer: Trainer):
 
 def train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams):
     """`train(key, hparams) -> (TrainState, ChunkMetrics per chunk)`: the whole run as one pure
-    function, for users who vmap or jit it themselves."""
+    function, for users who vmap or jit it themselves. Under `jax.shard_map` over a vmapped
+    batch, pass `check_vma=False` (each shard runs alone): this JAX's varying-axes check refuses
+    the batching of the learning gate's `lax.cond` (the bench's sharded layout does so)."""
     return whole_run(make_train(config, env, env_params))
