@@ -4,7 +4,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 ARGS ?=
 
-.PHONY: help install train train-paper striker test test-slow lint bench demo clean
+.PHONY: help install train train-seeds train-paper striker test test-slow lint bench demo clean
 .PHONY: fig-ddqn fig-all ablations sweep figures summary reproduce plan
 
 # The paper's experiments (experiments/*.json, sweeps in experiments/sweeps/). Each target trains
@@ -18,7 +18,8 @@ REPRO = $(BIN)/python experiments/reproduce.py --results $(RESULTS) $(QUICK_FLAG
 
 help:
 	@echo "make train      train the striker: the learning study's recipe (--hparams striker,"
-	@echo "                3.2M env steps, about 15 minutes; creates .venv on first use)"
+	@echo "                1.6M env steps, about 7 minutes; creates .venv on first use)"
+	@echo "make train-seeds  the same recipe over seeds 0-4 in one program"
 	@echo "make train-paper  the paper's GDQN with its defaults (300,000 env steps, 2 minutes)"
 	@echo "make test       the fast test suite"
 	@echo "make test-slow  the learning checks (minutes)"
@@ -47,8 +48,17 @@ train: $(STAMP)
 	@if [ -f runs/train/checkpoint.msgpack ]; then \
 		$(BIN)/gdqn-jax train --resume runs/train $(ARGS); \
 	else \
-		$(BIN)/gdqn-jax train --hparams striker --total-steps 3200000 \
-			--set chunk_steps=160000 --out runs/train $(ARGS); \
+		$(BIN)/gdqn-jax train --hparams striker --total-steps 1600000 \
+			--set chunk_steps=80000 --out runs/train $(ARGS); \
+	fi
+
+# The recipe over seeds 0-4 in one vmapped program (the issue's "4 of 5 seeds"), resumable.
+train-seeds: $(STAMP)
+	@if [ -f runs/train-seeds/checkpoint.msgpack ]; then \
+		$(BIN)/gdqn-jax train --resume runs/train-seeds $(ARGS); \
+	else \
+		$(BIN)/gdqn-jax train --hparams striker --num-seeds 5 --total-steps 1600000 \
+			--set chunk_steps=80000 --out runs/train-seeds $(ARGS); \
 	fi
 
 # Algorithm 1 as the paper states it, with the CLI's defaults (`gdqn-jax train`).

@@ -59,6 +59,9 @@ case $arm in
     striker-512) EVAL=""; F="--hparams striker --set aim_goal_bonus=0 --set hidden=512,512" ;;
     striker-gb100-lr01) EVAL=""; F="--hparams striker --set aim_goal_bonus=100 --set lr_end=0.1" ;;
     striker-gb100-u8) EVAL=""; F="--hparams striker --set aim_goal_bonus=100 --set updates_per_step=8" ;;
+    # round 3: the teacher's action as an input the learner may follow or leave (features=advice)
+    striker-advice) EVAL=""; F="--hparams striker --set features=advice" ;;
+    striker-advice-u8) EVAL=""; F="--hparams striker --set features=advice --set updates_per_step=8" ;;
     # the paper-exact GDQN at the authors' scale: 5 seeds, ~100k episodes (--total-steps 3000000)
     paper-100k) EVAL=""; F="--num-seeds 5" ;;
     *) echo "unknown arm: $arm" >&2; exit 2 ;;

@@ -145,9 +145,9 @@ def test_the_shipped_experiments_are_valid():
     for name in ("sweep-wide", "sweep-ddpg"):
         load_experiment(name)  # every point validates
     striker = load_experiment("ablations-striker")
-    assert [r.config.get("imitation", 0) for r in striker.runs] == [0, 1, 1, 2, 2, 2, 2]
+    assert [r.config.get("imitation", 0) for r in striker.runs] == [0, 1, 1, 2, 2, 2, 2, 2]
     assert [r.config.get("features", "raw") for r in striker.runs] == [
-        "raw", "raw", "aim", "aim", "aim", "aim", "aim"]
+        "raw", "raw", "aim", "aim", "aim", "aim", "aim", "advice"]
     last = striker.runs[-1].spec()
     assert last.config.hidden == (256, 256) and last.points == [{"demo_weight": 10.0}]
     # the last row is the striker option set, setting for setting

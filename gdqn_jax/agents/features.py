@@ -16,6 +16,11 @@ rotations itself for every layout. The feature sets, each a pure function of one
   (`gdqn_jax.env.aimed.aim`: a function of the puck and the params alone) and the contact point
   and run-up start it implies, relative to the mallet. This hands the network the aim of a
   hand-made planner; the control (approach, run-up, timing) is still its to learn.
+- ``advice``: aim, plus the aimed teacher's grid action in this state, one-hot over the 25
+  actions. The teacher's suggestion becomes an input the Q-network can follow, or leave where
+  its values say another action is worth more: residual learning on top of a hand-made
+  controller (Silver et al. 2018; Johannink et al. 2019), in a discrete action space. The
+  policy it learns needs the teacher at run time, as the aim features already do.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ import jax.numpy as jnp
 
 from gdqn_jax.env.params import EnvParams
 
-FEATURES = ("raw", "geom", "aim")
+FEATURES = ("raw", "geom", "aim", "advice")
 
 
 def obs_scale(params: EnvParams) -> jax.Array:
@@ -49,14 +54,21 @@ def _geom(obs, params: EnvParams) -> jax.Array:
     ])
 
 
-def _aim(obs, params: EnvParams, goal_bonus: float = 0.0) -> jax.Array:
+def _aim(obs, params: EnvParams, goal_bonus: float = 0.0, advice: bool = False) -> jax.Array:
     from gdqn_jax.env import aimed
+    from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS
 
     pos = params.x_max
     m, p = obs[jnp.array([0, 2])], obs[jnp.array([4, 6])]
-    theta = aimed.aim(p, params, goal_bonus)
+    if advice:  # the teacher's step searches the aim itself: one search serves both
+        ix, iy, theta = aimed.aimed_accel_levels(aimed.state_from_obs(obs), params, goal_bonus)
+    else:
+        theta = aimed.aim(p, params, goal_bonus)
     n, c, sign, start, _, _ = aimed._plan_axes(p, theta, params)
-    return jnp.concatenate([n, (c - m) / pos, (start - m) / pos, sign[1:]])
+    parts = [n, (c - m) / pos, (start - m) / pos, sign[1:]]
+    if advice:
+        parts.append(jax.nn.one_hot(ix * GRID_LEVELS + iy, NUM_ACTIONS, dtype=jnp.float32))
+    return jnp.concatenate(parts)
 
 
 def feature_size(kind: str) -> int:
@@ -78,10 +90,10 @@ def make_features(kind: str, params: EnvParams, goal_bonus: float = 0.0):
     def one(obs):
         obs = jnp.asarray(obs, jnp.float32)
         parts = [obs / scale]
-        if kind in ("geom", "aim"):
+        if kind != "raw":
             parts.append(_geom(obs, params))
-        if kind == "aim":
-            parts.append(_aim(obs, params, goal_bonus))
+        if kind in ("aim", "advice"):
+            parts.append(_aim(obs, params, goal_bonus, advice=kind == "advice"))
         return jnp.concatenate(parts).astype(jnp.float32)
 
     def features(obs):

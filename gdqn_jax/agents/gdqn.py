@@ -359,6 +359,9 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
     optimizer = make_optimizer()
     grid = env.action_grid(env_params)
     guide, guide_xy = make_guide(config, env, env_params)
+    # features="advice" one-hot the aimed teacher's action in the observed state, with the same
+    # goal bonus; the observation holds the state exactly, so the guide's action is read off it.
+    advice_is_guide = config.features == "advice" and config.teacher == "aimed"
     # One table runs unbatched (the one-table program, bit for bit); more run under one vmap.
     num_envs, n_step = config.num_envs, config.n_step
 
@@ -438,7 +441,10 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         explore = exploration.epsilon_greedy(eps_key, q, epsilon)
         # epsilon_greedy returns argmax when it does not explore: swap in the noisy greedy one.
         behaviour = jnp.where(explore == greedy, noisy, explore)
-        teacher = guide(tab.env_state, tab.plan)
+        if advice_is_guide:  # the advice features hold this very action: no second search
+            teacher = jnp.argmax(x[-NUM_ACTIONS:])
+        else:
+            teacher = guide(tab.env_state, tab.plan)
         action = jnp.where(tab.guided, teacher, behaviour).astype(jnp.int32)
         return action, ou, teacher.astype(jnp.int32)
 

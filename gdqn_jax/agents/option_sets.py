@@ -9,12 +9,13 @@ under one name, for `gdqn-jax train --hparams NAME` (or `--hparams FILE.json` of
   C <- 1.2 C every 2 copies), a 300-step episode cap, 5 observation episodes before learning,
   and their mean-repelling OU update with sigma 50 driven by N(0, 0.3^2), i.e. sigma 15 here.
   Its purpose is to say whether the paper's result depends on these settings.
-- "striker": the learning study's best recipe so far (README, "Does it learn the aimed
-  strike?"): the aimed teacher guides, aiming for goals (`aim_goal_bonus=100`), the margin loss
-  (weight 10) pulls towards its action on every step (`imitation=2`), the Q-network (256-256)
-  sees the aim features, 16 tables with 5-step targets and 4 updates per scan step. Not the
-  paper's algorithm: a guided DQN with more prior knowledge. Give it millions of env steps
-  (`--total-steps 3200000`, as `make train` does).
+- "striker": the learning study's recipe (README, "Does it learn the aimed strike?"): the
+  aimed teacher guides, aiming for goals (`aim_goal_bonus=100`), the margin loss (weight 10)
+  pulls towards its action on every step (`imitation=2`), the Q-network (256-256) sees the aim
+  features and the teacher's advised action (`features=advice`), 16 tables with 5-step targets
+  and 4 updates per scan step. Not the paper's algorithm: a guided DQN with far more prior
+  knowledge, whose policy consults the teacher at run time. Give it a million env steps or
+  more (`--total-steps 1600000`, as `make train` does).
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ OPTION_SETS: dict[str, dict[str, dict[str, Any]]] = {
     },
     "striker": {
         "hparams": dict(demo_weight=10.0),
-        "config": dict(teacher="aimed", imitation=2, features="aim", num_envs=16, n_step=5,
+        "config": dict(teacher="aimed", imitation=2, features="advice", num_envs=16, n_step=5,
                        updates_per_step=4, hidden=(256, 256), aim_goal_bonus=100.0),
         "env": {},
     },

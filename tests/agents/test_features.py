@@ -70,13 +70,13 @@ def test_features_take_any_leading_axes_and_match_one_by_one():
 
 
 def test_an_unknown_feature_set_is_refused_by_name():
-    with pytest.raises(ValueError, match="features must be one of raw, geom, aim"):
+    with pytest.raises(ValueError, match="features must be one of raw, geom, aim, advice"):
         make_features("polar", PARAMS)
     with pytest.raises(ValueError, match=r"TrainConfig.features = 'polar'"):
         TrainConfig(features="polar").validate()
     with pytest.raises(ValueError, match=r"TrainConfig.features = 'geom': DDPG supports only"):
         TrainConfig(algo="ddpg", features="geom").validate()
-    assert FEATURES == ("raw", "geom", "aim")
+    assert FEATURES == ("raw", "geom", "aim", "advice")
 
 
 def test_the_cli_refuses_an_unknown_feature_set_and_writes_nothing(tmp_path, capsys):
@@ -121,3 +121,30 @@ def test_aim_features_follow_the_aimed_teachers_goal_bonus():
         np.testing.assert_allclose(f[21:23], [np.cos(theta), np.sin(theta)], rtol=1e-5)
         normals[bonus] = np.degrees(np.arctan2(f[22], f[21]))
     assert normals[100.0] - normals[0.0] > 10.0
+
+
+def test_advice_features_are_the_aim_and_the_teachers_action_one_hot():
+    # along the goal-seeking teacher's episode from the middle layout: the first 28 inputs are
+    # the aim features, the last 25 one-hot the aimed teacher's action in that state
+    env, bonus = StrikeEnv(), 100.0
+
+    @jax.jit
+    def both(obs, state):
+        return (make_features("advice", PARAMS, bonus)(obs),
+                make_features("aim", PARAMS, bonus)(obs),
+                aimed.aimed_teacher_action(state, PARAMS, bonus))
+
+    step = jax.jit(lambda state, action: env.step(None, state, action, PARAMS))
+
+    obs, state = env.reset_at(PARAMS, jnp.asarray([-5.0, 0.0]))
+    seen = set()
+    for _ in range(40):
+        advice, aim_f, action = both(obs, state)
+        assert advice.shape == (feature_size("advice"),) == (28 + 25,)
+        np.testing.assert_array_equal(advice[:28], aim_f)
+        np.testing.assert_array_equal(advice[28:], np.eye(25, dtype=np.float32)[int(action)])
+        seen.add(int(action))
+        obs, state, _, done, _, _ = step(state, action)
+        if bool(done):
+            break
+    assert len(seen) > 1  # the episode walks through more than one advised action
