@@ -62,6 +62,10 @@ case $arm in
     # round 3: the teacher's action as an input the learner may follow or leave (features=advice)
     striker-advice) EVAL=""; F="--hparams striker --set features=advice" ;;
     striker-advice-u8) EVAL=""; F="--hparams striker --set features=advice --set updates_per_step=8" ;;
+    # does the value learning keep, or improve on, the advice without the margin loss?
+    striker-advice-imit0) EVAL=""; F="--hparams striker --set imitation=0" ;;
+    # the aim features alone (the round-2 recipe) at the same 1.6M env steps, for comparison
+    striker-aim) EVAL=""; F="--hparams striker --set features=aim" ;;
     # the paper-exact GDQN at the authors' scale: 5 seeds, ~100k episodes (--total-steps 3000000)
     paper-100k) EVAL=""; F="--num-seeds 5" ;;
     *) echo "unknown arm: $arm" >&2; exit 2 ;;
