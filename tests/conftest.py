@@ -25,7 +25,12 @@ if _RUN:
     os.makedirs(_CACHE, exist_ok=True)
 else:
     _CACHE = tempfile.mkdtemp(prefix="gdqn-jax-xla-cache-")
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)  # subprocesses share it
+# Subprocesses (CLI sweeps, bench workers) share it too, with the same thresholds: at JAX's
+# defaults a program compiled in under a second is not written, and most of the tiny programs
+# here compile in less.
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
