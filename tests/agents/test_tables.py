@@ -106,13 +106,23 @@ def test_table_k_of_n_stores_what_a_one_table_run_stores(env_and_params):
     assert int(m_many.episodes) == ends
 
 
-def test_updates_per_step_counts_every_gradient_step(env_and_params):
+@pytest.fixture(scope="module")
+def two_tables(env_and_params):
+    """One chunk of 2 tables with 3 updates per step and 4-step targets, learning from env
+    step 20: the run the update count and the n-step window are both checked on (one program
+    rather than one per option)."""
     env, params = env_and_params
-    cfg = dataclasses.replace(SMALL, num_envs=2, updates_per_step=3, learning_starts=20,
-                              chunk_steps=60, total_steps=60)
+    cfg = dataclasses.replace(SMALL, num_envs=2, updates_per_step=3, n_step=4,
+                              learning_starts=20, chunk_steps=60, total_steps=60)
     trainer = make_train(cfg, env, params)
     hp = make_hparams("gdqn", target_first=7, target_growth=1.0)
-    ts, _ = jax.jit(trainer.run_chunk)(trainer.init(jax.random.key(1), hp), hp)
+    ts0 = trainer.init(jax.random.key(1), hp)
+    ts, m = jax.jit(trainer.run_chunk)(ts0, hp)
+    return ts0, ts, m
+
+
+def test_updates_per_step_counts_every_gradient_step(two_tables):
+    _, ts, _ = two_tables
     # 30 scan steps of 2 tables; learning from env step 20, i.e. from scan step 10 on: 21 steps
     assert int(ts.env_steps) == 60
     assert int(ts.updates) == 21 * 3
@@ -170,15 +180,10 @@ def test_windows_are_one_tables_consecutive_rows_and_stop_at_the_newest():
     assert set(table[:, 0]) == {0, 1}
 
 
-def test_n_step_trainer_runs_and_uses_the_window(env_and_params):
-    env, params = env_and_params
-    cfg = dataclasses.replace(SMALL, num_envs=2, n_step=4, learning_starts=40)
-    trainer = make_train(cfg, env, params)
-    hp = make_hparams("gdqn")
-    ts = trainer.init(jax.random.key(2), hp)
-    assert ts.buffer.layout.width == 8 + 1 + 1 + 8 + 1 + 1  # the done flag is stored
-    ts, m = jax.jit(trainer.run_chunk)(ts, hp)
-    assert int(ts.updates) == 30 - 19 and np.isfinite(float(m.loss)) and float(m.loss) > 0
+def test_n_step_trainer_runs_and_uses_the_window(two_tables):
+    ts0, ts, m = two_tables
+    assert ts0.buffer.layout.width == 8 + 1 + 1 + 8 + 1 + 1  # the done flag is stored
+    assert int(ts.updates) == (30 - 9) * 3 and np.isfinite(float(m.loss)) and float(m.loss) > 0
 
 
 @pytest.mark.parametrize("flag, name", [
