@@ -123,28 +123,43 @@ def test_aim_features_follow_the_aimed_teachers_goal_bonus():
     assert normals[100.0] - normals[0.0] > 10.0
 
 
-def test_advice_features_are_the_aim_and_the_teachers_action_one_hot():
-    # along the goal-seeking teacher's episode from the middle layout: the first 28 inputs are
-    # the aim features, the last 25 one-hot the aimed teacher's action in that state
-    env, bonus = StrikeEnv(), 100.0
+def test_advice_features_one_hot_the_teachers_action_and_the_guide_plays_it():
+    # features="advice" are the aim features plus the aimed teacher's action one-hot; with
+    # teacher="aimed" the trainer's guided steps read their action off them instead of a second
+    # search. One program rolls the goal-seeking teacher out from the trainer's first state and
+    # computes both feature sets there: the trainer's first guided episode must be that rollout,
+    # its stored rows those features, and every label the advised action.
+    from gdqn_jax.agents.gdqn import TrainConfig as Config
 
-    @jax.jit
-    def both(obs, state):
-        return (make_features("advice", PARAMS, bonus)(obs),
-                make_features("aim", PARAMS, bonus)(obs),
-                aimed.aimed_teacher_action(state, PARAMS, bonus))
+    bonus, env = 100.0, StrikeEnv()
+    cfg = Config(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8, hidden=(8,),
+                 learning_starts=40, num_eval_layouts=2, imitation=2, teacher="aimed",
+                 features="advice", aim_goal_bonus=bonus)
+    trainer = make_train(cfg, env, PARAMS)
+    hp = make_hparams("gdqn", eps_p=1.0)  # every episode guided
+    ts0 = jax.jit(trainer.init)(jax.random.key(3), hp)  # eager, the aim search takes 20 s
+    ts, _ = jax.jit(trainer.run_chunk)(ts0, hp)
+    data = ts.buffer.data
+    stored, label, action, done = (np.asarray(x[:60]) for x in (
+        data.obs, data.teacher, data.action, data.terminated))
 
-    step = jax.jit(lambda state, action: env.step(None, state, action, PARAMS))
+    def body(state, _):
+        obs = env.observation(state)
+        a = aimed.aimed_teacher_action(state, PARAMS, bonus)
+        out = (a, make_features("advice", PARAMS, bonus)(obs),
+               make_features("aim", PARAMS, bonus)(obs))
+        return env.step(None, state, a, PARAMS)[1], out
 
-    obs, state = env.reset_at(PARAMS, jnp.asarray([-5.0, 0.0]))
-    seen = set()
-    for _ in range(40):
-        advice, aim_f, action = both(obs, state)
-        assert advice.shape == (feature_size("advice"),) == (28 + 25,)
-        np.testing.assert_array_equal(advice[:28], aim_f)
-        np.testing.assert_array_equal(advice[28:], np.eye(25, dtype=np.float32)[int(action)])
-        seen.add(int(action))
-        obs, state, _, done, _, _ = step(state, action)
-        if bool(done):
-            break
-    assert len(seen) > 1  # the episode walks through more than one advised action
+    teacher, advice, aim_f = (np.asarray(x) for x in jax.jit(
+        lambda s: jax.lax.scan(body, s, None, length=60)[1])(ts0.env_state))
+    assert advice.shape == (60, feature_size("advice")) == (60, 28 + 25)
+    np.testing.assert_array_equal(advice[:, :28], aim_f)
+    np.testing.assert_array_equal(advice[:, 28:], np.eye(25, dtype=np.float32)[teacher])
+    length = int(np.argmax(done)) + 1
+    assert done.any() and length > 20  # one whole guided episode, a real run-up
+    assert len(set(teacher[:length].tolist())) > 1  # more than one advised action on the way
+    np.testing.assert_array_equal(action[:length], teacher[:length])
+    np.testing.assert_array_equal(stored[:length, 28:], advice[:length, 28:])
+    np.testing.assert_allclose(stored[:length, :28], advice[:length, :28], rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(label, action)  # guided throughout: the labels are the actions
+    np.testing.assert_array_equal(label, stored[:, 28:].argmax(axis=1))

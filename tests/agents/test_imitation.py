@@ -94,30 +94,3 @@ def test_a_negative_goal_bonus_is_refused_by_name(bad):
     with pytest.raises(ValueError, match=r"TrainConfig.aim_goal_bonus = .*: must be a non-neg"):
         dataclasses.replace(CFG, aim_goal_bonus=bad).validate()
 
-
-def test_with_advice_features_the_guide_plays_the_advised_action_which_is_the_teachers():
-    # features="advice" reads the guided step's action off the stored one-hot instead of a
-    # second teacher search: the first guided episode must still be the aimed teacher's own
-    # rollout from the table's first state, and every label the advised action
-    from gdqn_jax.env import aimed
-
-    cfg = dataclasses.replace(CFG, teacher="aimed", features="advice", aim_goal_bonus=100.0)
-    trainer = make_train(cfg, ENV, PARAMS)
-    hp = make_hparams("gdqn", eps_p=1.0)  # every episode guided
-    ts0 = trainer.init(jax.random.key(3), hp)
-    ts, _ = jax.jit(trainer.run_chunk)(ts0, hp)
-    data = ts.buffer.data
-    obs, teacher, action, done = (np.asarray(x[:60]) for x in (data.obs, data.teacher,
-                                                               data.action, data.terminated))
-    np.testing.assert_array_equal(action, teacher)
-    np.testing.assert_array_equal(teacher, obs[:, -25:].argmax(axis=1))
-
-    def body(state, _):
-        a = aimed.aimed_teacher_action(state, PARAMS, 100.0)
-        return ENV.step(None, state, a, PARAMS)[1], a
-
-    length = int(np.argmax(done)) + 1 if done.any() else 60
-    expect = np.asarray(jax.jit(lambda s: jax.lax.scan(body, s, None, length=60)[1])(
-        ts0.env_state))
-    assert length > 20  # the episode is a real run-up, not a step or two
-    np.testing.assert_array_equal(action[:length], expect[:length])
