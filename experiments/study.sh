@@ -4,7 +4,7 @@
 # Results: runs/study/ARM[-sSEED]/metrics.csv; `python experiments/study_table.py runs/study`
 # tabulates. Every arm of the README's study tables ran with the flags below and
 # --total-steps 3200000 (or 4800000) --set chunk_steps=160000, except round 3's
-# striker-advice-imit0: --total-steps 1600000 --set chunk_steps=80000, as make train.
+# striker-advice-imit0 and -w1: --total-steps 1600000 --set chunk_steps=80000, as make train.
 set -euo pipefail
 arm=$1; core=$2; shift 2
 seed=0
@@ -65,6 +65,8 @@ case $arm in
     striker-advice-u8) EVAL=""; F="--hparams striker --set features=advice --set updates_per_step=8" ;;
     # does the value learning keep, or improve on, the advice without the margin loss?
     striker-advice-imit0) EVAL=""; F="--hparams striker --set imitation=0" ;;
+    # a tenth of the margin weight: room to leave the advice where the values say so?
+    striker-advice-w1) EVAL=""; F="--hparams striker --set demo_weight=1" ;;
     # the aim features alone (the round-2 recipe) at the same 1.6M env steps, for comparison
     striker-aim) EVAL=""; F="--hparams striker --set features=aim" ;;
     # the paper-exact GDQN at the authors' scale: 5 seeds, ~100k episodes (--total-steps 3000000)
