@@ -48,3 +48,25 @@ def test_guided_by_the_oracle_plans_gdqn_learns_the_aimed_swing_on_the_left_layo
     assert np.median([float(r["eval_left_steps"]) for r in late]) >= 45
     # and they pay more than the paper's teacher (385.4 from this layout) in every late evaluation
     assert min(float(r["eval_left_return"]) for r in late) > 385.4
+
+
+def test_the_striker_recipe_learns_the_aimed_strike_on_random_layouts(tmp_path):
+    """Issue 10's target on random layouts, at a seventh of `make train`'s length: the `striker`
+    option set (the aimed teacher's advice as an input, its labels, 16 tables) reaches its
+    teacher's level within 240k env steps (6,000 episodes); over 6 runs at this point
+    (make train-seeds and a fresh make train) it stood at 0.959-0.978 of the oracle on the
+    oracle's 64 random layouts, with goals from all of them and from every fixed layout.
+    About 2 minutes on one core."""
+    from gdqn_jax import cli
+
+    args = cli.build_parser().parse_args(["train", "--hparams", "striker", "--total-steps",
+                                          "240000", "--set", "chunk_steps=80000"])
+    rows = train_run(cli.spec_from_args(args), tmp_path, progress=False)["rows"]
+    first, last = rows[0], rows[-1]
+    assert int(last["env_steps"]) == 240_000
+    assert float(first["optimality_random"]) < 0.1  # untrained, it does not strike well
+    assert float(last["optimality_random"]) >= 0.93  # the issue's 0.95 is for make train
+    # goals well above the return-maximising oracle's own rate (0.78): the teacher aims for them
+    assert float(last["eval_oracle_set_goal_rate"]) >= 0.9
+    assert all(float(last[f"eval_{name}_goal"]) == 1.0 for name in ("left", "middle", "right"))
+    assert float(last["optimality_mean"]) >= 0.9
