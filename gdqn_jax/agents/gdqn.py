@@ -20,8 +20,9 @@ Beyond the paper (each off by default, so the defaults are Algorithm 1 exactly):
   cut exactly at a terminal (no bootstrap) or a truncation (bootstrap from the true final obs).
 - `teacher`: the guide of the guided episodes, the paper's (Section 4.5), the aimed one, or the
   shipped oracle plans replayed on the fixed layouts.
-- `features`: the Q-network's input, the raw observation or it with geometric (or aim) features
-  computed from it (`gdqn_jax.agents.features`); the buffer then stores the features.
+- `features`: the Q-network's input, the raw observation or it with geometric (or aim, or aim
+  and the aimed teacher's advised action) features computed from it
+  (`gdqn_jax.agents.features`); the buffer then stores the features.
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ class TrainConfig:
     imitation: int = 0
     layer_norm: bool = False  # LayerNorm in the Q-network's hidden layers
     huber_delta: float = 0.0  # > 0: a Huber TD loss with this delta (0: the paper's squared)
-    features: str = "raw"  # the Q-network's input: "raw", "geom" or "aim" (agents/features.py)
+    features: str = "raw"  # the Q-network's input: "raw", "geom", "aim" or "advice" (features.py)
     # The aimed teacher and the aim features prefer a goal to a harder near miss worth up to this
     # much more return (0: the env's reward alone; 100: a goal from every layout it can score).
     aim_goal_bonus: float = 0.0
