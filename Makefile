@@ -19,7 +19,7 @@ REPRO = $(BIN)/python experiments/reproduce.py --results $(RESULTS) $(QUICK_FLAG
 help:
 	@echo "make train      train the striker: the learning study's recipe (--hparams striker,"
 	@echo "                1.6M env steps, about 7 minutes; creates .venv on first use)"
-	@echo "make train-seeds  the same recipe over seeds 0-4 in one program"
+	@echo "make train-seeds  the same recipe over seeds 0-4, one process per core (~21 minutes)"
 	@echo "make train-paper  the paper's GDQN with its defaults (300,000 env steps, 2 minutes)"
 	@echo "make test       the fast test suite"
 	@echo "make test-slow  the learning checks (minutes)"
@@ -52,14 +52,18 @@ train: $(STAMP)
 			--set chunk_steps=80000 --out runs/train $(ARGS); \
 	fi
 
-# The recipe over seeds 0-4 in one vmapped program (the issue's "4 of 5 seeds"), resumable.
+# The recipe over seeds 0-4 (the issue's "4 of 5 seeds"): two sweep processes, one per core
+# (seeds 0, 2, 4 and 1, 3), then their parts merged into runs/train-seeds/metrics.csv. Run again
+# after an interruption, it resumes each part from its checkpoint.
+PIN = $(if $(shell command -v taskset),taskset -c $$i)
 train-seeds: $(STAMP)
-	@if [ -f runs/train-seeds/checkpoint.msgpack ]; then \
-		$(BIN)/gdqn-jax train --resume runs/train-seeds $(ARGS); \
-	else \
-		$(BIN)/gdqn-jax train --hparams striker --num-seeds 5 --total-steps 1600000 \
-			--set chunk_steps=80000 --out runs/train-seeds $(ARGS); \
-	fi
+	@pids=""; for i in 0 1; do \
+		$(PIN) $(BIN)/gdqn-jax sweep --hparams striker --num-seeds 5 --total-steps 1600000 \
+			--set chunk_steps=80000 --out runs/train-seeds --no-progress $(ARGS) \
+			--num-processes 2 --process-id $$i --coordinator localhost:12357 & \
+		pids="$$pids $$!"; \
+	done; status=0; for p in $$pids; do wait $$p || status=1; done; exit $$status
+	$(BIN)/gdqn-jax sweep --merge runs/train-seeds
 
 # Algorithm 1 as the paper states it, with the CLI's defaults (`gdqn-jax train`).
 train-paper: $(STAMP)
