@@ -23,6 +23,13 @@ def part_dir(out: Path | str, index: int, count: int) -> Path:
     return Path(out) / f"part-{index}-of-{count}"
 
 
+# The parts share no collective, but the runtime holds every process at exit until all have
+# finished. At JAX's default (300 s) a part that ends sooner than the slowest by more than that
+# fails the shutdown barrier, and the runtime then kills every process, the unfinished ones
+# too. A part may finish hours before another (unequal shares, slower hosts), so it waits.
+SHUTDOWN_TIMEOUT_S = 7 * 24 * 3600
+
+
 def distributed_init(coordinator: str | None, num_processes: int, process_id: int) -> None:
     """jax.distributed.initialize for a multi-process sweep (a no-op for one process)."""
     if num_processes <= 1:
@@ -34,7 +41,8 @@ def distributed_init(coordinator: str | None, num_processes: int, process_id: in
     import jax
 
     jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes,
-                               process_id=process_id)
+                               process_id=process_id,
+                               shutdown_timeout_seconds=SHUTDOWN_TIMEOUT_S)
 
 
 def process_from_env(num_processes: int | None, process_id: int | None,

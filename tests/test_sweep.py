@@ -108,3 +108,24 @@ def test_two_processes_train_their_shares_and_merge(tmp_path):
     assert all(r["updates"] == "25" for r in last)
     assert all(int(r["episodes"]) >= 4 for r in last)
     assert all(r["eval_random_return"] != "" and r["loss"] != "" for r in last)
+
+
+def test_a_part_that_finishes_first_waits_for_the_others_at_exit(monkeypatch):
+    # The runtime's shutdown barrier holds each process until every part is done; at JAX's
+    # default 300 s a part that ended earlier than the slowest failed it, and the runtime then
+    # killed the unfinished parts too (seen with 3 and 2 seeds of the striker recipe per part).
+    import jax
+
+    from gdqn_jax import sweep
+
+    seen = {}
+    monkeypatch.setattr(jax.distributed, "initialize", lambda **kw: seen.update(kw))
+    sweep.distributed_init("localhost:1234", 2, 1)
+    assert seen["coordinator_address"] == "localhost:1234"
+    assert (seen["num_processes"], seen["process_id"]) == (2, 1)
+    assert seen["shutdown_timeout_seconds"] >= 24 * 3600  # a day or more, not 300 s
+    seen.clear()
+    sweep.distributed_init(None, 1, 0)  # one process: no runtime at all
+    assert seen == {}
+    with pytest.raises(ValueError, match="--coordinator host:port is required"):
+        sweep.distributed_init(None, 2, 0)
