@@ -24,7 +24,7 @@ from gdqn_jax import io
 from gdqn_jax.env.aimed import aimed_teacher_action, state_from_obs
 from gdqn_jax.evaluate import make_eval_set, observation, state_at
 from gdqn_jax.oracle.results import shipped_oracle
-from gdqn_jax.reproduce import markdown
+from gdqn_jax.reproduce import records
 
 
 def rollouts(policy, teacher, env, params, layouts, teacher_acts: bool):
@@ -79,12 +79,7 @@ def main(argv=None):
             row[f"agree_on_{who}_path"] = float((same & live).sum() / live.sum())
         rows.append(row)
     cols = list(rows[0])
-    fmt = lambda v: f"{v:.3f}" if isinstance(v, float) else str(v)
-    if args.markdown:
-        print(markdown(cols, [[fmt(r[c]) for c in cols] for r in rows]))
-    else:
-        for r in rows:
-            print("  ".join(f"{c}={fmt(r[c])}" for c in cols))
+    print(records(cols, rows, args.markdown))
 
 
 if __name__ == "__main__":

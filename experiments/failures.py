@@ -21,7 +21,7 @@ import gdqn_jax
 from gdqn_jax.env.aimed import aimed_teacher_action, state_from_obs
 from gdqn_jax.evaluate import greedy_rollout, make_eval_set
 from gdqn_jax.oracle.results import shipped_oracle
-from gdqn_jax.reproduce import markdown
+from gdqn_jax.reproduce import records
 
 KINDS = ("goal", "miss", "wall", "stall")
 
@@ -63,12 +63,7 @@ def main(argv=None):
         rows.append(summary(run, outcomes(pol.act, pol.env, pol.env_params, layouts), best))
     cols = ["policy", "optimality", "median", "steps"]
     cols += [c for k in KINDS for c in (k, f"{k}_ratio")]
-    fmt = lambda v: f"{v:.3f}" if isinstance(v, float) else str(v)
-    if args.markdown:
-        print(markdown(cols, [[fmt(r[c]) for c in cols] for r in rows]))
-    else:
-        for r in rows:
-            print("  ".join(f"{c}={fmt(r[c])}" for c in cols))
+    print(records(cols, rows, args.markdown))
 
 
 if __name__ == "__main__":

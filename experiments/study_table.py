@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gdqn_jax.reproduce import markdown
+
 ORACLE = Path(__file__).resolve().parents[1] / "gdqn_jax" / "oracle" / "data" / "paper_fixed.json"
 
 
@@ -86,10 +88,7 @@ def main() -> None:
             lines.append([folder.name, seed, *(s[h] for h in head[2:])])
     fmt = lambda v: f"{v:.3f}" if isinstance(v, float) else str(v)
     if args.markdown:
-        print("| " + " | ".join(head) + " |")
-        print("|" + "---|" * len(head))
-        for line in lines:
-            print("| " + " | ".join(fmt(v) for v in line) + " |")
+        print(markdown(head, [[fmt(v) for v in line] for line in lines]))
     else:
         print(" ".join(f"{h:>12}" for h in head))
         for line in lines:

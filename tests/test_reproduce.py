@@ -248,3 +248,12 @@ def test_sweep_table_is_sorted_by_final_score(tmp_path):
     assert lines[2].startswith("| 0.001 | lr=1e-3 |") and lines[3].startswith("| 0.0001 |")
     table = io.read_csv(tmp_path / "summary.csv")
     assert [r["label"] for r in table] == ["lr=1e-3", "lr=1e-4"]
+
+
+def test_records_print_named_values_as_lines_or_a_markdown_table():
+    from gdqn_jax.reproduce import records
+
+    rows = [{"run": "a", "opt": 0.97349, "n": 3}, {"run": "b", "opt": 1.0, "n": 12}]
+    assert records(["run", "opt"], rows) == "run=a  opt=0.973\nrun=b  opt=1.000"
+    assert records(["run", "n"], rows, as_markdown=True) == (
+        "| run | n |\n|---|---|\n| a | 3 |\n| b | 12 |")

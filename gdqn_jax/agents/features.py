@@ -28,7 +28,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from gdqn_jax.env.params import EnvParams
+from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS, EnvParams
 
 FEATURES = ("raw", "geom", "aim", "advice")
 
@@ -56,7 +56,6 @@ def _geom(obs, params: EnvParams) -> jax.Array:
 
 def _aim(obs, params: EnvParams, goal_bonus: float = 0.0, advice: bool = False) -> jax.Array:
     from gdqn_jax.env import aimed
-    from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS
 
     pos = params.x_max
     m, p = obs[jnp.array([0, 2])], obs[jnp.array([4, 6])]
