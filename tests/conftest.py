@@ -3,11 +3,17 @@
 Many tests build the same tiny programs (a run and its resumed copy compile identical XLA
 programs), so a persistent compilation cache, fresh for each session and shared by its
 workers, saves much of the suite's compile time without letting a stale entry from elsewhere in.
+
+The suite compiles about 300 distinct tiny programs, where XLA's compile time, not the run,
+is most of the cost: it uses XLA CPU's legacy loop emitters, which compile them in about half
+the time (see _LEGACY below).
 """
 
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import tempfile
 
 import jax
@@ -16,6 +22,24 @@ import jax
 # or a CLI subprocess, to one core would stack the parallel workers on it. Leave XLA alone here;
 # tests/test_threads.py checks the layout itself.
 os.environ.setdefault("GDQN_THREADS", "xla")
+
+# XLA CPU's legacy loop emitters compile a trainer chunk or an evaluation in about half the time
+# of the default (MLIR) fusion emitters, and the suite is mostly compile time. On the paper's
+# programs they give the default's bits: the golden metrics (written under the default) and the
+# tiny run folders in tests/data come out byte for byte. They are not the library's setting: on
+# the striker's program they run 30% slower and round transcendentals otherwise (README,
+# "Reproducibility"). Only a jaxlib that knows the flag gets it (XLA aborts on an unknown one);
+# the probe runs once per session, and workers and subprocesses inherit the result.
+_LEGACY = "--xla_cpu_use_fusion_emitters=false"
+if os.environ.get("GDQN_TEST_XLA_EMITTERS") is None:
+    _flags = f"{os.environ.get('XLA_FLAGS', '')} {_LEGACY}".strip()
+    _probe = subprocess.run(
+        [sys.executable, "-c", "import jax.numpy as jnp; jnp.zeros(1).block_until_ready()"],
+        env={**os.environ, "XLA_FLAGS": _flags, "JAX_PLATFORMS": "cpu"},
+        capture_output=True, timeout=300, check=False)
+    os.environ["GDQN_TEST_XLA_EMITTERS"] = "legacy" if _probe.returncode == 0 else "default"
+    if _probe.returncode == 0:
+        os.environ["XLA_FLAGS"] = _flags
 
 # One cache for the whole session: pytest-xdist's workers of one run share its run id, so a
 # program one worker compiled is not compiled again by the other.
@@ -34,3 +58,7 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+def pytest_report_header(config):
+    return f"XLA CPU emitters: {os.environ['GDQN_TEST_XLA_EMITTERS']} (tests/conftest.py)"
