@@ -29,7 +29,8 @@ def _free_port() -> int:
 
 def _env() -> dict:
     env = dict(os.environ)
-    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    # added to the session's flags (tests/conftest.py), whose compile cache it then shares
+    env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2"
     env["JAX_PLATFORMS"] = "cpu"
     return env
 
