@@ -130,10 +130,7 @@ def build(spec: RunSpec):
     sharding = batch_sharding(len(batch))
     if sharding is not None:
         hparams, keys = jax.device_put((hparams, keys), sharding)
-    # One element at a time (lax.map, not vmap): the same bits, as each element draws from its
-    # own key; a one-time program, so its run time does not matter, and under XLA's legacy CPU
-    # emitters (the test suite's, tests/conftest.py) a vmapped parameter init compiles 4x slower.
-    init = jax.jit(lambda k, hp: jax.lax.map(lambda a: trainer.init(*a), (k, hp)))
+    init = batched_init(trainer)
     if sharding is not None:  # every leaf on the batch axis, as each chunk returns it
         init = lambda k, hp, f=init: jax.device_put(f(k, hp), sharding)
     # The chunk must compile once per run: assert_max_traces turns a silent retrace into an error.
@@ -160,6 +157,14 @@ def build(spec: RunSpec):
         evaluate=jax.jit(jax.vmap(evaluate)),
         eval_set=eval_set,
     )
+
+
+def batched_init(trainer):
+    """`init(keys [B], hparams [B, ...]) -> TrainState [B, ...]`, jitted: one element at a time
+    (lax.map, not vmap). The same bits, as each element draws from its own key; a one-time
+    program, so its run time does not matter, and under XLA's legacy CPU emitters (the test
+    suite's, tests/conftest.py) a vmapped parameter init compiles 4x slower."""
+    return jax.jit(lambda keys, hp: jax.lax.map(lambda a: trainer.init(*a), (keys, hp)))
 
 
 def default_oracle(config: gdqn.TrainConfig) -> dict[str, float] | None:

@@ -115,7 +115,7 @@ def template():
     resume reads a checkpoint into (the trainer's init, batched as the runner batches it)."""
     import gdqn_jax
     from gdqn_jax.agents.registry import algo_module
-    from gdqn_jax.runner import RunSpec, stack_points
+    from gdqn_jax.runner import RunSpec, batched_init, stack_points
 
     spec = RunSpec.from_json(io.read_json(FORMAT1 / "config.json"))
     config = spec.config
@@ -125,7 +125,7 @@ def template():
     hparams = stack_points([algo.make_hparams(config.algo, **spec.points[p])
                             for p, _ in spec.batch])
     keys = jnp.stack([jax.random.key(s) for _, s in spec.batch])
-    return jax.jit(jax.vmap(trainer.init))(keys, hparams)
+    return batched_init(trainer)(keys, hparams)
 
 
 @pytest.mark.parametrize("folder", [FORMAT1, FORMAT2], ids=["format1", "format2"])

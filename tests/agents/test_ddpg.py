@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import gdqn_jax
+from gdqn_jax import runner
 from gdqn_jax.agents import ddpg, replay
 from gdqn_jax.agents.gdqn import TrainConfig
 
@@ -155,7 +156,7 @@ def test_vmapped_seed_starts_like_a_solo_run(trainer, compiled):
     seeds = [5, 6, 7]
     keys = jnp.stack([jax.random.key(s) for s in seeds])
     hps = jax.tree.map(lambda x: jnp.stack([x] * 3), hp)
-    batched = jax.jit(jax.vmap(tr.init))(keys, hps)
+    batched = runner.batched_init(tr)(keys, hps)
     for i, s in enumerate(seeds):
         solo = init(jax.random.key(s), hp)
         chex.assert_trees_all_close(jax.tree.map(lambda x, i=i: x[i], batched.params),

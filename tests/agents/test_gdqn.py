@@ -13,6 +13,7 @@ import optax
 import pytest
 
 import gdqn_jax
+from gdqn_jax import runner
 from gdqn_jax.agents import exploration, replay, schedules
 from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train
 from gdqn_jax.env import step_autoreset
@@ -122,15 +123,15 @@ def test_ddqn_defaults_switch_the_guidance_off():
 
 
 def test_vmapped_seeds_equal_solo_runs(trainer):
-    """Seed k inside a vmapped batch starts from the solo run's network, layout and draws, and
-    a chunk past learning_starts (69 updates) ends where the solo run ends: the same actions, and
-    parameters and metrics within float32 rounding (a vmapped matmul may round differently, so
-    not bit for bit; README: Reproducibility)."""
+    """Seed k of a batch (the runner's batched init) starts from the solo run's network, layout
+    and draws, and a vmapped chunk past learning_starts (69 updates) ends where the solo run
+    ends: the same actions, and parameters and metrics within float32 rounding (a vmapped
+    matmul may round differently, so not bit for bit; README: Reproducibility)."""
     hp = make_hparams("gdqn")
     seeds = [5, 6, 7]
     keys = jnp.stack([jax.random.key(s) for s in seeds])
     hps = jax.tree.map(lambda x: jnp.stack([x] * 3), hp)
-    batched = jax.jit(jax.vmap(trainer.init))(keys, hps)
+    batched = runner.batched_init(trainer)(keys, hps)
     init, run = jax.jit(trainer.init), jax.jit(trainer.run_chunk)
     solos = [init(jax.random.key(s), hp) for s in seeds]
     for i, solo in enumerate(solos):
