@@ -99,8 +99,12 @@ def make_evaluate(env: StrikeEnv, params: EnvParams, eval_set: EvalSet, policy, 
     def evaluate(net_params) -> dict[str, Any]:
         act = lambda obs: policy(net_params, obs)
         roll = jax.vmap(lambda xy: greedy_rollout(env, params, act, max_steps, xy, continuous))
-        rnd = roll(eval_set.random_layouts)
-        fix = roll(eval_set.fixed_layouts)
+        # One rollout of the random and the fixed layouts together: one rollout program to
+        # trace and compile, not two; each layout's episode is its own, whatever the batch.
+        both = roll(jnp.concatenate([eval_set.random_layouts, eval_set.fixed_layouts]))
+        n = eval_set.random_layouts.shape[0]
+        rnd = jax.tree.map(lambda x: x[:n], both)
+        fix = jax.tree.map(lambda x: x[n:], both)
         out = {
             "eval_random_return": jnp.mean(rnd.ret),
             "eval_random_goal_rate": jnp.mean(rnd.goal.astype(jnp.float32)),
