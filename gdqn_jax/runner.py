@@ -8,6 +8,7 @@ quantities the seed determines), timings.csv (wall-clock, kept apart) and an ato
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib.metadata
 import platform
 import time
@@ -116,8 +117,8 @@ def build(spec: RunSpec):
     env, env_params = gdqn_jax.make(preset=config.preset, **dict(config.env_overrides))
     algo = algo_module(config.algo)
     trainer = algo.make_train(config, env, env_params)
-    eval_set = make_eval_set(env, env_params, config.preset, config.num_eval_layouts,
-                             config.eval_seed)
+    eval_set = _eval_set(config.preset, tuple(tuple(kv) for kv in config.env_overrides),
+                         config.num_eval_layouts, config.eval_seed)
     evaluate = make_evaluate(env, env_params, eval_set, trainer.policy, trainer.value,
                              trainer.continuous,
                              int(spec.oracle_random["count"]) if spec.oracle_random else 0)
@@ -157,6 +158,15 @@ def build(spec: RunSpec):
         evaluate=jax.jit(jax.vmap(evaluate)),
         eval_set=eval_set,
     )
+
+
+@functools.lru_cache(maxsize=8)
+def _eval_set(preset: str, env_overrides: tuple, num_layouts: int, seed: int):
+    """The evaluation set of a run, made once per process for each (preset, env, size, seed):
+    the runs one process builds (a sweep's resumed parts, a test session) share it. Its arrays
+    are never written to."""
+    env, env_params = gdqn_jax.make(preset=preset, **dict(env_overrides))
+    return make_eval_set(env, env_params, preset, num_layouts, seed)
 
 
 def batched_init(trainer):
