@@ -27,19 +27,22 @@ os.environ.setdefault("GDQN_THREADS", "xla")
 # of the default (MLIR) fusion emitters, and the suite is mostly compile time. On the paper's
 # programs they give the default's bits: the golden metrics (written under the default) and the
 # tiny run folders in tests/data come out byte for byte. They are not the library's setting: on
-# the striker's program they run 30% slower and round transcendentals otherwise (README,
-# "Reproducibility"). Only a jaxlib that knows the flag gets it (XLA aborts on an unknown one);
-# the probe runs once per session, and workers and subprocesses inherit the result.
+# the striker's program they run 30% slower and give other bits (README, "Reproducibility").
+# GDQN_TEST_XLA_EMITTERS=default runs the suite under the default. Only a jaxlib that knows the
+# flag gets it (XLA aborts on an unknown one): the probe runs once per session, and workers and
+# subprocesses inherit its answer.
 _LEGACY = "--xla_cpu_use_fusion_emitters=false"
-if os.environ.get("GDQN_TEST_XLA_EMITTERS") is None:
-    _flags = f"{os.environ.get('XLA_FLAGS', '')} {_LEGACY}".strip()
+_EMITTERS = os.environ.get("GDQN_TEST_XLA_EMITTERS")
+if _EMITTERS is None:
     _probe = subprocess.run(
         [sys.executable, "-c", "import jax.numpy as jnp; jnp.zeros(1).block_until_ready()"],
-        env={**os.environ, "XLA_FLAGS": _flags, "JAX_PLATFORMS": "cpu"},
+        env={**os.environ, "JAX_PLATFORMS": "cpu",
+             "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {_LEGACY}"},
         capture_output=True, timeout=300, check=False)
-    os.environ["GDQN_TEST_XLA_EMITTERS"] = "legacy" if _probe.returncode == 0 else "default"
-    if _probe.returncode == 0:
-        os.environ["XLA_FLAGS"] = _flags
+    _EMITTERS = "legacy" if _probe.returncode == 0 else "default"
+    os.environ["GDQN_TEST_XLA_EMITTERS"] = _EMITTERS
+if _EMITTERS == "legacy" and _LEGACY not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_LEGACY}".strip()
 
 # One cache for the whole session: pytest-xdist's workers of one run share its run id, so a
 # program one worker compiled is not compiled again by the other.
