@@ -49,10 +49,16 @@ def _hand_middle(params, puck_xy):
     return best
 
 
-def test_finds_a_goal_within_one_percent_of_the_hand_solution(setup):
+@pytest.fixture(scope="module")
+def hand_middle(setup):
+    """The brute-force solution from the middle layout (40 replays), for the tests that use it."""
+    return _hand_middle(setup["params"], setup["xy"][setup["names"].index("middle")])
+
+
+def test_finds_a_goal_within_one_percent_of_the_hand_solution(setup, hand_middle):
     i = setup["names"].index("middle")
     assert setup["names"][i] == "middle" and tuple(setup["xy"][i].tolist()) == (-5.0, 0.0)
-    hand = _hand_middle(setup["params"], setup["xy"][i])
+    hand = hand_middle
     row = _row(setup["result"], i)
     assert bool(row.goal)
     assert float(row.best_return) >= 0.99 * hand
@@ -104,7 +110,8 @@ def test_same_key_same_plan_and_batching_does_not_change_a_plan(setup):
     assert not np.array_equal(other.actions, res.actions)
 
 
-def test_upper_bound_inverts_the_distance_to_speed_map_and_bounds_every_return(setup):
+def test_upper_bound_inverts_the_distance_to_speed_map_and_bounds_every_return(setup,
+                                                                               hand_middle):
     params = setup["params"]
     # From rest, 20 steps of full thrust reach 10 = v_max after T sum_m (10 - m T a)+ = 4.75.
     speeds = _max_speed_from(jnp.asarray([0.0, 4.75, 4.7, 100.0]), params)
@@ -120,8 +127,8 @@ def test_upper_bound_inverts_the_distance_to_speed_map_and_bounds_every_return(s
     assert ceiling == pytest.approx(941.52)
     assert np.all(np.asarray(bounds.value) <= ceiling)
     assert np.all(np.asarray(bounds.steps) >= 2)  # the mallet needs steps to reach any puck
-    hand = _hand_middle(params, setup["xy"][1])
-    assert float(bounds.value[1]) >= hand
+    assert setup["names"][1] == "middle"
+    assert float(bounds.value[1]) >= hand_middle
 
 
 def test_command_line_writes_the_oracle_file(setup, tmp_path):
