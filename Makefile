@@ -83,8 +83,11 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
+# The learning checks run long programs, not many small ones: under XLA's default emitters, the
+# ones a user's run gets (the fast suite's legacy emitters compile quicker but run the striker's
+# chunk slower and give other bits; tests/conftest.py).
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -q -m slow
+	GDQN_TEST_XLA_EMITTERS=default $(BIN)/python -m pytest -q -m slow
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
