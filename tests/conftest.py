@@ -4,9 +4,9 @@ Many tests build the same tiny programs (a run and its resumed copy compile iden
 programs), so a persistent compilation cache, fresh for each session and shared by its
 workers, saves much of the suite's compile time without letting a stale entry from elsewhere in.
 
-The suite compiles about 300 distinct tiny programs, where XLA's compile time, not the run,
-is most of the cost: it uses XLA CPU's legacy loop emitters, which compile them in about half
-the time (see _LEGACY below).
+The suite compiles some 1,400 programs, most of them tiny, and XLA's compile time, not the
+run, is most of its cost: it uses XLA CPU's legacy loop emitters, which compile them in about
+half the time (see _LEGACY below).
 """
 
 from __future__ import annotations
