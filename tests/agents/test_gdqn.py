@@ -123,10 +123,11 @@ def test_ddqn_defaults_switch_the_guidance_off():
 
 
 def test_vmapped_seeds_equal_solo_runs(trainer):
-    """Seed k of a batch (the runner's batched init) starts from the solo run's network, layout
-    and draws, and a vmapped chunk past learning_starts (69 updates) ends where the solo run
-    ends: the same actions, and parameters and metrics within float32 rounding (a vmapped
-    matmul may round differently, so not bit for bit; README: Reproducibility)."""
+    """Seed k of a batch (the runner's batched init) starts from the solo run's state bit for
+    bit (its network, layout and draws), and a vmapped chunk past learning_starts (69 updates)
+    ends where the solo run ends: the same actions, and parameters and metrics within float32
+    rounding (a vmapped matmul may round differently, so not bit for bit; README:
+    Reproducibility)."""
     hp = make_hparams("gdqn")
     seeds = [5, 6, 7]
     keys = jnp.stack([jax.random.key(s) for s in seeds])
@@ -134,10 +135,12 @@ def test_vmapped_seeds_equal_solo_runs(trainer):
     batched = runner.batched_init(trainer)(keys, hps)
     init, run = jax.jit(trainer.init), jax.jit(trainer.run_chunk)
     solos = [init(jax.random.key(s), hp) for s in seeds]
+    raw = lambda t: jax.tree.map(  # key leaves as their bits, so every leaf compares exactly
+        lambda x: jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x,
+        t)
     for i, solo in enumerate(solos):
-        chex.assert_trees_all_close(jax.tree.map(lambda x, i=i: x[i], batched.params),
-                                    solo.params)
-        np.testing.assert_allclose(batched.obs[i], solo.obs, rtol=1e-6, atol=1e-6)
+        # the whole state, bit for bit: network, optimiser, layout, OU state, guided draw, keys
+        assert _tree_equal(raw(jax.tree.map(lambda x, i=i: x[i], batched)), raw(solo)), i
     # different seeds start differently: networks and layouts
     assert not np.allclose(batched.obs[0], batched.obs[1])
     w = [leaf for leaf in jax.tree.leaves(batched.params) if leaf.ndim == 3][0]  # a kernel

@@ -20,6 +20,7 @@ so every episode ends inside a short chunk.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import jax
@@ -430,3 +431,26 @@ def test_an_interrupted_sweep_part_resumes_to_the_bytes_of_an_uninterrupted_one(
     spec = runner.RunSpec.from_json(io.read_json(part / "config.json"))
     assert (spec.part_index, spec.part_count, spec.batch) == (0, 2, [(0, 0)])
 
+
+
+def test_runs_built_in_one_process_share_their_evaluation_set():
+    """runner.build makes a run's evaluation set once per process for each preset, env, size
+    and seed: the same config gets the same set, any of the four changed gets its own, and a
+    shared set is the one make_eval_set makes."""
+    cfg = TrainConfig(total_steps=30, chunk_steps=30, buffer_size=64, batch_size=8, hidden=(4,),
+                      num_eval_layouts=2, env_overrides=(("max_steps_in_episode", CAP),))
+    sets = {}
+    for name, c in {"a": cfg, "again": cfg,
+                    "seed": dataclasses.replace(cfg, eval_seed=7),
+                    "size": dataclasses.replace(cfg, num_eval_layouts=3),
+                    "env": dataclasses.replace(cfg, env_overrides=()),
+                    "preset": dataclasses.replace(cfg, preset="si")}.items():
+        sets[name] = runner.build(runner.RunSpec(c, [{}], [0]))["eval_set"]
+    assert sets["again"] is sets["a"]
+    assert all(sets[k] is not sets["a"] for k in ("seed", "size", "env", "preset"))
+    assert not np.array_equal(sets["seed"].random_layouts, sets["a"].random_layouts)
+    assert sets["size"].random_layouts.shape == (3, 2)
+    env, params = gdqn_jax.make(max_steps_in_episode=CAP)
+    fresh = make_eval_set(env, params, "paper", 2, cfg.eval_seed)
+    for got, want in zip(sets["a"], fresh, strict=True):
+        np.testing.assert_array_equal(got, want)
