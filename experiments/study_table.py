@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gdqn_jax.reproduce import markdown
+from gdqn_jax.reproduce import cell, markdown
 
 ORACLE = Path(__file__).resolve().parents[1] / "gdqn_jax" / "oracle" / "data" / "paper_fixed.json"
 
@@ -86,13 +86,12 @@ def main() -> None:
                 continue
             s = summarize(mine, args.layout, best)
             lines.append([folder.name, seed, *(s[h] for h in head[2:])])
-    fmt = lambda v: f"{v:.3f}" if isinstance(v, float) else str(v)
     if args.markdown:
-        print(markdown(head, [[fmt(v) for v in line] for line in lines]))
+        print(markdown(head, [[cell(v) for v in line] for line in lines]))
     else:
         print(" ".join(f"{h:>12}" for h in head))
         for line in lines:
-            print(" ".join(f"{fmt(v):>12}" for v in line))
+            print(" ".join(f"{cell(v):>12}" for v in line))
 
 
 if __name__ == "__main__":

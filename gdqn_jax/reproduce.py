@@ -428,7 +428,8 @@ def markdown(head: list[str], body: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def _cell(value) -> str:
+def cell(value) -> str:
+    """A table cell: a float to 3 decimals, anything else as str."""
     return f"{value:.3f}" if isinstance(value, float) else str(value)
 
 
@@ -436,8 +437,8 @@ def records(cols: list[str], rows: list[dict], as_markdown: bool = False) -> str
     """Rows of named values (floats to 3 decimals): a markdown table, or one `name=value` line
     per row (the experiment scripts' two outputs)."""
     if as_markdown:
-        return markdown(cols, [[_cell(r[c]) for c in cols] for r in rows])
-    return "\n".join("  ".join(f"{c}={_cell(r[c])}" for c in cols) for r in rows)
+        return markdown(cols, [[cell(r[c]) for c in cols] for r in rows])
+    return "\n".join("  ".join(f"{c}={cell(r[c])}" for c in cols) for r in rows)
 
 
 def find_runs(results: Path | str) -> list[tuple[str, str, Path, list[str]]]:

@@ -58,12 +58,11 @@ def hand_middle(setup):
 def test_finds_a_goal_within_one_percent_of_the_hand_solution(setup, hand_middle):
     i = setup["names"].index("middle")
     assert setup["names"][i] == "middle" and tuple(setup["xy"][i].tolist()) == (-5.0, 0.0)
-    hand = hand_middle
     row = _row(setup["result"], i)
     assert bool(row.goal)
-    assert float(row.best_return) >= 0.99 * hand
+    assert float(row.best_return) >= 0.99 * hand_middle
     # Full thrust for k >= 20 steps is the same strike (the speed saturates): about 531.5.
-    assert 520.0 < hand < 540.0
+    assert 520.0 < hand_middle < 540.0
 
 
 def test_reported_return_is_the_replayed_return(setup):

@@ -137,7 +137,7 @@ def test_advice_features_one_hot_the_teachers_action_and_the_guide_plays_it():
                  features="advice", aim_goal_bonus=bonus)
     trainer = make_train(cfg, env, PARAMS)
     hp = make_hparams("gdqn", eps_p=1.0)  # every episode guided
-    ts0 = jax.jit(trainer.init)(jax.random.key(3), hp)  # eager, the aim search takes 20 s
+    ts0 = jax.jit(trainer.init)(jax.random.key(3), hp)  # jitted: eagerly the search takes 20 s
     ts, _ = jax.jit(trainer.run_chunk)(ts0, hp)
     data = ts.buffer.data
     stored, label, action, done = (np.asarray(x[:60]) for x in (

@@ -33,9 +33,15 @@ def trainer(env_and_params):
     return make_train(TINY, env, params)
 
 
+def _bits(x):
+    """A leaf as a numpy array; a key array as its key data."""
+    return np.asarray(jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
+                      else x)
+
+
 def _tree_equal(a, b):
     la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
-    return len(la) == len(lb) and all(np.array_equal(np.asarray(x), np.asarray(y))
+    return len(la) == len(lb) and all(np.array_equal(_bits(x), _bits(y))
                                       for x, y in zip(la, lb, strict=True))
 
 
@@ -135,12 +141,9 @@ def test_vmapped_seeds_equal_solo_runs(trainer):
     batched = runner.batched_init(trainer)(keys, hps)
     init, run = jax.jit(trainer.init), jax.jit(trainer.run_chunk)
     solos = [init(jax.random.key(s), hp) for s in seeds]
-    raw = lambda t: jax.tree.map(  # key leaves as their bits, so every leaf compares exactly
-        lambda x: jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x,
-        t)
     for i, solo in enumerate(solos):
         # the whole state, bit for bit: network, optimiser, layout, OU state, guided draw, keys
-        assert _tree_equal(raw(jax.tree.map(lambda x, i=i: x[i], batched)), raw(solo)), i
+        assert _tree_equal(jax.tree.map(lambda x, i=i: x[i], batched), solo), i
     # different seeds start differently: networks and layouts
     assert not np.allclose(batched.obs[0], batched.obs[1])
     w = [leaf for leaf in jax.tree.leaves(batched.params) if leaf.ndim == 3][0]  # a kernel

@@ -93,4 +93,3 @@ def test_the_aimed_teachers_goal_bonus_reaches_the_guide():
 def test_a_negative_goal_bonus_is_refused_by_name(bad):
     with pytest.raises(ValueError, match=r"TrainConfig.aim_goal_bonus = .*: must be a non-neg"):
         dataclasses.replace(CFG, aim_goal_bonus=bad).validate()
-

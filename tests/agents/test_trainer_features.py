@@ -432,7 +432,6 @@ def test_an_interrupted_sweep_part_resumes_to_the_bytes_of_an_uninterrupted_one(
     assert (spec.part_index, spec.part_count, spec.batch) == (0, 2, [(0, 0)])
 
 
-
 def test_runs_built_in_one_process_share_their_evaluation_set():
     """runner.build makes a run's evaluation set once per process for each preset, env, size
     and seed: the same config gets the same set, any of the four changed gets its own, and a
