@@ -24,10 +24,11 @@ import jax
 os.environ.setdefault("GDQN_THREADS", "xla")
 
 # XLA CPU's legacy loop emitters compile a trainer chunk or an evaluation in about half the time
-# of the default (MLIR) fusion emitters, and the suite is mostly compile time. On the paper's
-# programs they give the default's bits: the golden metrics (written under the default) and the
-# tiny run folders in tests/data come out byte for byte. They are not the library's setting: on
-# the striker's program they run 30% slower and give other bits (README, "Reproducibility").
+# of the default (MLIR) fusion emitters, and the suite is mostly compile time. The tests that
+# compare bits compare two programs compiled in the same process (under the same emitters), or
+# replay the tiny run folders in tests/data (written under the default), which hold under both.
+# They are not the library's setting: on the striker's program they run 30% slower and give
+# other bits (README, "Reproducibility").
 # GDQN_TEST_XLA_EMITTERS=default runs the suite under the default. Only a jaxlib that knows the
 # flag gets it (XLA aborts on an unknown one): the probe runs once per session, and workers and
 # subprocesses inherit its answer.

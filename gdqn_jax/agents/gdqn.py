@@ -584,7 +584,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         # Gradient steps once the buffer holds learning_starts transitions. A cond: one seed's
         # program (the runner does not vmap a batch of one) skips the update and the copies a
         # select would make of the parameters and optimiser state at every step; under vmap it
-        # becomes that select, with the same bits (the golden test runs both).
+        # becomes that select, with the same bits (tests/reference/one_table.py's test runs both).
         learning = env_steps >= config.learning_starts
         if config.learning_starts_episodes:
             learning = learning & (episodes >= config.learning_starts_episodes)

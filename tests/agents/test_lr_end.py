@@ -1,5 +1,6 @@
 """lr_end: the learning rate falls linearly in env steps, from its value to lr_end times it at
-the run's last step; lr_end = 1 is the paper's constant rate (the golden test keeps its bits)."""
+the run's last step; lr_end = 1 is the paper's constant rate (the frozen one-table reference
+keeps its bits)."""
 
 from __future__ import annotations
 

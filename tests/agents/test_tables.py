@@ -1,7 +1,8 @@
 """Many tables per seed, several updates per step and n-step targets.
 
-- One table with one update per step is the one-table trainer: the golden metrics.csv files in
-  tests/data/golden (written before the many-tables trainer existed) come out byte for byte.
+- One table with one update per step is the one-table trainer: a frozen copy of the program
+  before the many-tables trainer (tests/reference/one_table.py) gives the same bits, compiled
+  in the same process.
 - With learning off, table k of N stores exactly the transitions a one-table run stores from
   that table's state and key: the vmapped acting is the single-table acting.
 - The n-step return and the replay windows, by hand, with a terminal and a truncation inside
@@ -11,7 +12,6 @@
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -19,39 +19,79 @@ import numpy as np
 import pytest
 
 import gdqn_jax
-from gdqn_jax import cli, runner
+from gdqn_jax import cli
 from gdqn_jax.agents import losses, replay
 from gdqn_jax.agents.gdqn import TrainConfig, TrainState, make_hparams, make_train
 
-GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden"
-GOLDEN_RUNS = {
-    "gdqn_metrics.csv": [
-        "--total-steps", "3000", "--set", "chunk_steps=1000", "--set", "buffer_size=4000",
-        "--set", "num_eval_layouts=8", "--set", "learning_starts=200",
-        "--set", "max_steps_in_episode=40", "--set", "learning_rate=2.5e-4,1e-3",
-        "--num-seeds", "2"],
-    "episodes_metrics.csv": [
-        "--total-steps", "3000", "--set", "chunk_steps=1500", "--set", "buffer_size=4000",
-        "--set", "num_eval_layouts=8", "--set", "learning_starts=300",
-        "--set", "target_unit=episodes", "--set", "target_first=3", "--set", "eps_p=0.5",
-        "--seed", "3"],
+# The two runs the golden metrics files were once written from (the second counts the target
+# period in episodes and guides half the episodes), shortened to two chunks each.
+REFERENCE_RUNS = {
+    "updates": dict(config=dict(chunk_steps=400, total_steps=800, buffer_size=1000,
+                                learning_starts=200, hidden=(16, 16)),
+                    env=dict(max_steps_in_episode=40),
+                    hparams=[dict(learning_rate=2.5e-4), dict(learning_rate=1e-3)]),
+    "episodes": dict(config=dict(chunk_steps=400, total_steps=800, buffer_size=1000,
+                                 learning_starts=300, target_unit="episodes", hidden=(16, 16)),
+                     env=dict(),
+                     hparams=[dict(target_first=3, eps_p=0.5)]),
 }
 
 
-@pytest.mark.parametrize("name", sorted(GOLDEN_RUNS))
-def test_one_table_gives_the_golden_metrics_byte_for_byte(tmp_path, name):
-    out = tmp_path / "run"
-    flags = [*GOLDEN_RUNS[name], "--set", "num_envs=1", "--set", "updates_per_step=1",
-             "--set", "n_step=1"]
-    assert cli.main(["train", *flags, "--no-progress", "--no-gif", "--out", str(out)]) == 0
-    new = (out / "metrics.csv").read_text().splitlines()
-    gold = (GOLDEN / name).read_text().splitlines()
-    assert len(new) == len(gold)
-    # every column of the golden file, byte for byte; the random-oracle columns come after
-    extra = len(runner.METRIC_COLUMNS) - len(gold[0].split(","))
-    assert extra == 4
-    for n, g in zip(new, gold, strict=True):
-        assert n.startswith(g + ",") and n.count(",") == g.count(",") + extra
+def _assert_same_bits(ref, new, what):
+    ref_leaves, ref_tree = jax.tree.flatten(ref)
+    new_leaves, new_tree = jax.tree.flatten(new)
+    assert len(ref_leaves) == len(new_leaves), what
+    for i, (a, b) in enumerate(zip(ref_leaves, new_leaves, strict=True)):
+        a, b = _raw(a), _raw(b)
+        assert a.dtype == b.dtype and a.shape == b.shape, f"{what}: leaf {i}"
+        # the bytes, so that -0.0 against 0.0 or one NaN payload against another also differ
+        np.testing.assert_array_equal(a.view(np.uint8), b.view(np.uint8),
+                                      err_msg=f"{what}: leaf {i}")
+
+
+def _raw(x):
+    x = jnp.asarray(x)
+    return np.atleast_1d(np.asarray(
+        jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x))
+
+
+@pytest.mark.parametrize("name", sorted(REFERENCE_RUNS))
+def test_one_table_is_the_frozen_one_table_program_bit_for_bit(name):
+    """The trainer with one table, one update per step and one-step targets against the frozen
+    copy of the program before the many-tables trainer (tests/reference/one_table.py), compiled
+    in this process: every leaf of the state and of the chunk metrics, bit for bit, after each
+    of two chunks. As the runner compiles them: a batch of two under vmap (the learning gate's
+    cond becomes a select) for the run with two learning rates, one seed's own program for
+    the other."""
+    from reference.one_table import make_reference
+
+    run = REFERENCE_RUNS[name]
+    env, params = gdqn_jax.make(**run["env"])
+    cfg = TrainConfig(num_eval_layouts=2, **run["config"])
+    trainer = make_train(cfg, env, params)
+    ref_init, ref_chunk = make_reference(cfg, env, params)
+    hps = [make_hparams("gdqn", **h) for h in run["hparams"]]
+    if len(hps) > 1:  # the points of a sweep, one seed each, in one vmapped program
+        hp = jax.tree.map(lambda *x: jnp.stack(x), *hps)
+        key = jax.random.split(jax.random.key(0), len(hps))
+        wrap = jax.vmap
+    else:
+        hp, key, wrap = hps[0], jax.random.key(3), (lambda f: f)
+    out = {}
+    for what, init, chunk in (("ref", ref_init, ref_chunk),
+                              ("new", trainer.init, trainer.run_chunk)):
+        init, chunk = jax.jit(wrap(init)), jax.jit(wrap(chunk))
+        ts = init(key, hp)
+        ts, m1 = chunk(ts, hp)
+        ts, m2 = chunk(ts, hp)
+        out[what] = ts, tuple(m1) + tuple(m2)
+    (ts_r, m_r), (ts_n, m_n) = out["ref"], out["new"]
+    assert np.all(np.asarray(ts_r.updates) > 0) and np.all(np.asarray(ts_r.episodes) > 2)
+    assert np.all(np.asarray(ts_r.target.copies) > 0)  # the target network was copied
+    _assert_same_bits(m_r, m_n, "metrics")
+    fields = list(ts_r.__dataclass_fields__)
+    _assert_same_bits([getattr(ts_r, f) for f in fields], [getattr(ts_n, f) for f in fields],
+                      "state")
 
 
 SMALL = TrainConfig(total_steps=240, chunk_steps=60, buffer_size=480, batch_size=8,
