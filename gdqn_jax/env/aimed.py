@@ -41,9 +41,12 @@ from gdqn_jax.env.params import GRID_LEVELS, EnvParams
 
 HORIZON = 64  # steps of the full-effort prediction (3.2 s at T = 0.05, beyond any run-up)
 AIM_COARSE_STEP = float(np.deg2rad(1.0))  # candidate normal angles, first pass: 1 degree apart
-AIM_COARSE = jnp.asarray(np.arange(-70, 71) * AIM_COARSE_STEP, jnp.float32)
+# NumPy constants, not jnp arrays: this module may first be imported inside a trace (features.py
+# and strike.py import it lazily), where a jnp array built at import would be a tracer that
+# leaks into every later trace.
+AIM_COARSE = (np.arange(-70, 71) * AIM_COARSE_STEP).astype(np.float32)
 AIM_FINE_STEP = float(np.deg2rad(0.05))  # second pass: +-2 degrees around the best
-AIM_FINE = jnp.asarray(np.arange(-40, 41) * AIM_FINE_STEP, jnp.float32)
+AIM_FINE = (np.arange(-40, 41) * AIM_FINE_STEP).astype(np.float32)
 AIM_MARGIN = 0.012  # rad: the aim must still pay off with the normal turned by this much
 WALL_MARGIN = 0.1  # fraction of max_speed * dt kept clear of the mallet box (paper: 0.05)
 READY_TOL = 0.01  # fraction of max_speed the run-up may lose and still count as ready
@@ -184,6 +187,7 @@ def _aim_score(puck_pos, theta, params: EnvParams, goal_bonus=0.0):
 def _robust_best(thetas, spacing, puck_pos, params: EnvParams, goal_bonus):
     """The angle of `thetas` (evenly spaced by `spacing` rad) whose worst score within
     +-AIM_MARGIN is the highest: a strike that still pays off with the normal turned a little."""
+    thetas = jnp.asarray(thetas, jnp.float32)
     score = jax.vmap(_aim_score, in_axes=(None, 0, None, None))(puck_pos, thetas, params,
                                                                 goal_bonus)
     half = max(1, int(round(AIM_MARGIN / spacing)))

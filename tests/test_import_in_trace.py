@@ -1,0 +1,40 @@
+"""The aimed teacher's module may be imported for the first time inside a trace (features.py
+and strike.py import it lazily): nothing it builds at import may be a tracer that leaks into
+the next trace. A fresh interpreter, so that this process's earlier imports do not hide it."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+SCRIPT = """
+import sys
+import jax, jax.numpy as jnp
+import gdqn_jax
+from gdqn_jax.agents.features import make_features
+from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train
+assert "gdqn_jax.env.aimed" not in sys.modules  # the first import happens in the trace below
+env, params = gdqn_jax.make(max_steps_in_episode=8)
+obs, _ = env.reset(jax.random.key(0), params)
+feats = make_features("aim", params)
+# two traces of the aim program (tracing is where a leaked tracer fails; no compile needed)
+for _ in range(2):
+    assert jax.make_jaxpr(feats)(obs).out_avals[0].shape == (28,)
+cfg = TrainConfig(features="aim", teacher="paper", total_steps=16, chunk_steps=16,
+                  buffer_size=32, batch_size=4, learning_starts=8, hidden=(4,),
+                  num_eval_layouts=1)
+trainer = make_train(cfg, env, params)
+hp = make_hparams("gdqn")
+ts = jax.jit(trainer.init)(jax.random.key(1), hp)
+ts, m = jax.jit(trainer.run_chunk)(ts, hp)
+assert int(ts.env_steps) == 16
+print("ok")
+"""
+
+
+def test_aim_programs_trace_again_after_a_first_import_inside_a_trace():
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    done = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True,
+                          text=True, timeout=300, check=False)
+    assert done.returncode == 0 and done.stdout.strip().endswith("ok"), done.stderr[-3000:]
