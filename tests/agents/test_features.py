@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from gdqn_jax import cli
-from gdqn_jax.agents.features import FEATURES, feature_size, make_features
+from gdqn_jax.agents.features import FEATURES, feature_size, make_features, obs_scale
 from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_q_network, make_train
 from gdqn_jax.env import StrikeEnv, aimed, make_params
 
@@ -126,40 +126,36 @@ def test_aim_features_follow_the_aimed_teachers_goal_bonus():
 def test_advice_features_one_hot_the_teachers_action_and_the_guide_plays_it():
     # features="advice" are the aim features plus the aimed teacher's action one-hot; with
     # teacher="aimed" the trainer's guided steps read their action off them instead of a second
-    # search. One program rolls the goal-seeking teacher out from the trainer's first state and
-    # computes both feature sets there: the trainer's first guided episode must be that rollout,
-    # its stored rows those features, and every label the advised action.
-    from gdqn_jax.agents.gdqn import TrainConfig as Config
-
+    # search, and imitation=2 stores the teacher's label on every step, the learner's own
+    # (unguided) ones too. Each stored row's observation is recovered from its first 8 entries
+    # (obs / obs_scale) and the teacher called on it afresh: every label must be its action, the
+    # advice one-hot that action, the first 28 entries the aim features, and a guided step's
+    # action the label.
     bonus, env = 100.0, StrikeEnv()
-    cfg = Config(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8, hidden=(8,),
-                 learning_starts=40, num_eval_layouts=2, imitation=2, teacher="aimed",
-                 features="advice", aim_goal_bonus=bonus)
+    cfg = TrainConfig(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8,
+                      hidden=(8,), learning_starts=40, num_eval_layouts=2, imitation=2,
+                      teacher="aimed", features="advice", aim_goal_bonus=bonus)
     trainer = make_train(cfg, env, PARAMS)
-    hp = make_hparams("gdqn", eps_p=1.0)  # every episode guided
-    ts0 = jax.jit(trainer.init)(jax.random.key(3), hp)  # jitted: eagerly the search takes 20 s
+    hp = make_hparams("gdqn", eps_p=0.5)  # seed 2: an unguided episode, then a guided one
+    ts0 = jax.jit(trainer.init)(jax.random.key(2), hp)  # jitted: eagerly the search takes 20 s
     ts, _ = jax.jit(trainer.run_chunk)(ts0, hp)
     data = ts.buffer.data
-    stored, label, action, done = (np.asarray(x[:60]) for x in (
-        data.obs, data.teacher, data.action, data.terminated))
+    stored, label, action, guided, done = (np.asarray(x[:60]) for x in (
+        data.obs, data.teacher, data.action, data.guided, data.terminated))
+    assert stored.shape == (60, feature_size("advice")) == (60, 28 + 25)
+    obs = stored[:, :8] * np.asarray(obs_scale(PARAMS))
+    np.testing.assert_allclose(obs[0], ts0.obs, rtol=1e-6, atol=1e-6)
 
-    def body(state, _):
-        obs = env.observation(state)
-        a = aimed.aimed_teacher_action(state, PARAMS, bonus)
-        out = (a, make_features("advice", PARAMS, bonus)(obs),
-               make_features("aim", PARAMS, bonus)(obs))
-        return env.step(None, state, a, PARAMS)[1], out
+    def fresh(o):
+        a = aimed.aimed_teacher_action(aimed.state_from_obs(o), PARAMS, bonus)
+        return a, make_features("aim", PARAMS, bonus)(o)
 
-    teacher, advice, aim_f = (np.asarray(x) for x in jax.jit(
-        lambda s: jax.lax.scan(body, s, None, length=60)[1])(ts0.env_state))
-    assert advice.shape == (60, feature_size("advice")) == (60, 28 + 25)
-    np.testing.assert_array_equal(advice[:, :28], aim_f)
-    np.testing.assert_array_equal(advice[:, 28:], np.eye(25, dtype=np.float32)[teacher])
-    length = int(np.argmax(done)) + 1
-    assert done.any() and length > 20  # one whole guided episode, a real run-up
-    assert len(set(teacher[:length].tolist())) > 1  # more than one advised action on the way
-    np.testing.assert_array_equal(action[:length], teacher[:length])
-    np.testing.assert_array_equal(stored[:length, 28:], advice[:length, 28:])
-    np.testing.assert_allclose(stored[:length, :28], advice[:length, :28], rtol=1e-5, atol=1e-6)
-    np.testing.assert_array_equal(label, action)  # guided throughout: the labels are the actions
-    np.testing.assert_array_equal(label, stored[:, 28:].argmax(axis=1))
+    teacher, aim_f = (np.asarray(x) for x in jax.jit(jax.vmap(fresh))(obs))
+    # both kinds of step, an episode end between them, more than one advised action on each
+    assert guided.any() and (~guided).any() and done.any()
+    assert len(set(teacher[guided].tolist())) > 1 and len(set(teacher[~guided].tolist())) > 1
+    np.testing.assert_array_equal(label, teacher)  # guided and unguided steps alike
+    np.testing.assert_array_equal(stored[:, 28:], np.eye(25, dtype=np.float32)[teacher])
+    np.testing.assert_allclose(stored[:, :28], aim_f, rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(action[guided], teacher[guided])  # the guide plays it
+    assert (action[~guided] != teacher[~guided]).any()  # the learner's own steps are not its
