@@ -54,14 +54,16 @@ def _geom(obs, params: EnvParams) -> jax.Array:
     ])
 
 
-def _aim(obs, params: EnvParams, goal_bonus: float = 0.0, advice: bool = False) -> jax.Array:
+def _aim(obs, params: EnvParams, goal_bonus: float = 0.0, advice: bool = False,
+         theta=None) -> jax.Array:
     from gdqn_jax.env import aimed
 
     pos = params.x_max
     m, p = obs[jnp.array([0, 2])], obs[jnp.array([4, 6])]
-    if advice:  # the teacher's step searches the aim itself: one search serves both
-        ix, iy, theta = aimed.aimed_accel_levels(aimed.state_from_obs(obs), params, goal_bonus)
-    else:
+    if advice:  # the teacher's step searches the aim itself (if not given): one search for both
+        ix, iy, theta = aimed.aimed_accel_levels(aimed.state_from_obs(obs), params, goal_bonus,
+                                                 theta)
+    elif theta is None:
         theta = aimed.aim(p, params, goal_bonus)
     n, c, sign, start, _, _ = aimed._plan_axes(p, theta, params)
     parts = [n, (c - m) / pos, (start - m) / pos, sign[1:]]
@@ -79,25 +81,34 @@ def feature_size(kind: str) -> int:
 
 
 def make_features(kind: str, params: EnvParams, goal_bonus: float = 0.0):
-    """`features(obs[..., 8]) -> [..., feature_size(kind)]` float32, for the named set.
+    """`features(obs[..., 8], aim=None) -> [..., feature_size(kind)]` float32, for the named set.
     `goal_bonus` is the aim's (`gdqn_jax.env.aimed.aim`), so that the aim features show the
-    aim of the teacher that guides (TrainConfig.aim_goal_bonus)."""
+    aim of the teacher that guides (TrainConfig.aim_goal_bonus). `aim` ([...], the aim and
+    advice sets only) is the contact-normal angle already searched for each observation's puck:
+    the aim depends on the puck at rest alone, so a trainer searches it once per episode and
+    passes it here rather than searching again at every step. None searches it."""
     if kind not in FEATURES:
         raise ValueError(f"features must be one of {', '.join(FEATURES)}, got {kind!r}")
     scale = obs_scale(params)
 
-    def one(obs):
+    def one(obs, theta):
         obs = jnp.asarray(obs, jnp.float32)
         parts = [obs / scale]
         if kind != "raw":
             parts.append(_geom(obs, params))
         if kind in ("aim", "advice"):
-            parts.append(_aim(obs, params, goal_bonus, advice=kind == "advice"))
+            parts.append(_aim(obs, params, goal_bonus, advice=kind == "advice", theta=theta))
         return jnp.concatenate(parts).astype(jnp.float32)
 
-    def features(obs):
+    def features(obs, aim=None):
         obs = jnp.asarray(obs, jnp.float32)
         flat = obs.reshape(-1, obs.shape[-1])
-        return jax.vmap(one)(flat).reshape(obs.shape[:-1] + (-1,))
+        if aim is None:
+            out = jax.vmap(lambda o: one(o, None))(flat)
+        else:
+            if kind not in ("aim", "advice"):
+                raise ValueError(f"features {kind!r} take no aim")
+            out = jax.vmap(one)(flat, jnp.asarray(aim, jnp.float32).reshape(-1))
+        return out.reshape(obs.shape[:-1] + (-1,))
 
     return features

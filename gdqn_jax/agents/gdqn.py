@@ -239,6 +239,9 @@ class TrainState:
     episodes: jax.Array  # int32, finished episodes
     target: schedules.TargetSchedule
     plan: Any = None  # teacher="oracle": each table's guided fixed layout (int32), else None
+    # The aimed teacher's (and aim features') contact-normal angle for each table's puck, searched
+    # once per episode at its reset (float32); None where neither uses it.
+    aim: Any = None
 
 
 class ChunkMetrics(NamedTuple):
@@ -299,12 +302,13 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams):
     "oracle": the shipped oracle plans of the preset's fixed layouts, replayed open loop; a guided
     episode then starts on one of those layouts (`plan` is its index)."""
     if config.teacher == "paper":
-        return (lambda state, plan: env.teacher_action(state, env_params)), None
+        return (lambda state, plan, aim: env.teacher_action(state, env_params)), None
     if config.teacher == "aimed":
         from gdqn_jax.env import aimed
 
         bonus = float(config.aim_goal_bonus)
-        return (lambda state, plan: aimed.aimed_teacher_action(state, env_params, bonus)), None
+        return (lambda state, plan, aim: aimed.aimed_teacher_action(state, env_params, bonus,
+                                                                    aim)), None
     from gdqn_jax.evaluate import FIXED_NAMES
     from gdqn_jax.oracle import NO_OP
 
@@ -317,7 +321,7 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams):
     actions = jnp.asarray(actions)
     xy = jnp.asarray([table[n]["puck_xy"] for n in FIXED_NAMES], jnp.float32)
 
-    def guide(state, plan):
+    def guide(state, plan, aim):
         t = jnp.minimum(state.time, horizon - 1)
         return actions[jnp.maximum(plan, 0), t]
 
@@ -343,6 +347,7 @@ class Table(NamedTuple):
     guided: jax.Array
     episode_return: jax.Array
     plan: Any  # int32: the fixed layout of an oracle-guided episode (teacher="oracle"), or None
+    aim: Any  # float32: the episode's aim (TrainState.aim), or None
 
 
 def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Trainer:
@@ -351,11 +356,24 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
     # With features on, the buffer stores each observation's features, computed once as the
     # step is taken, and the updates feed them to the network as they are: the aim features
     # cost a search over contact angles per observation, too much to redo for every minibatch.
+    # The aim (the aimed teacher's contact normal, a function of the puck at rest alone) is
+    # searched once per episode, at its reset, and carried in the table's state: the steps of
+    # the episode and its stored transitions reuse it instead of searching at every step.
+    uses_aim = config.features in ("aim", "advice") or config.teacher == "aimed"
     if config.features == "raw":
-        store, q_stored = (lambda obs: obs), q_values
+        store, q_stored = (lambda obs, aim: obs), q_values
     else:
-        store = make_features(config.features, env_params, config.aim_goal_bonus)
+        features = make_features(config.features, env_params, config.aim_goal_bonus)
+        if config.features in ("aim", "advice"):
+            store = features
+        else:
+            store = lambda obs, aim: features(obs)
         q_stored = net.apply
+    if uses_aim:
+        from gdqn_jax.env import aimed
+
+        def search_aim(env_state):
+            return aimed.aim(env_state.puck_pos, env_params, config.aim_goal_bonus)
     buffer = replay.make_replay(config.buffer_size, config.batch_size)
     optimizer = make_optimizer()
     grid = env.action_grid(env_params)
@@ -385,11 +403,12 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         obs, env_state = env.reset(env_key, env_params)
         guided = jax.random.bernoulli(guide_key, hp.eps_p)
         obs, env_state, plan = start_guided(guide_key, obs, env_state, guided)
-        return Table(env_state, obs, exploration.ou_init(2), guided, jnp.float32(0), plan)
+        aim = search_aim(env_state) if uses_aim else None
+        return Table(env_state, obs, exploration.ou_init(2), guided, jnp.float32(0), plan, aim)
 
     def init(key, hp: HParams) -> TrainState:
         key, net_key, env_key = jax.random.split(key, 3)
-        params = net.init(net_key, store(jnp.zeros(OBS_SIZE, jnp.float32)))
+        params = net.init(net_key, store(jnp.zeros(OBS_SIZE, jnp.float32), jnp.float32(0)))
         opt_state = optimizer.init(params)
         opt_state = _set_opt_hparams(opt_state, hp)
         key, guide_key = jax.random.split(key)
@@ -401,7 +420,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             tab = jax.vmap(init_table, in_axes=(0, 0, None))(env_keys, guide_keys, hp)
             key = jax.random.split(key, num_envs)  # each table draws from its own key
         one_obs = tab.obs if num_envs == 1 else tab.obs[0]
-        one_obs = store(one_obs)
+        one_obs = store(one_obs, jnp.float32(0))  # the row's shape only
         example = replay.Transition(
             obs=one_obs, action=jnp.int32(0), reward=jnp.float32(0), next_obs=one_obs,
             terminated=jnp.bool_(False), done=jnp.bool_(False) if n_step > 1 else None,
@@ -424,6 +443,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             episodes=jnp.int32(0),
             target=schedules.target_init(hp.target_first),
             plan=tab.plan,
+            aim=tab.aim,
         )
 
     def act(tab: Table, x, params, hp: HParams, epsilon, key, scale):
@@ -445,21 +465,23 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         if advice_is_guide:  # the advice features hold this very action: no second search
             teacher = jnp.argmax(x[-NUM_ACTIONS:])
         else:
-            teacher = guide(tab.env_state, tab.plan)
+            teacher = guide(tab.env_state, tab.plan, tab.aim)
         action = jnp.where(tab.guided, teacher, behaviour).astype(jnp.int32)
         return action, ou, teacher.astype(jnp.int32)
 
     def table_step(tab: Table, params, hp: HParams, epsilon, act_key, reset_key, guide_key,
                    scale=None):
         """Act, step the table (auto-reset), and start the next episode where one ended."""
-        x = store(tab.obs)
+        x = store(tab.obs, tab.aim)
         action, ou, teacher = act(tab, x, params, hp, epsilon, act_key, scale)
         obs, env_state, reward, terminated, truncated, info = step_autoreset(
             env, reset_key, tab.env_state, action, env_params
         )
         done = terminated | truncated
         transition = replay.Transition(
-            obs=x, action=action, reward=reward, next_obs=store(info["final_obs"]),
+            # final_obs is still this episode's: its aim. (After a strike the puck has moved,
+            # but a terminal next state is never bootstrapped from.)
+            obs=x, action=action, reward=reward, next_obs=store(info["final_obs"], tab.aim),
             terminated=terminated, done=done if n_step > 1 else None,
             guided=tab.guided if config.imitation else None,
             teacher=teacher if config.imitation == 2 else None,
@@ -479,6 +501,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             guided=guided,
             episode_return=jnp.where(done, 0.0, episode_return),
             plan=plan,
+            aim=tab.aim,  # the next episode's, where one started: step() searches it
         )
         out = dict(done=done, ret=episode_return, goal=info["goal"])
         return new_tab, transition, out
@@ -563,7 +586,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         epsilon = schedules.linear_epsilon(
             ts.env_steps, hp.epsilon_start, hp.epsilon_end, hp.epsilon_warmup
         )
-        tab = Table(ts.env_state, ts.obs, ts.ou, ts.guided, ts.episode_return, ts.plan)
+        tab = Table(ts.env_state, ts.obs, ts.ou, ts.guided, ts.episode_return, ts.plan, ts.aim)
         if num_envs == 1:
             key, act_key, sample_key, reset_key, guide_key = jax.random.split(ts.key, 5)
             tab, transition, out = table_step(tab, ts.params, hp, epsilon, act_key, reset_key,
@@ -578,6 +601,8 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
                 table_step, in_axes=(0, None, None, None, 0, 0, 0, 0)
             )(tab, ts.params, hp, epsilon, keys[:, 1], keys[:, 3], keys[:, 4], scale)
             buf = buffer.add_batch(ts.buffer, transition)
+        if uses_aim:
+            tab = tab._replace(aim=new_aims(tab, out["done"]))
         env_steps = ts.env_steps + num_envs
         episodes = ts.episodes + jnp.sum(out["done"]).astype(jnp.int32)
 
@@ -603,6 +628,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             guided=tab.guided,
             episode_return=tab.episode_return,
             plan=tab.plan,
+            aim=tab.aim,
             key=key,
             env_steps=env_steps,
             updates=updates,
@@ -618,6 +644,15 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             epsilon=epsilon,
         )
         return ts, out
+
+    def new_aims(tab: Table, done):
+        """The aim of each table that starts a new episode; the search runs only at a step where
+        some table's episode ended (a cond over all the tables: under an outer vmap over seeds
+        it becomes a select, which searches at every step, once)."""
+        search = search_aim if num_envs == 1 else jax.vmap(search_aim)
+        return jax.lax.cond(jnp.any(done),
+                            lambda: jnp.where(done, search(tab.env_state), tab.aim),
+                            lambda: tab.aim)
 
     def run_chunk(ts: TrainState, hp: HParams):
         ts, out = jax.lax.scan(lambda c, _: step(c, hp), ts, None, length=config.scan_steps)

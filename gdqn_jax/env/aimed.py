@@ -215,9 +215,12 @@ def _axis_eval(x, v, c, start, sign, v_star, runup_t, lo, hi, params: EnvParams)
     return tau, armed, going, rest
 
 
-def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0):
-    """(ix, iy): the grid level indices of the aimed teacher's action, and the plan's angle."""
-    theta = aim(state.puck_pos, params, goal_bonus)
+def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0, theta=None):
+    """(ix, iy): the grid level indices of the aimed teacher's action, and the plan's angle.
+    `theta`, when given, is the aim already chosen for this puck (`aim(state.puck_pos, ...)`,
+    fixed over an episode, so a caller can search it once at reset); None searches it here."""
+    if theta is None:
+        theta = aim(state.puck_pos, params, goal_bonus)
     n, c, sign, start, room, inside = _plan_axes(state.puck_pos, theta, params)
     lo, hi = _axis_box(params, 0.0)
     dt, vmax = params.dt, params.max_speed
@@ -279,8 +282,9 @@ def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0):
     return ix, iy, theta
 
 
-def aimed_teacher_action(state, params: EnvParams, goal_bonus=0.0) -> jnp.ndarray:
+def aimed_teacher_action(state, params: EnvParams, goal_bonus=0.0, theta=None) -> jnp.ndarray:
     """The aimed teacher's grid action (int32 in [0, 25)) for an env state. With the default
-    `goal_bonus` = 0 it aims for the env's reward; a positive one trades reward for goals."""
-    ix, iy, _ = aimed_accel_levels(state, params, goal_bonus)
+    `goal_bonus` = 0 it aims for the env's reward; a positive one trades reward for goals.
+    `theta`: the episode's aim, if already searched (see `aimed_accel_levels`)."""
+    ix, iy, _ = aimed_accel_levels(state, params, goal_bonus, theta)
     return (ix * GRID_LEVELS + iy).astype(jnp.int32)
