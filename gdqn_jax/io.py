@@ -39,7 +39,10 @@ MAGIC = b"GDQNJAX1"
 #   1  the replay buffer held one array per transition field (buffer.data.obs, ...); no field
 #   2  the buffer packs each transition into one uint32 row (buffer.rows); no field
 #   3  the "format" field; GDQN's train state holds the guide's plan (None unless teacher=oracle)
-CHECKPOINT_FORMAT = 3
+#   4  GDQN's train state holds each table's aim, searched once per episode (None unless the aim
+#      or advice features or the aimed teacher use it). A format-3 run that used it cannot be
+#      migrated without its env (the aim would have to be searched again): it is refused.
+CHECKPOINT_FORMAT = 4
 
 
 class RunFolderError(ValueError):
@@ -148,7 +151,14 @@ def _format_2_to_3(state: dict) -> dict:
     return state
 
 
-MIGRATIONS = {1: _format_1_to_2, 2: _format_2_to_3}  # format n -> n + 1
+def _format_3_to_4(state: dict) -> dict:
+    # A run with no aim (the paper's features and teacher) holds None there.
+    if isinstance(state, dict) and "guided" in state and "aim" not in state:
+        return {**state, "aim": None}
+    return state
+
+
+MIGRATIONS = {1: _format_1_to_2, 2: _format_2_to_3, 3: _format_3_to_4}  # format n -> n + 1
 
 
 def state_format(record: dict, state: Any) -> int:
@@ -244,6 +254,13 @@ def _check_shapes(path: Path, template: Any, restored: Any) -> None:
     of seeds) would otherwise slip through and fail, or worse run, much later."""
     flat_t, _ = jax.tree_util.tree_flatten_with_path(template)
     flat_r = jax.tree.leaves(restored)
+    if len(flat_t) != len(flat_r):  # e.g. a leaf the older format had no value for
+        missing = [jax.tree_util.keystr(w) for w, _ in flat_t][len(flat_r):][:1]
+        raise RunFolderError(
+            f"{path}: the checkpoint's train state has {len(flat_r)} leaves but this run's has "
+            f"{len(flat_t)} (first unmatched near {missing}); it was written by another version "
+            f"of gdqn_jax or for another config, so it cannot be resumed: train into a new "
+            f"folder, or resume it with the version that wrote it")
     for (where, t), r in zip(flat_t, flat_r, strict=True):
         if np.shape(t) != np.shape(r):
             raise RunFolderError(

@@ -62,11 +62,11 @@ def _copy(src, dst):
 
 
 def test_a_new_checkpoint_records_the_current_format(tmp_path):
-    assert io.CHECKPOINT_FORMAT == 3
+    assert io.CHECKPOINT_FORMAT == 4
     io.save_checkpoint(tmp_path, {"x": jnp.arange(3)}, {"env_steps": 5})
     record = _record(tmp_path)
-    assert record["format"] == 3
-    assert io.checkpoint_format(tmp_path) == 3
+    assert record["format"] == 4
+    assert io.checkpoint_format(tmp_path) == 4
     with _no_warning():
         restored, meta = io.load_checkpoint(tmp_path, {"x": jnp.zeros(3, jnp.int32)})
     assert meta == {"env_steps": 5}
@@ -132,7 +132,7 @@ def template():
 def test_an_old_checkpoint_loads_with_a_notice_into_the_current_train_state(folder, template):
     version = io.checkpoint_format(folder)
     with pytest.warns(io.CheckpointMigrated,
-                      match=rf"checkpoint format {version} migrated in memory to format 3; "
+                      match=rf"checkpoint format {version} migrated in memory to format 4; "
                             r"`gdqn-jax migrate .*` rewrites the file"):
         ts, meta = io.load_checkpoint(folder, template)
     assert meta == {"env_steps": 200}
@@ -152,16 +152,16 @@ def test_an_old_checkpoint_loads_with_a_notice_into_the_current_train_state(fold
 
 def test_migrate_false_refuses_an_old_format_naming_both_and_the_command():
     with pytest.raises(io.RunFolderError,
-                       match=r"checkpoint format 2, but this gdqn_jax reads format 3: run "
+                       match=r"checkpoint format 2, but this gdqn_jax reads format 4: run "
                              r"`gdqn-jax migrate .*checkpoint_format2` to rewrite it"):
         io.load_checkpoint(FORMAT2, {}, migrate=False)
 
 
 def test_a_newer_format_is_refused_naming_both(tmp_path):
-    record = {**_record(FORMAT2), "format": 4}
+    record = {**_record(FORMAT2), "format": 5}
     _write_raw(tmp_path, record)
     with pytest.raises(io.RunFolderError,
-                       match=r"checkpoint format 4, but this gdqn_jax reads format 3 .*written by "
+                       match=r"checkpoint format 5, but this gdqn_jax reads format 4 .*written by "
                              r"a newer gdqn_jax"):
         io.load_checkpoint(tmp_path, {})
 
@@ -171,14 +171,14 @@ def test_an_unknown_format_value_is_refused(tmp_path, value):
     _write_raw(tmp_path, {**_record(FORMAT2), "format": value})
     with pytest.raises(io.RunFolderError,
                        match=rf"unknown checkpoint format {value!r}; this gdqn_jax reads "
-                             r"format 3"):
+                             r"format 4"):
         io.load_checkpoint(tmp_path, {})
 
 
 def test_a_format_without_a_migration_is_refused(tmp_path, monkeypatch):
     monkeypatch.delitem(io.MIGRATIONS, 1)
     with pytest.raises(io.RunFolderError,
-                       match=r"checkpoint format 1, but this gdqn_jax reads format 3 and has no "
+                       match=r"checkpoint format 1, but this gdqn_jax reads format 4 and has no "
                              r"migration from format 1: .*train into a new folder"):
         io.load_checkpoint(FORMAT1, {})
 
@@ -186,8 +186,8 @@ def test_a_format_without_a_migration_is_refused(tmp_path, monkeypatch):
 def test_cli_migrate_rewrites_in_place_and_keeps_the_old_file(tmp_path, capsys, template):
     run = _copy(FORMAT1, tmp_path / "run")
     assert main(["migrate", str(run)]) == 0
-    assert "checkpoint.msgpack: format 1 -> 3" in capsys.readouterr().out
-    assert io.checkpoint_format(run) == 3
+    assert "checkpoint.msgpack: format 1 -> 4" in capsys.readouterr().out
+    assert io.checkpoint_format(run) == 4
     assert (run / "checkpoint.format1.msgpack").read_bytes() == \
         (FORMAT1 / io.CHECKPOINT).read_bytes()
     new = _record(run)
@@ -197,7 +197,7 @@ def test_cli_migrate_rewrites_in_place_and_keeps_the_old_file(tmp_path, capsys, 
         ts, _ = io.load_checkpoint(run, template, migrate=False)
     _assert_same_tree(jax.device_get(ts.params), _raw_state(FORMAT1)["params"])
     assert main(["migrate", str(run)]) == 0
-    assert "already format 3, nothing to do" in capsys.readouterr().out
+    assert "already format 4, nothing to do" in capsys.readouterr().out
 
 
 def test_cli_migrate_each_part_of_a_sweep_folder(tmp_path, capsys):
@@ -205,8 +205,8 @@ def test_cli_migrate_each_part_of_a_sweep_folder(tmp_path, capsys):
         _copy(FORMAT2, tmp_path / f"part-{i}-of-2")
     assert main(["migrate", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert out.count("format 2 -> 3") == 2
-    assert [io.checkpoint_format(tmp_path / f"part-{i}-of-2") for i in range(2)] == [3, 3]
+    assert out.count("format 2 -> 4") == 2
+    assert [io.checkpoint_format(tmp_path / f"part-{i}-of-2") for i in range(2)] == [4, 4]
 
 
 def test_cli_migrate_refuses_a_non_run_folder_and_a_newer_format(tmp_path, capsys):
@@ -217,7 +217,7 @@ def test_cli_migrate_refuses_a_non_run_folder_and_a_newer_format(tmp_path, capsy
     _write_raw(tmp_path, {**_record(FORMAT2), "format": 7})
     before = (tmp_path / io.CHECKPOINT).read_bytes()
     assert main(["migrate", str(tmp_path)]) == 2
-    assert "checkpoint format 7, but this gdqn_jax reads format 3" in capsys.readouterr().err
+    assert "checkpoint format 7, but this gdqn_jax reads format 4" in capsys.readouterr().err
     assert (tmp_path / io.CHECKPOINT).read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == [io.CHECKPOINT, "notes.txt"]
 
@@ -234,3 +234,12 @@ class _no_warning:
 
     def __exit__(self, *exc):
         return self._ctx.__exit__(*exc)
+
+
+def test_a_format_3_run_that_carries_an_aim_is_refused_by_name(template):
+    """Format 4 added the aim searched once per episode; a format-3 striker run has no value for
+    it (it would have to be searched again), so loading refuses it rather than half-restore it."""
+    with_aim = template.replace(aim=jnp.zeros(template.episodes.shape, jnp.float32))
+    with pytest.warns(io.CheckpointMigrated), pytest.raises(
+            io.RunFolderError, match=r"has \d+ leaves but this run's has \d+ .*cannot be resumed"):
+        io.load_checkpoint(FORMAT2, with_aim)
