@@ -6,7 +6,7 @@
 - With learning off, table k of N stores exactly the transitions a one-table run stores from
   that table's state and key: the vmapped acting is the single-table acting.
 - The n-step return and the replay windows, by hand, with a terminal and a truncation inside
-  the window.
+  the window; the n-step targets of the trainer's own buffer, by a loop over its rows.
 """
 
 from __future__ import annotations
@@ -146,18 +146,22 @@ def test_table_k_of_n_stores_what_a_one_table_run_stores(env_and_params):
     assert int(m_many.episodes) == ends
 
 
+TWO_TABLES = dataclasses.replace(SMALL, num_envs=2, updates_per_step=3, n_step=4,
+                                 learning_starts=20, chunk_steps=60, total_steps=60)
+TWO_TABLES_HP = make_hparams("gdqn", target_first=7, target_growth=1.0, eps_p=0.5)
+
+
 @pytest.fixture(scope="module")
-def two_tables(env_and_params):
+def two_tables():
     """One chunk of 2 tables with 3 updates per step and 4-step targets, learning from env
-    step 20: the run the update count and the n-step window are both checked on (one program
-    rather than one per option)."""
-    env, params = env_and_params
-    cfg = dataclasses.replace(SMALL, num_envs=2, updates_per_step=3, n_step=4,
-                              learning_starts=20, chunk_steps=60, total_steps=60)
-    trainer = make_train(cfg, env, params)
-    hp = make_hparams("gdqn", target_first=7, target_growth=1.0)
-    ts0 = trainer.init(jax.random.key(1), hp)
-    ts, m = jax.jit(trainer.run_chunk)(ts0, hp)
+    step 20: the run the update count and the n-step targets are both checked on (one program
+    rather than one per option). A 20-step cap and half the episodes guided: from key 0 the
+    buffer holds a terminal (a strike, table 0's step 17) and a truncation (table 1's step
+    20)."""
+    env, params = gdqn_jax.make(max_steps_in_episode=20)
+    trainer = make_train(TWO_TABLES, env, params)
+    ts0 = trainer.init(jax.random.key(0), TWO_TABLES_HP)
+    ts, m = jax.jit(trainer.run_chunk)(ts0, TWO_TABLES_HP)
     return ts0, ts, m
 
 
@@ -220,10 +224,58 @@ def test_windows_are_one_tables_consecutive_rows_and_stop_at_the_newest():
     assert set(table[:, 0]) == {0, 1}
 
 
-def test_n_step_trainer_runs_and_uses_the_window(two_tables):
+def test_n_step_targets_of_the_trainers_windows_by_hand(two_tables):
+    """The n-step targets as the trainer builds them (its n_step_batch: windows of one table's
+    transitions, `buffer.sample_windows(buf, key, n_step, num_envs)`, then
+    `losses.n_step_return`) on the buffer its chunk filled, against a plain loop over that
+    buffer's rows: a table's next transition sits num_envs rows on, and the window is cut at
+    the first episode end, a terminal without a bootstrap, a truncation bootstrapped from its
+    true final observation."""
     ts0, ts, m = two_tables
+    cfg, hp = TWO_TABLES, TWO_TABLES_HP
+    n, stride, gamma = cfg.n_step, cfg.num_envs, float(hp.discount)
     assert ts0.buffer.layout.width == 8 + 1 + 1 + 8 + 1 + 1  # the done flag is stored
     assert int(ts.updates) == (30 - 9) * 3 and np.isfinite(float(m.loss)) and float(m.loss) > 0
+    buf = replay.make_replay(cfg.buffer_size, 256)  # the trainer's replay, more windows a draw
+
+    @jax.jit
+    def targets(state, key):
+        win = buf.sample_windows(state, key, n, stride)
+        g, disc, last = jax.vmap(losses.n_step_return, in_axes=(0, 0, 0, None))(
+            win.reward, win.terminated, win.done, hp.discount)
+        return win, g, disc, win.next_obs[jnp.arange(g.shape[0]), last]
+
+    win, g, disc, boot = (jax.tree.map(np.asarray, x) for x in targets(
+        ts.buffer, jax.random.key(0)))
+    size = int(ts.buffer.size)
+    data = jax.tree.map(lambda x: np.asarray(x)[:size], ts.buffer.data)
+    assert size == 60 and data.terminated.any() and (data.done & ~data.terminated).any()
+    seen = {"terminal": 0, "truncation": 0}
+    for b in range(g.shape[0]):
+        # the window's first row, found in the buffer by its observation
+        (i,) = np.flatnonzero(np.all(data.obs == win.obs[b, 0], axis=1))
+        rows = i + stride * np.arange(n)
+        assert rows[-1] < size  # only written rows
+        np.testing.assert_array_equal(win.reward[b], data.reward[rows])
+        np.testing.assert_array_equal(win.done[b], data.done[rows])
+        ret, steps = 0.0, n
+        for k, row in enumerate(rows):
+            ret += gamma ** k * float(data.reward[row])
+            if data.done[row]:
+                steps = k + 1
+                if k < n - 1:  # a cut inside the window: the next row starts a new episode
+                    seen["terminal" if data.terminated[row] else "truncation"] += 1
+                    assert not np.array_equal(data.next_obs[row], data.obs[rows[k + 1]])
+                break
+            if k < n - 1:  # the same episode goes on in the table's next row
+                np.testing.assert_array_equal(data.next_obs[row], data.obs[rows[k + 1]])
+        end = rows[steps - 1]
+        want_disc = 0.0 if data.terminated[end] else gamma ** steps
+        np.testing.assert_allclose(g[b], ret, rtol=1e-5, atol=1e-4, err_msg=f"window {b}")
+        np.testing.assert_allclose(disc[b], want_disc, rtol=1e-5, atol=0, err_msg=f"window {b}")
+        np.testing.assert_array_equal(boot[b], data.next_obs[end])
+    # both cut rules were exercised, by windows whose end falls before their last row
+    assert seen["terminal"] > 0 and seen["truncation"] > 0, seen
 
 
 @pytest.mark.parametrize("flag, name", [
