@@ -18,9 +18,9 @@ rotations itself for every layout. The feature sets, each a pure function of one
   hand-made planner; the control (approach, run-up, timing) is still its to learn.
 - ``advice``: aim, plus the aimed teacher's grid action in this state, one-hot over the 25
   actions. The teacher's suggestion becomes an input the Q-network can follow, or leave where
-  its values say another action is worth more: residual learning on top of a hand-made
-  controller (Silver et al. 2018; Johannink et al. 2019), in a discrete action space. The
-  policy it learns needs the teacher at run time, as the aim features already do.
+  its values say another action is worth more: the controller's action as an input (action
+  advice), not residual learning, which adds a learned correction to the controller's output.
+  The policy it learns needs the teacher at run time, as the aim features already do.
 """
 
 from __future__ import annotations

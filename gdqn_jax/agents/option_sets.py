@@ -2,9 +2,10 @@
 under one name, for `gdqn-jax train --hparams NAME` (or `--hparams FILE.json` of the same shape).
 `--set` flags apply on top of a set.
 
-- "paper": Algorithm 1 as the paper states it, with this project's defaults where the paper is
-  silent (discount 0.99, target period in updates, C_0 = 200, C_r = 1.2, correct OU noise).
-- "authors": the authors' published training code where it differs (shared/CONSTANTS.md):
+- "paper": Algorithm 1 as the paper states it, with this project's defaults where it leaves a
+  choice: discount 0.99 (the paper's equations carry none, i.e. gamma = 1; the authors' code
+  used 0.999), target period in updates, C_0 = 200, C_r = 1.2, mean-reverting OU noise.
+- "authors": the authors' published training code where it differs:
   discount 0.999, learning rate 2.5e-5, target period in episodes (first copy after 10,
   C <- 1.2 C every 2 copies), a 300-step episode cap, 5 observation episodes before learning,
   and their mean-repelling OU update with sigma 50 driven by N(0, 0.3^2), i.e. sigma 15 here.
