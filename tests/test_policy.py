@@ -274,3 +274,41 @@ def test_a_checkpoint_of_an_older_format_loads_with_the_notice():
     for name in ("left", "middle"):
         assert io.format_value(np.float32(play(pol, FIXED[name]).ret)) == \
             row[f"eval_{name}_return"]
+
+
+def test_an_advice_run_loads_and_replays_its_own_evaluation(tmp_path):
+    """A run whose network takes features=advice (the aim features and the aimed teacher's
+    action one-hot), trained here in a few hundred steps: the loaded policy computes the
+    features from the raw observation itself, and its episodes are the run's last evaluation.
+    Half the steps learn the teacher's labels (imitation=2, every episode guided), so the
+    trained network has left the initial one's play: its last evaluation differs from the
+    step-0 row, and the layouts end differently (a wall on the left, the time limit elsewhere)."""
+    out = tmp_path / "run"
+    sets = ["features=advice", "teacher=aimed", "imitation=2", "eps_p=1", "learning_rate=1e-3",
+            "chunk_steps=100", "buffer_size=64", "batch_size=16", "learning_starts=32",
+            "hidden=16,16", "num_eval_layouts=2", "max_steps_in_episode=40"]
+    assert main(["train", "--total-steps", "200", *[a for s in sets for a in ("--set", s)],
+                 "--no-progress", "--no-gif", "--out", str(out)]) == 0
+    pol = gdqn_jax.load_policy(out)
+    assert (pol.algo, pol.seed, pol.env_steps, pol.continuous) == ("gdqn", 0, 200, False)
+    assert int(pol.env_params.max_steps_in_episode) == 40
+    rows = io.read_csv(out / "metrics.csv")
+    first, row = rows[0], rows[-1]
+    assert int(first["env_steps"]) == 0 and int(row["env_steps"]) == 200
+    steps = {}
+    for name in ("left", "middle", "right"):
+        played = play(pol, FIXED[name])
+        assert io.format_value(np.float32(played.ret)) == row[f"eval_{name}_return"], name
+        assert played.steps == float(row[f"eval_{name}_steps"]), name
+        assert played.goal == bool(float(row[f"eval_{name}_goal"])), name
+        assert played.strike == bool(float(row[f"eval_{name}_strike"])), name
+        steps[name] = played.steps
+    keys = jax.random.split(jax.random.key(2024), 2)
+    layouts = np.asarray(jax.vmap(sample_layout, in_axes=(0, None))(keys, pol.env_params))
+    rets = [play(pol, xy).ret for xy in layouts]
+    assert np.mean(np.float32(rets)) == pytest.approx(float(row["eval_random_return"]),
+                                                      rel=1e-6)
+    # a replay that tells this network from others: not every layout ends alike, and the
+    # initial network's evaluation was another
+    assert len(set(steps.values())) > 1 or len(set(rets)) > 1
+    assert any(first[f"eval_{n}_steps"] != row[f"eval_{n}_steps"] for n in FIXED)
