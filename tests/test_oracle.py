@@ -3,6 +3,7 @@ the command line. One small planner config is compiled once (for batches of 3) a
 
 import json
 import math
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -11,7 +12,10 @@ import pytest
 
 import gdqn_jax
 from gdqn_jax import oracle
+from gdqn_jax.agents.gdqn import TrainConfig
+from gdqn_jax.evaluate import FIXED_NAMES
 from gdqn_jax.oracle.bound import _max_speed_from
+from gdqn_jax.runner import _eval_set, default_oracle_random
 
 PRESET = "paper"
 # Only fields the command line sets, so `main` below reuses this compilation.
@@ -210,3 +214,57 @@ def test_config_rejects_bad_values_by_name():
         oracle.OracleConfig(smoothing=1.5)
     with pytest.raises(ValueError, match="iterations"):
         oracle.OracleConfig(iterations=0, polish=0, profile_iterations=0)
+
+
+SHIPPED = sorted((Path(oracle.__file__).parent / "data").glob("*.json"))
+
+
+def _shipped_eval_set(preset):
+    """The random and fixed evaluation layouts a run of the unmodified preset evaluates on, made
+    by the runner's own function with the TrainConfig defaults (256 layouts, eval_seed 2024)."""
+    plain = TrainConfig(preset=preset)
+    return _eval_set(preset, (), plain.num_eval_layouts, plain.eval_seed)
+
+
+def test_every_shipped_oracle_file_is_a_fixed_or_an_eval_one():
+    kinds = {p.stem.rsplit("_", 1)[1] for p in SHIPPED}
+    assert kinds <= {"fixed", "eval"}, SHIPPED  # a new kind would go unchecked below
+    assert {"paper_fixed", "paper_eval"} <= {p.stem for p in SHIPPED}
+
+
+@pytest.mark.parametrize("path", [p for p in SHIPPED if p.stem.endswith("_eval")],
+                         ids=lambda p: p.stem)
+def test_a_shipped_random_layout_oracle_planned_the_evaluations_own_layouts(path):
+    """The runner reports optimality_random over the first K random evaluation layouts as the
+    file's mean best return (default_oracle_random): the file's layouts must be those K, in
+    order, to float32 exactness."""
+    preset = path.stem[:-len("_eval")]
+    data = oracle.read_oracle(path)
+    assert data["preset"] == preset and data["settings"]["layouts"] == "eval"
+    entries = data["layouts"]
+    k = len(entries)
+    assert [e["name"] for e in entries] == [f"eval_{i:03d}" for i in range(k)]
+    drawn = np.asarray(_shipped_eval_set(preset).random_layouts)
+    assert drawn.dtype == np.float32 and 1 <= k <= drawn.shape[0]
+    np.testing.assert_array_equal(
+        np.asarray([e["puck_xy"] for e in entries], np.float32), drawn[:k],
+        err_msg=f"{path.name}: its layouts are not the first {k} random evaluation layouts; "
+                f"rerun `gdqn-jax oracle --layouts eval --num-random {k}`")
+    assert default_oracle_random(TrainConfig(preset=preset))["count"] == k
+
+
+@pytest.mark.parametrize("path", [p for p in SHIPPED if p.stem.endswith("_fixed")],
+                         ids=lambda p: p.stem)
+def test_a_shipped_fixed_layout_oracle_planned_the_fixed_layouts(path):
+    preset = path.stem[:-len("_fixed")]
+    data = oracle.read_oracle(path)
+    assert data["preset"] == preset and data["settings"]["layouts"] == "fixed"
+    assert [e["name"] for e in data["layouts"]] == list(FIXED_NAMES)
+    got = np.asarray([e["puck_xy"] for e in data["layouts"]])
+    want = gdqn_jax.fixed_layouts(preset)
+    np.testing.assert_array_equal(got, [want[n] for n in FIXED_NAMES],
+                                  err_msg=f"{path.name}: not the preset's fixed layouts")
+    # and the evaluation's, in float32 as it rolls them out
+    np.testing.assert_array_equal(got.astype(np.float32),
+                                  np.asarray(_shipped_eval_set(preset).fixed_layouts),
+                                  err_msg=f"{path.name}: not the evaluation's fixed layouts")
