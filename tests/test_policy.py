@@ -120,7 +120,8 @@ def test_the_loaded_policy_replays_the_runs_own_evaluation(seed):
     assert int(row["env_steps"]) == pol.env_steps
     for name in ("left", "middle", "right"):
         played = play(pol, FIXED[name])
-        assert io.format_value(np.float32(played.ret)) == row[f"eval_{name}_return"], name
+        # the run was written on another CPU: the same episode, its return to float32 rounding
+        assert played.ret == pytest.approx(float(row[f"eval_{name}_return"]), rel=1e-6), name
         assert played.steps == float(row[f"eval_{name}_steps"]), name
         assert played.goal == bool(float(row[f"eval_{name}_goal"])), name
         assert played.strike == bool(float(row[f"eval_{name}_strike"])), name
@@ -162,7 +163,7 @@ def test_a_ddpg_run_gives_the_continuous_actor():
     row = _last_eval(DDPG, 3)
     for name in ("left", "middle", "right"):
         played = play(pol, FIXED[name])
-        assert io.format_value(np.float32(played.ret)) == row[f"eval_{name}_return"], name
+        assert played.ret == pytest.approx(float(row[f"eval_{name}_return"]), rel=1e-6), name
         assert played.steps == float(row[f"eval_{name}_steps"]), name
 
 
@@ -272,8 +273,8 @@ def test_a_checkpoint_of_an_older_format_loads_with_the_notice():
         pol = gdqn_jax.load_policy(folder)
     row = _last_eval(folder, 0)
     for name in ("left", "middle"):
-        assert io.format_value(np.float32(play(pol, FIXED[name]).ret)) == \
-            row[f"eval_{name}_return"]
+        assert play(pol, FIXED[name]).ret == pytest.approx(
+            float(row[f"eval_{name}_return"]), rel=1e-6)
 
 
 def test_an_advice_run_loads_and_replays_its_own_evaluation(tmp_path):
