@@ -295,20 +295,21 @@ def make_optimizer():
 
 
 def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams):
-    """The guided episodes' teacher: (guide(env_state, plan) -> grid action, plans or None).
+    """The guided episodes' teacher: (guide(env_state, plan, aim=None) -> grid action, plans or
+    None); `aim` is the episode's aim where the trainer carries one (None: searched here).
 
     "paper": the Section 4.5 teacher (head for the puck at top speed). "aimed": the aimed
     teacher of `gdqn_jax.env.aimed` (comes round onto the puck-goal line at full diagonal speed).
     "oracle": the shipped oracle plans of the preset's fixed layouts, replayed open loop; a guided
     episode then starts on one of those layouts (`plan` is its index)."""
     if config.teacher == "paper":
-        return (lambda state, plan, aim: env.teacher_action(state, env_params)), None
+        return (lambda state, plan, aim=None: env.teacher_action(state, env_params)), None
     if config.teacher == "aimed":
         from gdqn_jax.env import aimed
 
         bonus = float(config.aim_goal_bonus)
-        return (lambda state, plan, aim: aimed.aimed_teacher_action(state, env_params, bonus,
-                                                                    aim)), None
+        return (lambda state, plan, aim=None: aimed.aimed_teacher_action(
+            state, env_params, bonus, aim)), None
     from gdqn_jax.evaluate import FIXED_NAMES
     from gdqn_jax.oracle import NO_OP
 
@@ -321,7 +322,7 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams):
     actions = jnp.asarray(actions)
     xy = jnp.asarray([table[n]["puck_xy"] for n in FIXED_NAMES], jnp.float32)
 
-    def guide(state, plan, aim):
+    def guide(state, plan, aim=None):
         t = jnp.minimum(state.time, horizon - 1)
         return actions[jnp.maximum(plan, 0), t]
 
