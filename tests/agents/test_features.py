@@ -123,39 +123,57 @@ def test_aim_features_follow_the_aimed_teachers_goal_bonus():
     assert normals[100.0] - normals[0.0] > 10.0
 
 
+# key 1: both tables end an episode within 60 steps; guided and unguided steps both occur
+KEY = 1
+
+
 def test_advice_features_one_hot_the_teachers_action_and_the_guide_plays_it():
     # features="advice" are the aim features plus the aimed teacher's action one-hot; with
     # teacher="aimed" the trainer's guided steps read their action off them instead of a second
     # search, and imitation=2 stores the teacher's label on every step, the learner's own
-    # (unguided) ones too. Each stored row's observation is recovered from its first 8 entries
-    # (obs / obs_scale) and the teacher called on it afresh: every label must be its action, the
-    # advice one-hot that action, the first 28 entries the aim features, and a guided step's
-    # action the label.
+    # (unguided) ones too. The trainer searches each table's aim once per episode, at its reset,
+    # and carries it (TrainState.aim). Each stored row's observation is recovered from its first
+    # 8 entries (obs / obs_scale) and the teacher called on it afresh, searching its own aim:
+    # every label must be its action, the advice one-hot that action, the first 28 entries the
+    # aim features, a guided step's action the label, and the carried aims the current pucks'.
     bonus, env = 100.0, StrikeEnv()
-    cfg = TrainConfig(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8,
+    cfg = TrainConfig(total_steps=240, chunk_steps=120, buffer_size=240, batch_size=8,
                       hidden=(8,), learning_starts=40, num_eval_layouts=2, imitation=2,
-                      teacher="aimed", features="advice", aim_goal_bonus=bonus)
+                      teacher="aimed", features="advice", aim_goal_bonus=bonus, num_envs=2)
     trainer = make_train(cfg, env, PARAMS)
-    hp = make_hparams("gdqn", eps_p=0.5)  # seed 2: an unguided episode, then a guided one
-    ts0 = jax.jit(trainer.init)(jax.random.key(2), hp)  # jitted: eagerly the search takes 20 s
+    hp = make_hparams("gdqn", eps_p=0.5)
+    ts0 = jax.jit(trainer.init)(jax.random.key(KEY), hp)  # jitted: eagerly the search takes 20 s
     ts, _ = jax.jit(trainer.run_chunk)(ts0, hp)
     data = ts.buffer.data
-    stored, label, action, guided, done = (np.asarray(x[:60]) for x in (
-        data.obs, data.teacher, data.action, data.guided, data.terminated))
-    assert stored.shape == (60, feature_size("advice")) == (60, 28 + 25)
-    obs = stored[:, :8] * np.asarray(obs_scale(PARAMS))
-    np.testing.assert_allclose(obs[0], ts0.obs, rtol=1e-6, atol=1e-6)
+    stored, nxt, label, action, guided, done = (np.asarray(x[:120]) for x in (
+        data.obs, data.next_obs, data.teacher, data.action, data.guided, data.terminated))
+    assert stored.shape == (120, feature_size("advice")) == (120, 28 + 25)
+    scale = np.asarray(obs_scale(PARAMS))
+    obs = stored[:, :8] * scale
+    np.testing.assert_allclose(obs[:2], ts0.obs, rtol=1e-6, atol=1e-6)
 
     def fresh(o):
         a = aimed.aimed_teacher_action(aimed.state_from_obs(o), PARAMS, bonus)
-        return a, make_features("aim", PARAMS, bonus)(o)
+        return a, make_features("advice", PARAMS, bonus)(o)
 
-    teacher, aim_f = (np.asarray(x) for x in jax.jit(jax.vmap(fresh))(obs))
-    # both kinds of step, an episode end between them, more than one advised action on each
+    teacher, adv_f = (np.asarray(x) for x in jax.jit(jax.vmap(fresh))(obs))
+    # both kinds of step, an episode end, more than one advised action on each
     assert guided.any() and (~guided).any() and done.any()
     assert len(set(teacher[guided].tolist())) > 1 and len(set(teacher[~guided].tolist())) > 1
     np.testing.assert_array_equal(label, teacher)  # guided and unguided steps alike
     np.testing.assert_array_equal(stored[:, 28:], np.eye(25, dtype=np.float32)[teacher])
-    np.testing.assert_allclose(stored[:, :28], aim_f, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(stored, adv_f, rtol=1e-5, atol=1e-6)
     np.testing.assert_array_equal(action[guided], teacher[guided])  # the guide plays it
     assert (action[~guided] != teacher[~guided]).any()  # the learner's own steps are not its
+    # the next observations that are not terminal (a strike moves the puck) likewise
+    _, adv_next = (np.asarray(x) for x in jax.jit(jax.vmap(fresh))(nxt[~done, :8] * scale))
+    np.testing.assert_allclose(nxt[~done], adv_next, rtol=1e-5, atol=1e-6)
+    # episodes ended mid-chunk (new aims searched), and the carried aims are the pucks' now
+    assert int(ts.episodes) >= 1
+    want = jax.jit(jax.vmap(lambda p: aimed.aim(p, PARAMS, bonus)))(ts.env_state.puck_pos)
+    np.testing.assert_allclose(np.asarray(ts.aim), np.asarray(want), rtol=0, atol=1e-6)
+
+
+def test_features_refuse_an_aim_they_do_not_use():
+    with pytest.raises(ValueError, match="features 'geom' take no aim"):
+        make_features("geom", PARAMS)(jnp.zeros(8), aim=jnp.float32(0))
