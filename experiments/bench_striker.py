@@ -16,23 +16,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import time
 
 import jax
 
 import gdqn_jax
 from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train
 from gdqn_jax.agents.option_sets import option_set
+from gdqn_jax.bench.common import best_seconds
 from gdqn_jax.env import aimed
-
-
-def _best(fn, repeats):
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main(argv=None) -> int:
@@ -61,7 +52,7 @@ def main(argv=None) -> int:
         state["ts"], m = chunk(state["ts"], hp)
         return m
 
-    chunk_s = _best(one_chunk, args.repeats)
+    chunk_s = best_seconds(one_chunk, repeats=args.repeats)
 
     # the search alone: 2 per table and scan step, on the tables' current pucks
     pucks = state["ts"].env_state.puck_pos
@@ -76,7 +67,7 @@ def main(argv=None) -> int:
         return jax.lax.scan(body, pucks, None, length=cfg.scan_steps)[0]
 
     searches(pucks).block_until_ready()
-    search_s = _best(lambda: searches(pucks), args.repeats)
+    search_s = best_seconds(searches, pucks, repeats=args.repeats)
     print(json.dumps({
         "chunk_env_steps": args.chunk_steps,
         "acting_only": args.acting_only,

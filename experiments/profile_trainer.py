@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import time
 
 import jax
 import jax.numpy as jnp
@@ -31,19 +30,8 @@ import gdqn_jax
 from gdqn_jax.agents import replay
 from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train
 from gdqn_jax.bench.ceiling import make_update, random_transitions
-from gdqn_jax.bench.common import BenchConfig
+from gdqn_jax.bench.common import BenchConfig, best_seconds
 from gdqn_jax.env import step_autoreset
-
-
-def _best(fn, arg, repeats):
-    out = fn(arg)  # warm (compiled already by the caller's lower/compile or the first call)
-    jax.block_until_ready(out)
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(arg))
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main(argv=None) -> int:
@@ -62,7 +50,8 @@ def main(argv=None) -> int:
         ts = jax.jit(trainer.init)(jax.random.key(0), hp)
         chunk = jax.jit(trainer.run_chunk)
         ts, _ = chunk(ts, hp)  # past learning_starts
-        rows[name] = _best(lambda t, chunk=chunk: chunk(t, hp)[1], ts, args.repeats)
+        rows[name] = best_seconds(lambda t, chunk=chunk: chunk(t, hp)[1], ts,
+                                  repeats=args.repeats)
 
     obs, state = env.reset(jax.random.key(1), params)
 
@@ -75,7 +64,7 @@ def main(argv=None) -> int:
             return s, None
         return jax.lax.scan(body, state, jax.random.split(jax.random.key(2), n))[0]
 
-    rows["env"] = _best(env_steps, state, args.repeats)
+    rows["env"] = best_seconds(env_steps, state, repeats=args.repeats)
 
     bench = BenchConfig()
     buffer = replay.make_replay(bench.buffer_size, bench.batch_size)
@@ -88,7 +77,7 @@ def main(argv=None) -> int:
     def inserts(buf):
         return jax.lax.scan(lambda b, t: (buffer.add(b, t), None), buf, items)[0]
 
-    rows["insert"] = _best(inserts, buf, args.repeats)
+    rows["insert"] = best_seconds(inserts, buf, repeats=args.repeats)
 
     @jax.jit
     def samples(buf):
@@ -96,7 +85,7 @@ def main(argv=None) -> int:
             return acc + jnp.sum(buffer.sample(buf, k).reward), None
         return jax.lax.scan(body, jnp.float32(0), jax.random.split(jax.random.key(4), n))[0]
 
-    rows["sample"] = _best(samples, buf, args.repeats)
+    rows["sample"] = best_seconds(samples, buf, repeats=args.repeats)
 
     init, update, _ = make_update(dataclasses.replace(bench))
     carry = (*init(jax.random.key(5)), jax.random.key(6))
@@ -110,7 +99,7 @@ def main(argv=None) -> int:
             return (p, t, o, key), loss
         return jax.lax.scan(body, carry, None, length=n)[0]
 
-    rows["update"] = _best(updates, carry, args.repeats)
+    rows["update"] = best_seconds(updates, carry, repeats=args.repeats)
     us = {k: round(v / n * 1e6, 1) for k, v in rows.items()}
     print(json.dumps({"us_per_step": us, "steps": n, "jax": jax.__version__}))
     return 0

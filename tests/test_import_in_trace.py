@@ -26,9 +26,11 @@ cfg = TrainConfig(features="aim", teacher="paper", total_steps=16, chunk_steps=1
                   num_eval_layouts=1)
 trainer = make_train(cfg, env, params)
 hp = make_hparams("gdqn")
-ts = jax.jit(trainer.init)(jax.random.key(1), hp)
-ts, m = jax.jit(trainer.run_chunk)(ts, hp)
-assert int(ts.env_steps) == 16
+ts = jax.jit(trainer.init)(jax.random.key(1), hp)  # a trace and a run of the aim search
+# then the chunk's trace, where a leaked tracer fails (lowered, not compiled: the run adds
+# nothing to this check but seconds of compile)
+lowered = jax.jit(trainer.run_chunk).lower(ts, hp)
+assert lowered.out_info[0].env_steps.shape == ()
 print("ok")
 """
 

@@ -218,6 +218,18 @@ def timed_calls(call, state, repeats: int):
     return state, walls[best], cpus[best], walls
 
 
+def best_seconds(fn, *args, repeats: int = 3) -> float:
+    """The best wall seconds of `fn(*args)` (waited on) over `repeats` calls, after one call to
+    warm up (and compile). For functions whose result is not fed back; see `timed_calls`."""
+    jax.block_until_ready(fn(*args))
+    walls = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        walls.append(time.perf_counter() - start)
+    return min(walls)
+
+
 def _rate(n: float, seconds: float) -> float | None:
     return n / seconds if seconds and seconds > 0 else None
 
