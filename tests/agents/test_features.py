@@ -156,7 +156,14 @@ def test_advice_features_one_hot_the_teachers_action_and_the_guide_plays_it():
         a = aimed.aimed_teacher_action(aimed.state_from_obs(o), PARAMS, bonus)
         return a, make_features("advice", PARAMS, bonus)(o)
 
-    teacher, adv_f = (np.asarray(x) for x in jax.jit(jax.vmap(fresh))(obs))
+    # one program for every fresh search: the stored observations, the next observations that
+    # are not terminal (a strike moves the puck), and the tables' observations now
+    live = ~done
+    now = np.asarray(ts.obs)
+    every = np.concatenate([obs, nxt[live, :8] * scale, now])
+    teacher_all, adv_all = (np.asarray(x) for x in jax.jit(jax.vmap(fresh))(every))
+    n, m = len(obs), int(live.sum())
+    teacher, adv_f = teacher_all[:n], adv_all[:n]
     # both kinds of step, an episode end, more than one advised action on each
     assert guided.any() and (~guided).any() and done.any()
     assert len(set(teacher[guided].tolist())) > 1 and len(set(teacher[~guided].tolist())) > 1
@@ -165,13 +172,13 @@ def test_advice_features_one_hot_the_teachers_action_and_the_guide_plays_it():
     np.testing.assert_allclose(stored, adv_f, rtol=1e-5, atol=1e-6)
     np.testing.assert_array_equal(action[guided], teacher[guided])  # the guide plays it
     assert (action[~guided] != teacher[~guided]).any()  # the learner's own steps are not its
-    # the next observations that are not terminal (a strike moves the puck) likewise
-    _, adv_next = (np.asarray(x) for x in jax.jit(jax.vmap(fresh))(nxt[~done, :8] * scale))
-    np.testing.assert_allclose(nxt[~done], adv_next, rtol=1e-5, atol=1e-6)
-    # episodes ended mid-chunk (new aims searched), and the carried aims are the pucks' now
+    np.testing.assert_allclose(nxt[live], adv_all[n:n + m], rtol=1e-5, atol=1e-6)
+    # episodes ended mid-chunk (new aims searched), and the carried aims are the pucks' now:
+    # the contact normal (cos, sin) of the aim features (columns 21-22)
     assert int(ts.episodes) >= 1
-    want = jax.jit(jax.vmap(lambda p: aimed.aim(p, PARAMS, bonus)))(ts.env_state.puck_pos)
-    np.testing.assert_allclose(np.asarray(ts.aim), np.asarray(want), rtol=0, atol=1e-6)
+    aim = np.asarray(ts.aim)
+    np.testing.assert_allclose(np.stack([np.cos(aim), np.sin(aim)], axis=1),
+                               adv_all[n + m:, 21:23], rtol=0, atol=1e-6)
 
 
 def test_features_refuse_an_aim_they_do_not_use():
