@@ -22,7 +22,9 @@ Beyond the paper (each off by default, so the defaults are Algorithm 1 exactly):
   shipped oracle plans replayed on the fixed layouts.
 - `features`: the Q-network's input, the raw observation or it with geometric (or aim, or aim
   and the aimed teacher's advised action) features computed from it
-  (`gdqn_jax.agents.features`); the buffer then stores the features.
+  (`gdqn_jax.agents.features`); the buffer then stores the features. The aim these features
+  and the aimed teacher use depends on the puck at rest alone: each table searches it at its
+  episode's reset and carries it (`TrainState.aim`).
 """
 
 from __future__ import annotations
