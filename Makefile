@@ -42,7 +42,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 # An interrupted `make train` resumes from its last checkpoint instead of starting over.
-# The learning study's best recipe (README, "Does it learn the aimed strike?"): a guided DQN with
+# The learning study's best recipe (docs/learning-study.md): a guided DQN with
 # more prior knowledge than the paper's (the aimed teacher, its labels, the aim features).
 train: $(STAMP)
 	@if [ -f runs/train/checkpoint.msgpack ]; then \

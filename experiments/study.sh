@@ -2,7 +2,7 @@
 # The learning study of issue 10: one arm per call, pinned to one core, resumable.
 #   experiments/study.sh ARM CORE [SEED] [extra gdqn-jax flags]
 # Results: runs/study/ARM[-sSEED]/metrics.csv; `python experiments/study_table.py runs/study`
-# tabulates. Every arm of the README's study tables ran with the flags below and
+# tabulates. Every arm of the study tables of docs/learning-study.md ran with the flags below and
 # --total-steps 3200000 (or 4800000) --set chunk_steps=160000, except round 3's
 # striker-advice-imit0 and -w1: --total-steps 1600000 --set chunk_steps=80000, as make train.
 set -euo pipefail

@@ -13,7 +13,7 @@ otherwise, a run is laid out on the cores it may use:
 
 `GDQN_THREADS=xla` leaves XLA's own threading alone; an XLA_FLAGS that already forces a host
 device count, or a process already restricted to one core, is left as it is. Nothing here
-changes a run's numbers beyond what the batch layout does (see README, Reproducibility).
+changes a run's numbers beyond what the batch layout does (see docs/training.md, Reproducibility).
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ os.environ.setdefault("GDQN_THREADS", "xla")
 # compare bits compare two programs compiled in the same process (under the same emitters), or
 # replay the tiny run folders in tests/data (written under the default), which hold under both.
 # They are not the library's setting: on the striker's program they run 30% slower and give
-# other bits (README, "Reproducibility").
+# other bits (docs/training.md, "Reproducibility").
 # GDQN_TEST_XLA_EMITTERS=default runs the suite under the default. Only a jaxlib that knows the
 # flag gets it (XLA aborts on an unknown one): the probe runs once per session, and workers and
 # subprocesses inherit its answer.

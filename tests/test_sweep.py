@@ -90,7 +90,7 @@ def test_two_processes_train_their_shares_and_merge(tmp_path):
     """One real two-process sweep (each process with two forced host devices). The merged
     metrics have every element at every evaluation in single-process order, with the counts a
     run of 40 steps gives; the numbers of a single-process run are not compared here (a
-    smaller vmapped batch may round differently, README: Reproducibility)."""
+    smaller vmapped batch may round differently, docs/training.md: Reproducibility)."""
     coord = f"127.0.0.1:{_free_port()}"
     parts = [_sweep("--out", str(tmp_path), "--num-processes", "2", "--process-id", str(i),
                     "--coordinator", coord) for i in range(2)]

@@ -10,7 +10,7 @@ under one name, for `gdqn-jax train --hparams NAME` (or `--hparams FILE.json` of
   C <- 1.2 C every 2 copies), a 300-step episode cap, 5 observation episodes before learning,
   and their mean-repelling OU update with sigma 50 driven by N(0, 0.3^2), i.e. sigma 15 here.
   Its purpose is to say whether the paper's result depends on these settings.
-- "striker": the learning study's recipe (README, "Does it learn the aimed strike?"): the
+- "striker": the learning study's recipe (docs/learning-study.md): the
   aimed teacher guides, aiming for goals (`aim_goal_bonus=100`), the margin loss (weight 10)
   pulls towards its action on every step (`imitation=2`), the Q-network (256-256) sees the aim
   features and the teacher's advised action (`features=advice`), 16 tables with 5-step targets

@@ -132,7 +132,7 @@ def test_vmapped_seeds_equal_solo_runs(trainer):
     """Seed k of a batch (the runner's batched init) starts from the solo run's state bit for
     bit (its network, layout and draws), and a vmapped chunk past learning_starts (69 updates)
     ends where the solo run ends: the same actions, and parameters and metrics within float32
-    rounding (a vmapped matmul may round differently, so not bit for bit; README:
+    rounding (a vmapped matmul may round differently, so not bit for bit; docs/training.md:
     Reproducibility)."""
     hp = make_hparams("gdqn")
     seeds = [5, 6, 7]
