@@ -255,12 +255,15 @@ def _check_shapes(path: Path, template: Any, restored: Any) -> None:
     flat_t, _ = jax.tree_util.tree_flatten_with_path(template)
     flat_r = jax.tree.leaves(restored)
     if len(flat_t) != len(flat_r):  # e.g. a leaf the older format had no value for
-        missing = [jax.tree_util.keystr(w) for w, _ in flat_t][len(flat_r):][:1]
+        names = lambda tree: [jax.tree_util.keystr(w)
+                              for w, _ in jax.tree_util.tree_flatten_with_path(tree)[0]]
+        have = set(names(restored))
+        missing = [k for k in names(template) if k not in have]
         raise RunFolderError(
             f"{path}: the checkpoint's train state has {len(flat_r)} leaves but this run's has "
-            f"{len(flat_t)} (first unmatched near {missing}); it was written by another version "
-            f"of gdqn_jax or for another config, so it cannot be resumed: train into a new "
-            f"folder, or resume it with the version that wrote it")
+            f"{len(flat_t)} (missing: {', '.join(missing[:3]) or 'none by name'}); it was "
+            f"written by another version of gdqn_jax or for another config, so it cannot be "
+            f"resumed: train into a new folder, or resume it with the version that wrote it")
     for (where, t), r in zip(flat_t, flat_r, strict=True):
         if np.shape(t) != np.shape(r):
             raise RunFolderError(

@@ -90,7 +90,10 @@ def idlest_core(before: str, after: str, cores) -> int | None:
     """The least busy of `cores` between two /proc/stat snapshots (texts), ties to the lowest
     core number; None (the caller falls back) if a snapshot is malformed or one of `cores` was
     not measured. A pure function of its arguments (the tests call it)."""
-    busy = busy_fractions(before, after)
+    return _idlest(busy_fractions(before, after), cores)
+
+
+def _idlest(busy: dict[int, float] | None, cores) -> int | None:
     cores = sorted(cores)
     if busy is None or not cores or any(c not in busy for c in cores):
         return None
@@ -115,10 +118,9 @@ def _measure_idlest(cores: list[int], interval: float = SAMPLE_INTERVAL_S
     after = _read_proc_stat()
     if after is None:
         return None
-    core = idlest_core(before, after, cores)
-    if core is None:
-        return None
-    return core, busy_fractions(before, after)[core]
+    busy = busy_fractions(before, after)
+    core = _idlest(busy, cores)
+    return None if core is None else (core, busy[core])
 
 
 def configure(batch: int) -> str:

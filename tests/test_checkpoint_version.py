@@ -241,5 +241,6 @@ def test_a_format_3_run_that_carries_an_aim_is_refused_by_name(template):
     it (it would have to be searched again), so loading refuses it rather than half-restore it."""
     with_aim = template.replace(aim=jnp.zeros(template.episodes.shape, jnp.float32))
     with pytest.warns(io.CheckpointMigrated), pytest.raises(
-            io.RunFolderError, match=r"has \d+ leaves but this run's has \d+ .*cannot be resumed"):
+            io.RunFolderError, match=r"has \d+ leaves but this run's has \d+ \(missing: "
+                                    r"\S*aim\S*\).*cannot be resumed"):
         io.load_checkpoint(FORMAT2, with_aim)
