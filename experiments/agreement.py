@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import gdqn_jax
-from gdqn_jax import io
+from gdqn_jax import runs
 from gdqn_jax.env.aimed import aimed_teacher_action, state_from_obs
 from gdqn_jax.evaluate import make_eval_set, observation, state_at
 from gdqn_jax.oracle.results import shipped_oracle
@@ -64,7 +64,7 @@ def main(argv=None):
     rows = []
     for run in args.runs:
         pol = gdqn_jax.load_policy(run, seed=args.seed)
-        bonus = float(io.read_json(pol.folder / "config.json")["config"].get("aim_goal_bonus", 0))
+        bonus = float(runs.read_json(pol.folder / "config.json")["config"].get("aim_goal_bonus", 0))
         env, params = pol.env, pol.env_params
         layouts = make_eval_set(env, params, pol.preset, 256, 2024).random_layouts[: len(best)]
         teacher = lambda o, b=bonus, p=params: aimed_teacher_action(state_from_obs(o), p, b)

@@ -33,7 +33,7 @@ def main(argv=None) -> int:
     results["env_vmapped_over_gym"] = ratio
     print(f"best vmapped / gymnasium: {ratio:,.0f}x")
     if args.out:
-        from gdqn_jax.io import write_json
+        from gdqn_jax.runs import write_json
 
         write_json(args.out, results)
     return 0

@@ -18,8 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import gdqn_jax
-from gdqn_jax.agents.gdqn import shipped_oracle_plans
 from gdqn_jax.env.strike import state_at
+from gdqn_jax.oracle.results import shipped_oracle_plans
 
 GAMMAS = (1.0, 0.99, 0.999)
 
@@ -43,12 +43,12 @@ def discounted(rewards: np.ndarray, gamma: float) -> float:
 
 
 def learned_policy(run_dir: str, seed: int):
-    from gdqn_jax import io
+    from gdqn_jax import runs
     from gdqn_jax.runner import RunSpec, build
 
-    spec = RunSpec.from_json(io.read_json(f"{run_dir}/config.json"))
+    spec = RunSpec.from_json(runs.read_json(f"{run_dir}/config.json"))
     prog = build(spec)
-    ts, _ = io.load_checkpoint(run_dir, prog["init"](prog["keys"], prog["hparams"]))
+    ts, _ = runs.load_checkpoint(run_dir, prog["init"](prog["keys"], prog["hparams"]))
     b = [s for _, s in spec.batch].index(seed)
     net = jax.tree.map(lambda x: x[b], ts.params)
     act = jax.jit(lambda obs: prog["trainer"].policy(net, obs))

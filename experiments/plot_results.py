@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from gdqn_jax import io  # noqa: E402
+from gdqn_jax import runs  # noqa: E402
 from gdqn_jax.reproduce import (  # noqa: E402
     EXPERIMENT_FILE,
     FIXED,
@@ -43,11 +43,11 @@ def load_experiment_results(results: Path, name: str) -> Experiment:
     path = Path(results) / name / EXPERIMENT_FILE
     if not path.is_file():
         raise ExperimentError(f"{path.parent}: no results (run `reproduce.py run {name}` first)")
-    return Experiment.from_json(io.read_json(path))
+    return Experiment.from_json(runs.read_json(path))
 
 
 def labelled_rows(folder: Path, labels: list[str]) -> list[dict]:
-    rows = io.read_csv(folder / "metrics.csv")
+    rows = runs.read_csv(folder / "metrics.csv")
     for r in rows:
         r["label"] = labels[int(r["point"])]
     return rows
@@ -57,7 +57,7 @@ def read_oracle(path: Path | None) -> dict[str, dict]:
     """{layout name: entry} of an oracle JSON (`layouts`: name, puck_xy, best_return, actions)."""
     if path is None or not Path(path).is_file():
         return {}
-    obj = io.read_json(path)
+    obj = runs.read_json(path)
     return {e["name"]: e for e in obj.get("layouts", []) if e.get("name") in FIXED}
 
 
@@ -88,7 +88,7 @@ def plot_finals(exp: Experiment, out: Path) -> Path:
 
     entries = []
     for run in exp.runs:
-        entries += summarize(io.read_csv(out / run.dir / "metrics.csv"), run.labels)
+        entries += summarize(runs.read_csv(out / run.dir / "metrics.csv"), run.labels)
     labels = [e["label"] for e in entries]
     y = np.arange(len(entries))
     fig, axes = plt.subplots(1, 3, figsize=(15, 0.5 * len(entries) + 2), sharey=True)
@@ -128,16 +128,16 @@ def load_trained(folder: Path):
     """(program, spec, batched params) of the run folder's checkpoint."""
     from gdqn_jax.runner import RunSpec, build
 
-    spec = RunSpec.from_json(io.read_json(folder / "config.json"))
+    spec = RunSpec.from_json(runs.read_json(folder / "config.json"))
     prog = build(spec)
     template = prog["init"](prog["keys"], prog["hparams"])
-    ts, meta = io.load_checkpoint(folder, template)
+    ts, meta = runs.load_checkpoint(folder, template)
     return prog, spec, ts.params, meta
 
 
 def best_element(folder: Path, spec, point: int) -> tuple[int, int]:
     """(batch index, seed) of the point's seed with the best final random-layout return."""
-    rows = io.read_csv(folder / "metrics.csv")
+    rows = runs.read_csv(folder / "metrics.csv")
     last = {}
     for r in rows:
         if int(r["point"]) == point:

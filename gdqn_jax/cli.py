@@ -114,14 +114,14 @@ def _threads(spec) -> None:
 
 
 def cmd_train(args) -> int:
-    from gdqn_jax import io
+    from gdqn_jax import runs
     from gdqn_jax.runner import RunSpec, train_run
 
     if args.resume:
         folder = Path(args.resume)
-        if not (folder / "config.json").is_file() or not (folder / io.CHECKPOINT).is_file():
+        if not (folder / "config.json").is_file() or not (folder / runs.CHECKPOINT).is_file():
             raise UsageError(f"--resume {folder}: not a run folder (no config.json/checkpoint)")
-        spec = RunSpec.from_json(io.read_json(folder / "config.json"))
+        spec = RunSpec.from_json(runs.read_json(folder / "config.json"))
         _threads(spec)
         if args.total_steps is not None:
             spec.config = dataclasses.replace(spec.config, total_steps=args.total_steps)
@@ -130,7 +130,7 @@ def cmd_train(args) -> int:
     else:
         spec = spec_from_args(args)
         out = Path(args.out or f"runs/{spec.config.algo}-{spec.config.preset}-s{args.seed}")
-        if (out / io.CHECKPOINT).exists():
+        if (out / runs.CHECKPOINT).exists():
             raise UsageError(f"--out {out}: already holds a run; use --resume {out} or a new --out")
         resume = False
     result = train_run(spec, out, resume=resume, progress=not args.no_progress)
@@ -189,7 +189,7 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
 
 def cmd_sweep(args) -> int:
     """A sweep, possibly one process of several; resumes a part that has a checkpoint."""
-    from gdqn_jax import io, sweep
+    from gdqn_jax import runs, sweep
     from gdqn_jax.runner import RunSpec, train_run
 
     if args.merge:
@@ -204,9 +204,9 @@ def cmd_sweep(args) -> int:
     sweep.distributed_init(coordinator, n, i)
     spec = spec_from_args(args, i, n)
     out = sweep.part_dir(args.out, i, n) if n > 1 else Path(args.out)
-    resume = (out / io.CHECKPOINT).exists()
+    resume = (out / runs.CHECKPOINT).exists()
     if resume:  # an interrupted sweep goes on from its checkpoint, to the steps asked for now
-        saved = RunSpec.from_json(io.read_json(out / "config.json"))
+        saved = RunSpec.from_json(runs.read_json(out / "config.json"))
         saved.config = dataclasses.replace(saved.config, total_steps=spec.config.total_steps)
         spec = saved
     result = train_run(spec, out, resume=resume, progress=not args.no_progress)
@@ -220,11 +220,11 @@ def cmd_sweep(args) -> int:
 
 def finish(spec, out: Path, result, gif: bool = True) -> None:
     """The run folder's figure, the GIF of the learned strike and the printed table."""
-    from gdqn_jax import io
+    from gdqn_jax import runs
     from gdqn_jax.plots import plot_curves
     from gdqn_jax.runner import final_table
 
-    rows = io.read_csv(out / "metrics.csv")
+    rows = runs.read_csv(out / "metrics.csv")
     labels = [", ".join(f"{k}={v:g}" for k, v in p.items()) or spec.config.algo
               for p in spec.points]
     oracle = {f"eval_{n}_return": v for n, v in (spec.oracle or {}).items()}
@@ -260,16 +260,16 @@ def _learned_gif(result, out: Path) -> None:
 def cmd_eval(args) -> int:
     import jax
 
-    from gdqn_jax import io
+    from gdqn_jax import runs
     from gdqn_jax.runner import RunSpec, _rows, build, final_table
 
     folder = Path(args.dir)
     if not (folder / "config.json").is_file():
         raise UsageError(f"{folder}: not a run folder (no config.json)")
-    spec = RunSpec.from_json(io.read_json(folder / "config.json"))
+    spec = RunSpec.from_json(runs.read_json(folder / "config.json"))
     prog = build(spec)
     template = prog["init"](prog["keys"], prog["hparams"])
-    ts, meta = io.load_checkpoint(folder, template)
+    ts, meta = runs.load_checkpoint(folder, template)
     rows = _rows(spec, ts, None, prog["evaluate"](ts.params))
     jax.block_until_ready(ts)
     print(f"checkpoint at env step {meta['env_steps']}")
@@ -280,23 +280,23 @@ def cmd_eval(args) -> int:
 def cmd_migrate(args) -> int:
     """Rewrite the checkpoint of a run folder (or of each part of a sweep folder) in the current
     format, keeping the old file beside it."""
-    from gdqn_jax import io
+    from gdqn_jax import runs
 
     folder = Path(args.dir)
-    folders = [folder] if (folder / io.CHECKPOINT).is_file() else sorted(
-        p.parent for p in folder.glob(f"part-*-of-*/{io.CHECKPOINT}"))
+    folders = [folder] if (folder / runs.CHECKPOINT).is_file() else sorted(
+        p.parent for p in folder.glob(f"part-*-of-*/{runs.CHECKPOINT}"))
     if not folders:
-        raise UsageError(f"{folder}: not a run folder (no {io.CHECKPOINT}, no sweep parts)")
+        raise UsageError(f"{folder}: not a run folder (no {runs.CHECKPOINT}, no sweep parts)")
     for f in folders:  # every file checked before any is rewritten
-        why = io.format_refusal(f / io.CHECKPOINT, io.checkpoint_format(f))
+        why = runs.format_refusal(f / runs.CHECKPOINT, runs.checkpoint_format(f))
         if why:
-            raise io.RunFolderError(why)
+            raise runs.RunFolderError(why)
     for f in folders:
-        old, new = io.migrate_checkpoint(f)
+        old, new = runs.migrate_checkpoint(f)
         if old == new:
-            print(f"{f / io.CHECKPOINT}: already format {new}, nothing to do")
+            print(f"{f / runs.CHECKPOINT}: already format {new}, nothing to do")
         else:
-            print(f"{f / io.CHECKPOINT}: format {old} -> {new} (the old file kept as "
+            print(f"{f / runs.CHECKPOINT}: format {old} -> {new} (the old file kept as "
                   f"checkpoint.format{old}.msgpack)")
     return 0
 

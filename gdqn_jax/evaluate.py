@@ -13,9 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdqn_jax.env import EnvParams, StrikeEnv, fixed_layouts
-from gdqn_jax.env.strike import observation, sample_layout, state_at
-
-FIXED_NAMES = ("left", "middle", "right")
+from gdqn_jax.env.params import FIXED_NAMES
+from gdqn_jax.env.state import observation, sample_layout, state_at
 
 
 class EvalSet(NamedTuple):

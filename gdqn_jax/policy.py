@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
-from gdqn_jax import io
+from gdqn_jax import runs
 
 _PARTS = "part-*-of-*"
 
@@ -53,18 +53,18 @@ class Policy:
 def _run_folders(run_dir: Path) -> list[Path]:
     """The folders under run_dir that hold a config and a checkpoint (the run, or its parts)."""
     if not run_dir.is_dir():
-        raise io.RunFolderError(f"{run_dir}: no such folder")
+        raise runs.RunFolderError(f"{run_dir}: no such folder")
     if (run_dir / "config.json").is_file():
-        if not (run_dir / io.CHECKPOINT).is_file():
-            raise io.RunFolderError(
-                f"{run_dir}: a run folder without a {io.CHECKPOINT} (the run stopped before its "
+        if not (run_dir / runs.CHECKPOINT).is_file():
+            raise runs.RunFolderError(
+                f"{run_dir}: a run folder without a {runs.CHECKPOINT} (the run stopped before its "
                 f"first chunk ended): there is no trained policy to load")
         return [run_dir]
-    parts = sorted(p.parent for p in run_dir.glob(f"{_PARTS}/{io.CHECKPOINT}")
+    parts = sorted(p.parent for p in run_dir.glob(f"{_PARTS}/{runs.CHECKPOINT}")
                    if (p.parent / "config.json").is_file())
     if not parts:
-        raise io.RunFolderError(
-            f"{run_dir}: not a run folder (no config.json and {io.CHECKPOINT}, no sweep parts); "
+        raise runs.RunFolderError(
+            f"{run_dir}: not a run folder (no config.json and {runs.CHECKPOINT}, no sweep parts); "
             f"a run folder is what `gdqn-jax train --out DIR` writes")
     return parts
 
@@ -90,7 +90,7 @@ def locate(run_dir: Path | str, seed: int | None = None, point: int | None = Non
     run_dir = Path(run_dir)
     owners = []
     for folder in _run_folders(run_dir):
-        spec = RunSpec.from_json(io.read_json(folder / "config.json"))
+        spec = RunSpec.from_json(runs.read_json(folder / "config.json"))
         owners += [(folder, spec, b, p, s) for b, (p, s) in enumerate(spec.batch)]
     point = _choose("point", point, sorted({o[3] for o in owners}), run_dir)
     seed = _choose("seed", seed, sorted({o[4] for o in owners if o[3] == point}), run_dir)
@@ -103,18 +103,18 @@ def _restore_params(folder: Path, template: Any, raw: Any, index: int) -> Any:
         element = jax.tree.map(lambda x: np.asarray(x)[index], raw)
         params = serialization.from_state_dict(template, element)
     except (KeyError, ValueError, TypeError, IndexError) as err:
-        raise io.RunFolderError(
-            f"{folder / io.CHECKPOINT}: its networks do not match the run's config ({err})"
+        raise runs.RunFolderError(
+            f"{folder / runs.CHECKPOINT}: its networks do not match the run's config ({err})"
         ) from None
     flat_t, _ = jax.tree_util.tree_flatten_with_path(template)
     flat_p = jax.tree.leaves(params)
     if len(flat_t) != len(flat_p):
-        raise io.RunFolderError(f"{folder / io.CHECKPOINT}: its networks do not match the run's "
-                                f"config ({len(flat_p)} arrays, expected {len(flat_t)})")
+        raise runs.RunFolderError(f"{folder / runs.CHECKPOINT}: its networks do not match the "
+                                  f"run's config ({len(flat_p)} arrays, expected {len(flat_t)})")
     for (where, t), x in zip(flat_t, flat_p, strict=True):
         if np.shape(x) != tuple(t.shape):
-            raise io.RunFolderError(
-                f"{folder / io.CHECKPOINT}: network leaf {jax.tree_util.keystr(where)} has "
+            raise runs.RunFolderError(
+                f"{folder / runs.CHECKPOINT}: network leaf {jax.tree_util.keystr(where)} has "
                 f"shape {np.shape(x)}, the run's config gives {tuple(t.shape)}")
     return jax.tree.map(lambda t, x: jnp.asarray(x, t.dtype), template, params)
 
@@ -136,9 +136,9 @@ def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None 
     trainer = algo.make_train(config, env, env_params)
     hp = algo.make_hparams(config.algo, **spec.points[point])
     template = jax.eval_shape(trainer.init, jax.random.key(0), hp).params
-    state, meta = io.read_state(folder)
+    state, meta = runs.read_state(folder)
     if not isinstance(state, dict) or "params" not in state:
-        raise io.RunFolderError(f"{folder / io.CHECKPOINT}: no networks in the checkpoint")
+        raise runs.RunFolderError(f"{folder / runs.CHECKPOINT}: no networks in the checkpoint")
     params = _restore_params(folder, template, state["params"], index)
 
     if trainer.continuous:

@@ -35,7 +35,7 @@ import chex
 import msgpack
 import numpy as np
 
-from gdqn_jax import io
+from gdqn_jax import runs
 
 EXPERIMENTS_DIR = Path(__file__).resolve().parent.parent / "experiments"
 EXPERIMENT_FILE = "experiment.json"  # the resolved definition, written into the results folder
@@ -214,17 +214,17 @@ def load_experiment(name: str, quick: bool = False,
 
 def checkpoint_steps(folder: Path | str) -> int | None:
     """The env step of the folder's checkpoint (its metadata only), None if there is none."""
-    path = Path(folder) / io.CHECKPOINT
+    path = Path(folder) / runs.CHECKPOINT
     if not path.is_file():
         return None
     blob = path.read_bytes()
-    if not blob.startswith(io.MAGIC):
-        raise io.RunFolderError(f"{path}: not a gdqn_jax checkpoint")
+    if not blob.startswith(runs.MAGIC):
+        raise runs.RunFolderError(f"{path}: not a gdqn_jax checkpoint")
     try:
-        record = msgpack.unpackb(blob[len(io.MAGIC):], raw=False)
+        record = msgpack.unpackb(blob[len(runs.MAGIC):], raw=False)
         return int(json.loads(record["meta"])["env_steps"])
     except Exception as err:
-        raise io.RunFolderError(f"{path}: damaged checkpoint ({err})") from None
+        raise runs.RunFolderError(f"{path}: damaged checkpoint ({err})") from None
 
 
 def _comparable(spec_json: dict) -> dict:
@@ -240,7 +240,7 @@ def run_state(run: Run, folder: Path) -> tuple[str, int]:
         return "new", 0
     from gdqn_jax.runner import RunSpec
 
-    stored = RunSpec.from_json(io.read_json(folder / "config.json")).to_json()
+    stored = RunSpec.from_json(runs.read_json(folder / "config.json")).to_json()
     wanted = run.spec().to_json()
     if _comparable(stored) != _comparable(wanted):
         diff = [k for k in ("points", "seeds") if stored[k] != wanted[k]]
@@ -262,7 +262,7 @@ def run_experiment(exp: Experiment, results: Path | str, *, progress: bool = Tru
     out = Path(results) / exp.name
     # check every folder first: a mismatch is an error before anything trains
     states = {run.dir: run_state(run, out / run.dir) for run in exp.runs}
-    io.write_json(out / EXPERIMENT_FILE, exp.to_json())
+    runs.write_json(out / EXPERIMENT_FILE, exp.to_json())
     found = {}
     for run in exp.runs:
         folder = out / run.dir
@@ -270,7 +270,7 @@ def run_experiment(exp: Experiment, results: Path | str, *, progress: bool = Tru
         found[run.dir] = state
         spec = run.spec()
         if state == "resume":  # keep the oracle the folder started with: one ruler per file
-            stored = io.read_json(folder / "config.json")
+            stored = runs.read_json(folder / "config.json")
             spec = dataclasses.replace(spec, oracle=stored.get("oracle"),
                                        oracle_random=stored.get("oracle_random"))
         where = f"{exp.name}/{run.dir}" if run.dir != "." else exp.name
@@ -291,10 +291,10 @@ def run_experiment(exp: Experiment, results: Path | str, *, progress: bool = Tru
         finally:
             # every session, an interrupted one too (build, compilation and checkpoints
             # included), so a resumed run's wall time is the sum of its sessions
-            sessions = io.read_csv(folder / WALL_FILE) if state == "resume" else []
+            sessions = runs.read_csv(folder / WALL_FILE) if state == "resume" else []
             sessions.append({"started": started, "seconds": round(time.perf_counter() - t0, 2),
                              "from_step": steps, "to_step": checkpoint_steps(folder) or 0})
-            io.write_csv(folder / WALL_FILE, sessions,
+            runs.write_csv(folder / WALL_FILE, sessions,
                          ["started", "seconds", "from_step", "to_step"])
         log(final_table(result["rows"], spec))
     return found
@@ -386,10 +386,10 @@ def wall_seconds(timings: list[dict]) -> float:
 def folder_wall_seconds(folder: Path) -> float:
     """The run folder's wall time: the driver's sessions (wall.csv: everything, checkpoint
     writes included) where it has them, else training plus evaluation from timings.csv."""
-    sessions = io.read_csv(Path(folder) / WALL_FILE)
+    sessions = runs.read_csv(Path(folder) / WALL_FILE)
     if sessions:
         return float(sum(_f(r, "seconds") for r in sessions))
-    return wall_seconds(io.read_csv(Path(folder) / "timings.csv"))
+    return wall_seconds(runs.read_csv(Path(folder) / "timings.csv"))
 
 
 def _pm(m: float, sd: float, digits: int) -> str:
@@ -449,14 +449,14 @@ def find_runs(results: Path | str) -> list[tuple[str, str, Path, list[str]]]:
     results = Path(results)
     found = []
     for exp_file in sorted(results.glob(f"*/{EXPERIMENT_FILE}")):
-        exp = Experiment.from_json(io.read_json(exp_file))
+        exp = Experiment.from_json(runs.read_json(exp_file))
         for run in exp.runs:
             folder = exp_file.parent / run.dir
             if (folder / "metrics.csv").is_file():
                 found.append((exp.name, run.dir, folder.resolve(), run.labels))
     for cfg in sorted(results.glob("*/config.json")):
         if not (cfg.parent / EXPERIMENT_FILE).is_file() and (cfg.parent / "metrics.csv").is_file():
-            spec = RunSpec.from_json(io.read_json(cfg))
+            spec = RunSpec.from_json(runs.read_json(cfg))
             found.append((cfg.parent.name, ".", cfg.parent.resolve(),
                           [_label(p) if p else spec.config.algo for p in spec.points]))
     return found
@@ -466,8 +466,8 @@ def run_table(folder: Path, labels: list[str], prefix: str = "") -> tuple[list[d
     """(summaries, markdown rows) of one run folder."""
     from gdqn_jax.runner import RunSpec
 
-    rows = io.read_csv(folder / "metrics.csv")
-    spec = RunSpec.from_json(io.read_json(folder / "config.json"))
+    rows = runs.read_csv(folder / "metrics.csv")
+    spec = RunSpec.from_json(runs.read_json(folder / "config.json"))
     wall = folder_wall_seconds(folder)
     entries = summarize(rows, labels)
     body = [table_cells(e, prefix + e["label"], wall, len(spec.batch)) for e in entries]
@@ -479,7 +479,7 @@ def sweep_table(folder: Path, labels: list[str]) -> tuple[str, list[dict]]:
     sorted by the final random-layout return (best first)."""
     from gdqn_jax.runner import RunSpec
 
-    spec = RunSpec.from_json(io.read_json(folder / "config.json"))
+    spec = RunSpec.from_json(runs.read_json(folder / "config.json"))
     entries, body = run_table(folder, labels)
     names = sorted({k for p in spec.points for k in p})
     order = sorted(range(len(entries)), key=lambda i: -entries[i]["random_return_final_mean"])
@@ -494,13 +494,13 @@ def sweep_table(folder: Path, labels: list[str]) -> tuple[str, list[dict]]:
 def write_sweep_summary(folder: Path | str, labels: list[str]) -> Path:
     folder = Path(folder)
     md, csv_rows = sweep_table(folder, labels)
-    io.atomic_write_text(folder / "summary.md", md + "\n")
-    io.write_csv(folder / "summary.csv", csv_rows, list(csv_rows[0]))
+    runs.atomic_write_text(folder / "summary.md", md + "\n")
+    runs.write_csv(folder / "summary.csv", csv_rows, list(csv_rows[0]))
     return folder / "summary.md"
 
 
 def machine_line(folder: Path) -> str:
-    cfg = io.read_json(folder / "config.json")
+    cfg = runs.read_json(folder / "config.json")
     v = cfg.get("versions", {})
     import os
 
@@ -547,7 +547,7 @@ def summary_markdown(results: Path | str) -> str:
 
 
 def _facts(name: str, e: dict, folder: Path) -> str:
-    env = io.read_json(folder / "config.json").get("env_params", {})
+    env = runs.read_json(folder / "config.json").get("env_params", {})
     floor = -float(env.get("time_penalty", 0.5)) * float(env.get("max_steps_in_episode", 150))
     return (f"- {name}: {e['label']}: random return best {e['random_return_best_mean']:.1f}, "
             f"final {e['random_return_final_mean']:.1f} (a whole episode's time penalty is "
@@ -559,5 +559,5 @@ def _facts(name: str, e: dict, folder: Path) -> str:
 
 def write_summary(results: Path | str) -> Path:
     path = Path(results) / "summary.md"
-    io.atomic_write_text(path, summary_markdown(results))
+    runs.atomic_write_text(path, summary_markdown(results))
     return path

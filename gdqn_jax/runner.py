@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import gdqn_jax
-from gdqn_jax import io
+from gdqn_jax import runs
 from gdqn_jax.agents import gdqn
 from gdqn_jax.agents.registry import algo_module
 from gdqn_jax.evaluate import FIXED_NAMES, make_eval_set, make_evaluate
@@ -108,7 +108,7 @@ class RunSpec:
                            obj.get("oracle"), obj.get("option_set"),
                            obj.get("oracle_random"))
         except (KeyError, TypeError) as err:
-            raise io.RunFolderError(f"config.json is not a gdqn_jax run spec ({err})") from None
+            raise runs.RunFolderError(f"config.json is not a gdqn_jax run spec ({err})") from None
 
 
 def build(spec: RunSpec):
@@ -262,28 +262,28 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
     prog = build(spec)
     template = prog["init"](prog["keys"], prog["hparams"])
     if resume:
-        ts, meta = io.load_checkpoint(out, template)
+        ts, meta = runs.load_checkpoint(out, template)
         # back onto the template's devices, so a sharded run resumes sharded; a leaf the template
         # leaves uncommitted stays uncommitted, so the chunk and the evaluation get the arguments
         # of a fresh run (a committed copy is another program: a second compile, same numbers)
         ts = jax.tree.map(lambda t, r: jax.device_put(r, t.sharding) if t.committed else r,
                           template, ts)
-        rows = [r for r in io.read_csv(out / "metrics.csv")
+        rows = [r for r in runs.read_csv(out / "metrics.csv")
                 if int(r["env_steps"]) <= meta["env_steps"]]
-        timings = [r for r in io.read_csv(out / "timings.csv")
+        timings = [r for r in runs.read_csv(out / "timings.csv")
                    if int(r["env_steps"]) <= meta["env_steps"]]
         done_steps = meta["env_steps"]
     else:
         ts = template
         rows = _rows(spec, ts, None, prog["evaluate"](ts.params))
         timings, done_steps = [], 0
-        io.write_json(out / "config.json", {**spec.to_json(), "versions": package_versions(),
+        runs.write_json(out / "config.json", {**spec.to_json(), "versions": package_versions(),
                                              "env_params": _env_params_json(prog["env_params"]),
                                              "hparams_resolved": _hparams_json(spec)})
-        io.write_csv(out / "metrics.csv", rows, METRIC_COLUMNS)
+        runs.write_csv(out / "metrics.csv", rows, METRIC_COLUMNS)
     config = spec.config
     if done_steps % config.chunk_steps:
-        raise io.RunFolderError(f"checkpoint at step {done_steps} is not on a chunk boundary")
+        raise runs.RunFolderError(f"checkpoint at step {done_steps} is not on a chunk boundary")
     remaining = (config.total_steps - done_steps) // config.chunk_steps
     bar = _progress(config.total_steps, done_steps, progress)
     first = True
@@ -312,9 +312,9 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
                         "compile_seconds": "first" if first else ""})
         first = False
         # metrics first, then the checkpoint: a resume trims rows past the checkpoint's step.
-        io.write_csv(out / "metrics.csv", rows, METRIC_COLUMNS)
-        io.write_csv(out / "timings.csv", timings, TIMING_COLUMNS)
-        io.save_checkpoint(out, ts, {"env_steps": done_steps})
+        runs.write_csv(out / "metrics.csv", rows, METRIC_COLUMNS)
+        runs.write_csv(out / "timings.csv", timings, TIMING_COLUMNS)
+        runs.save_checkpoint(out, ts, {"env_steps": done_steps})
         bar.update(config.chunk_steps)
         bar.set_postfix(_postfix(new_rows, timings[-1]))
     bar.close()

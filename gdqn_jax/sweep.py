@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from gdqn_jax import io
+from gdqn_jax import runs
 from gdqn_jax.runner import METRIC_COLUMNS, RunSpec
 
 
@@ -59,16 +59,16 @@ def merge(out: Path | str) -> list[dict]:
     out = Path(out)
     parts = sorted(out.glob("part-*-of-*"))
     if not parts:
-        raise io.RunFolderError(f"{out}: no part-*-of-* folders to merge")
-    specs = [RunSpec.from_json(io.read_json(p / "config.json")) for p in parts]
+        raise runs.RunFolderError(f"{out}: no part-*-of-* folders to merge")
+    specs = [RunSpec.from_json(runs.read_json(p / "config.json")) for p in parts]
     counts = {s.part_count for s in specs}
     if len(counts) != 1 or len(specs) != counts.pop():
-        raise io.RunFolderError(f"{out}: incomplete sweep, found {[p.name for p in parts]}")
+        raise runs.RunFolderError(f"{out}: incomplete sweep, found {[p.name for p in parts]}")
     order = {(p, s): k for k, (p, s) in enumerate(specs[0].full_batch)}
-    rows = [r for p in parts for r in io.read_csv(p / "metrics.csv")]
+    rows = [r for p in parts for r in runs.read_csv(p / "metrics.csv")]
     rows.sort(key=lambda r: (int(r["env_steps"]), order[(int(r["point"]), int(r["seed"]))]))
-    io.write_csv(out / "metrics.csv", rows, METRIC_COLUMNS)
+    runs.write_csv(out / "metrics.csv", rows, METRIC_COLUMNS)
     cfg = specs[0].to_json()
     cfg.update(part_index=0, part_count=1)
-    io.write_json(out / "config.json", {**cfg, "merged_from": [p.name for p in parts]})
+    runs.write_json(out / "config.json", {**cfg, "merged_from": [p.name for p in parts]})
     return rows

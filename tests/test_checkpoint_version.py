@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from flax import serialization
 
-from gdqn_jax import io
+from gdqn_jax import runs
 from gdqn_jax.cli import main
 
 DATA = Path(__file__).parent / "data"
@@ -31,8 +31,8 @@ FORMAT2 = DATA / "checkpoint_format2"
 
 
 def _record(folder):
-    blob = (Path(folder) / io.CHECKPOINT).read_bytes()
-    return msgpack.unpackb(blob[len(io.MAGIC):], raw=False)
+    blob = (Path(folder) / runs.CHECKPOINT).read_bytes()
+    return msgpack.unpackb(blob[len(runs.MAGIC):], raw=False)
 
 
 def _raw_state(folder):
@@ -52,8 +52,8 @@ def _assert_same_tree(a, b):
 def _write_raw(folder, record):
     """A checkpoint file from a hand-made record (the checksum made to match)."""
     record = {**record, "sha256": hashlib.sha256(record["state"]).hexdigest()}
-    io.atomic_write_bytes(Path(folder) / io.CHECKPOINT,
-                          io.MAGIC + msgpack.packb(record, use_bin_type=True))
+    runs.atomic_write_bytes(Path(folder) / runs.CHECKPOINT,
+                          runs.MAGIC + msgpack.packb(record, use_bin_type=True))
 
 
 def _copy(src, dst):
@@ -62,13 +62,13 @@ def _copy(src, dst):
 
 
 def test_a_new_checkpoint_records_the_current_format(tmp_path):
-    assert io.CHECKPOINT_FORMAT == 4
-    io.save_checkpoint(tmp_path, {"x": jnp.arange(3)}, {"env_steps": 5})
+    assert runs.CHECKPOINT_FORMAT == 4
+    runs.save_checkpoint(tmp_path, {"x": jnp.arange(3)}, {"env_steps": 5})
     record = _record(tmp_path)
     assert record["format"] == 4
-    assert io.checkpoint_format(tmp_path) == 4
+    assert runs.checkpoint_format(tmp_path) == 4
     with _no_warning():
-        restored, meta = io.load_checkpoint(tmp_path, {"x": jnp.zeros(3, jnp.int32)})
+        restored, meta = runs.load_checkpoint(tmp_path, {"x": jnp.zeros(3, jnp.int32)})
     assert meta == {"env_steps": 5}
     np.testing.assert_array_equal(restored["x"], [0, 1, 2])
 
@@ -77,8 +77,8 @@ def test_the_fixtures_have_no_format_field_and_are_told_apart_by_their_buffer():
     assert "format" not in _record(FORMAT1) and "format" not in _record(FORMAT2)
     assert set(_raw_state(FORMAT1)["buffer"]) == {"data", "insert_pos", "size"}
     assert set(_raw_state(FORMAT2)["buffer"]) == {"rows", "insert_pos", "size"}
-    assert io.checkpoint_format(FORMAT1) == 1
-    assert io.checkpoint_format(FORMAT2) == 2
+    assert runs.checkpoint_format(FORMAT1) == 1
+    assert runs.checkpoint_format(FORMAT2) == 2
     assert (FORMAT1 / "metrics.csv").read_bytes() == (FORMAT2 / "metrics.csv").read_bytes()
 
 
@@ -89,7 +89,7 @@ def test_pack_rows_by_hand():
     data = {"obs": np.float32([[1.0], [-2.0]]), "action": np.int32([3, 0]),
             "reward": np.float32([-0.5, 0.25]), "next_obs": np.float32([[2.0], [0.0]]),
             "terminated": np.bool_([True, False])}
-    rows = io.pack_rows(data)
+    rows = runs.pack_rows(data)
     assert rows.dtype == np.uint32
     np.testing.assert_array_equal(rows, np.uint32([
         [0x3F800000, 3, 0xBF000000, 0x40000000, 1],
@@ -98,15 +98,15 @@ def test_pack_rows_by_hand():
 
 
 def test_format_1_migrates_to_exactly_the_format_2_state():
-    migrated = io.MIGRATIONS[1](_raw_state(FORMAT1))
+    migrated = runs.MIGRATIONS[1](_raw_state(FORMAT1))
     _assert_same_tree(migrated, _raw_state(FORMAT2))
 
 
 def test_format_2_to_3_adds_the_empty_plan_of_the_paper_teacher():
-    state = io.MIGRATIONS[2](_raw_state(FORMAT2))
+    state = runs.MIGRATIONS[2](_raw_state(FORMAT2))
     assert "plan" in state and state["plan"] is None
     # a train state without a guide (DDPG's) is left as it is
-    assert io.MIGRATIONS[2]({"params": {}, "buffer": {}}) == {"params": {}, "buffer": {}}
+    assert runs.MIGRATIONS[2]({"params": {}, "buffer": {}}) == {"params": {}, "buffer": {}}
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +117,7 @@ def template():
     from gdqn_jax.agents.registry import algo_module
     from gdqn_jax.runner import RunSpec, batched_init, stack_points
 
-    spec = RunSpec.from_json(io.read_json(FORMAT1 / "config.json"))
+    spec = RunSpec.from_json(runs.read_json(FORMAT1 / "config.json"))
     config = spec.config
     env, env_params = gdqn_jax.make(preset=config.preset)
     algo = algo_module(config.algo)
@@ -130,11 +130,11 @@ def template():
 
 @pytest.mark.parametrize("folder", [FORMAT1, FORMAT2], ids=["format1", "format2"])
 def test_an_old_checkpoint_loads_with_a_notice_into_the_current_train_state(folder, template):
-    version = io.checkpoint_format(folder)
-    with pytest.warns(io.CheckpointMigrated,
+    version = runs.checkpoint_format(folder)
+    with pytest.warns(runs.CheckpointMigrated,
                       match=rf"checkpoint format {version} migrated in memory to format 4; "
                             r"`gdqn-jax migrate .*` rewrites the file"):
-        ts, meta = io.load_checkpoint(folder, template)
+        ts, meta = runs.load_checkpoint(folder, template)
     assert meta == {"env_steps": 200}
     raw = _raw_state(folder)
     _assert_same_tree(jax.device_get(ts.params), raw["params"])
@@ -151,50 +151,50 @@ def test_an_old_checkpoint_loads_with_a_notice_into_the_current_train_state(fold
 
 
 def test_migrate_false_refuses_an_old_format_naming_both_and_the_command():
-    with pytest.raises(io.RunFolderError,
+    with pytest.raises(runs.RunFolderError,
                        match=r"checkpoint format 2, but this gdqn_jax reads format 4: run "
                              r"`gdqn-jax migrate .*checkpoint_format2` to rewrite it"):
-        io.load_checkpoint(FORMAT2, {}, migrate=False)
+        runs.load_checkpoint(FORMAT2, {}, migrate=False)
 
 
 def test_a_newer_format_is_refused_naming_both(tmp_path):
     record = {**_record(FORMAT2), "format": 5}
     _write_raw(tmp_path, record)
-    with pytest.raises(io.RunFolderError,
+    with pytest.raises(runs.RunFolderError,
                        match=r"checkpoint format 5, but this gdqn_jax reads format 4 .*written by "
                              r"a newer gdqn_jax"):
-        io.load_checkpoint(tmp_path, {})
+        runs.load_checkpoint(tmp_path, {})
 
 
 @pytest.mark.parametrize("value", ["3", 0, True], ids=["text", "zero", "bool"])
 def test_an_unknown_format_value_is_refused(tmp_path, value):
     _write_raw(tmp_path, {**_record(FORMAT2), "format": value})
-    with pytest.raises(io.RunFolderError,
+    with pytest.raises(runs.RunFolderError,
                        match=rf"unknown checkpoint format {value!r}; this gdqn_jax reads "
                              r"format 4"):
-        io.load_checkpoint(tmp_path, {})
+        runs.load_checkpoint(tmp_path, {})
 
 
 def test_a_format_without_a_migration_is_refused(tmp_path, monkeypatch):
-    monkeypatch.delitem(io.MIGRATIONS, 1)
-    with pytest.raises(io.RunFolderError,
+    monkeypatch.delitem(runs.MIGRATIONS, 1)
+    with pytest.raises(runs.RunFolderError,
                        match=r"checkpoint format 1, but this gdqn_jax reads format 4 and has no "
                              r"migration from format 1: .*train into a new folder"):
-        io.load_checkpoint(FORMAT1, {})
+        runs.load_checkpoint(FORMAT1, {})
 
 
 def test_cli_migrate_rewrites_in_place_and_keeps_the_old_file(tmp_path, capsys, template):
     run = _copy(FORMAT1, tmp_path / "run")
     assert main(["migrate", str(run)]) == 0
     assert "checkpoint.msgpack: format 1 -> 4" in capsys.readouterr().out
-    assert io.checkpoint_format(run) == 4
+    assert runs.checkpoint_format(run) == 4
     assert (run / "checkpoint.format1.msgpack").read_bytes() == \
-        (FORMAT1 / io.CHECKPOINT).read_bytes()
+        (FORMAT1 / runs.CHECKPOINT).read_bytes()
     new = _record(run)
     assert json.loads(new["meta"]) == {"env_steps": 200}
-    _assert_same_tree(_raw_state(run), io.migrate_state(_raw_state(FORMAT1), 1))
+    _assert_same_tree(_raw_state(run), runs.migrate_state(_raw_state(FORMAT1), 1))
     with _no_warning():  # the rewritten file loads as it is, no migration
-        ts, _ = io.load_checkpoint(run, template, migrate=False)
+        ts, _ = runs.load_checkpoint(run, template, migrate=False)
     _assert_same_tree(jax.device_get(ts.params), _raw_state(FORMAT1)["params"])
     assert main(["migrate", str(run)]) == 0
     assert "already format 4, nothing to do" in capsys.readouterr().out
@@ -206,7 +206,7 @@ def test_cli_migrate_each_part_of_a_sweep_folder(tmp_path, capsys):
     assert main(["migrate", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert out.count("format 2 -> 4") == 2
-    assert [io.checkpoint_format(tmp_path / f"part-{i}-of-2") for i in range(2)] == [4, 4]
+    assert [runs.checkpoint_format(tmp_path / f"part-{i}-of-2") for i in range(2)] == [4, 4]
 
 
 def test_cli_migrate_refuses_a_non_run_folder_and_a_newer_format(tmp_path, capsys):
@@ -215,11 +215,11 @@ def test_cli_migrate_refuses_a_non_run_folder_and_a_newer_format(tmp_path, capsy
     assert "not a run folder (no checkpoint.msgpack, no sweep parts)" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
     _write_raw(tmp_path, {**_record(FORMAT2), "format": 7})
-    before = (tmp_path / io.CHECKPOINT).read_bytes()
+    before = (tmp_path / runs.CHECKPOINT).read_bytes()
     assert main(["migrate", str(tmp_path)]) == 2
     assert "checkpoint format 7, but this gdqn_jax reads format 4" in capsys.readouterr().err
-    assert (tmp_path / io.CHECKPOINT).read_bytes() == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == [io.CHECKPOINT, "notes.txt"]
+    assert (tmp_path / runs.CHECKPOINT).read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == [runs.CHECKPOINT, "notes.txt"]
 
 
 class _no_warning:
@@ -230,7 +230,7 @@ class _no_warning:
 
         self._ctx = warnings.catch_warnings()
         self._ctx.__enter__()
-        warnings.simplefilter("error", io.CheckpointMigrated)
+        warnings.simplefilter("error", runs.CheckpointMigrated)
 
     def __exit__(self, *exc):
         return self._ctx.__exit__(*exc)
@@ -240,7 +240,7 @@ def test_a_format_3_run_that_carries_an_aim_is_refused_by_name(template):
     """Format 4 added the aim searched once per episode; a format-3 striker run has no value for
     it (it would have to be searched again), so loading refuses it rather than half-restore it."""
     with_aim = template.replace(aim=jnp.zeros(template.episodes.shape, jnp.float32))
-    with pytest.warns(io.CheckpointMigrated), pytest.raises(
-            io.RunFolderError, match=r"has \d+ leaves but this run's has \d+ \(missing: "
+    with pytest.warns(runs.CheckpointMigrated), pytest.raises(
+            runs.RunFolderError, match=r"has \d+ leaves but this run's has \d+ \(missing: "
                                     r"\S*aim\S*\).*cannot be resumed"):
-        io.load_checkpoint(FORMAT2, with_aim)
+        runs.load_checkpoint(FORMAT2, with_aim)

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 import gdqn_jax
-from gdqn_jax import io
+from gdqn_jax import runs
 from gdqn_jax.cli import main
 
 TINY = ["--set", "chunk_steps=50", "--set", "buffer_size=100", "--set", "batch_size=8",
@@ -30,11 +30,11 @@ def full_run(tmp_path_factory):
 def test_run_folder_contents(full_run):
     for name in ("config.json", "metrics.csv", "timings.csv", "checkpoint.msgpack", "curves.png"):
         assert (full_run / name).is_file(), name
-    rows = io.read_csv(full_run / "metrics.csv")
+    rows = runs.read_csv(full_run / "metrics.csv")
     # an evaluation before training and after each chunk, for each of the two seeds
     assert [(r["seed"], r["env_steps"]) for r in rows] == [
         ("3", "0"), ("4", "0"), ("3", "50"), ("4", "50"), ("3", "100"), ("4", "100")]
-    cfg = io.read_json(full_run / "config.json")
+    cfg = runs.read_json(full_run / "config.json")
     assert cfg["seeds"] == [3, 4] and cfg["config"]["chunk_steps"] == 50
     assert "jax" in cfg["versions"] and cfg["hparams_resolved"][0]["eps_p"] == pytest.approx(0.1)
     assert "steps_per_second" not in rows[0]  # timings live in timings.csv only
@@ -63,7 +63,7 @@ def test_eval_reprints_the_last_checkpoint(full_run, capsys):
     assert main(["eval", str(full_run)]) == 0
     out = capsys.readouterr().out
     assert "checkpoint at env step 100" in out
-    rows = io.read_csv(full_run / "metrics.csv")
+    rows = runs.read_csv(full_run / "metrics.csv")
     last = [r for r in rows if r["env_steps"] == "100" and r["seed"] == "3"][0]
     assert f"{float(last['eval_random_return']):8.1f}" in out
 
@@ -104,10 +104,10 @@ def test_damaged_checkpoint_is_refused(full_run, tmp_path):
 
     broken = tmp_path / "broken"
     shutil.copytree(full_run, broken)
-    blob = (broken / io.CHECKPOINT).read_bytes()
-    (broken / io.CHECKPOINT).write_bytes(blob[: len(blob) // 2])  # a half-written file
+    blob = (broken / runs.CHECKPOINT).read_bytes()
+    (broken / runs.CHECKPOINT).write_bytes(blob[: len(blob) // 2])  # a half-written file
     assert main(["eval", str(broken)]) == 2
-    (broken / io.CHECKPOINT).write_bytes(blob[:-10] + bytes(10))  # corrupted payload
+    (broken / runs.CHECKPOINT).write_bytes(blob[:-10] + bytes(10))  # corrupted payload
     assert main(["eval", str(broken)]) == 2
 
 

@@ -1,6 +1,6 @@
-"""The aimed teacher's module may be imported for the first time inside a trace (features.py
-and strike.py import it lazily): nothing it builds at import may be a tracer that leaks into
-the next trace. A fresh interpreter, so that this process's earlier imports do not hide it."""
+"""The aimed teacher's module may be imported for the first time (or reloaded) inside a trace:
+nothing it builds at import may be a tracer that leaks into the next trace. A fresh
+interpreter, so that this process's earlier traces do not hide it."""
 
 from __future__ import annotations
 
@@ -9,12 +9,15 @@ import subprocess
 import sys
 
 SCRIPT = """
-import sys
+import importlib
 import jax, jax.numpy as jnp
 import gdqn_jax
 from gdqn_jax.agents.features import make_features
 from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train
-assert "gdqn_jax.env.aimed" not in sys.modules  # the first import happens in the trace below
+from gdqn_jax.env import aimed
+# The package imports the module with the env; run its body again inside a trace, as a user's
+# first import there would (a jnp constant built at import then becomes a tracer).
+jax.jit(lambda x: (importlib.reload(aimed), x)[1])(jnp.zeros(()))
 env, params = gdqn_jax.make(max_steps_in_episode=8)
 obs, _ = env.reset(jax.random.key(0), params)
 feats = make_features("aim", params)

@@ -27,7 +27,7 @@ import pytest
 from flax import serialization
 
 import gdqn_jax
-from gdqn_jax import io
+from gdqn_jax import runs
 from gdqn_jax.cli import main
 from gdqn_jax.env.strike import sample_layout
 from gdqn_jax.policy import play
@@ -40,13 +40,13 @@ FIXED = gdqn_jax.fixed_layouts("paper")
 
 
 def _raw_params(folder):
-    blob = (folder / io.CHECKPOINT).read_bytes()
-    record = msgpack.unpackb(blob[len(io.MAGIC):], raw=False)
+    blob = (folder / runs.CHECKPOINT).read_bytes()
+    record = msgpack.unpackb(blob[len(runs.MAGIC):], raw=False)
     return serialization.msgpack_restore(record["state"])["params"]
 
 
 def _last_eval(folder, seed):
-    return [r for r in io.read_csv(folder / "metrics.csv") if int(r["seed"]) == seed][-1]
+    return [r for r in runs.read_csv(folder / "metrics.csv") if int(r["seed"]) == seed][-1]
 
 
 def _mlp(torso, x):
@@ -168,14 +168,14 @@ def test_a_ddpg_run_gives_the_continuous_actor():
 
 
 def test_load_policy_refuses_what_is_not_a_run_folder(tmp_path):
-    with pytest.raises(io.RunFolderError, match=r"no such folder"):
+    with pytest.raises(runs.RunFolderError, match=r"no such folder"):
         gdqn_jax.load_policy(tmp_path / "missing")
-    with pytest.raises(io.RunFolderError,
+    with pytest.raises(runs.RunFolderError,
                        match=r"not a run folder \(no config.json and checkpoint.msgpack, no sweep "
                              r"parts\); a run folder is what `gdqn-jax train --out DIR` writes"):
         gdqn_jax.load_policy(tmp_path)
     shutil.copy(GDQN / "config.json", tmp_path / "config.json")
-    with pytest.raises(io.RunFolderError, match=r"without a checkpoint.msgpack"):
+    with pytest.raises(runs.RunFolderError, match=r"without a checkpoint.msgpack"):
         gdqn_jax.load_policy(tmp_path)
 
 
@@ -193,16 +193,16 @@ def test_a_seed_or_point_the_run_does_not_hold_is_refused_by_name():
 
 def test_a_sweep_folder_is_searched_for_the_part_that_trained_the_seed(tmp_path):
     """Two parts that each own one seed of a 2-seed run: the seed's part is the one read."""
-    spec = io.read_json(GDQN / "config.json")
+    spec = runs.read_json(GDQN / "config.json")
     for i in range(2):
         part = tmp_path / f"part-{i}-of-2"
         part.mkdir()
-        io.write_json(part / "config.json", {**spec, "part_index": i, "part_count": 2})
+        runs.write_json(part / "config.json", {**spec, "part_index": i, "part_count": 2})
         state = serialization.msgpack_restore(
-            msgpack.unpackb((GDQN / io.CHECKPOINT).read_bytes()[len(io.MAGIC):],
+            msgpack.unpackb((GDQN / runs.CHECKPOINT).read_bytes()[len(runs.MAGIC):],
                             raw=False)["state"])
         own = jax.tree.map(lambda x, i=i: x[i:i + 1], state["params"])
-        io.save_checkpoint(part, {**state, "params": own}, {"env_steps": 1000})
+        runs.save_checkpoint(part, {**state, "params": own}, {"env_steps": 1000})
     pol = gdqn_jax.load_policy(tmp_path, seed=1)
     assert pol.folder == tmp_path / "part-1-of-2"
     np.testing.assert_array_equal(
@@ -269,7 +269,7 @@ def test_readme_example_a_loaded_policy_drives_the_gymnasium_env():
 
 def test_a_checkpoint_of_an_older_format_loads_with_the_notice():
     folder = DATA / "checkpoint_format1"  # a 1-seed run without a format field
-    with pytest.warns(io.CheckpointMigrated, match=r"checkpoint format 1 migrated in memory"):
+    with pytest.warns(runs.CheckpointMigrated, match=r"checkpoint format 1 migrated in memory"):
         pol = gdqn_jax.load_policy(folder)
     row = _last_eval(folder, 0)
     for name in ("left", "middle"):
@@ -293,13 +293,13 @@ def test_an_advice_run_loads_and_replays_its_own_evaluation(tmp_path):
     pol = gdqn_jax.load_policy(out)
     assert (pol.algo, pol.seed, pol.env_steps, pol.continuous) == ("gdqn", 0, 200, False)
     assert int(pol.env_params.max_steps_in_episode) == 40
-    rows = io.read_csv(out / "metrics.csv")
+    rows = runs.read_csv(out / "metrics.csv")
     first, row = rows[0], rows[-1]
     assert int(first["env_steps"]) == 0 and int(row["env_steps"]) == 200
     steps = {}
     for name in ("left", "middle", "right"):
         played = play(pol, FIXED[name])
-        assert io.format_value(np.float32(played.ret)) == row[f"eval_{name}_return"], name
+        assert runs.format_value(np.float32(played.ret)) == row[f"eval_{name}_return"], name
         assert played.steps == float(row[f"eval_{name}_steps"]), name
         assert played.goal == bool(float(row[f"eval_{name}_goal"])), name
         assert played.strike == bool(float(row[f"eval_{name}_strike"])), name

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from gdqn_jax import io, reproduce, runner
+from gdqn_jax import reproduce, runner, runs
 from gdqn_jax.reproduce import (
     ExperimentError,
     load_experiment,
@@ -41,7 +41,7 @@ def interrupted_then_resumed(tmp_path_factory):
     """The tiny experiment killed right after DDPG's first checkpoint, then run again."""
     results = tmp_path_factory.mktemp("results")
     exp = parse_experiment(TWO_ALGOS, "tiny")
-    real_save = io.save_checkpoint
+    real_save = runs.save_checkpoint
     calls = []
 
     def save_then_die(folder, state, meta):
@@ -50,7 +50,7 @@ def interrupted_then_resumed(tmp_path_factory):
             raise Interrupted
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(runner.io, "save_checkpoint", save_then_die)
+        mp.setattr(runner.runs, "save_checkpoint", save_then_die)
         with pytest.raises(Interrupted):
             run_experiment(exp, results, progress=False, log=lambda *a: None)
     before = (results / "tiny" / "ddpg" / "metrics.csv").read_text()
@@ -69,21 +69,21 @@ def interrupted_then_resumed(tmp_path_factory):
 def test_each_algorithm_runs_end_to_end(interrupted_then_resumed):
     results, *_ = interrupted_then_resumed
     for algo in ("ddqn", "ddpg"):
-        rows = io.read_csv(results / "tiny" / algo / "metrics.csv")
+        rows = runs.read_csv(results / "tiny" / algo / "metrics.csv")
         assert [(r["seed"], r["env_steps"]) for r in rows] == [
             ("0", "0"), ("1", "0"), ("0", "50"), ("1", "50"), ("0", "100"), ("1", "100")]
         last = rows[-1]
         assert int(last["updates"]) == 100 - TINY["learning_starts"] + 1
         assert np.isfinite(float(last["loss"])) and np.isfinite(float(last["mean_q"]))
         assert reproduce.checkpoint_steps(results / "tiny" / algo) == 100
-    cfg = io.read_json(results / "tiny" / "ddpg" / "config.json")
+    cfg = runs.read_json(results / "tiny" / "ddpg" / "config.json")
     assert cfg["config"]["algo"] == "ddpg"
     assert cfg["hparams_resolved"][0]["tau"] == pytest.approx(0.005)
     # optimality against the shipped oracle, as `gdqn-jax train` reports it
     assert set(cfg["oracle"]) == {"left", "middle", "right"}
     assert all(r["optimality_mean"] != "" for r in rows)
     # the DDQN point's fixed period: 69 updates, a copy every 20
-    assert io.read_csv(results / "tiny" / "ddqn" / "metrics.csv")[-1]["target_copies"] == "3"
+    assert runs.read_csv(results / "tiny" / "ddqn" / "metrics.csv")[-1]["target_copies"] == "3"
 
 
 def test_an_interrupted_target_resumes(interrupted_then_resumed):
@@ -93,9 +93,9 @@ def test_an_interrupted_target_resumes(interrupted_then_resumed):
     assert calls == [("ddpg", True)]
     after = (results / "tiny" / "ddpg" / "metrics.csv").read_text()
     assert after.startswith(before)  # the rows up to the checkpoint were kept, not re-made
-    assert len(io.read_csv(results / "tiny" / "ddpg" / "timings.csv")) == 2
+    assert len(runs.read_csv(results / "tiny" / "ddpg" / "timings.csv")) == 2
     # both sessions of the interrupted run count towards its wall time
-    sessions = io.read_csv(results / "tiny" / "ddpg" / reproduce.WALL_FILE)
+    sessions = runs.read_csv(results / "tiny" / "ddpg" / reproduce.WALL_FILE)
     assert [(r["from_step"], r["to_step"]) for r in sessions] == [("0", "50"), ("50", "100")]
     assert reproduce.folder_wall_seconds(results / "tiny" / "ddpg") == pytest.approx(
         sum(float(r["seconds"]) for r in sessions))
@@ -236,17 +236,17 @@ def test_sweep_table_is_sorted_by_final_score(tmp_path):
 
     points = [{"learning_rate": 1e-4}, {"learning_rate": 1e-3}]
     spec = runner.RunSpec(TrainConfig(total_steps=100, chunk_steps=50), points, [0])
-    io.write_json(tmp_path / "config.json", spec.to_json())
+    runs.write_json(tmp_path / "config.json", spec.to_json())
     rows = [_row(0, 0, 100, -20, (0, 0, 0), 0, (0, 0, 0)),
             _row(1, 0, 100, 35, (0, 0, 0), 0, (0, 0, 0))]
-    io.write_csv(tmp_path / "metrics.csv", rows, list(rows[0]))
-    io.write_csv(tmp_path / "timings.csv", [{"chunk_seconds": 3, "eval_seconds": 1}],
+    runs.write_csv(tmp_path / "metrics.csv", rows, list(rows[0]))
+    runs.write_csv(tmp_path / "timings.csv", [{"chunk_seconds": 3, "eval_seconds": 1}],
                  ["chunk_seconds", "eval_seconds"])
     path = reproduce.write_sweep_summary(tmp_path, ["lr=1e-4", "lr=1e-3"])
     lines = path.read_text().splitlines()
     assert lines[0].startswith("| learning_rate | run |")
     assert lines[2].startswith("| 0.001 | lr=1e-3 |") and lines[3].startswith("| 0.0001 |")
-    table = io.read_csv(tmp_path / "summary.csv")
+    table = runs.read_csv(tmp_path / "summary.csv")
     assert [r["label"] for r in table] == ["lr=1e-3", "lr=1e-4"]
 
 

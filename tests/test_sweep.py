@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from gdqn_jax import cli, io
+from gdqn_jax import cli, runs
 from gdqn_jax.agents.gdqn import TrainConfig
 from gdqn_jax.runner import METRIC_COLUMNS, RunSpec
 from gdqn_jax.sweep import merge, part_dir
@@ -57,10 +57,10 @@ def _synthetic_parts(root, count, points, seeds, steps, skip=()):
         part = RunSpec(spec.config, spec.points, spec.seeds, i, count)
         folder = part_dir(root, i, count)
         folder.mkdir(parents=True)
-        io.write_json(folder / "config.json", part.to_json())
+        runs.write_json(folder / "config.json", part.to_json())
         rows = [{"point": p, "seed": s, "env_steps": t, "loss": f"{p}-{s}-{t}"}
                 for p, s in part.batch for t in steps]
-        io.write_csv(folder / "metrics.csv", rows, METRIC_COLUMNS)
+        runs.write_csv(folder / "metrics.csv", rows, METRIC_COLUMNS)
 
 
 def test_merge_orders_rows_by_step_then_as_a_single_process_would(tmp_path):
@@ -70,19 +70,19 @@ def test_merge_orders_rows_by_step_then_as_a_single_process_would(tmp_path):
     rows = merge(tmp_path)
     want = [(p, s, t) for t in (0, 50, 100) for p in (0, 1) for s in (5, 6, 7)]
     assert [(int(r["point"]), int(r["seed"]), int(r["env_steps"])) for r in rows] == want
-    on_disk = io.read_csv(tmp_path / "metrics.csv")
+    on_disk = runs.read_csv(tmp_path / "metrics.csv")
     assert [r["loss"] for r in on_disk] == [f"{p}-{s}-{t}" for p, s, t in want]
-    cfg = io.read_json(tmp_path / "config.json")
+    cfg = runs.read_json(tmp_path / "config.json")
     assert (cfg["part_index"], cfg["part_count"]) == (0, 1)
     assert cfg["merged_from"] == [f"part-{i}-of-4" for i in range(4)]
 
 
 def test_merge_refuses_an_incomplete_sweep(tmp_path):
     _synthetic_parts(tmp_path, 3, 1, [0, 1, 2], [0], skip=(1,))
-    with pytest.raises(io.RunFolderError, match=r"incomplete sweep, found \['part-0-of-3', "
+    with pytest.raises(runs.RunFolderError, match=r"incomplete sweep, found \['part-0-of-3', "
                                                 r"'part-2-of-3'\]"):
         merge(tmp_path)
-    with pytest.raises(io.RunFolderError, match="no part-"):
+    with pytest.raises(runs.RunFolderError, match="no part-"):
         merge(tmp_path / "part-0-of-3")
 
 
@@ -96,12 +96,12 @@ def test_two_processes_train_their_shares_and_merge(tmp_path):
                     "--coordinator", coord) for i in range(2)]
     outs = [_wait(p) for p in parts]
     assert f"process 0 of 2 wrote {part_dir(tmp_path, 0, 2)}" in outs[0]
-    spec0 = RunSpec.from_json(io.read_json(part_dir(tmp_path, 0, 2) / "config.json"))
-    spec1 = RunSpec.from_json(io.read_json(part_dir(tmp_path, 1, 2) / "config.json"))
+    spec0 = RunSpec.from_json(runs.read_json(part_dir(tmp_path, 0, 2) / "config.json"))
+    spec1 = RunSpec.from_json(runs.read_json(part_dir(tmp_path, 1, 2) / "config.json"))
     assert spec0.batch == [(0, 0), (1, 0)] and spec1.batch == [(0, 1), (1, 1)]
     # the merge reads files only: the command line in this process (no third interpreter)
     assert cli.main(["sweep", "--merge", str(tmp_path)]) == 0
-    rows = io.read_csv(tmp_path / "metrics.csv")
+    rows = runs.read_csv(tmp_path / "metrics.csv")
     assert [(r["env_steps"], r["point"], r["seed"]) for r in rows] == [
         (t, p, s) for t in ("0", "20", "40") for p in ("0", "1") for s in ("0", "1")]
     last = rows[-4:]

@@ -28,6 +28,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from gdqn_jax.env import aimed
 from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS, EnvParams
 
 FEATURES = ("raw", "geom", "aim", "advice")
@@ -56,8 +57,6 @@ def _geom(obs, params: EnvParams) -> jax.Array:
 
 def _aim(obs, params: EnvParams, goal_bonus: float = 0.0, advice: bool = False,
          theta=None) -> jax.Array:
-    from gdqn_jax.env import aimed
-
     pos = params.x_max
     m, p = obs[jnp.array([0, 2])], obs[jnp.array([4, 6])]
     if advice:  # the teacher's step searches the aim itself (if not given): one search for both

@@ -43,8 +43,10 @@ from gdqn_jax.agents import exploration, losses, replay, schedules
 from gdqn_jax.agents.features import FEATURES, make_features, obs_scale
 from gdqn_jax.agents.hyper import build_hparams, checker
 from gdqn_jax.agents.networks import QNetwork
-from gdqn_jax.env import EnvParams, StrikeEnv, step_autoreset
-from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE
+from gdqn_jax.env import EnvParams, StrikeEnv, aimed, step_autoreset
+from gdqn_jax.env.params import FIXED_NAMES, NUM_ACTIONS, OBS_SIZE
+from gdqn_jax.oracle.planner import NO_OP
+from gdqn_jax.oracle.results import shipped_oracle_plans
 
 
 @dataclasses.dataclass(frozen=True)
@@ -307,14 +309,9 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams):
     if config.teacher == "paper":
         return (lambda state, plan, aim=None: env.teacher_action(state, env_params)), None
     if config.teacher == "aimed":
-        from gdqn_jax.env import aimed
-
         bonus = float(config.aim_goal_bonus)
         return (lambda state, plan, aim=None: aimed.aimed_teacher_action(
             state, env_params, bonus, aim)), None
-    from gdqn_jax.evaluate import FIXED_NAMES
-    from gdqn_jax.oracle import NO_OP
-
     table = shipped_oracle_plans(config.preset)
     horizon = int(env_params.max_steps_in_episode)
     actions = np.full((len(FIXED_NAMES), horizon), NO_OP, np.int32)
@@ -329,16 +326,6 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams):
         return actions[jnp.maximum(plan, 0), t]
 
     return guide, xy
-
-
-def shipped_oracle_plans(preset: str) -> dict[str, dict]:
-    """name -> the shipped fixed-layout oracle entry (puck_xy, actions, best_return, ...)."""
-    from gdqn_jax.oracle.results import shipped_oracle
-
-    data = shipped_oracle(preset, "fixed")
-    if data is None:
-        raise ValueError(f"teacher='oracle': no shipped oracle plans for preset {preset!r}")
-    return {e["name"]: e for e in data["layouts"]}
 
 
 class Table(NamedTuple):
@@ -373,8 +360,6 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
             store = lambda obs, aim: features(obs)
         q_stored = net.apply
     if uses_aim:
-        from gdqn_jax.env import aimed
-
         def search_aim(env_state):
             return aimed.aim(env_state.puck_pos, env_params, config.aim_goal_bonus)
     buffer = replay.make_replay(config.buffer_size, config.batch_size)

@@ -189,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     if report["figures"].get("peers", {}).get("sb3", {}).get("status") == "not installed":
         print(f"SB3 DQN was not measured: {INSTALL_HINT}")
     if args.out:
-        from gdqn_jax.io import write_json
+        from gdqn_jax.runs import write_json
 
         write_json(args.out, report)
         print(f"wrote {args.out}")

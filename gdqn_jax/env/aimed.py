@@ -38,12 +38,12 @@ import numpy as np
 
 from gdqn_jax.env import physics, rewards
 from gdqn_jax.env.params import GRID_LEVELS, EnvParams
+from gdqn_jax.env.state import EnvState, state_from_obs  # noqa: F401
 
 HORIZON = 64  # steps of the full-effort prediction (3.2 s at T = 0.05, beyond any run-up)
 AIM_COARSE_STEP = float(np.deg2rad(1.0))  # candidate normal angles, first pass: 1 degree apart
-# NumPy constants, not jnp arrays: this module may first be imported inside a trace (features.py
-# and strike.py import it lazily), where a jnp array built at import would be a tracer that
-# leaks into every later trace.
+# NumPy constants, not jnp arrays: were this module first imported (or reloaded) inside a trace,
+# a jnp array built at import would be a tracer that leaks into every later trace.
 AIM_COARSE = (np.arange(-70, 71) * AIM_COARSE_STEP).astype(np.float32)
 AIM_FINE_STEP = float(np.deg2rad(0.05))  # second pass: +-2 degrees around the best
 AIM_FINE = (np.arange(-40, 41) * AIM_FINE_STEP).astype(np.float32)
@@ -55,21 +55,6 @@ OVERSHOOT = 20.0  # weight of the follower falling behind the critical axis, aga
 RUNUP_SLACK = 0.25  # steps at v_max: an armed run-up reaches its speed this far before contact
 RUNUP_EXTRA = 2.0  # run-up coast beyond the distance that reaches max_speed, in steps at v_max
 _BIG = 1e6
-
-
-def state_from_obs(obs):
-    """The EnvState of an observation [m_x, m_vx, m_y, m_vy, p_x, p_vx, p_y, p_vy] (time 0: the
-    policy does not use it)."""
-    from gdqn_jax.env.strike import EnvState
-
-    obs = jnp.asarray(obs, jnp.float32)
-    return EnvState(
-        mallet_pos=jnp.stack([obs[0], obs[2]]),
-        mallet_vel=jnp.stack([obs[1], obs[3]]),
-        puck_pos=jnp.stack([obs[4], obs[6]]),
-        puck_vel=jnp.stack([obs[5], obs[7]]),
-        time=jnp.zeros((), jnp.int32),
-    )
 
 
 def grid_levels(params: EnvParams) -> jnp.ndarray:

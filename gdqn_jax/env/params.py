@@ -116,6 +116,9 @@ FIXED_LAYOUTS: dict[str, dict[str, tuple[float, float]]] = {
     "si": {"left": (-0.2435, -0.2076), "middle": (-0.2435, 0.0), "right": (-0.2435, 0.2076)},
 }
 
+# Their names, in the order the metrics and the oracle files list them.
+FIXED_NAMES = ("left", "middle", "right")
+
 FIELD_NAMES = tuple(f.name for f in dataclasses.fields(EnvParams))
 
 

@@ -213,7 +213,7 @@ def write_gif(frames: Sequence[np.ndarray], path, fps: float = 20, hold_last: fl
     images = [Image.fromarray(np.asarray(f, np.uint8)) for f in frames]
     ms = max(10, int(round(1000.0 / fps)))  # GIF delays are in hundredths of a second
     durations = [ms] * (len(images) - 1) + [max(ms, int(round(1000.0 * hold_last)))]
-    from gdqn_jax.io import atomic_write_bytes
+    from gdqn_jax.runs import atomic_write_bytes
 
     buf = io.BytesIO()
     images[0].save(buf, format="GIF", save_all=True, append_images=images[1:],

@@ -15,46 +15,10 @@ from typing import Any
 import chex
 import jax
 import jax.numpy as jnp
-from flax import struct
 
-from gdqn_jax.env import actions, physics, rewards, teacher
+from gdqn_jax.env import actions, aimed, physics, rewards, teacher
 from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams, make_params
-
-
-@struct.dataclass
-class EnvState:
-    mallet_pos: jnp.ndarray  # [2]
-    mallet_vel: jnp.ndarray  # [2]
-    puck_pos: jnp.ndarray  # [2]
-    puck_vel: jnp.ndarray  # [2]
-    time: jnp.ndarray  # int32 steps taken this episode
-
-
-def observation(state: EnvState) -> jnp.ndarray:
-    m, mv, p, pv = state.mallet_pos, state.mallet_vel, state.puck_pos, state.puck_vel
-    return jnp.stack([m[0], mv[0], m[1], mv[1], p[0], pv[0], p[1], pv[1]]).astype(jnp.float32)
-
-
-def state_at(params: EnvParams, puck_xy) -> EnvState:
-    """The puck at rest at puck_xy, the mallet at home at rest."""
-    puck_xy = jnp.asarray(puck_xy, jnp.float32)
-    chex.assert_shape(puck_xy, (2,))
-    zero = jnp.zeros(2, jnp.float32)
-    return EnvState(
-        mallet_pos=params.home.astype(jnp.float32),
-        mallet_vel=zero,
-        puck_pos=puck_xy,
-        puck_vel=zero,
-        time=jnp.zeros((), jnp.int32),
-    )
-
-
-def sample_layout(key, params: EnvParams) -> jnp.ndarray:
-    """A puck position drawn uniformly from the spawn box in the agent's half."""
-    u = jax.random.uniform(key, (2,))
-    lo = jnp.stack([params.spawn_x_lo, params.spawn_y_lo])
-    hi = jnp.stack([params.spawn_x_hi, params.spawn_y_hi])
-    return lo + u * (hi - lo)
+from gdqn_jax.env.state import EnvState, observation, sample_layout, state_at  # noqa: F401
 
 
 def transition(state: EnvState, accel, params: EnvParams):
@@ -172,10 +136,9 @@ class StrikeEnv:
             state.mallet_pos, state.mallet_vel, state.puck_pos, params
         )
 
-    def aimed_teacher_action(self, state: EnvState, params: EnvParams) -> jnp.ndarray:
-        from gdqn_jax.env.aimed import aimed_teacher_action  # noqa: PLC0415
-
-        return aimed_teacher_action(state, params)
+    def aimed_teacher_action(self, state: EnvState, params: EnvParams,
+                             goal_bonus: float = 0.0) -> jnp.ndarray:
+        return aimed.aimed_teacher_action(state, params, goal_bonus)
 
     def observation(self, state: EnvState) -> jnp.ndarray:
         return observation(state)

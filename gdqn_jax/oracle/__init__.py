@@ -1,5 +1,5 @@
 """The model-based oracle: the best open-loop strike per layout, searched with the true simulator,
-so that a learned policy's return can be read as a fraction of the best possible (issue 5).
+so that a learned policy's return can be read as a fraction of the best possible.
 
     data = gdqn_jax.oracle.plan_layouts(gdqn_jax.fixed_layouts("paper"), preset="paper")
     best = gdqn_jax.oracle.load_oracle("runs/oracle.json")       # name -> best_return
@@ -29,6 +29,8 @@ from gdqn_jax.oracle.results import (
     random_layouts,
     read_oracle,
     replay,
+    shipped_oracle,
+    shipped_oracle_plans,
     write_json,
 )
 
@@ -50,6 +52,8 @@ __all__ = [
     "random_layouts",
     "read_oracle",
     "replay",
+    "shipped_oracle",
+    "shipped_oracle_plans",
     "strike_upper_bound",
     "teacher_plan",
     "write_json",

@@ -250,7 +250,7 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
 
 def write_json(data: dict, path) -> Path:
     """Write `data` as JSON atomically: a temp file in the same folder, then os.replace."""
-    from gdqn_jax.io import atomic_write_text
+    from gdqn_jax.runs import atomic_write_text
 
     path = Path(path)
     atomic_write_text(path, json.dumps(data, indent=1) + "\n")
@@ -285,6 +285,14 @@ def shipped_oracle(preset: str, kind: str) -> dict | None:
         return None
     with resources.as_file(path) as p:
         return read_oracle(p)
+
+
+def shipped_oracle_plans(preset: str) -> dict[str, dict]:
+    """name -> the shipped fixed-layout oracle entry (puck_xy, actions, best_return, ...)."""
+    data = shipped_oracle(preset, "fixed")
+    if data is None:
+        raise ValueError(f"teacher='oracle': no shipped oracle plans for preset {preset!r}")
+    return {e["name"]: e for e in data["layouts"]}
 
 
 def load_oracle(path) -> dict[str, float]:

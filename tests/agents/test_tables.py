@@ -308,7 +308,7 @@ def test_an_unknown_option_set_exits_2_and_the_authors_set_resolves(tmp_path, ca
 
 
 def test_oracle_guided_episodes_replay_the_shipped_plans(env_and_params):
-    from gdqn_jax.agents.gdqn import shipped_oracle_plans
+    from gdqn_jax.oracle.results import shipped_oracle_plans
 
     env, _ = env_and_params
     params = env.default_params  # the full 150-step cap: the plans take 54-59 steps

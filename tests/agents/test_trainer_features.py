@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 import gdqn_jax
-from gdqn_jax import cli, io, runner, sweep
+from gdqn_jax import cli, runner, runs, sweep
 from gdqn_jax.agents import replay
 from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train, obs_scale
 from gdqn_jax.env.actions import action_grid, project
@@ -358,14 +358,14 @@ def test_a_non_finite_loss_stops_with_status_1_and_keeps_the_last_good_checkpoin
     bad_step = int(err.split("non-finite loss at env step ")[1].split()[0])
     assert 60 < bad_step <= 100  # in the second chunk, after the first update
     assert _checkpoint_meta(out)["env_steps"] == 50
-    assert [int(r["env_steps"]) for r in io.read_csv(out / "metrics.csv")] == [0, 50]
+    assert [int(r["env_steps"]) for r in runs.read_csv(out / "metrics.csv")] == [0, 50]
 
 
 def _checkpoint_meta(folder):
     import msgpack
 
-    blob = (folder / io.CHECKPOINT).read_bytes()
-    return json.loads(msgpack.unpackb(blob[len(io.MAGIC):], raw=False)["meta"])
+    blob = (folder / runs.CHECKPOINT).read_bytes()
+    return json.loads(msgpack.unpackb(blob[len(runs.MAGIC):], raw=False)["meta"])
 
 
 def test_preset_si_and_an_oracle_file_through_the_command_line(tmp_path, capsys):
@@ -376,13 +376,13 @@ def test_preset_si_and_an_oracle_file_through_the_command_line(tmp_path, capsys)
     out = tmp_path / "run"
     assert cli.main(["train", "--preset", "si", "--oracle", str(oracle), "--total-steps", "50",
                      "--out", str(out), *TINY]) == 0
-    cfg = io.read_json(out / "config.json")
+    cfg = runs.read_json(out / "config.json")
     assert cfg["config"]["preset"] == "si"
     si = gdqn_jax.make(preset="si")[1]
     assert cfg["env_params"]["x_max"] == pytest.approx(float(si.x_max))
     assert float(si.x_max) < 2.0  # metres, not the paper's units
     assert cfg["oracle"] == {"left": 4.0, "middle": 8.0, "right": -2.0}
-    for r in io.read_csv(out / "metrics.csv"):
+    for r in runs.read_csv(out / "metrics.csv"):
         left, middle, right = (float(r[f"eval_{n}_return"]) for n in FIXED_NAMES)
         assert float(r["optimality_left"]) == pytest.approx(left / 4.0, rel=1e-6)
         assert float(r["optimality_middle"]) == pytest.approx(middle / 8.0, rel=1e-6)
@@ -411,7 +411,7 @@ def test_an_interrupted_sweep_part_resumes_to_the_bytes_of_an_uninterrupted_one(
              "--num-seeds", "2", "--total-steps", "100", *TINY]
     straight = tmp_path / "straight"
     assert cli.main(["sweep", "--out", str(straight), *flags]) == 0
-    real_save = io.save_checkpoint
+    real_save = runs.save_checkpoint
 
     def save_then_die(folder, state, meta):
         real_save(folder, state, meta)
@@ -419,16 +419,16 @@ def test_an_interrupted_sweep_part_resumes_to_the_bytes_of_an_uninterrupted_one(
 
     broken = tmp_path / "broken"
     with monkeypatch.context() as mp:
-        mp.setattr(runner.io, "save_checkpoint", save_then_die)
+        mp.setattr(runner.runs, "save_checkpoint", save_then_die)
         with pytest.raises(Interrupted):
             cli.main(["sweep", "--out", str(broken), *flags])
     part = sweep.part_dir(broken, 0, 2)
-    assert [int(r["env_steps"]) for r in io.read_csv(part / "metrics.csv")] == [0, 50]
+    assert [int(r["env_steps"]) for r in runs.read_csv(part / "metrics.csv")] == [0, 50]
     assert cli.main(["sweep", "--out", str(broken), *flags]) == 0
     done = sweep.part_dir(straight, 0, 2)
     assert (part / "metrics.csv").read_bytes() == (done / "metrics.csv").read_bytes()
-    assert [int(r["env_steps"]) for r in io.read_csv(part / "timings.csv")] == [50, 100]
-    spec = runner.RunSpec.from_json(io.read_json(part / "config.json"))
+    assert [int(r["env_steps"]) for r in runs.read_csv(part / "timings.csv")] == [50, 100]
+    spec = runner.RunSpec.from_json(runs.read_json(part / "config.json"))
     assert (spec.part_index, spec.part_count, spec.batch) == (0, 2, [(0, 0)])
 
 

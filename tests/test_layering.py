@@ -1,0 +1,80 @@
+"""The package's import graph has no circle: every `gdqn_jax` import in every module, lazy ones
+inside functions included (a lazy import is how a circle hides), read from the source. The
+package root, which only re-exports (and which a module may import for its version), is left
+out."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import gdqn_jax
+
+ROOT = Path(gdqn_jax.__file__).parent
+# The old module name is an alias of the new one (it imports nothing else).
+ALIASES = {"gdqn_jax.io"}
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for path in ROOT.rglob("*.py"):
+        parts = path.relative_to(ROOT.parent).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        out[name] = path
+    return out
+
+
+def _imports(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1]
+                                + ([base] if base else []))
+            for alias in node.names:  # `from pkg import submodule` depends on the submodule
+                sub = f"{base}.{alias.name}"
+                found.add(sub if sub in modules else base)
+    return {m for m in found if m in modules and m != name and m != "gdqn_jax"}
+
+
+def graph() -> dict[str, set[str]]:
+    modules = _modules()
+    return {n: _imports(n, p, modules) for n, p in modules.items() if n not in ALIASES}
+
+
+def find_cycle(edges: dict[str, set[str]]) -> list[str] | None:
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def visit(n):
+        state[n] = 1
+        path.append(n)
+        for m in sorted(edges.get(n, ())):
+            if state.get(m) == 1:
+                return path[path.index(m):] + [m]
+            if m not in state and (c := visit(m)):
+                return c
+        state[n] = 2
+        path.pop()
+        return None
+
+    for n in sorted(edges):
+        if n not in state and (c := visit(n)):
+            return c
+    return None
+
+
+def test_the_cycle_finder_finds_a_circle():
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
+
+
+def test_the_package_has_no_import_circle():
+    edges = graph()
+    assert "gdqn_jax.env.state" in edges["gdqn_jax.env.strike"]  # the graph is read
+    cycle = find_cycle(edges)
+    assert cycle is None, " -> ".join(cycle)
