@@ -95,7 +95,10 @@ def apply_option_set(name: str, algo: str, points, env, cfg):
     """The option set `name` under the --set values (which win where both give a name)."""
     from gdqn_jax.agents.option_sets import option_set
 
-    base = option_set(name)
+    try:
+        base = option_set(name, algo)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
     sets = {k: str(v) for k, v in {**base["hparams"], **base["config"], **base["env"]}.items()}
     if "hidden" in base["config"] and not isinstance(base["config"]["hidden"], str):
         sets["hidden"] = ",".join(str(h) for h in base["config"]["hidden"])

@@ -42,7 +42,9 @@ MAGIC = b"GDQNJAX1"
 #   4  GDQN's train state holds each table's aim, searched once per episode (None unless the aim
 #      or advice features or the aimed teacher use it). A format-3 run that used it cannot be
 #      migrated without its env (the aim would have to be searched again): it is refused.
-CHECKPOINT_FORMAT = 4
+#   5  GDQN's train state nests the learner (networks, optimiser, target schedule, updates) and
+#      the tables (env state, obs, OU noise, guided flag, return, plan, aim) as named pytrees
+CHECKPOINT_FORMAT = 5
 
 
 class RunFolderError(ValueError):
@@ -158,7 +160,21 @@ def _format_3_to_4(state: dict) -> dict:
     return state
 
 
-MIGRATIONS = {1: _format_1_to_2, 2: _format_2_to_3, 3: _format_3_to_4}  # format n -> n + 1
+LEARNER_FIELDS = ("params", "target_params", "opt_state", "target", "updates")
+TABLE_FIELDS = ("env_state", "obs", "ou", "guided", "episode_return", "plan", "aim")
+
+
+def _format_4_to_5(state: dict) -> dict:
+    # The same leaves, regrouped: a GDQN state is told by its guided flag (DDPG's has none).
+    if not (isinstance(state, dict) and "guided" in state and "learner" not in state):
+        return state
+    rest = {k: v for k, v in state.items() if k not in LEARNER_FIELDS + TABLE_FIELDS}
+    return {"learner": {k: state[k] for k in LEARNER_FIELDS},
+            "tables": {k: state[k] for k in TABLE_FIELDS}, **rest}
+
+
+MIGRATIONS = {1: _format_1_to_2, 2: _format_2_to_3, 3: _format_3_to_4,
+              4: _format_4_to_5}  # format n -> n + 1
 
 
 def state_format(record: dict, state: Any) -> int:

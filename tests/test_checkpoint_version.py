@@ -1,5 +1,4 @@
-"""Checkpoints carry a format version; older ones migrate, newer or unknown ones are refused
-(issue 12, item 4).
+"""Checkpoints carry a format version; older ones migrate, newer or unknown ones are refused.
 
 tests/data/checkpoint_format1 and checkpoint_format2 are the same tiny run (GDQN, paper preset,
 seed 0, 200 env steps in chunks of 100, buffer 64, batch 16, hidden 16-16, 2 evaluation layouts)
@@ -62,11 +61,11 @@ def _copy(src, dst):
 
 
 def test_a_new_checkpoint_records_the_current_format(tmp_path):
-    assert runs.CHECKPOINT_FORMAT == 4
+    assert runs.CHECKPOINT_FORMAT == 5
     runs.save_checkpoint(tmp_path, {"x": jnp.arange(3)}, {"env_steps": 5})
     record = _record(tmp_path)
-    assert record["format"] == 4
-    assert runs.checkpoint_format(tmp_path) == 4
+    assert record["format"] == 5
+    assert runs.checkpoint_format(tmp_path) == 5
     with _no_warning():
         restored, meta = runs.load_checkpoint(tmp_path, {"x": jnp.zeros(3, jnp.int32)})
     assert meta == {"env_steps": 5}
@@ -109,6 +108,21 @@ def test_format_2_to_3_adds_the_empty_plan_of_the_paper_teacher():
     assert runs.MIGRATIONS[2]({"params": {}, "buffer": {}}) == {"params": {}, "buffer": {}}
 
 
+def test_format_4_to_5_nests_the_learner_and_the_tables_leaf_for_leaf():
+    old = runs.MIGRATIONS[3](runs.MIGRATIONS[2](_raw_state(FORMAT2)))  # a flat format-4 state
+    new = runs.MIGRATIONS[4](old)
+    assert set(new) == {"learner", "tables", "buffer", "key", "env_steps", "episodes"}
+    assert set(new["learner"]) == set(runs.LEARNER_FIELDS)
+    assert set(new["tables"]) == set(runs.TABLE_FIELDS)
+    for group in ("learner", "tables"):
+        for name, value in new[group].items():
+            _assert_same_tree(value, old[name])
+    for name in ("buffer", "key", "env_steps", "episodes"):
+        _assert_same_tree(new[name], old[name])
+    # a train state without a guided flag (DDPG's) is left as it is
+    assert runs.MIGRATIONS[4]({"params": {}, "buffer": {}}) == {"params": {}, "buffer": {}}
+
+
 @pytest.fixture(scope="module")
 def template():
     """A train state of the fixtures' run as this version of gdqn_jax builds it: the template a
@@ -132,7 +146,7 @@ def template():
 def test_an_old_checkpoint_loads_with_a_notice_into_the_current_train_state(folder, template):
     version = runs.checkpoint_format(folder)
     with pytest.warns(runs.CheckpointMigrated,
-                      match=rf"checkpoint format {version} migrated in memory to format 4; "
+                      match=rf"checkpoint format {version} migrated in memory to format 5; "
                             r"`gdqn-jax migrate .*` rewrites the file"):
         ts, meta = runs.load_checkpoint(folder, template)
     assert meta == {"env_steps": 200}
@@ -152,16 +166,16 @@ def test_an_old_checkpoint_loads_with_a_notice_into_the_current_train_state(fold
 
 def test_migrate_false_refuses_an_old_format_naming_both_and_the_command():
     with pytest.raises(runs.RunFolderError,
-                       match=r"checkpoint format 2, but this gdqn_jax reads format 4: run "
+                       match=r"checkpoint format 2, but this gdqn_jax reads format 5: run "
                              r"`gdqn-jax migrate .*checkpoint_format2` to rewrite it"):
         runs.load_checkpoint(FORMAT2, {}, migrate=False)
 
 
 def test_a_newer_format_is_refused_naming_both(tmp_path):
-    record = {**_record(FORMAT2), "format": 5}
+    record = {**_record(FORMAT2), "format": 6}
     _write_raw(tmp_path, record)
     with pytest.raises(runs.RunFolderError,
-                       match=r"checkpoint format 5, but this gdqn_jax reads format 4 .*written by "
+                       match=r"checkpoint format 6, but this gdqn_jax reads format 5 .*written by "
                              r"a newer gdqn_jax"):
         runs.load_checkpoint(tmp_path, {})
 
@@ -171,14 +185,14 @@ def test_an_unknown_format_value_is_refused(tmp_path, value):
     _write_raw(tmp_path, {**_record(FORMAT2), "format": value})
     with pytest.raises(runs.RunFolderError,
                        match=rf"unknown checkpoint format {value!r}; this gdqn_jax reads "
-                             r"format 4"):
+                             r"format 5"):
         runs.load_checkpoint(tmp_path, {})
 
 
 def test_a_format_without_a_migration_is_refused(tmp_path, monkeypatch):
     monkeypatch.delitem(runs.MIGRATIONS, 1)
     with pytest.raises(runs.RunFolderError,
-                       match=r"checkpoint format 1, but this gdqn_jax reads format 4 and has no "
+                       match=r"checkpoint format 1, but this gdqn_jax reads format 5 and has no "
                              r"migration from format 1: .*train into a new folder"):
         runs.load_checkpoint(FORMAT1, {})
 
@@ -186,8 +200,8 @@ def test_a_format_without_a_migration_is_refused(tmp_path, monkeypatch):
 def test_cli_migrate_rewrites_in_place_and_keeps_the_old_file(tmp_path, capsys, template):
     run = _copy(FORMAT1, tmp_path / "run")
     assert main(["migrate", str(run)]) == 0
-    assert "checkpoint.msgpack: format 1 -> 4" in capsys.readouterr().out
-    assert runs.checkpoint_format(run) == 4
+    assert "checkpoint.msgpack: format 1 -> 5" in capsys.readouterr().out
+    assert runs.checkpoint_format(run) == 5
     assert (run / "checkpoint.format1.msgpack").read_bytes() == \
         (FORMAT1 / runs.CHECKPOINT).read_bytes()
     new = _record(run)
@@ -197,7 +211,7 @@ def test_cli_migrate_rewrites_in_place_and_keeps_the_old_file(tmp_path, capsys, 
         ts, _ = runs.load_checkpoint(run, template, migrate=False)
     _assert_same_tree(jax.device_get(ts.params), _raw_state(FORMAT1)["params"])
     assert main(["migrate", str(run)]) == 0
-    assert "already format 4, nothing to do" in capsys.readouterr().out
+    assert "already format 5, nothing to do" in capsys.readouterr().out
 
 
 def test_cli_migrate_each_part_of_a_sweep_folder(tmp_path, capsys):
@@ -205,8 +219,8 @@ def test_cli_migrate_each_part_of_a_sweep_folder(tmp_path, capsys):
         _copy(FORMAT2, tmp_path / f"part-{i}-of-2")
     assert main(["migrate", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert out.count("format 2 -> 4") == 2
-    assert [runs.checkpoint_format(tmp_path / f"part-{i}-of-2") for i in range(2)] == [4, 4]
+    assert out.count("format 2 -> 5") == 2
+    assert [runs.checkpoint_format(tmp_path / f"part-{i}-of-2") for i in range(2)] == [5, 5]
 
 
 def test_cli_migrate_refuses_a_non_run_folder_and_a_newer_format(tmp_path, capsys):
@@ -217,7 +231,7 @@ def test_cli_migrate_refuses_a_non_run_folder_and_a_newer_format(tmp_path, capsy
     _write_raw(tmp_path, {**_record(FORMAT2), "format": 7})
     before = (tmp_path / runs.CHECKPOINT).read_bytes()
     assert main(["migrate", str(tmp_path)]) == 2
-    assert "checkpoint format 7, but this gdqn_jax reads format 4" in capsys.readouterr().err
+    assert "checkpoint format 7, but this gdqn_jax reads format 5" in capsys.readouterr().err
     assert (tmp_path / runs.CHECKPOINT).read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == [runs.CHECKPOINT, "notes.txt"]
 
@@ -239,7 +253,8 @@ class _no_warning:
 def test_a_format_3_run_that_carries_an_aim_is_refused_by_name(template):
     """Format 4 added the aim searched once per episode; a format-3 striker run has no value for
     it (it would have to be searched again), so loading refuses it rather than half-restore it."""
-    with_aim = template.replace(aim=jnp.zeros(template.episodes.shape, jnp.float32))
+    with_aim = template.replace(tables=template.tables.replace(
+        aim=jnp.zeros(template.episodes.shape, jnp.float32)))
     with pytest.warns(runs.CheckpointMigrated), pytest.raises(
             runs.RunFolderError, match=r"has \d+ leaves but this run's has \d+ \(missing: "
                                     r"\S*aim\S*\).*cannot be resumed"):

@@ -153,7 +153,8 @@ def test_the_shipped_experiments_are_valid():
     # the last row is the striker option set, setting for setting
     from gdqn_jax.agents.option_sets import option_set
     recipe = option_set("striker")
-    assert all(getattr(last.config, k) == v for k, v in recipe["config"].items())
+    assert all(getattr(last.config, k) == (tuple(v) if isinstance(v, list) else v)
+               for k, v in recipe["config"].items())
     assert last.points == [recipe["hparams"]]
     # quick: a chunk of whole scan steps of the 16 tables, three chunks
     q = load_experiment("ablations-striker", quick=True).runs[0].config

@@ -2,7 +2,8 @@
 
 The same loop as GDQN (one env step, then one gradient step, in one `lax.scan` per chunk), the
 same replay buffer (with a float [2] action), the same static `TrainConfig` and the same
-`Trainer` bundle, so the runner's checkpoints, metrics and evaluation serve it unchanged.
+`Trainer` bundle (`gdqn_jax.agents.common`), so the runner's checkpoints, metrics and
+evaluation serve it unchanged.
 
 Acting: a_t = clip(mu(s_t) + n_t, -a_max, a_max) with n_t an Ornstein-Uhlenbeck process on the
 acceleration, reset each episode. The env takes the continuous acceleration as it is (clipped
@@ -30,15 +31,15 @@ import optax
 from flax import struct
 
 from gdqn_jax.agents import exploration, losses, replay
-from gdqn_jax.agents.gdqn import (
+from gdqn_jax.agents.common import (
     ChunkMetrics,
     TrainConfig,
     Trainer,
-    obs_scale,
     summarize_chunk,
     tree_select,
     whole_run,
 )
+from gdqn_jax.agents.features import obs_scale
 from gdqn_jax.agents.hyper import build_hparams, checker
 from gdqn_jax.agents.networks import Actor, Critic
 from gdqn_jax.env import EnvParams, StrikeEnv, step_autoreset

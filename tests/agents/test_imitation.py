@@ -48,9 +48,9 @@ def test_a_zero_weight_is_the_plain_program_and_a_positive_one_is_not():
     assert out["every"][1] > out["plain"][1]  # the margin term adds a non-negative loss
 
 
-@pytest.mark.parametrize("bad", [3, -1])
+@pytest.mark.parametrize("bad", [3, -1, "always"])
 def test_an_imitation_mode_out_of_range_is_refused_by_name(bad):
-    with pytest.raises(ValueError, match=r"TrainConfig.imitation = .*: must be 0 \(off\)"):
+    with pytest.raises(ValueError, match=r"TrainConfig.imitation = .*: must be 0 or 'off'"):
         dataclasses.replace(CFG, imitation=bad).validate()
 
 
@@ -61,7 +61,7 @@ def test_the_striker_option_set_resolves_to_the_studys_recipe():
     spec = cli.spec_from_args(args)
     c = spec.config
     assert (c.teacher, c.imitation, c.features, c.num_envs, c.updates_per_step, c.hidden,
-            c.aim_goal_bonus) == ("aimed", 2, "advice", 16, 4, (256, 256), 100.0)
+            c.aim_goal_bonus) == ("aimed", "every", "advice", 16, 4, (256, 256), 100.0)
     assert c.n_step == 3  # --set applies on top of the set
     assert spec.points == [{"demo_weight": 10.0}] and spec.option_set == "striker"
 
@@ -82,8 +82,8 @@ def test_the_aimed_teachers_goal_bonus_reaches_the_guide():
     seqs = {}
     for bonus in (0.0, 100.0):
         cfg = dataclasses.replace(CFG, teacher="aimed", aim_goal_bonus=bonus).validate()
-        guide, _ = make_guide(cfg, ENV, PARAMS)
-        seqs[bonus] = rollout(lambda s, g=guide: g(s, None))
+        guide = make_guide(cfg, ENV, PARAMS)
+        seqs[bonus] = rollout(lambda s, g=guide: g.action(s, None))
         np.testing.assert_array_equal(
             seqs[bonus], rollout(lambda s, b=bonus: aimed.aimed_teacher_action(s, PARAMS, b)))
     assert (seqs[0.0] != seqs[100.0]).any()  # the two aims fly different run-ups

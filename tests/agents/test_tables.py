@@ -108,12 +108,7 @@ def env_and_params():
 def _table_slice(ts: TrainState, k: int, one: TrainState) -> TrainState:
     """Table k of a many-tables state as a one-table state (the one-table run's fresh buffer)."""
     pick = lambda x: x[k]
-    return one.replace(
-        params=ts.params, target_params=ts.target_params, opt_state=ts.opt_state,
-        env_state=jax.tree.map(pick, ts.env_state), obs=ts.obs[k],
-        ou=jax.tree.map(pick, ts.ou), guided=ts.guided[k],
-        episode_return=ts.episode_return[k], key=ts.key[k],
-    )
+    return one.replace(learner=ts.learner, tables=jax.tree.map(pick, ts.tables), key=ts.key[k])
 
 
 def test_table_k_of_n_stores_what_a_one_table_run_stores(env_and_params):

@@ -1,0 +1,275 @@
+"""What every algorithm shares: the static run config, the trainer bundle the runner drives, the
+per-chunk metrics and the helpers that summarise a chunk and run a whole training run.
+
+`TrainConfig` is flat, so that `--set NAME=VALUE` and a run folder's `config.json` name each
+setting once, and it reads as five small frozen groups (`config.loop`, `config.replay`,
+`config.network`, `config.guidance`, `config.evaluation`), each validated on its own.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from gdqn_jax.agents.features import FEATURES
+from gdqn_jax.env import EnvParams
+
+TEACHERS = ("paper", "aimed", "oracle")
+# DQfD's large-margin loss towards the teacher's action: "off"; "guided": on the teacher's own
+# steps; "every": on every step, by the teacher's label of the learner's own states too (as in
+# DAgger). Old config files and `--set` give them as 0, 1 and 2.
+IMITATION = ("off", "guided", "every")
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopConfig:
+    """The training loop: its length, its tables and how often it learns."""
+
+    total_steps: int
+    chunk_steps: int
+    num_envs: int  # tables stepped together; N transitions stored per scan step
+    updates_per_step: int  # gradient steps per scan step (of num_envs env steps)
+    learning_starts: int  # env steps stored before the first update
+    learning_starts_episodes: int  # also wait for this many finished episodes (authors: 5)
+    target_unit: str  # what the target period counts: "updates" or "episodes"
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplayConfig:
+    buffer_size: int
+    batch_size: int
+    n_step: int  # n-step targets (1: the paper's one-step double-DQN target)
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkConfig:
+    """The Q-network, its input and its TD loss."""
+
+    hidden: tuple[int, ...]
+    layer_norm: bool
+    features: str  # "raw", "geom", "aim" or "advice" (gdqn_jax.agents.features)
+    huber_delta: float  # > 0: a Huber TD loss with this delta (0: the paper's squared)
+
+
+@dataclasses.dataclass(frozen=True)
+class GuidanceConfig:
+    """Who guides the guided episodes, and how the learner imitates it."""
+
+    teacher: str  # "paper" (Section 4.5), "aimed" or "oracle"
+    imitation: str  # one of IMITATION
+    # The aimed teacher and the aim features prefer a goal to a harder near miss worth up to this
+    # much more return (0: the env's reward alone; 100: a goal from every layout it can score).
+    aim_goal_bonus: float
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    num_eval_layouts: int
+    eval_seed: int  # the fixed evaluation layouts are the same for every seed
+
+
+GROUPS = {"loop": LoopConfig, "replay": ReplayConfig, "network": NetworkConfig,
+          "guidance": GuidanceConfig, "evaluation": EvalConfig}
+
+
+def _imitation_name(value) -> Any:
+    """The mode's name for its old number (0/1/2, or a bool from the first versions)."""
+    if isinstance(value, bool):
+        return IMITATION[int(value)]
+    if isinstance(value, int) and 0 <= value < len(IMITATION):
+        return IMITATION[value]
+    if isinstance(value, str) and value.strip() in ("0", "1", "2"):
+        return IMITATION[int(value)]
+    return value  # validate() names anything else
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Static settings: shapes, loop lengths and switches that change the compiled program."""
+
+    algo: str = "gdqn"
+    preset: str = "paper"
+    total_steps: int = 300_000
+    chunk_steps: int = 10_000
+    buffer_size: int = 200_000
+    batch_size: int = 64
+    hidden: tuple[int, ...] = (100, 100, 40)
+    learning_starts: int = 1_000
+    target_unit: str = "updates"
+    learning_starts_episodes: int = 0
+    num_envs: int = 1
+    updates_per_step: int = 1
+    n_step: int = 1
+    teacher: str = "paper"
+    imitation: str = "off"
+    layer_norm: bool = False
+    huber_delta: float = 0.0
+    features: str = "raw"
+    aim_goal_bonus: float = 0.0
+    num_eval_layouts: int = 256
+    eval_seed: int = 2024
+    env_overrides: tuple[tuple[str, float], ...] = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "imitation", _imitation_name(self.imitation))
+
+    def _group(self, name: str):
+        cls = GROUPS[name]
+        return cls(**{f.name: getattr(self, f.name) for f in dataclasses.fields(cls)})
+
+    @property
+    def loop(self) -> LoopConfig:
+        return self._group("loop")
+
+    @property
+    def replay(self) -> ReplayConfig:
+        return self._group("replay")
+
+    @property
+    def network(self) -> NetworkConfig:
+        return self._group("network")
+
+    @property
+    def guidance(self) -> GuidanceConfig:
+        return self._group("guidance")
+
+    @property
+    def evaluation(self) -> EvalConfig:
+        return self._group("evaluation")
+
+    def validate(self) -> TrainConfig:
+        def need(cond, name, what):
+            if not cond:
+                raise ValueError(f"TrainConfig.{name} = {getattr(self, name)!r}: {what}")
+
+        def positive(*names):
+            for name in names:
+                value = getattr(self, name)
+                need(isinstance(value, int) and not isinstance(value, bool) and value > 0, name,
+                     "must be a positive integer")
+
+        def number(name, what):
+            value = getattr(self, name)
+            need(isinstance(value, int | float) and not isinstance(value, bool) and value >= 0,
+                 name, what)
+
+        need(self.algo in ("gdqn", "ddqn", "ddpg"), "algo", "choose 'gdqn', 'ddqn' or 'ddpg'")
+        # the loop
+        positive("total_steps", "chunk_steps", "num_envs", "updates_per_step")
+        need(self.total_steps % self.chunk_steps == 0, "total_steps",
+             f"must be a multiple of chunk_steps ({self.chunk_steps})")
+        need(self.chunk_steps % self.num_envs == 0, "chunk_steps",
+             f"must be a multiple of num_envs ({self.num_envs}): a chunk counts every table's "
+             "env steps")
+        need(isinstance(self.learning_starts_episodes, int)
+             and self.learning_starts_episodes >= 0, "learning_starts_episodes",
+             "must be a non-negative integer")
+        need(self.target_unit in ("updates", "episodes"), "target_unit",
+             "choose 'updates' or 'episodes'")
+        # the replay buffer
+        positive("buffer_size", "batch_size", "n_step")
+        need(self.buffer_size % self.num_envs == 0, "buffer_size",
+             f"must be a multiple of num_envs ({self.num_envs}), so each table keeps its slots")
+        need(self.batch_size <= self.buffer_size, "batch_size", "larger than the buffer")
+        need(isinstance(self.learning_starts, int) and self.learning_starts >= self.batch_size,
+             "learning_starts", f"must be an integer >= batch_size ({self.batch_size})")
+        reach = (self.n_step - 1) * self.num_envs
+        need(self.learning_starts > reach, "learning_starts",
+             f"must exceed (n_step - 1) * num_envs = {reach}, so full n-step windows exist")
+        need(self.buffer_size > reach, "buffer_size",
+             f"must exceed (n_step - 1) * num_envs = {reach}")
+        # the network
+        need(len(self.hidden) > 0 and all(int(h) > 0 for h in self.hidden), "hidden",
+             "hidden sizes must be positive")
+        need(self.layer_norm in (False, True, 0, 1), "layer_norm", "must be 0 or 1")
+        number("huber_delta", "must be a non-negative number (0: squared loss)")
+        need(self.features in FEATURES, "features", f"choose one of {list(FEATURES)}")
+        # the guidance
+        need(self.teacher in TEACHERS, "teacher", f"choose one of {list(TEACHERS)}")
+        need(self.imitation in IMITATION, "imitation",
+             "must be 0 or 'off', 1 or 'guided' (the teacher's own steps), or 2 or 'every' "
+             "(every step)")
+        number("aim_goal_bonus", "must be a non-negative number")
+        # the evaluation
+        positive("num_eval_layouts")
+        if self.algo == "ddpg":  # continuous actions: no grid, no teacher, one table
+            for name, plain in (("num_envs", 1), ("updates_per_step", 1), ("n_step", 1),
+                                ("teacher", "paper"), ("learning_starts_episodes", 0),
+                                ("imitation", "off"), ("layer_norm", False),
+                                ("huber_delta", 0.0), ("features", "raw"),
+                                ("aim_goal_bonus", 0.0)):
+                need(getattr(self, name) == plain, name, f"DDPG supports only {plain!r}")
+        return self
+
+    @property
+    def num_chunks(self) -> int:
+        return self.total_steps // self.chunk_steps
+
+    @property
+    def scan_steps(self) -> int:
+        """Scan steps per chunk: each steps every table once."""
+        return self.chunk_steps // self.num_envs
+
+
+class ChunkMetrics(NamedTuple):
+    """Per-chunk summaries (means over the chunk), all determined by the seed."""
+
+    episodes: jax.Array  # finished in this chunk
+    train_return: jax.Array  # mean return of the episodes finished (NaN-free: 0 if none)
+    train_goal_rate: jax.Array
+    loss: jax.Array
+    first_bad_step: jax.Array  # env step of the first non-finite loss, -1 if none
+    epsilon: jax.Array
+    target_period: jax.Array
+    target_copies: jax.Array
+
+
+class Trainer(NamedTuple):
+    """The compiled pieces of one training run (each for one seed: vmap them)."""
+
+    config: TrainConfig
+    env_params: EnvParams
+    init: Any  # (key, hparams) -> TrainState
+    run_chunk: Any  # (TrainState, hparams) -> (TrainState, ChunkMetrics)
+    q_values: Any  # (params, obs[..., 8]) -> Q[..., 25]
+    policy: Any  # (params, obs[8]) -> the greedy grid action (int)
+    value: Any  # (params, obs[..., 8]) -> max_a Q
+    continuous: bool = False  # the policy's actions are grid indices
+
+
+def tree_select(pred, on_true, on_false):
+    """`on_true` where `pred`, else `on_false`, leaf by leaf (both trees already computed)."""
+    return jax.tree.map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
+
+
+def summarize_chunk(out: dict) -> dict:
+    """The algorithm-independent ChunkMetrics fields from a chunk's stacked per-step outputs
+    (done, ret, goal, loss, learning, bad, step): means over the episodes finished and the
+    updates made, with non-finite losses left out and the env step of the first one recorded."""
+    n_done = jnp.sum(out["done"])
+    n_learn = jnp.maximum(jnp.sum(out["learning"]), 1)
+    first_bad = jnp.where(jnp.any(out["bad"]), out["step"][jnp.argmax(out["bad"])], -1)
+    return dict(
+        episodes=n_done,
+        train_return=jnp.sum(jnp.where(out["done"], out["ret"], 0.0)) / jnp.maximum(n_done, 1),
+        train_goal_rate=jnp.sum(out["done"] & out["goal"]) / jnp.maximum(n_done, 1),
+        loss=jnp.sum(jnp.where(out["bad"], 0.0, out["loss"])) / n_learn,
+        first_bad_step=first_bad.astype(jnp.int32),
+    )
+
+
+def whole_run(trainer: Trainer):
+    """`run(key, hparams) -> (TrainState, ChunkMetrics per chunk)`: a trainer's whole run as one
+    pure function (chunks under an outer scan), for one seed's hparams (vmap for many)."""
+
+    def run(key, hp):
+        chex.assert_rank(jax.tree.leaves(hp), 0)
+        ts = trainer.init(key, hp)
+        return jax.lax.scan(lambda c, _: trainer.run_chunk(c, hp), ts, None,
+                            length=trainer.config.num_chunks)
+
+    return run

@@ -1,0 +1,70 @@
+"""The shipped option sets (gdqn_jax/configs/*.json): each loads and builds a valid run, and a set
+with an unknown section or name is refused, naming it, by the library and by the command line."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from gdqn_jax import cli
+from gdqn_jax.agents import option_sets
+from gdqn_jax.agents.common import TrainConfig
+from gdqn_jax.agents.gdqn import make_hparams
+from gdqn_jax.env.params import make_params
+
+
+def test_the_three_sets_ship():
+    assert option_sets.shipped() == ["authors", "paper", "striker"]
+
+
+@pytest.mark.parametrize("name", option_sets.shipped())
+def test_each_shipped_set_loads_and_validates(name):
+    raw = json.loads((option_sets.CONFIGS / f"{name}.json").read_text())
+    assert isinstance(raw.get("about"), str) and len(raw["about"]) > 40  # says what it is
+    s = option_sets.option_set(name)
+    cfg = dict(s["config"])
+    if "hidden" in cfg:
+        cfg["hidden"] = tuple(cfg["hidden"])
+    TrainConfig(**cfg).validate()
+    make_hparams("gdqn", **s["hparams"])
+    make_params("paper", **s["env"])
+    # and through the command line, as `--hparams NAME` resolves it
+    spec = cli.spec_from_args(cli.build_parser().parse_args(["train", "--hparams", name]))
+    assert spec.option_set == name
+    assert all(getattr(spec.config, k) == (tuple(v) if isinstance(v, list) else v)
+               for k, v in s["config"].items())
+    assert spec.points == [{k: float(v) for k, v in s["hparams"].items()}]
+
+
+def test_the_authors_set_is_the_authors_settings():
+    s = option_sets.option_set("authors")
+    assert s["config"] == {"target_unit": "episodes", "learning_starts_episodes": 5}
+    assert s["env"] == {"max_steps_in_episode": 300}
+    assert (s["hparams"]["discount"], s["hparams"]["ou_sigma"], s["hparams"]["ou_repel"]) == \
+        (0.999, 15.0, 1.0)
+
+
+@pytest.mark.parametrize("data, named", [
+    ({"hparams": {}, "configs": {}}, "unknown key 'configs'"),
+    ({"config": {"tables": 4}}, "unknown key 'tables' in section 'config'"),
+    ({"hparams": {"lr": 1e-3}}, "unknown key 'lr' in section 'hparams'"),
+    ({"env": {"gravity": 9.8}}, "unknown key 'gravity' in section 'env'"),
+    ({"config": {"total_steps": 10}}, "unknown key 'total_steps' in section 'config'"),
+    ({"config": [1]}, "section 'config' must be an object"),
+    ([1, 2], "an option set is a JSON object"),
+])
+def test_a_set_with_an_unknown_key_is_refused_naming_it(tmp_path, capsys, data, named):
+    path = tmp_path / "mine.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=named):
+        option_sets.option_set(str(path))
+    out = tmp_path / "run"
+    assert cli.main(["train", "--hparams", str(path), "--out", str(out)]) == 2
+    assert named in capsys.readouterr().err
+    assert not out.exists()  # nothing written
+
+
+def test_legacy_imitation_numbers_name_the_same_mode():
+    assert [TrainConfig(imitation=v).imitation for v in (0, 1, 2, False, True, "2")] == \
+        ["off", "guided", "every", "off", "guided", "every"]
