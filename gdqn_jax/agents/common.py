@@ -64,6 +64,9 @@ class GuidanceConfig:
     # The aimed teacher and the aim features prefer a goal to a harder near miss worth up to this
     # much more return (0: the env's reward alone; 100: a goal from every layout it can score).
     aim_goal_bonus: float
+    # The margin loss only where the target network values the teacher's action above the
+    # learner's own greedy one (`losses.q_filter`).
+    q_filter: bool
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,6 +113,7 @@ class TrainConfig:
     huber_delta: float = 0.0
     features: str = "raw"
     aim_goal_bonus: float = 0.0
+    q_filter: bool = False
     num_eval_layouts: int = 256
     eval_seed: int = 2024
     env_overrides: tuple[tuple[str, float], ...] = ()
@@ -194,6 +198,9 @@ class TrainConfig:
              "must be 0 or 'off', 1 or 'guided' (the teacher's own steps), or 2 or 'every' "
              "(every step)")
         number("aim_goal_bonus", "must be a non-negative number")
+        need(self.q_filter in (False, True, 0, 1), "q_filter", "must be 0 or 1")
+        need(not self.q_filter or self.imitation != "off", "q_filter",
+             "filters the margin loss: set imitation to 'guided' or 'every' too")
         # the evaluation
         positive("num_eval_layouts")
         if self.algo == "ddpg":  # continuous actions: no grid, no teacher, one table
@@ -201,7 +208,7 @@ class TrainConfig:
                                 ("teacher", "paper"), ("learning_starts_episodes", 0),
                                 ("imitation", "off"), ("layer_norm", False),
                                 ("huber_delta", 0.0), ("features", "raw"),
-                                ("aim_goal_bonus", 0.0)):
+                                ("aim_goal_bonus", 0.0), ("q_filter", False)):
                 need(getattr(self, name) == plain, name, f"DDPG supports only {plain!r}")
         return self
 

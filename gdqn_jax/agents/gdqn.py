@@ -86,6 +86,8 @@ class HParams:
     explore_spread: jax.Array
     demo_weight: jax.Array  # lambda of the imitation loss (with TrainConfig.imitation)
     demo_margin: jax.Array  # its margin, in return units
+    # > 0: demo_weight fades linearly to 0 at this many env steps (0: constant)
+    demo_fade_steps: jax.Array
     target_first: jax.Array  # the first target period C_0 (in target_unit)
     target_growth: jax.Array  # C_r; 1 gives the fixed period of DQN
     target_grow_every: jax.Array  # grow C only at every k-th copy (the authors' code: 2)
@@ -105,7 +107,8 @@ HPARAM_DEFAULTS: dict[str, dict[str, float]] = {
     "gdqn": dict(
         learning_rate=2.5e-4, discount=0.99, epsilon_start=1.0, epsilon_end=0.1,
         epsilon_warmup=10_000, eps_p=0.1, ou_theta=0.5, ou_sigma=5.0, ou_dt=0.05,
-        ou_repel=0.0, explore_spread=0.0, demo_weight=1.0, demo_margin=10.0, target_first=200,
+        ou_repel=0.0, explore_spread=0.0, demo_weight=1.0, demo_margin=10.0, demo_fade_steps=0,
+        target_first=200,
         target_growth=1.2, target_grow_every=1, rms_decay=0.999, rms_eps=1e-6, lr_end=1.0,
     ),
 }
@@ -138,6 +141,7 @@ def validate_hparams(hp: HParams) -> HParams:
     need("explore_spread", lambda v: v >= 0, "must be non-negative")
     need("demo_weight", lambda v: v >= 0, "must be non-negative")
     need("demo_margin", lambda v: v >= 0, "must be non-negative")
+    need("demo_fade_steps", lambda v: v >= 0, "must be non-negative (0: no fading)")
     need("target_first", lambda v: v >= 1, "must be at least 1")
     need("target_growth", lambda v: v >= 1, "C_r must be >= 1")
     need("target_grow_every", lambda v: (v >= 1) & (v == np.round(v)), "a positive integer")
@@ -464,9 +468,9 @@ def step_tables(c: Components, ts: TrainState, hp: HParams, epsilon):
     return tab, buf, key, sample_key, out
 
 
-def loss_fn(c: Components, params, target_params, batch, discount, hp: HParams):
-    """The double-DQN TD loss of a minibatch, plus the large-margin loss towards the teacher's
-    action where imitation is on."""
+def loss_fn(c: Components, params, target_params, batch, discount, hp: HParams, demo_weight):
+    """The double-DQN TD loss of a minibatch, plus `demo_weight` times the large-margin loss
+    towards the teacher's action where imitation is on (Q-filtered where config.q_filter)."""
     cfg = c.config
     q_tm1 = c.q_stored(params, batch.obs)
     q_t_online = c.q_stored(params, batch.next_obs)
@@ -483,9 +487,12 @@ def loss_fn(c: Components, params, target_params, batch, discount, hp: HParams):
             label, demo = batch.action, batch.guided.astype(jnp.float32)
         else:
             label, demo = batch.teacher, jnp.ones_like(batch.reward)
+        if cfg.q_filter:
+            q_critic = c.q_stored(target_params, batch.obs)
+            demo = demo * jax.vmap(losses.q_filter)(q_critic, q_tm1, label)
         margin = jax.vmap(losses.large_margin_loss, in_axes=(0, 0, None))(
             q_tm1, label, hp.demo_margin)
-        loss = loss + hp.demo_weight * jnp.sum(demo * margin) / jnp.maximum(jnp.sum(demo), 1)
+        loss = loss + demo_weight * jnp.sum(demo * margin) / jnp.maximum(jnp.sum(demo), 1)
     return loss
 
 
@@ -510,23 +517,26 @@ def sample_batch(c: Components, buf, key, discount):
     return batch, disc
 
 
-def sgd_step(c: Components, params, target_params, opt_state, buf, hp: HParams, key):
+def sgd_step(c: Components, params, target_params, opt_state, buf, hp: HParams, key,
+             demo_weight):
     """One gradient step on a fresh minibatch: (params', opt_state', loss)."""
     batch, discount = sample_batch(c, buf, key, hp.discount)
     loss, grads = jax.value_and_grad(partial(loss_fn, c))(params, target_params, batch,
-                                                          discount, hp)
+                                                          discount, hp, demo_weight)
     updates, opt_state = c.optimizer.update(grads, opt_state, params)
     return optax.apply_updates(params, updates), opt_state, loss
 
 
 def learn(c: Components, learner: Learner, buf, hp: HParams, key, env_steps, episodes):
     """updates_per_step gradient steps, each followed by the target schedule's check:
-    (learner', mean loss). The learning rate is scaled towards lr_end over the run."""
+    (learner', mean loss). The learning rate is scaled towards lr_end over the run, and the
+    imitation weight faded over demo_fade_steps."""
     cfg = c.config
+    demo_weight = schedules.fading_weight(env_steps, hp.demo_weight, hp.demo_fade_steps)
 
     def one(lrn: Learner, k):
         params, opt_state, loss = sgd_step(c, lrn.params, lrn.target_params, lrn.opt_state, buf,
-                                           hp, k)
+                                           hp, k, demo_weight)
         updates = lrn.updates + 1
         counter = updates if cfg.target_unit == "updates" else episodes
         target, do_copy = schedules.target_update(lrn.target, counter, hp.target_growth,

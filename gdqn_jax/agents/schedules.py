@@ -97,3 +97,15 @@ def target_update(
     interval = jnp.minimum(_interval(period), _INT32_MAX - counter)
     next_copy = jnp.where(do_copy, counter + interval, sched.next_copy)
     return TargetSchedule(period=period, next_copy=next_copy, copies=copies), do_copy
+
+
+def fading_weight(step: jax.Array | int, weight: jax.Array | float,
+                  fade_steps: jax.Array | float) -> jax.Array:
+    """weight * max(0, 1 - step / fade_steps): an imitation weight that fades linearly to 0 at
+    `fade_steps` env steps, so that the learner leans on its teacher early and on its own
+    returns later; fade_steps <= 0 keeps `weight` (exactly) at every step. float32."""
+    step = jnp.asarray(step, jnp.float32)
+    fade = jnp.asarray(fade_steps, jnp.float32)
+    weight = jnp.asarray(weight, jnp.float32)
+    left = jnp.clip(1.0 - step / jnp.maximum(fade, 1.0), 0.0, 1.0)
+    return jnp.where(fade > 0, weight * left, weight)
