@@ -43,7 +43,8 @@ MAGIC = b"GDQNJAX1"
 #      or advice features or the aimed teacher use it). A format-3 run that used it cannot be
 #      migrated without its env (the aim would have to be searched again): it is refused.
 #   5  GDQN's train state nests the learner (networks, optimiser, target schedule, updates) and
-#      the tables (env state, obs, OU noise, guided flag, return, plan, aim) as named pytrees
+#      the tables (env state, obs, OU noise, guided flag, return, plan, aim) as named pytrees,
+#      and holds the jump start's curriculum (None unless jump_start)
 CHECKPOINT_FORMAT = 5
 
 
@@ -170,7 +171,7 @@ def _format_4_to_5(state: dict) -> dict:
         return state
     rest = {k: v for k, v in state.items() if k not in LEARNER_FIELDS + TABLE_FIELDS}
     return {"learner": {k: state[k] for k in LEARNER_FIELDS},
-            "tables": {k: state[k] for k in TABLE_FIELDS}, **rest}
+            "tables": {k: state[k] for k in TABLE_FIELDS}, **rest, "jump": None}
 
 
 MIGRATIONS = {1: _format_1_to_2, 2: _format_2_to_3, 3: _format_3_to_4,

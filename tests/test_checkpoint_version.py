@@ -111,7 +111,8 @@ def test_format_2_to_3_adds_the_empty_plan_of_the_paper_teacher():
 def test_format_4_to_5_nests_the_learner_and_the_tables_leaf_for_leaf():
     old = runs.MIGRATIONS[3](runs.MIGRATIONS[2](_raw_state(FORMAT2)))  # a flat format-4 state
     new = runs.MIGRATIONS[4](old)
-    assert set(new) == {"learner", "tables", "buffer", "key", "env_steps", "episodes"}
+    assert set(new) == {"learner", "tables", "buffer", "key", "env_steps", "episodes", "jump"}
+    assert new["jump"] is None
     assert set(new["learner"]) == set(runs.LEARNER_FIELDS)
     assert set(new["tables"]) == set(runs.TABLE_FIELDS)
     for group in ("learner", "tables"):

@@ -42,7 +42,8 @@ FIXED = gdqn_jax.fixed_layouts("paper")
 def _raw_params(folder):
     blob = (folder / runs.CHECKPOINT).read_bytes()
     record = msgpack.unpackb(blob[len(runs.MAGIC):], raw=False)
-    return serialization.msgpack_restore(record["state"])["params"]
+    state = serialization.msgpack_restore(record["state"])
+    return state.get("learner", state)["params"]  # GDQN's sit in its learner, DDPG's on top
 
 
 def _last_eval(folder, seed):
@@ -201,8 +202,9 @@ def test_a_sweep_folder_is_searched_for_the_part_that_trained_the_seed(tmp_path)
         state = serialization.msgpack_restore(
             msgpack.unpackb((GDQN / runs.CHECKPOINT).read_bytes()[len(runs.MAGIC):],
                             raw=False)["state"])
-        own = jax.tree.map(lambda x, i=i: x[i:i + 1], state["params"])
-        runs.save_checkpoint(part, {**state, "params": own}, {"env_steps": 1000})
+        own = jax.tree.map(lambda x, i=i: x[i:i + 1], state["learner"]["params"])
+        runs.save_checkpoint(part, {**state, "learner": {**state["learner"], "params": own}},
+                             {"env_steps": 1000})
     pol = gdqn_jax.load_policy(tmp_path, seed=1)
     assert pol.folder == tmp_path / "part-1-of-2"
     np.testing.assert_array_equal(

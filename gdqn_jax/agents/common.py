@@ -67,6 +67,9 @@ class GuidanceConfig:
     # The margin loss only where the target network values the teacher's action above the
     # learner's own greedy one (`losses.q_filter`).
     q_filter: bool
+    # The teacher plays the first steps of every learner episode, fewer as the learner holds
+    # up (`gdqn.JumpStart`, with the jump_* hyper-parameters).
+    jump_start: bool
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,6 +117,7 @@ class TrainConfig:
     features: str = "raw"
     aim_goal_bonus: float = 0.0
     q_filter: bool = False
+    jump_start: bool = False
     num_eval_layouts: int = 256
     eval_seed: int = 2024
     env_overrides: tuple[tuple[str, float], ...] = ()
@@ -201,6 +205,7 @@ class TrainConfig:
         need(self.q_filter in (False, True, 0, 1), "q_filter", "must be 0 or 1")
         need(not self.q_filter or self.imitation != "off", "q_filter",
              "filters the margin loss: set imitation to 'guided' or 'every' too")
+        need(self.jump_start in (False, True, 0, 1), "jump_start", "must be 0 or 1")
         # the evaluation
         positive("num_eval_layouts")
         if self.algo == "ddpg":  # continuous actions: no grid, no teacher, one table
@@ -208,7 +213,8 @@ class TrainConfig:
                                 ("teacher", "paper"), ("learning_starts_episodes", 0),
                                 ("imitation", "off"), ("layer_norm", False),
                                 ("huber_delta", 0.0), ("features", "raw"),
-                                ("aim_goal_bonus", 0.0), ("q_filter", False)):
+                                ("aim_goal_bonus", 0.0), ("q_filter", False),
+                                ("jump_start", False)):
                 need(getattr(self, name) == plain, name, f"DDPG supports only {plain!r}")
         return self
 

@@ -88,6 +88,11 @@ class HParams:
     demo_margin: jax.Array  # its margin, in return units
     # > 0: demo_weight fades linearly to 0 at this many env steps (0: constant)
     demo_fade_steps: jax.Array
+    # The jump start (TrainConfig.jump_start): the teacher's first horizon, in steps, how much
+    # each shortening takes off, and the score's tolerance (a fraction of the reference).
+    jump_horizon: jax.Array
+    jump_step: jax.Array
+    jump_tolerance: jax.Array
     target_first: jax.Array  # the first target period C_0 (in target_unit)
     target_growth: jax.Array  # C_r; 1 gives the fixed period of DQN
     target_grow_every: jax.Array  # grow C only at every k-th copy (the authors' code: 2)
@@ -108,7 +113,7 @@ HPARAM_DEFAULTS: dict[str, dict[str, float]] = {
         learning_rate=2.5e-4, discount=0.99, epsilon_start=1.0, epsilon_end=0.1,
         epsilon_warmup=10_000, eps_p=0.1, ou_theta=0.5, ou_sigma=5.0, ou_dt=0.05,
         ou_repel=0.0, explore_spread=0.0, demo_weight=1.0, demo_margin=10.0, demo_fade_steps=0,
-        target_first=200,
+        jump_horizon=60, jump_step=5, jump_tolerance=0.05, target_first=200,
         target_growth=1.2, target_grow_every=1, rms_decay=0.999, rms_eps=1e-6, lr_end=1.0,
     ),
 }
@@ -142,6 +147,9 @@ def validate_hparams(hp: HParams) -> HParams:
     need("demo_weight", lambda v: v >= 0, "must be non-negative")
     need("demo_margin", lambda v: v >= 0, "must be non-negative")
     need("demo_fade_steps", lambda v: v >= 0, "must be non-negative (0: no fading)")
+    need("jump_horizon", lambda v: v >= 0, "a horizon in steps must be non-negative")
+    need("jump_step", lambda v: v >= 1, "must be at least 1 step")
+    need("jump_tolerance", lambda v: (v >= 0) & (v <= 1), "a fraction must lie in [0, 1]")
     need("target_first", lambda v: v >= 1, "must be at least 1")
     need("target_growth", lambda v: v >= 1, "C_r must be >= 1")
     need("target_grow_every", lambda v: (v >= 1) & (v == np.round(v)), "a positive integer")
@@ -179,6 +187,19 @@ class Table:
 
 
 @struct.dataclass
+class JumpStart:
+    """The jump-start curriculum (Uchendu et al. 2023): the teacher plays the first `horizon`
+    steps of each learner episode, and the horizon shortens by `jump_step` whenever the
+    learner's episodes of a chunk score within `jump_tolerance` of the `reference`, the score
+    that earned the last shortening (the first chunk's score to begin with)."""
+
+    horizon: jax.Array  # int32 steps
+    reference: jax.Array  # float32; NaN until the first chunk with a learner episode
+    total: jax.Array  # float32: the returns of this chunk's learner episodes, summed
+    count: jax.Array  # int32: their number
+
+
+@struct.dataclass
 class TrainState:
     learner: Learner
     tables: Table
@@ -186,6 +207,7 @@ class TrainState:
     key: jax.Array  # one key, or with num_envs > 1 one per table [num_envs]
     env_steps: jax.Array  # int32, env steps of every table
     episodes: jax.Array  # int32, finished episodes
+    jump: Any = None  # JumpStart with config.jump_start, else None
 
     # Read-only views by the flat names the runner, the tests and users' code read.
     params = property(lambda self: self.learner.params)
@@ -324,6 +346,26 @@ def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) 
     )
 
 
+def jump_init(hp: HParams) -> JumpStart:
+    return JumpStart(horizon=jnp.round(hp.jump_horizon).astype(jnp.int32),
+                     reference=jnp.float32(jnp.nan), total=jnp.float32(0), count=jnp.int32(0))
+
+
+def jump_update(js: JumpStart, step, tolerance) -> JumpStart:
+    """The curriculum's rule at a chunk's end: shorten the horizon by `step` (not below 0) when
+    this chunk's learner episodes score at least reference - tolerance |reference|; the score
+    that shortens it (or the first score) becomes the reference. A chunk with no learner episode
+    changes nothing. The sums start again at 0."""
+    has = js.count > 0
+    score = js.total / jnp.maximum(js.count, 1).astype(jnp.float32)
+    first = jnp.isnan(js.reference)
+    promote = has & ~first & (score >= js.reference - tolerance * jnp.abs(js.reference))
+    step = jnp.round(step).astype(jnp.int32)
+    return JumpStart(horizon=jnp.where(promote, jnp.maximum(js.horizon - step, 0), js.horizon),
+                     reference=jnp.where(has & (first | promote), score, js.reference),
+                     total=jnp.float32(0), count=jnp.int32(0))
+
+
 def _set_opt_hparams(opt_state, hp: HParams):
     """Write the traced RMSProp settings into the inject_hyperparams state."""
     hyper = dict(opt_state.hyperparams)
@@ -375,14 +417,15 @@ def init(c: Components, key, hp: HParams) -> TrainState:
     learner = Learner(params=params, target_params=params, opt_state=opt_state,
                       target=schedules.target_init(hp.target_first), updates=jnp.int32(0))
     return TrainState(learner=learner, tables=tab, buffer=c.buffer.init(example), key=key,
-                      env_steps=jnp.int32(0), episodes=jnp.int32(0))
+                      env_steps=jnp.int32(0), episodes=jnp.int32(0),
+                      jump=jump_init(hp) if c.config.jump_start else None)
 
 
-def act(c: Components, tab: Table, x, params, hp: HParams, epsilon, key, scale):
+def act(c: Components, tab: Table, x, params, hp: HParams, epsilon, key, scale, lead):
     """The behaviour policy of Algorithm 1 for one table and step: (action, new OU state,
     the teacher's action). `x` is `store(tab.obs, tab.aim)`, the network's input (computed once
     for acting and storing); `scale` (None for one table) multiplies this table's epsilon and
-    OU sigma."""
+    OU sigma; `lead`: the teacher acts (a guided episode, or a jump-started one's first steps)."""
     ou_key, eps_key = jax.random.split(key)
     sigma = hp.ou_sigma if scale is None else hp.ou_sigma * scale
     epsilon = epsilon if scale is None else epsilon * scale
@@ -398,16 +441,17 @@ def act(c: Components, tab: Table, x, params, hp: HParams, epsilon, key, scale):
         teacher = jnp.argmax(x[-NUM_ACTIONS:])
     else:
         teacher = c.guide.action(tab.env_state, tab.plan, tab.aim)
-    action = jnp.where(tab.guided, teacher, behaviour).astype(jnp.int32)
+    action = jnp.where(lead, teacher, behaviour).astype(jnp.int32)
     return action, ou, teacher.astype(jnp.int32)
 
 
 def table_step(c: Components, tab: Table, params, hp: HParams, epsilon, act_key, reset_key,
-               guide_key, scale=None):
+               guide_key, scale=None, horizon=None):
     """Act, step the table (auto-reset), and start the next episode where one ended:
-    (table', transition, per-step outputs)."""
+    (table', transition, per-step outputs). `horizon`: the jump start's (None: off)."""
     x = c.store(tab.obs, tab.aim)
-    action, ou, teacher = act(c, tab, x, params, hp, epsilon, act_key, scale)
+    lead = tab.guided if horizon is None else tab.guided | (tab.env_state.time < horizon)
+    action, ou, teacher = act(c, tab, x, params, hp, epsilon, act_key, scale, lead)
     obs, env_state, reward, terminated, truncated, info = step_autoreset(
         c.env, reset_key, tab.env_state, action, c.env_params
     )
@@ -415,7 +459,7 @@ def table_step(c: Components, tab: Table, params, hp: HParams, epsilon, act_key,
     # final_obs is still this episode's: its aim. (After a strike the puck has moved, but a
     # terminal next state is never bootstrapped from.)
     stored = transition(c, x, action, reward, c.store(info["final_obs"], tab.aim), terminated,
-                        done=done, guided=tab.guided, teacher=teacher)
+                        done=done, guided=lead, teacher=teacher)
     episode_return = tab.episode_return + reward
     new_guided = jax.random.bernoulli(guide_key, hp.eps_p)
     guided = jnp.where(done, new_guided, tab.guided)
@@ -432,7 +476,10 @@ def table_step(c: Components, tab: Table, params, hp: HParams, epsilon, act_key,
         plan=plan,
         aim=tab.aim,  # the next episode's, where one started: step_tables searches it
     )
-    return new_tab, stored, dict(done=done, ret=episode_return, goal=info["goal"])
+    out = dict(done=done, ret=episode_return, goal=info["goal"])
+    if horizon is not None:  # the jump start scores the learner's own (unguided) episodes
+        out["guided"] = tab.guided
+    return new_tab, stored, out
 
 
 def new_aims(c: Components, tab: Table, done):
@@ -449,10 +496,11 @@ def step_tables(c: Components, ts: TrainState, hp: HParams, epsilon):
     """Every table's step and its store: (tables', buffer', the tables' next keys, the
     learner's sampling key, per-step outputs)."""
     num_envs = c.config.num_envs
+    horizon = None if ts.jump is None else ts.jump.horizon
     if num_envs == 1:
         key, act_key, sample_key, reset_key, guide_key = jax.random.split(ts.key, 5)
         tab, stored, out = table_step(c, ts.tables, ts.learner.params, hp, epsilon, act_key,
-                                      reset_key, guide_key)
+                                      reset_key, guide_key, horizon=horizon)
         buf = c.buffer.add(ts.buffer, stored)
     else:
         keys = jax.vmap(lambda k: jax.random.split(k, 5))(ts.key)
@@ -460,8 +508,9 @@ def step_tables(c: Components, ts: TrainState, hp: HParams, epsilon):
         rank = jnp.arange(num_envs, dtype=jnp.float32) / (num_envs - 1)
         scale = jnp.exp(-hp.explore_spread * rank)
         tab, stored, out = jax.vmap(
-            partial(table_step, c), in_axes=(0, None, None, None, 0, 0, 0, 0)
-        )(ts.tables, ts.learner.params, hp, epsilon, keys[:, 1], keys[:, 3], keys[:, 4], scale)
+            partial(table_step, c), in_axes=(0, None, None, None, 0, 0, 0, 0, None)
+        )(ts.tables, ts.learner.params, hp, epsilon, keys[:, 1], keys[:, 3], keys[:, 4], scale,
+          horizon)
         buf = c.buffer.add_batch(ts.buffer, stored)
     if c.search_aim is not None:
         tab = tab.replace(aim=new_aims(c, tab, out["done"]))
@@ -575,8 +624,13 @@ def train_step(c: Components, ts: TrainState, hp: HParams):
     learner, loss = jax.lax.cond(
         learning, lambda: learn(c, ts.learner, buf, hp, sample_key, ts.env_steps, episodes),
         lambda: (ts.learner, jnp.float32(0.0)))
+    jump = ts.jump
+    if jump is not None:
+        own = out["done"] & ~out.pop("guided")
+        jump = jump.replace(total=jump.total + jnp.sum(jnp.where(own, out["ret"], 0.0)),
+                            count=jump.count + jnp.sum(own).astype(jnp.int32))
     ts = TrainState(learner=learner, tables=tab, buffer=buf, key=key, env_steps=env_steps,
-                    episodes=episodes)
+                    episodes=episodes, jump=jump)
     out = dict(**out, loss=jnp.where(learning, loss, 0.0), learning=learning,
                bad=learning & ~jnp.isfinite(loss), step=env_steps, epsilon=epsilon)
     return ts, out
@@ -586,6 +640,8 @@ def run_chunk(c: Components, ts: TrainState, hp: HParams):
     """config.scan_steps train steps under one `lax.scan`, and their summary."""
     ts, out = jax.lax.scan(lambda s, _: train_step(c, s, hp), ts, None,
                            length=c.config.scan_steps)
+    if ts.jump is not None:
+        ts = ts.replace(jump=jump_update(ts.jump, hp.jump_step, hp.jump_tolerance))
     metrics = ChunkMetrics(**summarize_chunk(out), epsilon=out["epsilon"][-1],
                            target_period=ts.learner.target.period,
                            target_copies=ts.learner.target.copies)

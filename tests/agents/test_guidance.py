@@ -1,5 +1,5 @@
-"""Ways for the learner to lean on its teacher less: the Q-filter on the margin loss and a
-fading imitation weight, by hand and through the trainer."""
+"""Ways for the learner to lean on its teacher less: the Q-filter on the margin loss, a fading
+imitation weight and the jump start, by hand and through the trainer."""
 
 from __future__ import annotations
 
@@ -107,6 +107,9 @@ def test_the_q_filter_runs_in_the_trainer_and_changes_the_updates():
     (["q_filter=1"], "TrainConfig.q_filter"),
     (["imitation=every", "q_filter=2"], "--set q_filter='2': must be 0 or 1"),
     (["imitation=always"], "TrainConfig.imitation"),
+    (["jump_start=1", "jump_horizon=-1"], "HParams.jump_horizon"),
+    (["jump_start=1", "jump_tolerance=2"], "HParams.jump_tolerance"),
+    (["jump_start=3"], "--set jump_start='3': must be 0 or 1"),
 ])
 def test_a_bad_guidance_setting_exits_2_naming_it(tmp_path, capsys, sets, named):
     out = tmp_path / "run"
@@ -114,3 +117,62 @@ def test_a_bad_guidance_setting_exits_2_naming_it(tmp_path, capsys, sets, named)
     assert cli.main(argv) == 2
     assert named in capsys.readouterr().err
     assert not out.exists()
+
+
+def _js(horizon, reference, total, count):
+    from gdqn_jax.agents.gdqn import JumpStart
+
+    return JumpStart(jnp.int32(horizon), jnp.float32(reference), jnp.float32(total),
+                     jnp.int32(count))
+
+
+def test_the_jump_start_rule_on_a_scripted_sequence_of_chunk_scores():
+    from gdqn_jax.agents.gdqn import jump_update
+
+    # (sum of the learner episodes' returns, their number) per chunk, tolerance 5%, step 5
+    script = [(1000.0, 2), (960.0, 2), (800.0, 2), (0.0, 0), (470.0, 1), (2000.0, 4)]
+    expect = [(60, 500.0),  # the first score is the reference; no shortening yet
+              (55, 480.0),  # 480 >= 500 - 25: shorten, 480 is the new reference
+              (55, 480.0),  # 400 < 480 - 24: hold
+              (55, 480.0),  # no learner episode: nothing changes
+              (50, 470.0),  # 470 >= 456: shorten
+              (45, 500.0)]  # 500 >= 446.5: shorten
+    js = _js(60, np.nan, 0.0, 0)
+    for (total, count), (h, ref) in zip(script, expect, strict=True):
+        js = jump_update(js.replace(total=jnp.float32(total), count=jnp.int32(count)), 5.0, 0.05)
+        assert (int(js.horizon), float(js.reference)) == (h, ref)
+        assert float(js.total) == 0.0 and int(js.count) == 0
+    # the horizon stops at 0
+    assert int(jump_update(_js(3, 100.0, 100.0, 1), 5.0, 0.05).horizon) == 0
+
+
+JUMP = dataclasses.replace(CFG, jump_start=True, learning_starts=1000, buffer_size=1000,
+                           total_steps=120)
+
+
+@pytest.mark.parametrize("horizon", [0, 150])
+def test_the_teacher_plays_the_jump_starts_first_steps(horizon):
+    hp = make_hparams("gdqn", eps_p=0.0, jump_horizon=horizon, epsilon_warmup=0,
+                      epsilon_end=0.5)
+    jump = make_train(JUMP, ENV, PARAMS)
+    plain = make_train(dataclasses.replace(JUMP, jump_start=False), ENV, PARAMS)
+    data = {}
+    for name, trainer in (("jump", jump), ("plain", plain)):
+        ts, _ = jax.jit(trainer.run_chunk)(trainer.init(jax.random.key(4), hp), hp)
+        data[name] = jax.tree.map(lambda x: np.asarray(x)[:60], ts.buffer.data)
+    action, teacher = data["jump"].action, data["jump"].teacher
+    if horizon:  # the whole episode is the teacher's: every stored action is its label
+        np.testing.assert_array_equal(action, teacher)
+        assert (data["plain"].action != data["plain"].teacher).any()
+    else:  # no jump start: the learner's own transitions, as without the option
+        np.testing.assert_array_equal(action, data["plain"].action)
+
+
+def test_the_trainers_curriculum_takes_its_first_reference_from_the_learners_episodes():
+    hp = make_hparams("gdqn", eps_p=0.0, jump_horizon=2, epsilon_warmup=0, epsilon_end=0.5)
+    env, params = ENV, make_params("paper", max_steps_in_episode=10)
+    trainer = make_train(JUMP, env, params)
+    ts, m = jax.jit(trainer.run_chunk)(trainer.init(jax.random.key(5), hp), hp)
+    assert int(m.episodes) >= 6  # 10-step episodes: every one a learner episode
+    np.testing.assert_allclose(float(ts.jump.reference), float(m.train_return), rtol=1e-6)
+    assert int(ts.jump.horizon) == 2  # the first chunk sets the reference only
