@@ -118,8 +118,9 @@ def _threads(spec) -> None:
 
 def cmd_train(args) -> int:
     from gdqn_jax import runs
-    from gdqn_jax.runner import RunSpec, train_run
+    from gdqn_jax.runner import RunSpec
 
+    backends = _log_backends(args)
     if args.resume:
         folder = Path(args.resume)
         if not (folder / "config.json").is_file() or not (folder / runs.CHECKPOINT).is_file():
@@ -136,9 +137,41 @@ def cmd_train(args) -> int:
         if (out / runs.CHECKPOINT).exists():
             raise UsageError(f"--out {out}: already holds a run; use --resume {out} or a new --out")
         resume = False
-    result = train_run(spec, out, resume=resume, progress=not args.no_progress)
+    result = _train(spec, out, resume, not args.no_progress, backends, group=out)
     finish(spec, out, result, gif=not args.no_gif)
     return 0
+
+
+def _log_backends(args) -> tuple[str, ...]:
+    """The --log backends, checked (known, installed) before anything is written."""
+    if not args.log:
+        return ()
+    from gdqn_jax import tracking
+
+    return tracking.parse_backends(args.log)
+
+
+def _train(spec, out: Path, resume: bool, progress: bool, backends: tuple[str, ...],
+           group: Path):
+    """train_run, with the run logs of `backends` (gdqn_jax.tracking) fed every evaluation's
+    rows and closed however the run ends."""
+    from gdqn_jax.runner import train_run
+
+    if not backends:
+        return train_run(spec, out, resume=resume, progress=progress)
+    from gdqn_jax import tracking
+
+    logs = tracking.RunLogs(backends, out, tracking.group_name(group))
+    try:
+        if resume:  # a tracker that cannot start fails now, not after the first chunk
+            logs.open()
+        result = train_run(spec, out, resume=resume, progress=progress, on_rows=logs)
+    except BaseException:
+        logs.close(failed=True)
+        raise
+    logs.close()
+    print(f"run logs: {tracking.describe(backends, out)}")
+    return result
 
 
 def spec_from_args(args, part_index: int = 0, part_count: int = 1):
@@ -193,8 +226,9 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
 def cmd_sweep(args) -> int:
     """A sweep, possibly one process of several; resumes a part that has a checkpoint."""
     from gdqn_jax import runs, sweep
-    from gdqn_jax.runner import RunSpec, train_run
+    from gdqn_jax.runner import RunSpec
 
+    backends = _log_backends(args)
     if args.merge:
         rows = sweep.merge(args.merge)
         print(f"merged {len(rows)} rows into {Path(args.merge) / 'metrics.csv'}")
@@ -212,7 +246,7 @@ def cmd_sweep(args) -> int:
         saved = RunSpec.from_json(runs.read_json(out / "config.json"))
         saved.config = dataclasses.replace(saved.config, total_steps=spec.config.total_steps)
         spec = saved
-    result = train_run(spec, out, resume=resume, progress=not args.no_progress)
+    result = _train(spec, out, resume, not args.no_progress, backends, group=Path(args.out))
     if n == 1:
         finish(spec, out, result, gif=not args.no_gif)
     else:
@@ -379,6 +413,9 @@ def _train_flags(t) -> None:
                         "one for an unmodified preset)")
     t.add_argument("--no-progress", action="store_true")
     t.add_argument("--no-gif", action="store_true")
+    t.add_argument("--log", action="append", default=[], metavar="tensorboard|wandb",
+                   help="also log each (point, seed) to TensorBoard or W&B (repeat or comma "
+                        "list; needs the log extra: pip install -e '.[log]')")
 
 
 def build_parser() -> argparse.ArgumentParser:

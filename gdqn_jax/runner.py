@@ -256,8 +256,12 @@ def _rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
 
 
 def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress: bool = True,
-              log=print) -> dict[str, Any]:
-    """Train (or resume) the run `spec` in folder `out`. Returns the final state and rows."""
+              log=print, on_rows=None) -> dict[str, Any]:
+    """Train (or resume) the run `spec` in folder `out`. Returns the final state and rows.
+
+    on_rows(rows), if given, gets each evaluation's new rows once they are in metrics.csv (and,
+    after a chunk, in the checkpoint): the run logs of `gdqn_jax.tracking`. It runs on the host
+    and changes neither the program nor the files."""
     out = Path(out)
     prog = build(spec)
     template = prog["init"](prog["keys"], prog["hparams"])
@@ -281,6 +285,8 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
                                              "env_params": _env_params_json(prog["env_params"]),
                                              "hparams_resolved": _hparams_json(spec)})
         runs.write_csv(out / "metrics.csv", rows, METRIC_COLUMNS)
+        if on_rows is not None:
+            on_rows(rows)
     config = spec.config
     if done_steps % config.chunk_steps:
         raise runs.RunFolderError(f"checkpoint at step {done_steps} is not on a chunk boundary")
@@ -315,6 +321,8 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
         runs.write_csv(out / "metrics.csv", rows, METRIC_COLUMNS)
         runs.write_csv(out / "timings.csv", timings, TIMING_COLUMNS)
         runs.save_checkpoint(out, ts, {"env_steps": done_steps})
+        if on_rows is not None:  # after the checkpoint: a resume never logs a row twice
+            on_rows(new_rows)
         bar.update(config.chunk_steps)
         bar.set_postfix(_postfix(new_rows, timings[-1]))
     bar.close()
