@@ -258,15 +258,16 @@ def cmd_sweep(args) -> int:
 def finish(spec, out: Path, result, gif: bool = True) -> None:
     """The run folder's figure, the GIF of the learned strike and the printed table."""
     from gdqn_jax import runs
-    from gdqn_jax.plots import plot_curves
+    from gdqn_jax.baselines import reference_lines
+    from gdqn_jax.plots import option_set_name, plot_curves, point_labels, run_title
     from gdqn_jax.runner import final_table
 
     rows = runs.read_csv(out / "metrics.csv")
-    labels = [", ".join(f"{k}={v:g}" for k, v in p.items()) or spec.config.algo
-              for p in spec.points]
-    oracle = {f"eval_{n}_return": v for n, v in (spec.oracle or {}).items()}
-    plot_curves(rows, out / "curves.png", labels=labels, oracle=oracle,
-                title=f"{spec.config.algo} on {spec.config.preset}")
+    config = spec.config
+    labels = point_labels(spec.points, option_set_name(spec.option_set) or config.algo)
+    oracle, teacher = reference_lines(spec, result["program"])
+    plot_curves(rows, out / "curves.png", labels=labels, oracle=oracle, teacher=teacher,
+                title=run_title(config.algo, config.preset, spec.option_set))
     if gif:
         _learned_gif(result, out)
     print(final_table(rows, spec))

@@ -28,12 +28,55 @@ def _series(rows, key, group_key):
     return out
 
 
-def plot_curves(rows, path, *, labels=None, title=None, oracle=None, formats=("png",)):
+def point_labels(points: list[dict], fallback: str) -> list[str]:
+    """A legend name per sweep point: the hyper-parameters whose values differ between the
+    points, or `fallback` (the option set's name, or the algorithm) where none differ."""
+    names = sorted({k for p in points for k in p})
+    varying = [k for k in names if len({p.get(k) for p in points}) > 1]
+    if not varying:
+        return [fallback] * len(points)
+    return [", ".join(f"{k}={p[k]:g}" for k in varying if k in p) for p in points]
+
+
+def option_set_name(option_set: str | None) -> str | None:
+    """The name of a --hparams value: a named set as it is, a JSON file by its file name."""
+    if not option_set:
+        return None
+    return Path(option_set).name if option_set.endswith(".json") else option_set
+
+
+def run_title(algo: str, preset: str, option_set: str | None) -> str:
+    """The figure's title: the algorithm, the option set (or the CLI's defaults), the preset."""
+    name = option_set_name(option_set)
+    return f"{algo}, {f'option set {name}' if name else 'the CLI defaults'}, {preset} preset"
+
+
+def _line(value) -> tuple[float, str | None]:
+    """A reference line given as a score or as (score, label)."""
+    return (float(value[0]), value[1]) if isinstance(value, (tuple, list)) else (float(value), None)
+
+
+def plot_curves(rows, path, *, labels=None, title=None, oracle=None, teacher=None,
+                formats=("png",)):
+    """`curves_figure` written to `path` in each of `formats` (the suffix replaced)."""
+    fig = curves_figure(rows, labels=labels, title=title, oracle=oracle, teacher=teacher)
+    import matplotlib.pyplot as plt  # after curves_figure chose the Agg backend
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for fmt in formats:
+        fig.savefig(path.with_suffix(f".{fmt}"), dpi=100)
+    plt.close(fig)
+
+
+def curves_figure(rows, *, labels=None, title=None, oracle=None, teacher=None):
     """The paper's five panels (random, left, middle, right, average value) against env steps:
-    the mean over seeds as a line, the min-max over seeds as a band, one colour per group.
+    the mean over seeds as a line, the min-max over seeds as a band, one colour per group, and
+    the legend in the sixth cell.
 
     rows: metrics rows (dicts); groups are `labels[row['point']]` or the row's 'label' column.
-    oracle: optional {panel key: score} drawn as dashed lines (the planner's best returns)."""
+    oracle, teacher: optional {panel key: score or (score, label)}, drawn as horizontal lines
+    (dashed black: the planner's best returns; dotted grey: the teacher playing alone)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -45,6 +88,8 @@ def plot_curves(rows, path, *, labels=None, title=None, oracle=None, formats=("p
         p = int(r.get("point", 0))
         return labels[p] if labels else f"point {p}"
 
+    styles = ((oracle, "oracle", dict(color="k", ls="--", lw=1)),
+              (teacher, "teacher alone", dict(color="0.45", ls=":", lw=1.5)))
     fig, axes = plt.subplots(2, 3, figsize=(15, 8))
     for ax, (key, name) in zip(axes.flat, PANELS, strict=False):
         # groups in the order they first appear (the order of the sweep's points)
@@ -55,19 +100,23 @@ def plot_curves(rows, path, *, labels=None, title=None, oracle=None, formats=("p
             if len(vals) > 1:
                 ax.fill_between(steps, vals.min(axis=0), vals.max(axis=0), color=colour,
                                 alpha=0.2, lw=0)
-        if oracle and key in oracle:
-            ax.axhline(oracle[key], color="k", ls="--", lw=1, label="oracle")
+        for lines, default, style in styles:
+            if lines and key in lines:
+                value, label = _line(lines[key])
+                ax.axhline(value, label=label or default, **style)
         ax.set_title(name)
         ax.set_xlabel("env steps")
         ax.set_ylabel("mean max Q" if key == "mean_q" else "return")
         ax.grid(alpha=0.3)
-    axes.flat[0].legend(fontsize=8)
-    axes.flat[-1].axis("off")
+    handles = {}
+    for ax in axes.flat[:-1]:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(lab, h)
+    legend = axes.flat[-1]
+    legend.axis("off")
+    if handles:
+        legend.legend(list(handles.values()), list(handles), loc="center", fontsize=9)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    for fmt in formats:
-        fig.savefig(path.with_suffix(f".{fmt}"), dpi=100)
-    plt.close(fig)
+    return fig

@@ -1,0 +1,105 @@
+"""The reference lines of a run's figure: the oracle's best returns and the teacher alone.
+
+The teacher's line is the teacher of the run's config (`TrainConfig.teacher`) playing every
+episode greedily on the run's own evaluation layouts, through the evaluation's rollout
+(`evaluate.greedy_rollout`), so it is the same measurement as the learner's curves. The aimed
+teacher's aim (a function of the puck at rest alone, which stays at rest until the strike that
+ends the episode) is searched once per layout rather than at every step, as the trainer carries
+it. The scores are computed once per process for each (preset, env overrides, evaluation set,
+teacher): a compile of one rollout program, a few seconds, paid when the figure is drawn.
+
+The oracle guide (teacher="oracle") replays the oracle's plans of the fixed layouts: its line is
+the oracle's own there (drawn once, named for both), and it has none on the random layouts.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gdqn_jax.env.params import FIXED_NAMES
+
+
+def teacher_label(config) -> str:
+    """The teacher's name in a legend: paper, aimed (with its goal bonus), oracle."""
+    if config.teacher == "aimed" and config.aim_goal_bonus:
+        return f"aimed teacher (goal bonus {config.aim_goal_bonus:g})"
+    return f"{config.teacher} teacher"
+
+
+def teacher_scores(config, env, env_params, eval_set) -> dict[str, float]:
+    """{metrics column: score} of the config's teacher alone on `eval_set`: the mean return and
+    goal rate on the random layouts and the return on each fixed one ({} for the oracle guide,
+    whose line is the oracle's)."""
+    if config.teacher == "oracle":
+        return {}
+    key = (config.preset, tuple(tuple(kv) for kv in config.env_overrides),
+           config.num_eval_layouts, config.eval_seed, config.teacher,
+           float(config.aim_goal_bonus))
+    return dict(_scores(key, env, env_params, eval_set))
+
+
+_CACHE: dict[tuple, tuple] = {}
+
+
+def _scores(key, env, env_params, eval_set) -> tuple:
+    """The rollouts for `key`, once per process (the env and evaluation set are the key's)."""
+    if key not in _CACHE:
+        _CACHE[key] = tuple(_rollout_scores(key[4], key[5], env, env_params, eval_set).items())
+    return _CACHE[key]
+
+
+def _rollout_scores(teacher: str, bonus: float, env, env_params, eval_set) -> dict[str, float]:
+    from gdqn_jax.env import aimed
+    from gdqn_jax.env.state import state_from_obs
+    from gdqn_jax.evaluate import greedy_rollout
+
+    max_steps = int(env_params.max_steps_in_episode)
+    layouts = jnp.concatenate([eval_set.random_layouts, eval_set.fixed_layouts])
+
+    if teacher == "aimed":
+        def one(xy):
+            theta = aimed.aim(xy, env_params, bonus)
+            act = lambda obs: aimed.aimed_teacher_action(state_from_obs(obs), env_params, bonus,
+                                                         theta)
+            return greedy_rollout(env, env_params, act, max_steps, xy)
+    else:
+        def one(xy):
+            act = lambda obs: env.teacher_action(state_from_obs(obs), env_params)
+            return greedy_rollout(env, env_params, act, max_steps, xy)
+
+    roll = jax.device_get(jax.jit(jax.vmap(one))(layouts))
+    n = eval_set.random_layouts.shape[0]
+    ret, goal = np.asarray(roll.ret), np.asarray(roll.goal, np.float32)
+    out = {"eval_random_return": float(np.mean(ret[:n])),
+           "eval_random_goal_rate": float(np.mean(goal[:n]))}
+    for i, name in enumerate(FIXED_NAMES):
+        out[f"eval_{name}_return"] = float(ret[n + i])
+        out[f"eval_{name}_goal"] = float(goal[n + i])
+    return out
+
+
+def oracle_lines(spec) -> dict[str, tuple[float, str]]:
+    """{panel column: (score, legend label)} of the oracle: its best return on each fixed layout,
+    and on the random panel the mean of its best returns on the first K evaluation layouts (the
+    ones the shipped random-layout oracle planned)."""
+    lines = {f"eval_{n}_return": (float(v), "oracle") for n, v in (spec.oracle or {}).items()}
+    if spec.oracle_random:
+        count = int(spec.oracle_random["count"])
+        lines["eval_random_return"] = (float(spec.oracle_random["best_return"]),
+                                       f"oracle (its first {count} layouts)")
+    return lines
+
+
+def reference_lines(spec, program) -> tuple[dict, dict]:
+    """(oracle lines, teacher lines) for plot_curves, each {panel column: (score, label)}: the
+    teacher's from the run's own env and evaluation set (`program`, as runner.build gives it)."""
+    config = spec.config
+    oracle = oracle_lines(spec)
+    if config.teacher == "oracle":  # the guide replays the oracle's plans: one line for both
+        return {k: (v, f"{lab}, the oracle teacher alone" if k != "eval_random_return" else lab)
+                for k, (v, lab) in oracle.items()}, {}
+    scores = teacher_scores(config, program["env"], program["env_params"], program["eval_set"])
+    label = f"{teacher_label(config)} alone"
+    return oracle, {k: (v, label) for k, v in scores.items() if k.endswith("_return")}

@@ -1,0 +1,97 @@
+"""curves.png: the oracle's and the teacher's lines on every return panel, the option set in the
+title and the legend; the teacher's line is the teacher alone on the run's evaluation layouts.
+
+tests/data/tiny_gdqn is a tiny paper-preset run (2 random evaluation layouts, the paper teacher);
+the shipped paper oracle file records the paper teacher's return on each fixed layout, which its
+line must give.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import pytest
+
+import gdqn_jax
+from gdqn_jax import baselines, plots, runs
+from gdqn_jax.cli import finish
+from gdqn_jax.runner import RunSpec, build
+
+GDQN = Path(__file__).parent / "data" / "tiny_gdqn"
+RETURN_PANELS = ("eval_random_return", "eval_left_return", "eval_middle_return",
+                 "eval_right_return")
+
+
+def _spec(**changes) -> RunSpec:
+    spec = RunSpec.from_json(runs.read_json(GDQN / "config.json"))
+    return dataclasses.replace(spec, **changes)
+
+
+def test_legend_names_and_title_name_the_option_set():
+    assert plots.point_labels([{"demo_weight": 10.0}], "striker") == ["striker"]
+    assert plots.point_labels([{}], "gdqn") == ["gdqn"]
+    grid = [{"demo_weight": 10.0, "lr_end": 1.0}, {"demo_weight": 10.0, "lr_end": 0.1}]
+    assert plots.point_labels(grid, "striker") == ["lr_end=1", "lr_end=0.1"]
+    assert plots.run_title("gdqn", "paper", "striker") == "gdqn, option set striker, paper preset"
+    assert plots.run_title("ddqn", "si", None) == "ddqn, the CLI defaults, si preset"
+    assert plots.run_title("gdqn", "paper", "sets/mine.json") == \
+        "gdqn, option set mine.json, paper preset"
+
+
+def test_every_return_panel_draws_the_oracle_and_the_teacher():
+    rows = runs.read_csv(GDQN / "metrics.csv")
+    oracle = {k: (600.0 + i, "oracle (its first 64 layouts)" if i == 0 else "oracle")
+              for i, k in enumerate(RETURN_PANELS)}
+    teacher = {k: 300.0 + i for i, k in enumerate(RETURN_PANELS)}  # plain scores work too
+    fig = plots.curves_figure(rows, labels=["striker"], title="t", oracle=oracle,
+                              teacher=teacher)
+    try:
+        axes = fig.axes
+        for i, ax in enumerate(axes[:4]):
+            flat = {tuple(line.get_ydata()) for line in ax.get_lines() if len(
+                set(line.get_ydata())) == 1}
+            assert (600.0 + i, 600.0 + i) in flat and (300.0 + i, 300.0 + i) in flat, i
+        assert len(axes[4].get_lines()) == 1  # the value panel: the curve alone
+        legend = [t.get_text() for t in axes[5].get_legend().get_texts()]
+        assert legend == ["striker (n=2)", "oracle (its first 64 layouts)", "teacher alone",
+                          "oracle"]
+    finally:
+        plt.close(fig)
+
+
+def test_the_oracle_guide_has_one_line_for_both():
+    spec = _spec(config=dataclasses.replace(_spec().config, teacher="oracle"),
+                 oracle_random={"count": 64, "best_return": 610.0, "goal_rate": 0.5})
+    oracle, teacher = baselines.reference_lines(spec, program=None)
+    assert teacher == {}
+    assert oracle["eval_random_return"] == (610.0, "oracle (its first 64 layouts)")
+    assert oracle["eval_left_return"] == (spec.oracle["left"], "oracle, the oracle teacher alone")
+
+
+def test_finish_draws_the_paper_teachers_returns_and_names_the_set(tmp_path, monkeypatch):
+    """finish's figure for a run built from the striker option set (its name is what the title
+    and legend read): the teacher's line on the fixed layouts is the paper teacher's return
+    there, as the shipped oracle file records it."""
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "metrics.csv").write_bytes((GDQN / "metrics.csv").read_bytes())
+    spec = _spec(option_set="striker", points=[{"demo_weight": 10.0}])
+    drawn = {}
+    monkeypatch.setattr(plots, "plot_curves", lambda rows, path, **kw: drawn.update(kw))
+    finish(spec, out, {"program": build(spec)}, gif=False)
+    assert drawn["title"] == "gdqn, option set striker, paper preset"
+    assert drawn["labels"] == ["striker"]
+    shipped = json.loads((Path(gdqn_jax.__file__).parent / "oracle" / "data" /
+                          "paper_fixed.json").read_text())["layouts"]
+    for e in shipped:
+        key = f"eval_{e['name']}_return"
+        assert drawn["oracle"][key] == (e["best_return"], "oracle")
+        value, label = drawn["teacher"][key]
+        assert label == "paper teacher alone"
+        assert value == pytest.approx(e["teacher_return"], rel=1e-6), e["name"]
+    value, _ = drawn["teacher"]["eval_random_return"]
+    assert -200 < value < 700
+    assert "eval_random_return" not in drawn["oracle"]  # no random-layout oracle for 2 layouts
