@@ -5,7 +5,8 @@
     gdqn-jax train --resume DIR [--total-steps N]
     gdqn-jax eval DIR
     gdqn-jax migrate DIR                  # rewrite an older checkpoint in the current format
-    gdqn-jax play DIR [--seed S] [--point P] [--layout left|middle|right|x,y] [--gif FILE]
+    gdqn-jax play DIR|FILE [--seed S] [--point P] [--layout left|middle|right|x,y] [--gif FILE]
+    gdqn-jax export DIR [--seed S] [--point P] [--out FILE]   # the policy without its buffer
     gdqn-jax oracle --layouts fixed|random --out FILE.json
     gdqn-jax bench [--out FILE.json] [--quick] [--only PARTS]
 
@@ -385,6 +386,16 @@ def cmd_play(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    """One element's policy of a run folder as a small file (gdqn_jax.export)."""
+    from gdqn_jax.export import export_policy
+
+    path, policy = export_policy(args.dir, args.out, seed=args.seed, point=args.point)
+    print(f"wrote {path} ({path.stat().st_size:,} bytes): {policy.algo}, point {policy.point}, "
+          f"seed {policy.seed}, env step {policy.env_steps}; play it with gdqn-jax play {path}")
+    return 0
+
+
 def cmd_oracle(argv) -> int:
     from gdqn_jax import oracle
 
@@ -436,12 +447,19 @@ def build_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("migrate", help="rewrite an older checkpoint in the current format")
     m.add_argument("dir")
     pl = sub.add_parser("play", help="play a run's greedy policy from a layout")
-    pl.add_argument("dir")
+    pl.add_argument("dir", metavar="DIR|FILE", help="a run folder or an exported policy file")
     pl.add_argument("--seed", type=int, default=None, help="needed when the run has several")
     pl.add_argument("--point", type=int, default=None, help="needed when the run has several")
     pl.add_argument("--layout", default="left", metavar="left|middle|right|x,y",
                     help="a fixed layout or the puck's x,y (a negative x as --layout=-5,1)")
     pl.add_argument("--gif", default=None, metavar="FILE.gif", help="write the strike as a GIF")
+    x = sub.add_parser("export", help="write one seed's policy (networks and config, no replay "
+                                      "buffer) to a small file that load_policy and play take")
+    x.add_argument("dir")
+    x.add_argument("--seed", type=int, default=None, help="needed when the run has several")
+    x.add_argument("--point", type=int, default=None, help="needed when the run has several")
+    x.add_argument("--out", default=None, metavar="FILE",
+                   help="the file to write (default: DIR/policy-point<P>-seed<S>.msgpack)")
     sub.add_parser("oracle", help="plan the best strike per layout", add_help=False)
     sub.add_parser("bench", help="the speed benchmarks, side by side", add_help=False)
     return parser
@@ -466,7 +484,7 @@ def main(argv: list[str] | None = None) -> int:
     from gdqn_jax.runner import NonFiniteLoss
 
     commands = {"train": cmd_train, "eval": cmd_eval, "sweep": cmd_sweep,
-                "migrate": cmd_migrate, "play": cmd_play}
+                "migrate": cmd_migrate, "play": cmd_play, "export": cmd_export}
     try:
         return commands[args.command](args)
     except ValueError as err:  # UsageError, RunFolderError and the validators' errors

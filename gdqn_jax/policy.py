@@ -47,7 +47,8 @@ class Policy:
     env_overrides: dict  # the run's env parameter overrides: gym.make(..., **env_overrides)
     env: Any  # the run's StrikeEnv and EnvParams (preset and overrides applied)
     env_params: Any
-    folder: Path  # the folder holding the checkpoint (a part of a sweep folder, or the run)
+    folder: Path  # the folder holding the checkpoint (a part of a sweep folder, or the run),
+    # or the policy file it was loaded from
 
 
 def _run_folders(run_dir: Path) -> list[Path]:
@@ -97,24 +98,25 @@ def locate(run_dir: Path | str, seed: int | None = None, point: int | None = Non
     return next(o for o in owners if o[3] == point and o[4] == seed)
 
 
-def _restore_params(folder: Path, template: Any, raw: Any, index: int) -> Any:
-    """Batch element `index` of the checkpoint's networks, in the structure of `template`."""
+def _restore_params(source: Path, template: Any, raw: Any, index: int | None) -> Any:
+    """Batch element `index` of the networks read from `source` (a checkpoint; None: a policy
+    file's single element), in the structure of `template`."""
     try:
-        element = jax.tree.map(lambda x: np.asarray(x)[index], raw)
+        element = jax.tree.map(lambda x: np.asarray(x) if index is None else np.asarray(x)[index],
+                               raw)
         params = serialization.from_state_dict(template, element)
     except (KeyError, ValueError, TypeError, IndexError) as err:
         raise runs.RunFolderError(
-            f"{folder / runs.CHECKPOINT}: its networks do not match the run's config ({err})"
-        ) from None
+            f"{source}: its networks do not match the run's config ({err})") from None
     flat_t, _ = jax.tree_util.tree_flatten_with_path(template)
     flat_p = jax.tree.leaves(params)
     if len(flat_t) != len(flat_p):
-        raise runs.RunFolderError(f"{folder / runs.CHECKPOINT}: its networks do not match the "
+        raise runs.RunFolderError(f"{source}: its networks do not match the "
                                   f"run's config ({len(flat_p)} arrays, expected {len(flat_t)})")
     for (where, t), x in zip(flat_t, flat_p, strict=True):
         if np.shape(x) != tuple(t.shape):
             raise runs.RunFolderError(
-                f"{folder / runs.CHECKPOINT}: network leaf {jax.tree_util.keystr(where)} has "
+                f"{source}: network leaf {jax.tree_util.keystr(where)} has "
                 f"shape {np.shape(x)}, the run's config gives {tuple(t.shape)}")
     return jax.tree.map(lambda t, x: jnp.asarray(x, t.dtype), template, params)
 
@@ -125,21 +127,39 @@ def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None 
 
     `seed` and `point` may be left out when the run has only one. A sweep folder (with parts
     part-i-of-n) is searched for the part that trained the element. An older checkpoint format
-    is read as `gdqn-jax train --resume` reads it (with a CheckpointMigrated warning)."""
+    is read as `gdqn-jax train --resume` reads it (with a CheckpointMigrated warning).
+    `run_dir` may also be a policy file that `gdqn-jax export` wrote (its seed and point, if
+    given, must be the file's)."""
     import gdqn_jax
     from gdqn_jax.agents.registry import algo_module
+    from gdqn_jax.export import read_policy_file
+    from gdqn_jax.runner import RunSpec
 
-    folder, spec, index, point, seed = locate(run_dir, seed, point)
+    if Path(run_dir).is_file():  # a policy file (read_policy_file refuses any other)
+        folder = Path(run_dir)
+        record = read_policy_file(folder)
+        spec = RunSpec.from_json(record["run_config"])
+        point = _choose("point", point, [record["point"]], folder)
+        seed = _choose("seed", seed, [record["seed"]], folder)
+        raw, index, env_steps, source = record["params"], None, record["env_steps"], folder
+    else:
+        folder, spec, index, point, seed = locate(run_dir, seed, point)
+        raw = env_steps = None
+        source = folder / runs.CHECKPOINT
     config = spec.config
     env, env_params = gdqn_jax.make(preset=config.preset, **dict(config.env_overrides))
     algo = algo_module(config.algo)
     trainer = algo.make_train(config, env, env_params)
     hp = algo.make_hparams(config.algo, **spec.points[point])
     template = jax.eval_shape(trainer.init, jax.random.key(0), hp).params
-    state, meta = runs.read_state(folder)
-    if not isinstance(state, dict) or "params" not in state:
-        raise runs.RunFolderError(f"{folder / runs.CHECKPOINT}: no networks in the checkpoint")
-    params = _restore_params(folder, template, state["params"], index)
+    if raw is None:
+        state, meta = runs.read_state(folder)
+        # the networks: top level (DDPG) or in the learner (GDQN, format 5)
+        holder = state.get("learner", state) if isinstance(state, dict) else None
+        if not isinstance(holder, dict) or "params" not in holder:
+            raise runs.RunFolderError(f"{source}: no networks in the checkpoint")
+        raw, env_steps = holder["params"], meta["env_steps"]
+    params = _restore_params(source, template, raw, index)
 
     if trainer.continuous:
         act_fn = trainer.policy  # mu(s), float32 [..., 2] within the limits
@@ -169,7 +189,7 @@ def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None 
         preset=config.preset,
         point=point,
         seed=seed,
-        env_steps=int(meta["env_steps"]),
+        env_steps=int(env_steps),
         env_overrides=dict(config.env_overrides),
         env=env,
         env_params=env_params,
