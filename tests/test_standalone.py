@@ -1,0 +1,75 @@
+"""A stand-alone striker: trained with a teacher's labels on every step, it acts at run time
+on closed-form geometry of the observation alone (`features=geom`). Its act function holds no
+aim search, read from the function itself, where the aimed teacher's does; loaded and played,
+it gives the run's own evaluation."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import gdqn_jax
+from gdqn_jax import runs
+from gdqn_jax.cli import main
+from gdqn_jax.env import aimed
+from gdqn_jax.policy import play
+
+try:
+    from jax.extend.core import jaxprs_in_params
+except ImportError:  # an older jax
+    from jax.core import jaxprs_in_params
+
+FIXED = gdqn_jax.fixed_layouts("paper")
+# The paper's teacher labels the steps here (the aimed one's labels would cost a compile of its
+# search, and the subject is the policy at run time).
+SETS = ["teacher=paper", "imitation=every", "eps_p=0.5", "learning_rate=1e-3",
+        "chunk_steps=100", "buffer_size=64", "batch_size=16", "learning_starts=32",
+        "hidden=16,16", "num_eval_layouts=2", "max_steps_in_episode=40"]
+
+
+def _search_shapes(fn, obs) -> set[tuple[int, ...]]:
+    """The shapes in fn's jaxpr (nested ones included) that the aim search's candidate grids
+    give: a value over the coarse or the fine angles."""
+    sizes = {aimed.AIM_COARSE.size, aimed.AIM_FINE.size}
+    found = set()
+
+    def walk(jaxpr):
+        for eqn in jaxpr.eqns:
+            for v in (*eqn.invars, *eqn.outvars):
+                shape = getattr(getattr(v, "aval", None), "shape", ())
+                if sizes & set(shape):
+                    found.add(tuple(shape))
+            for sub in jaxprs_in_params(eqn.params):
+                walk(sub)
+
+    walk(jax.make_jaxpr(fn)(obs).jaxpr)
+    return found
+
+
+def _train(tmp_path, features):
+    out = tmp_path / features
+    assert main(["train", "--total-steps", "200", "--set", f"features={features}",
+                 *[a for s in SETS for a in ("--set", s)], "--no-progress", "--no-gif",
+                 "--out", str(out)]) == 0
+    return out
+
+
+def test_a_geom_run_acts_without_the_aim_search_and_replays_its_evaluation(tmp_path):
+    out = _train(tmp_path, "geom")
+    pol = gdqn_jax.load_policy(out)
+    obs = jnp.zeros(8, jnp.float32)
+    assert _search_shapes(pol.act, obs) == set()
+    assert _search_shapes(lambda o: pol.q_fn(pol.params, o), obs) == set()
+    row = runs.read_csv(out / "metrics.csv")[-1]
+    for name in ("left", "middle", "right"):
+        played = play(pol, FIXED[name])
+        assert runs.format_value(np.float32(played.ret)) == row[f"eval_{name}_return"], name
+        assert played.goal == bool(float(row[f"eval_{name}_goal"])), name
+
+
+def test_the_search_check_sees_the_search_in_an_aim_policy():
+    # the check's positive control: the aimed teacher as a policy of the observation
+    params = gdqn_jax.make()[1]
+    teacher = lambda o: aimed.aimed_teacher_action(aimed.state_from_obs(o), params, 100.0)
+    assert _search_shapes(teacher, jnp.zeros(8, jnp.float32))
