@@ -13,6 +13,7 @@ import pytest
 import gdqn_jax
 from gdqn_jax import oracle
 from gdqn_jax.agents.gdqn import TrainConfig
+from gdqn_jax.env.params import make_params
 from gdqn_jax.evaluate import FIXED_NAMES
 from gdqn_jax.oracle.bound import _max_speed_from
 from gdqn_jax.runner import _eval_set, default_oracle_random
@@ -226,10 +227,35 @@ def _shipped_eval_set(preset):
     return _eval_set(preset, (), plain.num_eval_layouts, plain.eval_seed)
 
 
-def test_every_shipped_oracle_file_is_a_fixed_or_an_eval_one():
+def test_every_shipped_oracle_file_is_a_fixed_an_eval_or_a_validation_one():
     kinds = {p.stem.rsplit("_", 1)[1] for p in SHIPPED}
-    assert kinds <= {"fixed", "eval"}, SHIPPED  # a new kind would go unchecked below
-    assert {"paper_fixed", "paper_eval"} <= {p.stem for p in SHIPPED}
+    assert kinds <= {"fixed", "eval", "validation"}, SHIPPED  # a new kind would go unchecked
+    assert {"paper_fixed", "paper_eval", "paper_validation"} <= {p.stem for p in SHIPPED}
+
+
+@pytest.mark.parametrize("path", [p for p in SHIPPED if p.stem.endswith("_validation")],
+                         ids=lambda p: p.stem)
+def test_a_shipped_validation_oracle_planned_the_validation_layouts(path):
+    """Settings are chosen on the validation layouts: the file must hold exactly the first K of
+    them, float32-exact, none of them an evaluation layout, planned as the evaluation's were."""
+    from gdqn_jax.oracle.results import VALIDATION_SEED, validation_layouts
+
+    preset = path.stem[:-len("_validation")]
+    data = oracle.read_oracle(path)
+    assert data["preset"] == preset and data["settings"]["layouts"] == "validation"
+    entries = data["layouts"]
+    k = len(entries)
+    assert k >= 64 and VALIDATION_SEED != TrainConfig().eval_seed
+    drawn = validation_layouts(make_params(preset), k)
+    assert [e["name"] for e in entries] == list(drawn)
+    np.testing.assert_array_equal(np.asarray([e["puck_xy"] for e in entries], np.float32),
+                                  np.asarray(list(drawn.values()), np.float32))
+    evals = {tuple(xy) for xy in np.asarray(_shipped_eval_set(preset).random_layouts)}
+    assert not evals & {tuple(np.float32(e["puck_xy"])) for e in entries}
+    plain = oracle.read_oracle(path.with_name(f"{preset}_eval.json"))["settings"]
+    same = {k: v for k, v in plain.items()
+            if k not in ("layouts", "eval_seed", "backend", "device", "jax")}
+    assert {k: data["settings"][k] for k in same} == same  # the same search
 
 
 @pytest.mark.parametrize("path", [p for p in SHIPPED if p.stem.endswith("_eval")],

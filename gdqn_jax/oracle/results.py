@@ -146,6 +146,18 @@ def eval_layouts(params, num: int, num_eval_layouts: int = 256,
     return {f"eval_{i:03d}": (float(x), float(y)) for i, (x, y) in enumerate(xy)}
 
 
+# The validation set: layouts drawn as the evaluation's are, from another seed, so that a study can
+# choose its settings on them and report on the evaluation layouts it never looked at.
+VALIDATION_SEED = 2025
+
+
+def validation_layouts(params, num: int) -> dict[str, tuple[float, float]]:
+    """The first `num` validation layouts (256 drawn from VALIDATION_SEED as the evaluation set
+    draws its own): val_000, val_001, ... The shipped paper_validation.json plans the first 64."""
+    layouts = eval_layouts(params, num, 256, VALIDATION_SEED)
+    return {name.replace("eval_", "val_"): xy for name, xy in layouts.items()}
+
+
 def plan_layouts(layouts, *, preset: str = "paper", params=None,
                  config: OracleConfig | None = None, seed: int = 0, layouts_per_call: int = 8,
                  bound: bool = True, progress=None) -> dict:
@@ -276,7 +288,8 @@ def read_oracle(path) -> dict:
 
 def shipped_oracle(preset: str, kind: str) -> dict | None:
     """The oracle file shipped in gdqn_jax/oracle/data/ as PRESET_KIND.json (kind "fixed": the
-    three test layouts; "eval": the first random evaluation layouts), read and checked by
+    three test layouts; "eval": the first random evaluation layouts; "validation": the first
+    validation layouts), read and checked by
     `read_oracle`; None if the package ships none."""
     from importlib import resources
 
@@ -333,9 +346,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Plan the best open-loop strike per layout with the true simulator and "
                     "write the best returns (the oracle file the trainer's `optimality` uses).",
     )
-    p.add_argument("--layouts", choices=("fixed", "random", "eval"), required=True,
-                   help="the three fixed test layouts (left, middle, right), random ones, or "
-                        "the first --num-random of the trainer's random evaluation layouts")
+    p.add_argument("--layouts", choices=("fixed", "random", "eval", "validation"),
+                   required=True,
+                   help="the three fixed test layouts (left, middle, right), random ones, the "
+                        "first --num-random of the trainer's random evaluation layouts, or of "
+                        "the validation layouts (drawn alike from another seed)")
     p.add_argument("--out", required=True, help="the JSON file to write")
     p.add_argument("--preset", choices=PRESETS, default="paper")
     p.add_argument("--num-random", type=int, default=None,
@@ -393,6 +408,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.layouts == "eval":
             num = 64 if args.num_random is None else args.num_random
             layouts = eval_layouts(params, num)
+        elif args.layouts == "validation":
+            num = 64 if args.num_random is None else args.num_random
+            layouts = validation_layouts(params, num)
         else:
             num = 32 if args.num_random is None else args.num_random
             layouts = random_layouts(params, num, args.seed)
@@ -423,6 +441,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 __all__ = [
     "Replay",
     "eval_layouts",
+    "validation_layouts",
     "load_oracle",
     "main",
     "optimality",
