@@ -21,34 +21,24 @@ import numpy as np
 
 import gdqn_jax
 from gdqn_jax import runs
-from gdqn_jax.env.aimed import aimed_teacher_action, state_from_obs
-from gdqn_jax.evaluate import make_eval_set, observation, state_at
-from gdqn_jax.oracle.results import shipped_oracle
+from gdqn_jax.env.rollout import OnState, rollout
+from gdqn_jax.env.state import observation
+from gdqn_jax.oracle import layout_arrays, shipped_oracle
 from gdqn_jax.reproduce import records
 
 
 def rollouts(policy, teacher, env, params, layouts, teacher_acts: bool):
-    """Greedy episodes from each layout, acted by the teacher or the learner, recording both
-    actions at every live step."""
-    max_steps = int(params.max_steps_in_episode)
+    """Greedy episodes from each layout, acted by the teacher or the learner: the return, where
+    the two agree on each step's state, the live steps, the goal and the strike's speed."""
 
     def one(xy):
-        s = state_at(params, xy)
-
-        def body(c, _):
-            s, obs, done, ret = c
-            a_l, a_t = policy(obs), teacher(obs)
-            obs2, s2, r, term, trunc, info = env.step(None, s, a_t if teacher_acts else a_l,
-                                                      params)
-            live = ~done
-            speed = jnp.linalg.norm(info["puck_vel_after"]) * (info["strike"] & live)
-            return (s2, obs2, done | term | trunc, ret + jnp.where(live, r, 0.0)), (
-                a_l, a_t, live, info["goal"] & live, speed)
-
-        init = (s, observation(s), jnp.bool_(False), jnp.float32(0))
-        (_, _, _, ret), (a_l, a_t, live, goal, speed) = jax.lax.scan(body, init, None,
-                                                                    length=max_steps)
-        return ret, a_l == a_t, live, jnp.any(goal), jnp.max(speed)
+        out = rollout(env, params, xy, teacher if teacher_acts else policy, record=True)
+        traj = out.trajectory
+        obs = jax.vmap(observation)(jax.tree.map(lambda x: x[:-1], traj.states))
+        other = jax.vmap(policy if teacher_acts else teacher)(obs)
+        speed = jnp.linalg.norm(traj.info["puck_vel_after"], axis=-1) * (
+            traj.info["strike"] & traj.live)
+        return out.ret, traj.action == other, traj.live, out.goal, jnp.max(speed)
 
     return [np.asarray(x) for x in jax.jit(jax.vmap(one))(layouts)]
 
@@ -59,15 +49,13 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=None)
     ap.add_argument("--markdown", action="store_true")
     args = ap.parse_args(argv)
-    oracle = shipped_oracle("paper", "eval")["layouts"]
-    best = np.array([float(e["best_return"]) for e in oracle])
+    layouts, best = layout_arrays(shipped_oracle("paper", "eval"))
     rows = []
     for run in args.runs:
         pol = gdqn_jax.load_policy(run, seed=args.seed)
         bonus = float(runs.read_json(pol.folder / "config.json")["config"].get("aim_goal_bonus", 0))
         env, params = pol.env, pol.env_params
-        layouts = make_eval_set(env, params, pol.preset, 256, 2024).random_layouts[: len(best)]
-        teacher = lambda o, b=bonus, p=params: aimed_teacher_action(state_from_obs(o), p, b)
+        teacher = OnState(lambda s, b=bonus, p=params, e=env: e.aimed_teacher_action(s, p, b))
         row = {"run": run, "goal_bonus": bonus}
         for who, teacher_acts in (("learner", False), ("teacher", True)):
             ret, same, live, goal, speed = rollouts(pol.act, teacher, env, params, layouts,

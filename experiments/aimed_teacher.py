@@ -1,6 +1,6 @@
 """The aimed teacher against the naive one (Section 4.5) and the oracle.
 
-Plays each teacher greedily (`gdqn_jax.evaluate.greedy_rollout`, the trainer's evaluation) from
+Plays each teacher (`gdqn_jax.env.rollout.rollout`, the trainer's evaluation's rollout) from
 the three fixed layouts and from the trainer's random evaluation layouts, and prints return,
 steps and goal per fixed layout, and mean return, goal rate and strike rate on the random ones,
 next to the shipped oracle's fixed-layout best returns.
@@ -21,35 +21,28 @@ import jax.numpy as jnp
 import numpy as np
 
 import gdqn_jax
-from gdqn_jax.env.aimed import aimed_teacher_action, state_from_obs
-from gdqn_jax.evaluate import FIXED_NAMES, greedy_rollout, make_eval_set
-
-ORACLE_FILE = Path(gdqn_jax.__file__).parent / "oracle" / "data" / "{preset}_fixed.json"
+from gdqn_jax.env.rollout import OnState, rollout
+from gdqn_jax.evaluate import FIXED_NAMES, make_eval_set
+from gdqn_jax.oracle import entries, shipped_oracle
 
 
 def teachers(env, params, goal_bonus: float):
     out = {
-        "naive": lambda obs: env.teacher_action(state_from_obs(obs), params),
-        "aimed": lambda obs: aimed_teacher_action(state_from_obs(obs), params),
+        "naive": OnState(lambda s: env.teacher_action(s, params)),
+        "aimed": OnState(lambda s: env.aimed_teacher_action(s, params)),
     }
     if goal_bonus:
-        out["aimed+goal"] = lambda obs: aimed_teacher_action(state_from_obs(obs), params,
-                                                             goal_bonus)
+        out["aimed+goal"] = OnState(lambda s: env.aimed_teacher_action(s, params, goal_bonus))
     return out
 
 
 def evaluate(env, params, policy, layouts):
-    max_steps = int(params.max_steps_in_episode)
-    roll = jax.jit(jax.vmap(lambda xy: greedy_rollout(env, params, policy, max_steps, xy)))
-    return jax.device_get(roll(layouts))
+    return jax.device_get(jax.jit(jax.vmap(lambda xy: rollout(env, params, xy, policy)))(layouts))
 
 
 def oracle_fixed(preset: str) -> dict[str, dict]:
-    path = Path(str(ORACLE_FILE).format(preset=preset))
-    if not path.exists():
-        return {}
-    data = json.loads(path.read_text())
-    return {lay["name"]: lay for lay in data["layouts"]}
+    data = shipped_oracle(preset, "fixed")
+    return {} if data is None else entries(data)
 
 
 def main(argv=None) -> dict:

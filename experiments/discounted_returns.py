@@ -1,6 +1,6 @@
-"""Issue 10's credit-assignment table: the discounted return, from the first step, of the strikes
-on the three fixed layouts, for the paper's teacher, the oracle's plan, and optionally the greedy
-policy of a trained run (its last checkpoint).
+"""The credit-assignment table: the discounted return, from the first step, of the strikes on the
+three fixed layouts, for the paper's teacher, the oracle's plan, the aimed teacher and optionally
+the greedy policy of a trained run (its last checkpoint).
 
     python experiments/discounted_returns.py [--run DIR ...] [--seed S] [--markdown]
 
@@ -13,46 +13,19 @@ from __future__ import annotations
 
 import argparse
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 import gdqn_jax
-from gdqn_jax.env.strike import state_at
-from gdqn_jax.oracle.results import shipped_oracle_plans
+from gdqn_jax.env.render import play_episode
+from gdqn_jax.oracle import replay, shipped_oracle_plans
+from gdqn_jax.policy import load_policy, play
 
 GAMMAS = (1.0, 0.99, 0.999)
 
 
-def rollout_rewards(env, params, puck_xy, policy, max_steps: int) -> tuple[np.ndarray, bool]:
-    """Rewards of one episode of `policy(state, t) -> grid action` from a layout, and its goal."""
-    state = state_at(params, jnp.asarray(puck_xy, jnp.float32))
-    step = jax.jit(lambda s, a: env.step(None, s, a, params))
-    rewards, goal = [], False
-    for t in range(max_steps):
-        _, state, r, term, trunc, info = step(state, policy(state, t))
-        rewards.append(float(r))
-        goal = bool(info["goal"])
-        if bool(term) or bool(trunc):
-            break
-    return np.asarray(rewards), goal
-
-
 def discounted(rewards: np.ndarray, gamma: float) -> float:
+    rewards = np.asarray(rewards, np.float64)
     return float(np.sum(rewards * gamma ** np.arange(len(rewards))))
-
-
-def learned_policy(run_dir: str, seed: int):
-    from gdqn_jax import runs
-    from gdqn_jax.runner import RunSpec, build
-
-    spec = RunSpec.from_json(runs.read_json(f"{run_dir}/config.json"))
-    prog = build(spec)
-    ts, _ = runs.load_checkpoint(run_dir, prog["init"](prog["keys"], prog["hparams"]))
-    b = [s for _, s in spec.batch].index(seed)
-    net = jax.tree.map(lambda x: x[b], ts.params)
-    act = jax.jit(lambda obs: prog["trainer"].policy(net, obs))
-    return lambda state, t: act(gdqn_jax.env.strike.observation(state))
 
 
 def main() -> None:
@@ -62,23 +35,22 @@ def main() -> None:
     ap.add_argument("--markdown", action="store_true")
     args = ap.parse_args()
     env, params = gdqn_jax.make()
-    cap = int(params.max_steps_in_episode)
-    plans = shipped_oracle_plans("paper")
-    teacher = jax.jit(lambda s: env.teacher_action(s, params))
-    aimed = jax.jit(lambda s: env.aimed_teacher_action(s, params))
+    teacher = lambda s: env.teacher_action(s, params)  # noqa: E731
+    aimed = lambda s: env.aimed_teacher_action(s, params)  # noqa: E731
+    learned = {f"learned ({run}, seed {args.seed})": load_policy(run, seed=args.seed)
+               for run in args.run}
     rows = []
-    for name, entry in plans.items():
-        actions = entry["actions"]
-        policies = {
-            "teacher (Section 4.5)": lambda s, t: teacher(s),
-            "oracle plan": lambda s, t, a=actions: a[min(t, len(a) - 1)],
-            "aimed teacher": lambda s, t: aimed(s),
+    for name, entry in shipped_oracle_plans("paper").items():
+        xy = entry["puck_xy"]
+        episodes = {
+            "teacher (Section 4.5)": play_episode(env, params, xy, teacher),
+            "oracle plan": replay(params, xy, entry["actions"]),
+            "aimed teacher": play_episode(env, params, xy, aimed),
+            **{who: play(policy, xy).episode for who, policy in learned.items()},
         }
-        for run in args.run:
-            policies[f"learned ({run}, seed {args.seed})"] = learned_policy(run, args.seed)
-        for who, pol in policies.items():
-            r, goal = rollout_rewards(env, params, entry["puck_xy"], pol, cap)
-            rows.append([name, who, len(r), goal, *(discounted(r, g) for g in GAMMAS)])
+        for who, ep in episodes.items():
+            returns = [discounted(ep.rewards, g) for g in GAMMAS]
+            rows.append([name, who, ep.steps, ep.goal, *returns])
     head = ["layout", "policy", "steps", "goal", *(f"G at {g:g}" for g in GAMMAS)]
     if args.markdown:
         print("| " + " | ".join(head) + " |\n|" + "---|" * len(head))

@@ -18,9 +18,8 @@ import jax
 import numpy as np
 
 import gdqn_jax
-from gdqn_jax.env.aimed import aimed_teacher_action, state_from_obs
-from gdqn_jax.evaluate import greedy_rollout, make_eval_set
-from gdqn_jax.oracle.results import shipped_oracle
+from gdqn_jax.env.rollout import OnState, rollout
+from gdqn_jax.oracle import layout_arrays, shipped_oracle
 from gdqn_jax.reproduce import records
 
 KINDS = ("goal", "miss", "wall", "stall")
@@ -28,8 +27,9 @@ KINDS = ("goal", "miss", "wall", "stall")
 
 def outcomes(act, env, params, layouts) -> dict:
     max_steps = int(params.max_steps_in_episode)
-    roll = jax.jit(jax.vmap(lambda xy: greedy_rollout(env, params, act, max_steps, xy)))(layouts)
-    ret, goal, strike, steps = (np.asarray(x) for x in roll)
+    roll = jax.jit(jax.vmap(lambda xy: rollout(env, params, xy, act, max_steps)))(layouts)
+    ret, goal, strike, steps = (np.asarray(roll.ret), np.asarray(roll.goal),
+                                np.asarray(roll.strike), np.asarray(roll.steps))
     kind = np.where(goal, 0, np.where(strike, 1, np.where(steps >= max_steps, 3, 2)))
     return {"ret": ret, "kind": kind, "steps": steps}
 
@@ -52,12 +52,9 @@ def main(argv=None):
     ap.add_argument("--markdown", action="store_true")
     args = ap.parse_args(argv)
     env, params = gdqn_jax.make(preset="paper")
-    oracle = shipped_oracle("paper", "eval")["layouts"]
-    best = np.array([float(e["best_return"]) for e in oracle])
-    eval_set = make_eval_set(env, params, "paper", 256, 2024)
-    layouts = eval_set.random_layouts[: len(best)]
-    rows = [summary("aimed teacher", outcomes(
-        lambda o: aimed_teacher_action(state_from_obs(o), params), env, params, layouts), best)]
+    layouts, best = layout_arrays(shipped_oracle("paper", "eval"))
+    teacher = OnState(lambda s: env.aimed_teacher_action(s, params))
+    rows = [summary("aimed teacher", outcomes(teacher, env, params, layouts), best)]
     for run in args.runs:
         pol = gdqn_jax.load_policy(run, seed=args.seed)
         rows.append(summary(run, outcomes(pol.act, pol.env, pol.env_params, layouts), best))

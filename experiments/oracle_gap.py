@@ -24,8 +24,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import gdqn_jax
-from gdqn_jax.oracle import OracleConfig, episode, make_planner, strike_upper_bound, write_json
-from gdqn_jax.oracle.planner import NO_OP
+from gdqn_jax.env.rollout import NO_OP, rollout_plan
+from gdqn_jax.oracle import OracleConfig, make_planner, strike_upper_bound, write_json
 
 COARSE_BLOCK, COARSE_BLOCKS = 10, 4
 
@@ -42,7 +42,7 @@ def exhaustive_coarse(env, params, puck_xy, block: int, blocks: int):
         plans = jnp.repeat(d, block, axis=1)
         plans = jnp.concatenate(
             [plans, jnp.full((plans.shape[0], horizon - block * blocks), NO_OP, jnp.int32)], 1)
-        out = jax.vmap(lambda p: episode(env, params, puck_xy, p))(plans)
+        out = jax.vmap(lambda p: rollout_plan(env, params, puck_xy, p))(plans)
         i = jnp.argmax(out.ret)
         return out.ret[i], d[i], out.steps[i], out.goal[i]
 
@@ -102,8 +102,8 @@ def main(argv=None) -> int:
         default, restarts=2 * default.restarts, samples=2 * default.samples,
         profile_iterations=int(2.5 * default.profile_iterations),
         polish=int(2.5 * default.polish), iterations=int(2.5 * default.iterations))
-    # The per-step CEM of the first design, warm-started from the teacher, with about
-    # the default's budget in env steps.
+    # A plain per-step CEM, warm-started from the teacher, with about the default's budget in
+    # env steps: what the profile stage and the polish add.
     rounds = default.restarts * (default.profile_iterations + default.iterations + default.polish)
     cem_only = dataclasses.replace(default, restarts=1, profile_iterations=0, polish=0,
                                    iterations=rounds // 2, samples=2 * default.samples,

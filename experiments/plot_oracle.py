@@ -10,74 +10,14 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
+from gdqn_jax.env import render
 from gdqn_jax.env.params import make_params
 from gdqn_jax.oracle import plot_profile, read_oracle, replay
 
 
-def _episode_for_render(rep, params):
-    """The render module's Episode from an oracle replay (grid or continuous actions)."""
-    from gdqn_jax.env import render
-
-    strike_pos = strike_vel = None
-    if rep.strike:
-        strike_pos = np.asarray(rep.states[-2].puck_pos, np.float64)
-        strike_vel = np.asarray(rep.infos[-1]["puck_vel_after"], np.float64)
-    last = rep.infos[-1] if rep.infos else {}
-    return render.Episode(
-        states=list(rep.states), actions=[a for a in rep.actions],
-        rewards=[float(r) for r in rep.rewards],
-        infos=[{k: np.asarray(v) for k, v in info.items()} for info in rep.infos],
-        terminated=bool(last.get("strike", False) or last.get("wall", False)),
-        truncated=rep.steps >= int(params.max_steps_in_episode),
-        strike_pos=strike_pos, strike_vel=strike_vel,
-    )
-
-
 def write_strike_gif(rep, params, path) -> Path:
-    """The strike as a GIF at real time: the render module's frames, or plain PIL ones."""
-    try:
-        from gdqn_jax.env import render
-    except ImportError:
-        render = None
-    if render is not None:
-        frames = render.episode_frames(params, _episode_for_render(rep, params))
-        return render.write_gif(frames, path, fps=1.0 / float(params.dt))
-    return _pil_gif(rep, params, path)
-
-
-def _pil_gif(rep, params, path) -> Path:
-    import os
-    import tempfile
-
-    from PIL import Image, ImageDraw
-
-    scale = 12.0
-    x0, x1, y = float(params.x_min), float(params.x_max), float(params.y_max)
-    w, h = int((x1 - x0) * scale) + 20, int(2 * y * scale) + 20
-
-    def px(p):
-        return 10 + (p[0] - x0) * scale, 10 + (y - p[1]) * scale
-
-    frames = []
-    for s in rep.states:
-        img = Image.new("RGB", (w, h), (235, 240, 245))
-        d = ImageDraw.Draw(img)
-        d.rectangle([10, 10, w - 10, h - 10], outline=(30, 50, 100), width=2)
-        for pos, r, c in ((s.mallet_pos, float(params.mallet_radius), (40, 80, 200)),
-                          (s.puck_pos, float(params.puck_radius), (20, 20, 20))):
-            cx, cy = px(np.asarray(pos))
-            d.ellipse([cx - r * scale, cy - r * scale, cx + r * scale, cy + r * scale], fill=c)
-        frames.append(img)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "wb") as fh:
-        frames[0].save(fh, format="GIF", save_all=True, append_images=frames[1:],
-                       duration=int(1000 * float(params.dt)), loop=0)
-    os.replace(tmp, path)
-    return path
+    """The replayed strike as a GIF at real time, drawn as every episode is (`env.render`)."""
+    return render.write_gif(render.episode_frames(params, rep), path, fps=1.0 / float(params.dt))
 
 
 def plot_convergence(data, path) -> Path:
@@ -133,10 +73,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     for e in data["layouts"][: args.max_profiles]:
         rep = replay(params, e["puck_xy"], e["actions"])
-        strike = None
-        if rep.strike:
-            strike = (np.asarray(rep.states[-2].puck_pos),
-                      np.asarray(rep.infos[-1]["puck_vel_after"]))
+        strike = (rep.strike_pos, rep.strike_vel) if rep.strike else None
         title = (f"oracle, {e['name']} layout {tuple(e['puck_xy'])}: return {rep.ret:.1f} in "
                  f"{rep.steps} steps, goal {rep.goal} (teacher {e['teacher_return']:.1f})")
         path = plot_profile(rep.states, rep.actions, params, out / f"profile_{e['name']}.png",

@@ -24,10 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from gdqn_jax import runs  # noqa: E402
-from gdqn_jax.reproduce import (  # noqa: E402
+from gdqn_jax import runs
+from gdqn_jax.oracle import entries, read_oracle, shipped_oracle
+from gdqn_jax.reproduce import (
     EXPERIMENT_FILE,
     FIXED,
     Experiment,
@@ -53,12 +52,11 @@ def labelled_rows(folder: Path, labels: list[str]) -> list[dict]:
     return rows
 
 
-def read_oracle(path: Path | None) -> dict[str, dict]:
-    """{layout name: entry} of an oracle JSON (`layouts`: name, puck_xy, best_return, actions)."""
-    if path is None or not Path(path).is_file():
-        return {}
-    obj = runs.read_json(path)
-    return {e["name"]: e for e in obj.get("layouts", []) if e.get("name") in FIXED}
+def fixed_oracle(path: Path | None) -> dict[str, dict]:
+    """{layout name: entry} of the fixed layouts in an oracle file (None: the paper preset's
+    file shipped with the package)."""
+    data = shipped_oracle("paper", "fixed") if path is None else read_oracle(path)
+    return {} if data is None else {n: e for n, e in entries(data).items() if n in FIXED}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -124,28 +122,15 @@ def plot_finals(exp: Experiment, out: Path) -> Path:
 # trained policies: profiles and GIFs
 
 
-def load_trained(folder: Path):
-    """(program, spec, batched params) of the run folder's checkpoint."""
-    from gdqn_jax.runner import RunSpec, build
-
-    spec = RunSpec.from_json(runs.read_json(folder / "config.json"))
-    prog = build(spec)
-    template = prog["init"](prog["keys"], prog["hparams"])
-    ts, meta = runs.load_checkpoint(folder, template)
-    return prog, spec, ts.params, meta
-
-
-def best_element(folder: Path, spec, point: int) -> tuple[int, int]:
-    """(batch index, seed) of the point's seed with the best final random-layout return."""
-    rows = runs.read_csv(folder / "metrics.csv")
+def best_seed(folder: Path, point: int) -> int:
+    """The point's seed with the best final random-layout return."""
     last = {}
-    for r in rows:
+    for r in runs.read_csv(folder / "metrics.csv"):
         if int(r["point"]) == point:
             s = int(r["seed"])
             if s not in last or int(r["env_steps"]) >= int(last[s]["env_steps"]):
                 last[s] = r
-    seed = max(last, key=lambda s: float(last[s]["eval_random_return"]))
-    return spec.batch.index((point, seed)), seed
+    return max(last, key=lambda s: float(last[s]["eval_random_return"]))
 
 
 def slug(text: str) -> str:
@@ -153,72 +138,56 @@ def slug(text: str) -> str:
     return re.sub(r"[^a-z0-9_]+", "-", text.lower()).strip("-") or "run"
 
 
-def policy_of(prog, params, index: int):
-    """act(obs, t) of batch element `index`: a grid action or, for DDPG, an acceleration."""
-    import jax
-
-    trainer = prog["trainer"]
-    one = jax.tree.map(lambda x: x[index], params)
-    greedy = jax.jit(lambda obs: trainer.policy(one, obs))
-    if trainer.continuous:
-        return (lambda obs, t: np.asarray(greedy(obs))), True
-    return (lambda obs, t: int(greedy(obs))), False
-
-
-def oracle_profile(env, env_params, entry):
-    from profiles import rollout_profile
-
-    plan = entry["actions"]
-    continuous = bool(plan) and isinstance(plan[0], list)
-    fill = [0.0, 0.0] if continuous else int(env.action_grid(env_params).shape[0] // 2)
-    act = lambda obs, t: plan[t] if t < len(plan) else fill
-    return rollout_profile(env, env_params, entry["puck_xy"], act, continuous=continuous)
-
-
 def plot_profiles_and_gifs(exp: Experiment, out: Path, oracle: dict, gifs: bool,
                            profiles: bool, log=print) -> list[Path]:
-    from profiles import plot_profiles, plot_single, plot_trajectory, rollout_profile
+    """Each point's best seed played from the fixed layouts (`gdqn_jax.policy.play`): its left
+    profile, the GIFs of a GDQN run, and the left profiles side by side with the oracle's."""
+    from profiles import plot_profiles, plot_single, plot_trajectory, profile
 
+    from gdqn_jax import fixed_layouts
     from gdqn_jax.env import render
+    from gdqn_jax.oracle import replay
+    from gdqn_jax.policy import load_policy, play
 
     written = []
     compared = {}
     env_params = None
     for run in exp.runs:
         folder = out / run.dir
-        if not (folder / "checkpoint.msgpack").is_file():
+        if not (folder / runs.CHECKPOINT).is_file():
             log(f"[{exp.name}] {run.dir}: no checkpoint, no profiles")
             continue
-        prog, spec, params, meta = load_trained(folder)
-        env, env_params = prog["env"], prog["env_params"]
-        layouts = {n: tuple(map(float, xy)) for n, xy in
-                   zip(FIXED, np.asarray(prog["eval_set"].fixed_layouts), strict=True)}
         for p, label in enumerate(run.labels):
-            index, seed = best_element(folder, spec, p)
-            act, continuous = policy_of(prog, params, index)
+            seed = best_seed(folder, p)
+            policy = load_policy(folder, seed=seed, point=p)
+            env_params = policy.env_params
+            layouts = fixed_layouts(policy.preset)
+            drawn = FIXED if gifs and run.algo == "gdqn" else ("left",) if profiles else ()
+            played = {n: play(policy, layouts[n]).episode for n in drawn}
             name = f"{label} (seed {seed})"
             tag = slug(label)
             if profiles:
-                prof = rollout_profile(env, env_params, layouts["left"], act, continuous)
+                prof = profile(played["left"], env_params)
                 compared[name] = prof
                 path = out / f"profile_left_{tag}"
                 what = "goal" if prof.goal else prof.end
                 plot_single(prof, env_params, path, formats=FORMATS,
                             title=f"Learned profile, left layout {layouts['left']}: {name} after "
-                                  f"{meta['env_steps']:,} env steps; return {prof.ret:.1f}, "
+                                  f"{policy.env_steps:,} env steps; return {prof.ret:.1f}, "
                                   f"{what} at step {prof.steps}")
                 written.append(path.with_suffix(".png"))
             if gifs and run.algo == "gdqn":
                 suffix = "" if len(run.labels) == 1 else f"_{tag}"
-                policy = lambda state, act=act, env=env: act(env.observation(state), 0)
-                for lname, xy in layouts.items():
-                    frames = render.rollout_frames(env, env_params, xy, policy)
+                for lname, ep in played.items():
                     path = folder / f"strike_{lname}{suffix}.gif"
-                    render.write_gif(frames, path, fps=1.0 / float(env_params.dt))
+                    render.write_gif(render.episode_frames(env_params, ep), path,
+                                     fps=1.0 / float(env_params.dt))
                     written.append(path)
     if profiles and compared:
         if "left" in oracle and env_params is not None:
-            compared["oracle"] = oracle_profile(env, env_params, oracle["left"])
+            left = oracle["left"]
+            compared["oracle"] = profile(replay(env_params, left["puck_xy"], left["actions"]),
+                                         env_params)
         path = out / "profiles_left"
         plot_profiles(compared, env_params, path, formats=FORMATS,
                       title="Profiles from the left layout, side by side")
@@ -238,12 +207,7 @@ def plot_experiment(results: Path | str, name: str, oracle_path: Path | None = N
     out = results / exp.name
     if oracle_path is None and (results / "oracle-fixed.json").is_file():
         oracle_path = results / "oracle-fixed.json"
-    if oracle_path is None:  # the planner's results shipped with the package (paper preset)
-        from importlib import resources
-
-        shipped = resources.files("gdqn_jax.oracle") / "data" / "paper_fixed.json"
-        oracle_path = Path(str(shipped)) if shipped.is_file() else None
-    oracle = read_oracle(oracle_path)
+    oracle = fixed_oracle(oracle_path)
     written = []
     if "curves" in exp.figures:
         written.append(plot_experiment_curves(exp, out, oracle))
@@ -265,7 +229,8 @@ def main(argv=None) -> int:
                         "sweep-NAME")
     parser.add_argument("--results", default="results")
     parser.add_argument("--oracle", default=None, help="an oracle JSON for the fixed layouts "
-                        "(default: RESULTS/oracle-fixed.json when present)")
+                        "(default: RESULTS/oracle-fixed.json when present, else the shipped "
+                        "paper-preset one)")
     args = parser.parse_args(argv)
     for name in args.names:
         plot_experiment(args.results, name.replace("sweep:", "sweep-"),

@@ -1,11 +1,11 @@
 """Learned strike profiles: the paper's Fig. "Learned profiles" and the X-Y trajectory figure.
 
-Generic over where the actions come from: a policy of grid actions (GDQN, DDQN, the teacher), a
-continuous policy (DDPG) or an open-loop plan (the oracle's action list). Host side only.
+Generic over where the episode comes from: a policy's play (GDQN, DDQN, DDPG, the teacher) or an
+oracle plan's replay, both the recorded rollout of `gdqn_jax.env.rollout`. Host side only.
 These figures overlay several policies; `plot_single` draws one episode with the oracle's
-`gdqn_jax.oracle.plot_profile` (so learned and oracle strikes look alike) where it is available.
+`gdqn_jax.oracle.plot_profile`, so learned and oracle strikes look alike.
 
-    prof = rollout_profile(env, params, (-5, -4), act, continuous=False)
+    prof = profile(gdqn_jax.policy.play(policy, (-5, -4)).episode, params)
     plot_profiles({"GDQN": prof}, params, "profile_left")      # positions, velocities, controls
     plot_trajectory({"GDQN": prof}, params, "trajectory_left")  # the mallet's path on the table
 """
@@ -15,11 +15,11 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from gdqn_jax.env.strike import StrikeEnv, state_at
+from gdqn_jax.env.actions import action_grid
+from gdqn_jax.env.rollout import Episode
+from gdqn_jax.oracle import plot_profile
 
 
 @dataclasses.dataclass
@@ -42,44 +42,25 @@ class Profile:
         return len(self.accel)
 
 
-def rollout_profile(env: StrikeEnv, params, puck_xy, act, continuous: bool = False,
-                    max_steps: int | None = None) -> Profile:
-    """Play `act` from the layout puck_xy until the episode ends.
-
-    act(obs [8], t) -> a grid action (int) or, with `continuous`, an acceleration [2]; t is the
-    step index, so an open-loop plan is `lambda obs, t: plan[t]`."""
-    grid = np.asarray(env.action_grid(params))
-    amax = float(params.max_accel)
-    step = jax.jit(lambda s, a: env.step_accel(None, s, a, params))
-    state = state_at(params, jnp.asarray(puck_xy, jnp.float32))
-    limit = int(params.max_steps_in_episode) if max_steps is None else int(max_steps)
-    pos, vel, acc = [np.asarray(state.mallet_pos)], [np.asarray(state.mallet_vel)], []
-    ret, end, goal, v_after = 0.0, "time limit", False, None
-    obs = env.observation(state)
-    seen = [np.asarray(obs)]
-    for t in range(limit):
-        a = act(obs, t)
-        accel = (np.clip(np.asarray(a, np.float32), -amax, amax) if continuous
-                 else grid[int(a)])
-        obs, state, reward, terminated, truncated, info = step(state, jnp.asarray(accel))
-        acc.append(np.asarray(accel, np.float64))
-        seen.append(np.asarray(obs))
-        pos.append(np.asarray(state.mallet_pos))
-        vel.append(np.asarray(state.mallet_vel))
-        ret += float(reward)
-        if bool(info["strike"]):
-            end, goal = "strike", bool(info["goal"])
-            v_after = np.asarray(info["puck_vel_after"], np.float64)
-        elif bool(info["wall"]):
-            end = "wall"
-        if bool(terminated) or bool(truncated):
-            break
-    dt = float(params.dt)
-    return Profile(time=dt * np.arange(len(pos)), obs=np.asarray(seen, np.float64),
-                   mallet_pos=np.asarray(pos, np.float64),
-                   mallet_vel=np.asarray(vel, np.float64), accel=np.asarray(acc, np.float64),
-                   puck_start=np.asarray(puck_xy, np.float64), ret=ret, end=end, goal=goal,
-                   puck_vel_after=v_after)
+def profile(ep: Episode, params) -> Profile:
+    """The profile of a recorded episode (`policy.play(...).episode`, `render.play_episode`,
+    `oracle.replay`): grid actions become their accelerations, continuous ones are clipped to
+    the limits as the env clips them."""
+    actions = np.asarray(ep.actions)
+    if actions.ndim == 2:
+        amax = float(params.max_accel)
+        accel = np.clip(actions.astype(np.float32), -amax, amax).astype(np.float64)
+    else:
+        accel = np.asarray(action_grid(params), np.float64)[actions.astype(np.int64)]
+    accel = accel.reshape(-1, 2)
+    field = lambda name: np.asarray([np.asarray(getattr(s, name)) for s in ep.states],  # noqa: E731
+                                    np.float64)
+    m, mv, p, pv = (field(n) for n in ("mallet_pos", "mallet_vel", "puck_pos", "puck_vel"))
+    obs = np.stack([m[:, 0], mv[:, 0], m[:, 1], mv[:, 1], p[:, 0], pv[:, 0], p[:, 1], pv[:, 1]], 1)
+    end = "strike" if ep.strike else "wall" if ep.wall else "time limit"
+    return Profile(time=float(params.dt) * np.arange(len(ep.states)), obs=obs, mallet_pos=m,
+                   mallet_vel=mv, accel=accel, puck_start=p[0], ret=sum(map(float, ep.rewards)),
+                   end=end, goal=ep.goal, puck_vel_after=ep.strike_vel)
 
 
 def _describe(name: str, p: Profile) -> str:
@@ -189,12 +170,7 @@ def plot_trajectory(profiles: dict[str, Profile], params, path, *, title: str | 
 def plot_single(prof: Profile, params, path, *, title: str | None = None,
                 formats=("png", "pdf")) -> None:
     """One episode's profile figure: the oracle package's `plot_profile` (profiles and the path on
-    the table side by side) when it is importable, else `plot_profiles` of this one profile."""
-    try:
-        from gdqn_jax.oracle import plot_profile
-    except ImportError:
-        plot_profiles({"policy": prof}, params, path, title=title, formats=formats)
-        return
+    the table side by side)."""
     strike = None if prof.puck_vel_after is None else (prof.puck_start, prof.puck_vel_after)
     for fmt in formats:
         plot_profile(prof.obs, prof.accel, params, Path(path).with_suffix(f".{fmt}"),

@@ -31,10 +31,10 @@ import optax
 from gdqn_jax.agents.features import FEATURES, make_features
 from gdqn_jax.agents.networks import MLP
 from gdqn_jax.env import NUM_ACTIONS, StrikeEnv, make_params
-from gdqn_jax.env.aimed import aimed_teacher_action, state_from_obs
-from gdqn_jax.env.strike import observation, sample_layout, state_at
-from gdqn_jax.evaluate import greedy_rollout, make_eval_set
-from gdqn_jax.oracle.results import shipped_oracle
+from gdqn_jax.env.rollout import OnState, rollout
+from gdqn_jax.env.state import observation, sample_layout
+from gdqn_jax.evaluate import make_eval_set
+from gdqn_jax.oracle import shipped_best_returns
 
 
 def main(argv=None):
@@ -59,7 +59,7 @@ def main(argv=None):
     opt = optax.adam(args.lr)
     opt_state = opt.init(net_params)
     max_steps = int(params.max_steps_in_episode)
-    teacher = lambda obs: aimed_teacher_action(state_from_obs(obs), params)
+    teacher = OnState(lambda s: env.aimed_teacher_action(s, params))
     q = lambda p, obs: net.apply(p, feats(obs))
 
     @jax.jit
@@ -67,19 +67,12 @@ def main(argv=None):
         layouts = jax.vmap(sample_layout, in_axes=(0, None))(
             jax.random.split(key, args.tables), params)
 
+        act = lambda obs: jnp.where(use_teacher, teacher(obs), jnp.argmax(q(net_params, obs)))
+
         def episode(xy):
-            s0 = state_at(params, xy)
-
-            def body(carry, _):
-                s, done = carry
-                obs = observation(s)
-                label = teacher(obs)
-                a = jnp.where(use_teacher, label, jnp.argmax(q(net_params, obs)))
-                _, s2, _, term, trunc, _ = env.step(None, s, a, params)
-                return (s2, done | term | trunc), (obs, label, ~done)
-
-            _, out = jax.lax.scan(body, (s0, jnp.bool_(False)), None, length=max_steps)
-            return out
+            traj = rollout(env, params, xy, act, max_steps, record=True).trajectory
+            obs = jax.vmap(observation)(jax.tree.map(lambda x: x[:-1], traj.states))
+            return obs, jax.vmap(teacher)(obs), traj.live
 
         return jax.vmap(episode)(layouts)
 
@@ -102,13 +95,13 @@ def main(argv=None):
         return p, s, ls[-100:].mean(), acc
 
     eval_set = make_eval_set(env, params, "paper", 256, 2024)
-    best = [float(e["best_return"]) for e in shipped_oracle("paper", "eval")["layouts"]]
+    best = list(shipped_best_returns("paper", "eval").values())
     k, oracle_mean = len(best), float(np.mean(best))
 
     @jax.jit
     def evaluate(net_params):
         act = lambda obs: jnp.argmax(q(net_params, obs))
-        roll = jax.vmap(lambda xy: greedy_rollout(env, params, act, max_steps, xy))
+        roll = jax.vmap(lambda xy: rollout(env, params, xy, act, max_steps))
         rnd, fix = roll(eval_set.random_layouts[:k]), roll(eval_set.fixed_layouts)
         return rnd.ret, rnd.goal.mean(), fix.ret
 

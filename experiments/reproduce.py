@@ -20,9 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from gdqn_jax.reproduce import (  # noqa: E402
+from gdqn_jax.reproduce import (
     EXPERIMENTS_DIR,
     ExperimentError,
     load_experiment,
@@ -46,7 +44,7 @@ def cmd_run(args) -> None:
 
 
 def cmd_plot(args) -> None:
-    from plot_results import plot_experiment
+    from plot_results import plot_experiment  # beside this script: on sys.path as it runs
 
     for name in _names(args.names):
         plot_experiment(args.results, name, Path(args.oracle) if args.oracle else None)
@@ -56,9 +54,9 @@ def cmd_summary(args) -> None:
     print(f"wrote {write_summary(args.results)}")
 
 
-# Env steps per second of a whole vmapped batch on the 2-core CPU this was written on (jax
-# 0.10, other jobs running): GDQN/DDQN ~1,500 for one seed, ~4,500 from 3 seeds up; DDPG
-# (two networks, two updates a step) ~2,600 at 5 seeds.
+# Env steps per second of a whole vmapped batch, measured on a 2-core CPU (jax 0.10, other jobs
+# running): GDQN/DDQN ~1,500 for one seed, ~4,500 from 3 seeds up; DDPG (two networks, two
+# updates a step) ~2,600 at 5 seeds. `plan` estimates a target's time from them.
 SATURATED_RATE = {"gdqn": 4500.0, "ddqn": 4500.0, "ddpg": 2600.0}
 
 

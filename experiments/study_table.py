@@ -5,33 +5,25 @@
 Columns: env steps, episodes and updates at the end; the final and best return and optimality on
 `--layout` (left, middle, right, or `fixed` for their mean, or `random`); the fraction of the last
 quarter's evaluations that scored a goal there; the largest fall over the last quarter relative to
-the return at its start (the issue's "no drop of more than 5%"); the strike's steps at the end.
+the return at its start (a stable learner's stays under 5%); the strike's steps at the end.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
 
+from gdqn_jax.oracle import shipped_best_returns, shipped_oracle, summary
 from gdqn_jax.reproduce import cell, markdown
-
-ORACLE = Path(__file__).resolve().parents[1] / "gdqn_jax" / "oracle" / "data" / "paper_fixed.json"
-
-
-def oracle_fixed() -> dict[str, float]:
-    data = json.loads(ORACLE.read_text())
-    return {e["name"]: float(e["best_return"]) for e in data["layouts"]}
 
 
 def oracle_random() -> float:
     """The oracle's mean best return on the first 64 random evaluation layouts: the ruler of the
     random-layout optimality here (the mean over all 256 is not known; this is an estimate)."""
-    data = json.loads((ORACLE.parent / "paper_eval.json").read_text())
-    return float(np.mean([e["best_return"] for e in data["layouts"]]))
+    return summary(shipped_oracle("paper", "eval"))["best_return"]
 
 
 def summarize(rows: list[dict], layout: str, best: dict[str, float]) -> dict:
@@ -71,7 +63,7 @@ def main() -> None:
     ap.add_argument("--layout", default="left")
     ap.add_argument("--markdown", action="store_true")
     args = ap.parse_args()
-    best = oracle_fixed()
+    best = shipped_best_returns("paper", "fixed")
     head = ["run", "seed", "env_steps", "episodes", "updates", "final", "best", "final_opt",
             "best_opt", "goal_last_quarter", "drop_last_quarter", "steps"]
     lines = []

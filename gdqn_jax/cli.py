@@ -291,7 +291,7 @@ def _learned_gif(result, out: Path) -> None:
     greedy = jax.jit(lambda obs: trainer.policy(params, obs))
     if trainer.continuous:  # a continuous policy is drawn through the nearest grid action
         greedy = jax.jit(lambda obs: env.project(trainer.policy(params, obs), env_params))
-    policy = lambda state: int(greedy(env.observation(state)))
+    policy = lambda state: greedy(env.observation(state))  # traced: the rollout is one program
     frames = render.rollout_frames(env, env_params, tuple(map(float, left)), policy)
     render.write_gif(frames, out / "strike_left.gif")
 

@@ -14,7 +14,8 @@ import numpy as np
 
 from gdqn_jax.env import EnvParams, StrikeEnv, fixed_layouts
 from gdqn_jax.env.params import FIXED_NAMES
-from gdqn_jax.env.state import observation, sample_layout, state_at
+from gdqn_jax.env.rollout import OnState, Rollout, rollout
+from gdqn_jax.env.state import observation, sample_layout
 
 
 class EvalSet(NamedTuple):
@@ -23,15 +24,6 @@ class EvalSet(NamedTuple):
     random_layouts: jax.Array  # [N, 2]
     fixed_layouts: jax.Array  # [3, 2] left, middle, right
     q_states: jax.Array  # [M, 8] states for the average value
-
-
-class Rollout(NamedTuple):
-    """Per-layout outcome of one episode."""
-
-    ret: jax.Array
-    goal: jax.Array
-    strike: jax.Array
-    steps: jax.Array  # steps to the end of the episode (a strike, a wall, or the time limit)
 
 
 def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: int,
@@ -43,17 +35,12 @@ def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: i
     layouts = jax.vmap(sample_layout, in_axes=(0, None))(keys, params)
     fixed = jnp.asarray([fixed_layouts(preset)[n] for n in FIXED_NAMES], jnp.float32)
 
+    teacher = OnState(lambda s: env.teacher_action(s, params))
+
     def teacher_states(puck_xy):
-        state = state_at(params, puck_xy)
-
-        def body(carry, _):
-            s, done = carry
-            a = env.teacher_action(s, params)
-            _, s2, _, term, trunc, _ = env.step(None, s, a, params)
-            return (s2, done | term | trunc), (observation(s), done)
-
-        _, (obs, done) = jax.lax.scan(body, (state, jnp.bool_(False)), None, length=32)
-        return obs[::8], done[::8]
+        traj = rollout(env, params, puck_xy, teacher, 32, record=True).trajectory
+        before = jax.tree.map(lambda x: x[:-1:8], traj.states)  # the states the steps start from
+        return jax.vmap(observation)(before), ~traj.live[::8]
 
     obs, done = jax.vmap(teacher_states)(layouts)
     obs = np.asarray(obs).reshape(-1, obs.shape[-1])
@@ -63,26 +50,10 @@ def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: i
 
 def greedy_rollout(env: StrikeEnv, params: EnvParams, policy, max_steps: int, puck_xy,
                    continuous: bool = False) -> Rollout:
-    """One episode of `policy(obs)` from a layout, frozen after it ends. The policy returns a grid
-    action (int), or with `continuous` an acceleration [2] (clipped to the limits by the env)."""
-    state = state_at(params, puck_xy)
-    env_step = env.step_accel if continuous else env.step
-
-    def body(carry, _):
-        s, obs, done, ret, goal, strike, steps = carry
-        a = policy(obs)
-        obs2, s2, r, term, trunc, info = env_step(None, s, a, params)
-        live = ~done
-        ret = ret + jnp.where(live, r, 0.0)
-        goal = goal | (live & info["goal"])
-        strike = strike | (live & info["strike"])
-        steps = steps + live.astype(jnp.int32)
-        return (s2, obs2, done | term | trunc, ret, goal, strike, steps), None
-
-    init = (state, observation(state), jnp.bool_(False), jnp.float32(0), jnp.bool_(False),
-            jnp.bool_(False), jnp.int32(0))
-    (_, _, _, ret, goal, strike, steps), _ = jax.lax.scan(body, init, None, length=max_steps)
-    return Rollout(ret=ret, goal=goal, strike=strike, steps=steps)
+    """`env.rollout.rollout` in this module's argument order: one episode of `policy(obs)` from
+    a layout, frozen after it ends. The policy returns a grid action (int), or with
+    `continuous` an acceleration [2] (clipped to the limits by the env)."""
+    return rollout(env, params, puck_xy, policy, max_steps, continuous)
 
 
 def make_evaluate(env: StrikeEnv, params: EnvParams, eval_set: EvalSet, policy, value,
@@ -97,7 +68,7 @@ def make_evaluate(env: StrikeEnv, params: EnvParams, eval_set: EvalSet, policy, 
 
     def evaluate(net_params) -> dict[str, Any]:
         act = lambda obs: policy(net_params, obs)
-        roll = jax.vmap(lambda xy: greedy_rollout(env, params, act, max_steps, xy, continuous))
+        roll = jax.vmap(lambda xy: rollout(env, params, xy, act, max_steps, continuous))
         # One rollout of the random and the fixed layouts together: one rollout program to
         # trace and compile, not two; each layout's episode is its own, whatever the batch.
         both = roll(jnp.concatenate([eval_set.random_layouts, eval_set.fixed_layouts]))

@@ -200,7 +200,7 @@ def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None 
 @dataclasses.dataclass
 class Played:
     """One greedy episode: its return (a float32 sum, as the evaluation adds it), steps, outcome,
-    and the render.Episode for drawing it."""
+    and the recorded `env.rollout.Episode` for drawing it."""
 
     ret: float
     steps: int
@@ -228,44 +228,13 @@ def check_layout(puck_xy, env_params) -> tuple[float, float]:
     return x, y
 
 
-@jax.jit
-def _step(state, action, params):
-    """One env step under a grid action (int) or a continuous acceleration ([2])."""
-    from gdqn_jax.env.strike import StrikeEnv
-
-    env = StrikeEnv()  # the step is the pure env's: params carry everything that differs
-    if jnp.issubdtype(jnp.asarray(action).dtype, jnp.integer):
-        return env.step(None, state, action, params)
-    return env.step_accel(None, state, action, params)
-
-
 def play(policy: Policy, puck_xy, max_steps: int | None = None) -> Played:
-    """The greedy policy's episode from a layout (host loop, jitted steps)."""
-    from gdqn_jax.env.render import Episode
+    """The greedy policy's episode from a layout: the recorded rollout (`env.rollout`) with the
+    network parameters as its argument, ended by the episode's end or after `max_steps`."""
+    from gdqn_jax.env.rollout import record_episode
 
-    env, params = policy.env, policy.env_params
-    xy = check_layout(puck_xy, params)
-    act = jax.jit(policy.act_fn)
-    obs, state = env.reset_at(params, jnp.asarray(xy, jnp.float32))
-    ep = Episode(states=[jax.device_get(state)])
-    ret = np.float32(0.0)
-    limit = int(params.max_steps_in_episode) if max_steps is None else int(max_steps)
-    for _ in range(limit):
-        action = act(policy.params, obs)
-        prev_puck = np.asarray(ep.states[-1].puck_pos, np.float64)
-        obs, state, reward, terminated, truncated, info = _step(state, action, params)
-        state_h, reward, terminated, truncated, info = jax.device_get(
-            (state, reward, terminated, truncated, info))
-        ret = np.float32(ret + np.float32(reward))
-        ep.states.append(state_h)
-        ep.actions.append(np.asarray(jax.device_get(action)))
-        ep.rewards.append(float(reward))
-        ep.infos.append({k: np.asarray(v) for k, v in info.items()})
-        if bool(info["strike"]):
-            ep.strike_pos = prev_puck  # the puck rests until the impact in this task
-            ep.strike_vel = np.asarray(info["puck_vel_after"], np.float64)
-        if bool(terminated) or bool(truncated):
-            ep.terminated, ep.truncated = bool(terminated), bool(truncated)
-            break
-    return Played(ret=float(ret), steps=ep.steps, goal=ep.goal, strike=ep.strike, wall=ep.wall,
+    xy = check_layout(puck_xy, policy.env_params)
+    ep = record_episode(policy.env_params, xy, policy.act_fn, args=(policy.params,),
+                        max_steps=max_steps, continuous=policy.continuous)
+    return Played(ret=ep.ret, steps=ep.steps, goal=ep.goal, strike=ep.strike, wall=ep.wall,
                   episode=ep)

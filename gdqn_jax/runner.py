@@ -187,10 +187,9 @@ def default_oracle(config: gdqn.TrainConfig) -> dict[str, float] | None:
     cap = overrides.pop("max_steps_in_episode", None)
     if overrides or (cap is not None and cap < 150):
         return None
-    from gdqn_jax.oracle.results import shipped_oracle
+    from gdqn_jax.oracle.results import shipped_best_returns
 
-    data = shipped_oracle(config.preset, "fixed")
-    table = {} if data is None else {e["name"]: float(e["best_return"]) for e in data["layouts"]}
+    table = shipped_best_returns(config.preset, "fixed")
     return {n: table[n] for n in FIXED_NAMES} if all(n in table for n in FIXED_NAMES) else None
 
 
@@ -202,15 +201,10 @@ def default_oracle_random(config: gdqn.TrainConfig) -> dict[str, float] | None:
     if default_oracle(config) is None or (config.num_eval_layouts, config.eval_seed) != (
             plain.num_eval_layouts, plain.eval_seed):
         return None
-    from gdqn_jax.oracle.results import shipped_oracle
+    from gdqn_jax.oracle.results import shipped_oracle, summary
 
     data = shipped_oracle(config.preset, "eval")
-    if data is None:
-        return None
-    entries = data["layouts"]
-    return {"count": len(entries),
-            "best_return": float(np.mean([e["best_return"] for e in entries])),
-            "goal_rate": float(np.mean([bool(e["goal"]) for e in entries]))}
+    return None if data is None else summary(data)
 
 
 def batch_sharding(batch_size: int):

@@ -1,7 +1,8 @@
 """Host-side drawing of the striking env: table frames (PIL), the puck's predicted path, GIFs.
 
-Nothing here is traced. The trainer, the evaluation and the Gymnasium face all draw with
-`render_frame`, so a frame of a rollout looks the same wherever it was played.
+The drawing is host code (PIL). The trainer, `gdqn-jax play` and the Gymnasium face all draw
+with `render_frame`, and the episodes drawn are the recorded rollouts of `env.rollout`, so a
+frame of a rollout looks the same wherever it was played.
 
     frames = rollout_frames(env, params, (-5.0, 0.0), lambda s: env.teacher_action(s, params))
     write_gif(frames, "runs/demo/middle.gif", fps=20)
@@ -11,7 +12,7 @@ from __future__ import annotations
 
 import io
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import jax
@@ -20,6 +21,7 @@ from PIL import Image, ImageDraw
 
 from gdqn_jax.env import physics
 from gdqn_jax.env.params import EnvParams
+from gdqn_jax.env.rollout import Episode, OnState, record_episode
 from gdqn_jax.env.strike import EnvState, StrikeEnv
 
 DEFAULT_WIDTH = 480
@@ -42,8 +44,8 @@ _MALLET_RIM = (14, 36, 100)
 _PUCK = (30, 30, 34)
 _TEXT = (230, 230, 235)
 
-# Jitted single-table functions for host-side playback (here and in the Gymnasium face). One
-# compile each per process, shared by every preset and instance: the params are arguments.
+# Jitted single-table functions for the Gymnasium face's host-side stepping. One compile each
+# per process, shared by every preset and instance: the params are arguments.
 _ENV = StrikeEnv()
 step_jit = jax.jit(lambda state, action, params: _ENV.step(None, state, action, params))
 reset_jit = jax.jit(lambda key_seed, params: _ENV.reset(jax.random.key(key_seed), params))
@@ -222,77 +224,13 @@ def write_gif(frames: Sequence[np.ndarray], path, fps: float = 20, hold_last: fl
     return path
 
 
-@dataclass
-class Episode:
-    """One played episode: states[0] is the layout, states[t + 1] follows actions[t]."""
-
-    states: list = field(default_factory=list)  # EnvState per step, host numpy
-    actions: list = field(default_factory=list)
-    rewards: list = field(default_factory=list)
-    infos: list = field(default_factory=list)
-    terminated: bool = False
-    truncated: bool = False
-    strike_pos: np.ndarray | None = None  # puck centre at the impact
-    strike_vel: np.ndarray | None = None  # puck velocity just after it
-
-    @property
-    def steps(self) -> int:
-        return len(self.actions)
-
-    @property
-    def episode_return(self) -> float:
-        return float(np.sum(self.rewards))
-
-    @property
-    def strike(self) -> bool:
-        return self.strike_pos is not None
-
-    @property
-    def goal(self) -> bool:
-        return bool(self.infos and self.infos[-1]["goal"])
-
-    @property
-    def wall(self) -> bool:
-        return bool(self.infos and self.infos[-1]["wall"])
-
-    @property
-    def cross_y(self) -> float | None:
-        return float(self.infos[-1]["cross_y"]) if self.strike else None
-
-    @property
-    def mallet_trail(self) -> np.ndarray:
-        return np.stack([np.asarray(s.mallet_pos, np.float64) for s in self.states])
-
-
 def play_episode(env: StrikeEnv, params: EnvParams, puck_xy,
                  policy_fn: Callable[[EnvState], int], max_steps: int | None = None) -> Episode:
-    """Play `policy_fn` (EnvState -> grid action) from a layout until the episode ends.
-
-    Stops at termination, truncation or after `max_steps` steps, whichever comes first. Jit
-    `policy_fn` yourself if it is expensive; the env step is already jitted.
-    """
-    del env  # the step is the pure env's; params carry everything that differs between envs
-    _, state = reset_at_jit(params, np.asarray(puck_xy, np.float32))
-    limit = int(params.max_steps_in_episode) if max_steps is None else int(max_steps)
-    ep = Episode(states=[jax.device_get(state)])
-    for _ in range(limit):
-        action = int(policy_fn(state))
-        prev_puck = np.asarray(ep.states[-1].puck_pos, np.float64)
-        _, state, reward, terminated, truncated, info = step_jit(state, action, params)
-        state_h, reward, terminated, truncated, info = jax.device_get(
-            (state, reward, terminated, truncated, info))
-        ep.states.append(state_h)
-        ep.actions.append(action)
-        ep.rewards.append(float(reward))
-        ep.infos.append({k: np.asarray(v) for k, v in info.items()})
-        if bool(info["strike"]):
-            # The puck rests until the impact in this task, so it is struck where it lay.
-            ep.strike_pos = prev_puck
-            ep.strike_vel = np.asarray(info["puck_vel_after"], np.float64)
-        if bool(terminated) or bool(truncated):
-            ep.terminated, ep.truncated = bool(terminated), bool(truncated)
-            break
-    return ep
+    """Play `policy_fn` (EnvState -> grid action, a JAX function) from a layout until the
+    episode ends, or after `max_steps` steps: the recorded rollout (`env.rollout`), jitted once
+    per policy function. The policy sees the state rebuilt from the observation (time 0)."""
+    del env  # the rollout is the pure env's; params carry everything that differs between envs
+    return record_episode(params, puck_xy, OnState(policy_fn), max_steps=max_steps)
 
 
 def episode_frames(params: EnvParams, ep: Episode, size: int = DEFAULT_WIDTH,

@@ -21,6 +21,9 @@ from gdqn_jax.oracle.planner import (
 from gdqn_jax.oracle.profile import plot_profile
 from gdqn_jax.oracle.results import (
     Replay,
+    best_returns,
+    entries,
+    layout_arrays,
     load_oracle,
     main,
     optimality,
@@ -29,8 +32,10 @@ from gdqn_jax.oracle.results import (
     random_layouts,
     read_oracle,
     replay,
+    shipped_best_returns,
     shipped_oracle,
     shipped_oracle_plans,
+    summary,
     write_json,
 )
 
@@ -41,7 +46,10 @@ __all__ = [
     "OracleConfig",
     "OraclePlan",
     "Replay",
+    "best_returns",
+    "entries",
     "episode",
+    "layout_arrays",
     "load_oracle",
     "main",
     "make_planner",
@@ -52,9 +60,11 @@ __all__ = [
     "random_layouts",
     "read_oracle",
     "replay",
+    "shipped_best_returns",
     "shipped_oracle",
     "shipped_oracle_plans",
     "strike_upper_bound",
+    "summary",
     "teacher_plan",
     "write_json",
 ]

@@ -20,9 +20,9 @@ continuous variant also the grid teacher's) and the best plan so far, and keepin
 
 The teacher and the best so far are candidates in every round, so the plan found is never worse
 than the teacher and the best return never decreases. Every candidate is scored by its whole
-episode through `env.step`, rolled out for H = max_steps_in_episode steps (the episode freezes at
-its end: later rewards are masked); steps past `horizon` take the zero action, which shrinks the
-search space but never the rollout.
+episode through `env.step` (`env.rollout.rollout_plan`, over H = max_steps_in_episode steps: the
+episode's outcome is fixed at its end, later rewards are masked); steps past `horizon` take the
+zero action, which shrinks the search space but never the rollout.
 """
 
 from __future__ import annotations
@@ -39,9 +39,8 @@ from flax import struct
 from gdqn_jax.env import actions as actions_lib
 from gdqn_jax.env import teacher as teacher_lib
 from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS, EnvParams
-from gdqn_jax.env.strike import EnvState, StrikeEnv
-
-NO_OP = NUM_ACTIONS // 2  # (0, 0) is the centre of the symmetric 5x5 grid
+from gdqn_jax.env.rollout import NO_OP, OnState, Rollout, live_actions, rollout, rollout_plan
+from gdqn_jax.env.strike import StrikeEnv
 
 
 @dataclasses.dataclass(frozen=True)
@@ -125,26 +124,6 @@ class OracleConfig:
 
 
 @struct.dataclass
-class Episode:
-    """The outcome of one open-loop plan from one layout."""
-
-    ret: jnp.ndarray  # float32: undiscounted sum of rewards until the episode ends
-    steps: jnp.ndarray  # int32: the episode's length (the step of the strike or wall, or H)
-    goal: jnp.ndarray  # bool: the episode ended with a goal
-    strike: jnp.ndarray  # bool: the episode ended with a strike
-
-
-@struct.dataclass
-class _Rollout:
-    state: EnvState
-    done: jnp.ndarray
-    ret: jnp.ndarray
-    steps: jnp.ndarray
-    goal: jnp.ndarray
-    strike: jnp.ndarray
-
-
-@struct.dataclass
 class OraclePlan:
     """The planner's answer for a batch of L layouts (leading axis L)."""
 
@@ -157,33 +136,9 @@ class OraclePlan:
     history: jnp.ndarray  # [L, iterations] float32: the best return after each iteration
 
 
-def episode(env: StrikeEnv, params: EnvParams, puck_xy, plan, continuous: bool = False) -> Episode:
-    """Roll an open-loop plan ([H] grid actions, or [H, 2] accelerations) out from reset_at.
-
-    The episode freezes at its first end (strike, wall or the time limit): later rewards are
-    masked, so a plan longer than the episode scores the episode only. (A while_loop that stops
-    at the end is no faster under vmap: it runs until the last candidate ends, and candidates
-    that stop the mallet short of the puck never end before H.)"""
-    _, state0 = env.reset_at(params, puck_xy)
-    step = env.step_accel if continuous else env.step
-
-    def body(carry: _Rollout, action):
-        _, state, reward, terminated, truncated, info = step(None, carry.state, action, params)
-        live = ~carry.done
-        return carry.replace(
-            state=jax.tree.map(lambda new, old: jnp.where(live, new, old), state, carry.state),
-            done=carry.done | terminated | truncated,
-            ret=carry.ret + jnp.where(live, reward, 0.0),
-            steps=carry.steps + live.astype(jnp.int32),
-            goal=carry.goal | (live & info["goal"]),
-            strike=carry.strike | (live & info["strike"]),
-        ), None
-
-    false = jnp.zeros((), bool)
-    init = _Rollout(state=state0, done=false, ret=jnp.zeros((), jnp.float32),
-                    steps=jnp.zeros((), jnp.int32), goal=false, strike=false)
-    final, _ = jax.lax.scan(body, init, plan)
-    return Episode(ret=final.ret, steps=final.steps, goal=final.goal, strike=final.strike)
+# The planner's names for the one rollout: a plan's outcome and its scoring.
+Episode = Rollout
+episode = rollout_plan
 
 
 def teacher_plan(env: StrikeEnv, params: EnvParams, puck_xy, max_steps: int,
@@ -191,23 +146,13 @@ def teacher_plan(env: StrikeEnv, params: EnvParams, puck_xy, max_steps: int,
     """The teacher's closed-loop actions from reset_at, as an open-loop plan of length max_steps
     (the zero action after the episode ends). The env is deterministic, so replaying the plan
     reproduces the teacher's episode. continuous: the unprojected accelerations [H, 2]."""
-    _, state0 = env.reset_at(params, puck_xy)
-
-    def body(carry, _):
-        state, done = carry
-        if continuous:
-            action = teacher_lib.teacher_accel(state.mallet_pos, state.mallet_vel,
-                                               state.puck_pos, params)
-            _, nxt, _, term, trunc, _ = env.step_accel(None, state, action, params)
-            action = jnp.where(done, 0.0, action)
-        else:
-            action = env.teacher_action(state, params)
-            _, nxt, _, term, trunc, _ = env.step(None, state, action, params)
-            action = jnp.where(done, NO_OP, action)
-        return (nxt, done | term | trunc), action
-
-    _, plan = jax.lax.scan(body, (state0, jnp.zeros((), bool)), None, length=max_steps)
-    return plan
+    if continuous:
+        policy = OnState(lambda s: teacher_lib.teacher_accel(s.mallet_pos, s.mallet_vel,
+                                                              s.puck_pos, params))
+    else:
+        policy = OnState(lambda s: env.teacher_action(s, params))
+    out = rollout(env, params, puck_xy, policy, max_steps, continuous, record=True)
+    return live_actions(out, 0.0 if continuous else NO_OP)
 
 
 def _expand(decisions, config: OracleConfig, max_steps: int, fill):
@@ -271,7 +216,7 @@ class _Search:
     d_std: jnp.ndarray  # profile stage: [2, S] duration stds
     dist: Any  # step stage: probs [P, 25] or per axis [P, 2, 5]; continuous (mean, std) [P, 2]
     best_plan: jnp.ndarray  # [H] or [H, 2]
-    best: Episode  # the best plan's outcome
+    best: Rollout  # the best plan's outcome
     teacher_return: jnp.ndarray  # the grid teacher's return (scored with the first round)
 
 
@@ -364,7 +309,7 @@ def _search(key, stratum, env: StrikeEnv, params: EnvParams, puck_xy, config: Or
     fill = 0.0 if continuous else NO_OP
     alpha = config.smoothing
     n_levels = len(_PROFILE_LEVELS)
-    evaluate = jax.vmap(lambda plan: episode(env, params, puck_xy, plan, continuous))
+    evaluate = jax.vmap(lambda plan: rollout_plan(env, params, puck_xy, plan, continuous))
 
     grid_teacher = teacher_plan(env, params, puck_xy, max_steps)
     if continuous:
@@ -395,8 +340,8 @@ def _search(key, stratum, env: StrikeEnv, params: EnvParams, puck_xy, config: Or
     level_p = level_p.at[:, 0].set(jax.nn.one_hot(first_levels, n_levels))
     ones = jnp.ones((2, _SEGMENTS), jnp.float32)
     # No plan scored yet: a polish stage that comes first edits the teacher's whole plan.
-    dummy = Episode(ret=-jnp.inf, steps=jnp.int32(max_steps), goal=jnp.bool_(False),
-                    strike=jnp.bool_(False))
+    dummy = Rollout(ret=-jnp.inf, goal=jnp.bool_(False), strike=jnp.bool_(False),
+                    steps=jnp.int32(max_steps))
     init = _Search(level_p=level_p, d_mean=ones * decisions / 8.0, d_std=ones * decisions / 8.0,
                    dist=seed_distribution(grid_teacher if not continuous else fixed[1]),
                    best_plan=fixed[0], best=dummy, teacher_return=jnp.float32(0.0))

@@ -12,6 +12,9 @@ The oracle file (JSON):
 `actions` holds the plan trimmed to its episode (grid indices, or [a_x, a_y] accelerations for
 the continuous kind); `best_return` is the return of replaying exactly those actions through
 `env.step` from `env.reset_at(params, puck_xy)`, summed in float32 in step order.
+
+`read_oracle` is the one reader of such a file (`shipped_oracle` reads the package's own);
+`best_returns`, `entries` and `summary` take from its content what a caller needs.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdqn_jax.env.params import fixed_layouts, make_params
+from gdqn_jax.env.rollout import Episode, record_plan
 from gdqn_jax.env.strike import StrikeEnv, sample_layout
 from gdqn_jax.oracle.bound import strike_upper_bound
 from gdqn_jax.oracle.planner import OracleConfig, make_planner
@@ -38,61 +42,18 @@ FORMAT_VERSION = 1
 PRESETS = ("paper", "si")
 
 
-@dataclasses.dataclass
-class Replay:
-    """An open-loop plan played through `env.step` on the host, one jitted step at a time."""
-
-    ret: float  # float32 sum of the rewards, in step order
-    steps: int
-    goal: bool
-    strike: bool
-    states: list  # EnvState (host numpy) per step: states[0] is the layout
-    actions: np.ndarray  # the actions played ([steps] int32 or [steps, 2] float32)
-    rewards: np.ndarray  # [steps] float32
-    infos: list  # the env's info dict per step (host numpy)
+# An oracle plan replayed on the host: `replay`'s answer (the recorded episode of the env).
+Replay = Episode
 
 
-_STEP_GRID = jax.jit(lambda state, action, params: StrikeEnv().step(None, state, action, params))
-_STEP_ACCEL = jax.jit(
-    lambda state, accel, params: StrikeEnv().step_accel(None, state, accel, params)
-)
-_RESET_AT = jax.jit(lambda params, xy: StrikeEnv().reset_at(params, xy))
-
-
-def replay(params, puck_xy, actions) -> Replay:
+def replay(params, puck_xy, actions) -> Episode:
     """Play `actions` ([n] grid indices or [n, 2] accelerations) from reset_at until the episode
-    ends (or the actions run out). This is the check behind every reported `best_return`."""
-    actions = np.asarray(actions)
-    continuous = actions.ndim == 2
-    if continuous and actions.shape[-1] != 2:
-        raise ValueError(f"replay: accelerations must be [n, 2], got shape {actions.shape}")
-    _, state = _RESET_AT(params, jnp.asarray(puck_xy, jnp.float32))
-    states = [jax.device_get(state)]
-    ret = np.float32(0.0)
-    rewards, infos, played = [], [], []
-    goal = strike = False
-    for action in actions:
-        if continuous:
-            action = np.asarray(action, np.float32)
-            _, state, reward, terminated, truncated, info = _STEP_ACCEL(state, action, params)
-        else:
-            action = np.int32(action)
-            _, state, reward, terminated, truncated, info = _STEP_GRID(state, action, params)
-        state_h, reward, terminated, truncated, info = jax.device_get(
-            (state, reward, terminated, truncated, info)
-        )
-        ret = np.float32(ret + np.float32(reward))
-        states.append(state_h)
-        rewards.append(np.float32(reward))
-        infos.append(info)
-        played.append(action)
-        goal, strike = bool(info["goal"]), bool(info["strike"])
-        if bool(terminated) or bool(truncated):
-            break
-    dtype = np.float32 if continuous else np.int32
-    return Replay(ret=float(ret), steps=len(played), goal=goal, strike=strike, states=states,
-                  actions=np.asarray(played, dtype).reshape((len(played),) + actions.shape[1:]),
-                  rewards=np.asarray(rewards, np.float32), infos=infos)
+    ends (or the actions run out): the check behind every reported `best_return`, which is its
+    `ret` (the rewards summed in float32 in step order)."""
+    try:
+        return record_plan(params, puck_xy, actions)
+    except ValueError as err:
+        raise ValueError(f"replay: {err}") from None
 
 
 def random_layouts(params, num: int, seed: int = 0) -> dict[str, tuple[float, float]]:
@@ -300,25 +261,58 @@ def shipped_oracle(preset: str, kind: str) -> dict | None:
         return read_oracle(p)
 
 
+def best_returns(data: dict) -> dict[str, float]:
+    """name -> best_return of an oracle file's content."""
+    return {str(e["name"]): float(e["best_return"]) for e in data["layouts"]}
+
+
+def entries(data: dict) -> dict[str, dict]:
+    """name -> the whole entry (puck_xy, actions, best_return, steps, goal, ...) of an oracle
+    file's content."""
+    return {str(e["name"]): e for e in data["layouts"]}
+
+
+def layout_arrays(data: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(puck_xy [K, 2] float32, as the env takes them; best_return [K]) of an oracle file's
+    content, in the file's order: e.g. the evaluation layouts a shipped "eval" file planned."""
+    layouts = data["layouts"]
+    return (np.asarray([e["puck_xy"] for e in layouts], np.float32),
+            np.asarray([float(e["best_return"]) for e in layouts]))
+
+
+def summary(data: dict) -> dict[str, float]:
+    """The oracle over a set of layouts: {"count", "best_return" (the mean over the file's
+    layouts), "goal_rate"}: the ruler of a random-layout optimality."""
+    layouts = data["layouts"]
+    return {"count": len(layouts),
+            "best_return": float(np.mean([e["best_return"] for e in layouts])),
+            "goal_rate": float(np.mean([bool(e["goal"]) for e in layouts]))}
+
+
+def shipped_best_returns(preset: str, kind: str) -> dict[str, float]:
+    """name -> best_return of a shipped oracle file (`shipped_oracle`); {} if none is shipped."""
+    data = shipped_oracle(preset, kind)
+    return {} if data is None else best_returns(data)
+
+
 def shipped_oracle_plans(preset: str) -> dict[str, dict]:
     """name -> the shipped fixed-layout oracle entry (puck_xy, actions, best_return, ...)."""
     data = shipped_oracle(preset, "fixed")
     if data is None:
         raise ValueError(f"teacher='oracle': no shipped oracle plans for preset {preset!r}")
-    return {e["name"]: e for e in data["layouts"]}
+    return entries(data)
 
 
 def load_oracle(path) -> dict[str, float]:
     """name -> best_return from an oracle file (`gdqn-jax oracle --out FILE.json`)."""
-    return {str(e["name"]): float(e["best_return"]) for e in read_oracle(path)["layouts"]}
+    return best_returns(read_oracle(path))
 
 
 def oracle_for_layouts(layouts, *, preset: str = "paper", params=None,
                        config: OracleConfig | None = None, seed: int = 0) -> dict[str, float]:
     """Plan `layouts` (mapping name -> (x, y), or [L, 2]) and return name -> best_return."""
-    data = plan_layouts(layouts, preset=preset, params=params, config=config, seed=seed,
-                        bound=False)
-    return {e["name"]: e["best_return"] for e in data["layouts"]}
+    return best_returns(plan_layouts(layouts, preset=preset, params=params, config=config,
+                                     seed=seed, bound=False))
 
 
 def optimality(returns: Mapping[str, float], oracle: Mapping[str, float]) -> dict[str, float]:
@@ -437,19 +431,3 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"per layout (compile {t['compile_s']:.1f} s) -> {out}")
     return 0
 
-
-__all__ = [
-    "Replay",
-    "eval_layouts",
-    "validation_layouts",
-    "load_oracle",
-    "main",
-    "optimality",
-    "oracle_for_layouts",
-    "plan_layouts",
-    "random_layouts",
-    "read_oracle",
-    "replay",
-    "shipped_oracle",
-    "write_json",
-]
