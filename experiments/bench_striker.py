@@ -4,11 +4,11 @@
 
 Builds the `striker` option set's trainer (16 tables, advice features, the aimed teacher),
 compiles one chunk, runs it once to warm up and then `--repeats` times, and prints JSON: env
-steps/s (best of the repeats) and, timed alone in the same process, the aim search at the rate
-the trainer once ran it (twice per table step: the observation's features and the next
-observation's) as a share of the chunk. Run it under `taskset -c N` for one quiet core. To
-compare with an older revision, run the same file with that revision's package first on
-PYTHONPATH (a `git worktree` of it).
+steps/s (best of the repeats) and, timed alone in the same process, the aim search run twice
+per table step (for the observation's features and the next observation's: what searching at
+every step rather than once per episode would cost) as a share of the chunk. Run it under
+`taskset -c N` for one quiet core. To compare with an older revision, run the same file with
+that revision's package first on PYTHONPATH (a `git worktree` of it).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The learning study of issue 10: one arm per call, pinned to one core, resumable.
+# The learning study (docs/learning-study.md): one arm per call, pinned to one core, resumable.
 #   experiments/study.sh ARM CORE [SEED] [extra gdqn-jax flags]
 # Results: runs/study/ARM[-sSEED]/metrics.csv; `python experiments/study_table.py runs/study`
 # tabulates. Every arm of the study tables of docs/learning-study.md ran with the flags below and
@@ -42,7 +42,7 @@ case $arm in
     rand-aimed-imit-huber) EVAL=""; F="--set teacher=aimed --set imitation=1 --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set huber_delta=10" ;;
     rand-aimed-huber) EVAL=""; F="--set teacher=aimed --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set huber_delta=10" ;;
     left-aimed-n5)  F="$LEFT $ORACLE --set teacher=aimed --set num_envs=16 --set n_step=5" ;;
-    # the Q-network's input (issue 10's function-approximation wall): geometric or aim features
+    # the Q-network's input (is function approximation the wall?): geometric or aim features
     rand-aimed-imit-geom) EVAL=""; F="--set teacher=aimed --set imitation=1 --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set features=geom" ;;
     rand-aimed-imit-aim) EVAL=""; F="--set teacher=aimed --set imitation=1 --set num_envs=16 --set n_step=5 --set updates_per_step=4 --set features=aim" ;;
     # the teacher labels every stored step (imitation=2), with the aim features

@@ -137,7 +137,7 @@ def build(spec: RunSpec):
     # The chunk must compile once per run: assert_max_traces turns a silent retrace into an error.
     # chex counts traces per wrapped function's code, so a new run in this process starts at 0.
     chex.clear_trace_counter()
-    # A batch of one skips the vmap (its transposed matmuls cost 15-25% on a CPU); the numbers
+    # A batch of one skips the vmap (its transposed matmuls are slower on a CPU); the numbers
     # are the same bits. The state is donated: the loop never reads a chunk's input again.
     traced = chex.assert_max_traces(trainer.run_chunk, n=1)
     if len(batch) == 1:
@@ -172,8 +172,8 @@ def _eval_set(preset: str, env_overrides: tuple, num_layouts: int, seed: int):
 def batched_init(trainer):
     """`init(keys [B], hparams [B, ...]) -> TrainState [B, ...]`, jitted: one element at a time
     (lax.map, not vmap). The same bits, as each element draws from its own key; a one-time
-    program, so its run time does not matter, and under XLA's legacy CPU emitters (the test
-    suite's, tests/conftest.py) a vmapped parameter init compiles 4x slower."""
+    program, so its run time does not matter, and under XLA's legacy CPU emitters (which the
+    test suite uses) a vmapped parameter init compiles several times slower."""
     return jax.jit(lambda keys, hp: jax.lax.map(lambda a: trainer.init(*a), (keys, hp)))
 
 

@@ -1,8 +1,8 @@
 """Threading chosen for the user, before JAX's CPU backend starts.
 
 XLA on the CPU spreads the trainer's tiny matmuls over every core, which costs more than it
-gives: one seed runs about 1.8x faster restricted to one core (`make bench`). So, unless told
-otherwise, a run is laid out on the cores it may use:
+gives: one seed runs faster restricted to one core (`gdqn-jax bench` times both). So, unless
+told otherwise, a run is laid out on the cores it may use:
 
 - a batch (points x seeds) that the core count divides: one forced host device per core, and the
   runner shards the batch over them (`runner.batch_sharding`), so every core works;

@@ -30,7 +30,7 @@ def test_gdqn_learns_a_hard_strike_from_the_middle_layout(tmp_path):
 
 
 def test_guided_by_the_oracle_plans_gdqn_learns_the_aimed_swing_on_the_left_layout(tmp_path):
-    """Issue 10's single-layout check: with the oracle's plans as the guide (teacher="oracle"),
+    """The single-layout check: with the oracle's plans as the guide (teacher="oracle"),
     16 tables, 5-step targets and 4 updates per step, the greedy policy finds the oracle's slow
     swing (a strike after 45+ steps) and scores goals from the left layout, which the paper's
     teacher never shows it (with that teacher the same run stays at the 29-31-step strike).
@@ -51,7 +51,7 @@ def test_guided_by_the_oracle_plans_gdqn_learns_the_aimed_swing_on_the_left_layo
 
 
 def test_the_striker_recipe_learns_the_aimed_strike_on_random_layouts(tmp_path):
-    """Issue 10's target on random layouts, at a seventh of `make train`'s length: the `striker`
+    """The target on random layouts, at a seventh of `make train`'s length: the `striker`
     option set (the aimed teacher's advice as an input, its labels, 16 tables) reaches its
     teacher's level within 240k env steps (6,000 episodes); over 6 runs at this point
     (make train-seeds and a fresh make train) it stood at 0.959-0.978 of the oracle on the
@@ -65,7 +65,7 @@ def test_the_striker_recipe_learns_the_aimed_strike_on_random_layouts(tmp_path):
     first, last = rows[0], rows[-1]
     assert int(last["env_steps"]) == 240_000
     assert float(first["optimality_random"]) < 0.1  # untrained, it does not strike well
-    assert float(last["optimality_random"]) >= 0.93  # the issue's 0.95 is for make train
+    assert float(last["optimality_random"]) >= 0.93  # make train's own target is 0.95
     # goals well above the return-maximising oracle's own rate (0.78): the teacher aims for them
     assert float(last["eval_oracle_set_goal_rate"]) >= 0.9
     assert all(float(last[f"eval_{name}_goal"]) == 1.0 for name in ("left", "middle", "right"))

@@ -1,4 +1,4 @@
-"""A trained striker loaded from a run folder (issue 12, item 5): `gdqn_jax.load_policy` and
+"""A trained striker loaded from a run folder: `gdqn_jax.load_policy` and
 `gdqn-jax play`.
 
 tests/data/tiny_gdqn and tiny_ddpg are tiny runs (paper preset, buffer 64, batch 16, learning

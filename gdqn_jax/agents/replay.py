@@ -12,8 +12,8 @@ Storage is one uint32 array [capacity, width]: each transition packed into one r
 bit-cast, bools as 0/1), so an add writes one row in place and a sample gathers whole rows.
 With one array per leaf, XLA on the CPU fuses the one-element write of a scalar leaf (action,
 reward, terminated) into the minibatch gather that reads it, and must then keep the old leaf
-alive: it copies every scalar leaf, the whole capacity of it, at every step (measured: 3x slower
-training at a 200k buffer). `BufferState.data` still gives the transition pytree view.
+alive: it would copy every scalar leaf, the whole capacity of it, at every step.
+`BufferState.data` gives the transition pytree view.
 """
 
 import dataclasses

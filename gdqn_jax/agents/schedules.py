@@ -35,8 +35,8 @@ class TargetSchedule:
     next_copy: int32, the counter value at which the next copy happens.
     copies: int32, copies made so far.
 
-    next_copy is an integer, not a float32 as first sketched: a step counter passes 2^24 (where
-    float32 stops representing every integer) within about 110,000 episodes of 150 steps.
+    next_copy is an int32, not a float32: a step counter passes 2^24 (where float32 stops
+    representing every integer) within about 110,000 episodes of 150 steps.
     """
 
     period: jax.Array
@@ -82,8 +82,9 @@ def target_update(
     24, ... with copies at 10, 22, 36, 53, 73, 97, .... growth = 1 gives the fixed-period DQN.
 
     growth >= 1 and grow_every >= 1 are the caller's to ensure (they may be traced). Returns
-    (new schedule, do_copy: bool scalar). Under vmap, select the target parameters with
-    jnp.where(do_copy, online, target) rather than a lax.cond, which would run both branches.
+    (new schedule, do_copy: bool scalar). The caller picks the target parameters on do_copy,
+    e.g. with a `lax.cond` as the trainer does: in one seed's program it copies only when due,
+    and under a vmap over seeds it becomes a select of the two, as `jnp.where` would be.
     """
     counter = jnp.asarray(counter, jnp.int32)
     do_copy = counter >= sched.next_copy

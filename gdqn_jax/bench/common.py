@@ -16,7 +16,7 @@ import gdqn_jax
 from gdqn_jax.agents import gdqn
 
 PARTS = ("env", "ceiling", "trainer", "tables", "peers", "sweep")
-TARGETS = {  # issues 6 and 11, on the 2-core CPU
+TARGETS = {  # the speed each ratio should reach on a 2-core CPU
     "train_over_ceiling": 0.9,
     "train_over_sb3": 12.0,
     "train_over_python_loop": 2.5,

@@ -25,7 +25,8 @@ def _sps(r) -> float | None:
 
 
 def compute_ratios(figures: dict) -> dict[str, float | None]:
-    """The issues' ratios from the figures of one run; None where a figure is missing."""
+    """The target ratios (`TARGETS`) from the figures of one run; None where a figure is
+    missing."""
     trainer = _sps(figures.get("trainer"))
     vmapped = [r["env_steps_per_second"] for r in _get(figures, "env", "vmapped") or []
                if _ok(r)]

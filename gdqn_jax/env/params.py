@@ -83,7 +83,7 @@ class EnvParams:
 _INT_FIELDS = {"max_steps_in_episode"}
 
 PRESETS: dict[str, dict[str, float]] = {
-    # The authors' problem in their units (CONSTANTS.md, preset `paper`).
+    # The authors' problem in their units: the paper's values and their training code's.
     "paper": dict(
         x_min=-20.0, x_max=20.0, y_max=10.0, goal_half_width=2.0,
         puck_radius=1.0, mallet_radius=2.0,

@@ -1,4 +1,4 @@
-"""A contact that imparts no impulse is not a strike (issue 12, item 3).
+"""A contact that imparts no impulse is not a strike.
 
 Paper preset: mallet radius 2, puck radius 1, so the discs touch at a centre distance C = 3;
 r_c = 50, r_time = 0.5, c = 100, e = 0.99, T = 0.05. The mallet at (-10, 0) moves at (8, 0)
