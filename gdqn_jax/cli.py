@@ -388,7 +388,7 @@ def cmd_play(args) -> int:
 
 def cmd_export(args) -> int:
     """One element's policy of a run folder as a small file (gdqn_jax.export)."""
-    from gdqn_jax.export import export_policy
+    from gdqn_jax.policy import export_policy
 
     path, policy = export_policy(args.dir, args.out, seed=args.seed, point=args.point)
     print(f"wrote {path} ({path.stat().st_size:,} bytes): {policy.algo}, point {policy.point}, "

@@ -238,3 +238,20 @@ def play(policy: Policy, puck_xy, max_steps: int | None = None) -> Played:
                         max_steps=max_steps, continuous=policy.continuous)
     return Played(ret=ep.ret, steps=ep.steps, goal=ep.goal, strike=ep.strike, wall=ep.wall,
                   episode=ep)
+
+
+def export_policy(run_dir: Path | str, out: Path | str | None = None, seed: int | None = None,
+                  point: int | None = None) -> tuple[Path, Any]:
+    """Write one element's policy of a run folder (or sweep folder) to `out` (default: beside
+    the run's files). Returns (path, the Policy as load_policy gives it). ValueError (or
+    RunFolderError) naming what is wrong, before anything is written."""
+    from gdqn_jax.export import default_path, policy_bytes
+
+    if out is not None and Path(out).is_dir():
+        raise ValueError(f"--out {out}: a folder; give the file to write")
+    policy = load_policy(run_dir, seed=seed, point=point)
+    run_config = runs.read_json(policy.folder / "config.json")
+    path = Path(out) if out is not None else default_path(run_dir, policy.point, policy.seed)
+    data = policy_bytes(run_config, policy.point, policy.seed, policy.env_steps, policy.params)
+    runs.atomic_write_bytes(path, data)
+    return path, policy

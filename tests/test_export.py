@@ -17,6 +17,7 @@ import pytest
 import gdqn_jax
 from gdqn_jax import export, runs
 from gdqn_jax.cli import main
+from gdqn_jax.policy import export_policy
 
 DATA = Path(__file__).parent / "data"
 GDQN = DATA / "tiny_gdqn"
@@ -36,7 +37,7 @@ def _same_policy(a, b) -> None:
 @pytest.mark.parametrize("run, seed", [(GDQN, 1), (DDPG, 3)])
 def test_an_exported_policy_loads_as_the_run_folder_does(run, seed, tmp_path):
     out = tmp_path / "shared" / "striker.policy"
-    path, exported = export.export_policy(run, out, seed=seed)
+    path, exported = export_policy(run, out, seed=seed)
     assert path == out and out.is_file()
     assert out.stat().st_size < (run / runs.CHECKPOINT).stat().st_size / 3  # no replay buffer
     loaded = gdqn_jax.load_policy(out)
@@ -88,7 +89,7 @@ def test_export_refuses_bad_input_and_writes_nothing(args, message, tmp_path, ca
 
 def test_a_damaged_or_foreign_file_is_refused(tmp_path, capsys):
     good = tmp_path / "good.policy"
-    export.export_policy(GDQN, good, seed=0)
+    export_policy(GDQN, good, seed=0)
     blob = bytearray(good.read_bytes())
     blob[-5] ^= 0xFF  # inside the parameters
     bad = tmp_path / "bad.policy"
