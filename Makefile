@@ -29,6 +29,8 @@ help:
 	@echo "make fig-all    GDQN vs DDQN_1000 vs DDPG, 5 seeds; figures, profiles, GIFs"
 	@echo "make ablations  GDQN's teacher / OU / expanding period switched on and off, and"
 	@echo "                the learning study's fixes one at a time (ablations-striker)"
+	@echo "                and the ways to lean on the teacher less, with and without its"
+	@echo "                advice as an input (ablations-standalone)"
 	@echo "make sweep SWEEP=core   a named grid from experiments/sweeps/, with its table"
 	@echo "make reproduce  all of the above, the figures and results/summary.md"
 	@echo "                (QUICK=1: a smoke run of everything in minutes, under results/quick)"
@@ -104,8 +106,8 @@ fig-all: $(STAMP)
 	$(REPRO) plot fig-all
 
 ablations: $(STAMP)
-	$(REPRO) run ablations ablations-striker
-	$(REPRO) plot ablations ablations-striker
+	$(REPRO) run ablations ablations-striker ablations-standalone
+	$(REPRO) plot ablations ablations-striker ablations-standalone
 
 sweep: $(STAMP)
 	$(REPRO) run sweep-$(SWEEP)
@@ -113,19 +115,19 @@ sweep: $(STAMP)
 
 # Re-draw every figure and the summary from the results folders (no training).
 figures: $(STAMP)
-	$(REPRO) plot fig-ddqn fig-all ablations ablations-striker sweep-$(SWEEP)
+	$(REPRO) plot fig-ddqn fig-all ablations ablations-striker ablations-standalone sweep-$(SWEEP)
 	$(REPRO) summary
 
 summary: $(STAMP)
 	$(REPRO) summary
 
 plan: $(STAMP)
-	$(REPRO) plan fig-ddqn fig-all ablations ablations-striker sweep-$(SWEEP)
+	$(REPRO) plan fig-ddqn fig-all ablations ablations-striker ablations-standalone sweep-$(SWEEP)
 
 # One recipe rather than prerequisites, so `make -j` never trains two programs at once.
 reproduce: $(STAMP)
-	$(REPRO) run fig-ddqn fig-all ablations ablations-striker sweep-$(SWEEP)
-	$(REPRO) plot fig-ddqn fig-all ablations ablations-striker sweep-$(SWEEP)
+	$(REPRO) run fig-ddqn fig-all ablations ablations-striker ablations-standalone sweep-$(SWEEP)
+	$(REPRO) plot fig-ddqn fig-all ablations ablations-striker ablations-standalone sweep-$(SWEEP)
 	$(REPRO) summary
 
 clean:

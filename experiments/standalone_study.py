@@ -1,0 +1,117 @@
+"""Score trained strikers, and the aimed teacher alone, on the three layout sets of the learning
+study: the validation set (settings are chosen on it), the evaluation set (results are reported
+on it) and 256 layouts beyond both (scored against the teacher's return on the same layouts).
+
+    python experiments/standalone_study.py RUN_DIR [RUN_DIR ...] --out results/study.json
+
+- validation: the first 64 of 256 layouts drawn from seed 2025, against the shipped
+  validation oracle (gdqn_jax/oracle/data/paper_validation.json);
+- evaluation: the first 64 of the trainer's 256 evaluation layouts (seed 2024), against the
+  shipped evaluation oracle (paper_eval.json, the `optimality_random` of metrics.csv), and the
+  three fixed layouts against the fixed-layout oracle;
+- beyond: 256 layouts from seed 2026, against the teacher alone (its `vs_teacher`).
+
+Each row gives the mean return and goal rate per set and the ratios; the teacher alone is the
+first row. A policy is played greedily from the run's last checkpoint, as `play` plays it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import gdqn_jax
+from gdqn_jax.env import aimed
+from gdqn_jax.env.params import FIXED_NAMES, fixed_layouts
+from gdqn_jax.env.rollout import rollout
+from gdqn_jax.env.state import state_from_obs
+from gdqn_jax.oracle.results import eval_layouts, shipped_oracle, summary
+
+VALIDATION_SEED, BEYOND_SEED = 2025, 2026
+TEACHER_BONUS = 100.0  # the striker's aimed teacher (aim_goal_bonus=100)
+
+
+def layout_sets(params) -> dict[str, np.ndarray]:
+    def first(num, seed):
+        return np.asarray(list(eval_layouts(params, num, 256, seed).values()), np.float32)
+
+    fixed = fixed_layouts("paper")
+    return {"validation": first(64, VALIDATION_SEED), "evaluation": first(64, 2024),
+            "beyond": first(256, BEYOND_SEED),
+            "fixed": np.asarray([fixed[n] for n in FIXED_NAMES], np.float32)}
+
+
+def play_sets(env, params, policy, sets) -> dict[str, dict[str, np.ndarray]]:
+    """Every set's returns and goals under `policy(obs) -> grid action`, one program per set."""
+    out = {}
+    for name, xy in sets.items():
+        res = jax.jit(jax.vmap(lambda p: rollout(env, params, p, policy)))(jnp.asarray(xy))
+        out[name] = {"ret": np.asarray(res.ret), "goal": np.asarray(res.goal)}
+    return out
+
+
+def score(played, teacher, oracles) -> dict[str, float]:
+    row = {}
+    for name in ("validation", "evaluation", "beyond"):
+        row[f"{name}_return"] = float(played[name]["ret"].mean())
+        row[f"{name}_goal_rate"] = float(played[name]["goal"].mean())
+    for name in ("validation", "evaluation"):
+        row[f"{name}_optimality"] = row[f"{name}_return"] / oracles[name]
+    row["beyond_vs_teacher"] = row["beyond_return"] / float(teacher["beyond"]["ret"].mean())
+    fixed = played["fixed"]["ret"] / oracles["fixed"]
+    row.update({f"optimality_{n}": float(v) for n, v in zip(FIXED_NAMES, fixed, strict=True)})
+    row["fixed_goals"] = int(played["fixed"]["goal"].sum())
+    return row
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("runs", nargs="*", help="run folders (every seed of each is scored)")
+    p.add_argument("--out", required=True)
+    args = p.parse_args(argv)
+    val = shipped_oracle("paper", "validation")
+    if val is None:
+        print("no shipped validation oracle (gdqn_jax/oracle/data/paper_validation.json)",
+              file=sys.stderr)
+        return 2
+    env, params = gdqn_jax.make()
+    sets = layout_sets(params)
+    fixed_oracle = {e["name"]: e["best_return"] for e in shipped_oracle("paper", "fixed")
+                    ["layouts"]}
+    oracles = {"validation": summary(val)["best_return"],
+               "evaluation": summary(shipped_oracle("paper", "eval"))["best_return"],
+               "fixed": np.asarray([fixed_oracle[n] for n in FIXED_NAMES])}
+
+    def teacher_policy(obs):
+        return aimed.aimed_teacher_action(state_from_obs(obs), params, TEACHER_BONUS)
+
+    teacher = play_sets(env, params, teacher_policy, sets)
+    rows = [{"run": "teacher alone (aimed, goal bonus 100)", "seed": None,
+             **score(teacher, teacher, oracles)}]
+    for run in args.runs:
+        seeds = json.loads((Path(run) / "config.json").read_text())["seeds"]
+        for seed in seeds:
+            pol = gdqn_jax.load_policy(run, seed=seed)
+            played = play_sets(env, params, pol.grid_act, sets)
+            rows.append({"run": str(run), "seed": seed, **score(played, teacher, oracles)})
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(rows, indent=1))
+    cols = ["validation_optimality", "evaluation_optimality", "evaluation_goal_rate",
+            "beyond_vs_teacher", "optimality_left", "optimality_middle", "optimality_right",
+            "fixed_goals"]
+    print("| run | seed | " + " | ".join(cols) + " |")
+    print("|---|---|" + "---|" * len(cols))
+    for r in rows:
+        vals = [f"{r[c]:.3f}" if isinstance(r[c], float) else str(r[c]) for c in cols]
+        print(f"| {r['run']} | {r['seed']} | " + " | ".join(vals) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
