@@ -37,37 +37,30 @@ def teacher_scores(config, env, env_params, eval_set) -> dict[str, float]:
     key = (config.preset, tuple(tuple(kv) for kv in config.env_overrides),
            config.num_eval_layouts, config.eval_seed, config.teacher,
            float(config.aim_goal_bonus))
-    return dict(_scores(key, env, env_params, eval_set))
+    if key not in _CACHE:  # the env and the evaluation set are the key's
+        _CACHE[key] = _rollout_scores(config, env, env_params, eval_set)
+    return dict(_CACHE[key])
 
 
-_CACHE: dict[tuple, tuple] = {}
+_CACHE: dict[tuple, dict[str, float]] = {}
 
 
-def _scores(key, env, env_params, eval_set) -> tuple:
-    """The rollouts for `key`, once per process (the env and evaluation set are the key's)."""
-    if key not in _CACHE:
-        _CACHE[key] = tuple(_rollout_scores(key[4], key[5], env, env_params, eval_set).items())
-    return _CACHE[key]
-
-
-def _rollout_scores(teacher: str, bonus: float, env, env_params, eval_set) -> dict[str, float]:
+def _rollout_scores(config, env, env_params, eval_set) -> dict[str, float]:
+    """The guide the trainer builds for `config` (`gdqn.make_guide`), played alone."""
+    from gdqn_jax.agents.gdqn import make_guide
     from gdqn_jax.env import aimed
     from gdqn_jax.env.state import state_from_obs
     from gdqn_jax.evaluate import greedy_rollout
 
+    guide = make_guide(config, env, env_params)
     max_steps = int(env_params.max_steps_in_episode)
     layouts = jnp.concatenate([eval_set.random_layouts, eval_set.fixed_layouts])
 
-    if teacher == "aimed":
-        def one(xy):
-            theta = aimed.aim(xy, env_params, bonus)
-            act = lambda obs: aimed.aimed_teacher_action(state_from_obs(obs), env_params, bonus,
-                                                         theta)
-            return greedy_rollout(env, env_params, act, max_steps, xy)
-    else:
-        def one(xy):
-            act = lambda obs: env.teacher_action(state_from_obs(obs), env_params)
-            return greedy_rollout(env, env_params, act, max_steps, xy)
+    def one(xy):
+        aim = aimed.aim(xy, env_params, config.aim_goal_bonus) if config.teacher == "aimed" \
+            else None
+        act = lambda obs: guide.action(state_from_obs(obs), None, aim)
+        return greedy_rollout(env, env_params, act, max_steps, xy)
 
     roll = jax.device_get(jax.jit(jax.vmap(one))(layouts))
     n = eval_set.random_layouts.shape[0]

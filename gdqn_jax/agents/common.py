@@ -125,29 +125,16 @@ class TrainConfig:
     def __post_init__(self):
         object.__setattr__(self, "imitation", _imitation_name(self.imitation))
 
-    def _group(self, name: str):
+    def group(self, name: str):
+        """The settings of one group (a key of GROUPS) as its frozen dataclass."""
         cls = GROUPS[name]
         return cls(**{f.name: getattr(self, f.name) for f in dataclasses.fields(cls)})
 
-    @property
-    def loop(self) -> LoopConfig:
-        return self._group("loop")
-
-    @property
-    def replay(self) -> ReplayConfig:
-        return self._group("replay")
-
-    @property
-    def network(self) -> NetworkConfig:
-        return self._group("network")
-
-    @property
-    def guidance(self) -> GuidanceConfig:
-        return self._group("guidance")
-
-    @property
-    def evaluation(self) -> EvalConfig:
-        return self._group("evaluation")
+    loop = property(lambda self: self.group("loop"))
+    replay = property(lambda self: self.group("replay"))
+    network = property(lambda self: self.group("network"))
+    guidance = property(lambda self: self.group("guidance"))
+    evaluation = property(lambda self: self.group("evaluation"))
 
     def validate(self) -> TrainConfig:
         def need(cond, name, what):

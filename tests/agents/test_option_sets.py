@@ -68,3 +68,17 @@ def test_a_set_with_an_unknown_key_is_refused_naming_it(tmp_path, capsys, data, 
 def test_legacy_imitation_numbers_name_the_same_mode():
     assert [TrainConfig(imitation=v).imitation for v in (0, 1, 2, False, True, "2")] == \
         ["off", "guided", "every", "off", "guided", "every"]
+
+
+def test_the_config_groups_cover_every_setting_once():
+    import dataclasses as dc
+
+    from gdqn_jax.agents.common import GROUPS, ReplayConfig
+
+    assert TrainConfig(n_step=3).replay == ReplayConfig(buffer_size=200_000, batch_size=64,
+                                                        n_step=3)
+    grouped = [f.name for cls in GROUPS.values() for f in dc.fields(cls)]
+    assert len(grouped) == len(set(grouped))
+    top = {f.name for f in dc.fields(TrainConfig)} - set(grouped)
+    assert top == {"algo", "preset", "env_overrides"}
+    assert TrainConfig(imitation=2).guidance.imitation == "every"
