@@ -33,18 +33,21 @@ from gdqn_jax.env import aimed
 from gdqn_jax.env.params import FIXED_NAMES, fixed_layouts
 from gdqn_jax.env.rollout import rollout
 from gdqn_jax.env.state import state_from_obs
-from gdqn_jax.oracle.results import eval_layouts, shipped_oracle, summary
+from gdqn_jax.oracle.results import eval_layouts, shipped_oracle, summary, validation_layouts
 
-VALIDATION_SEED, BEYOND_SEED = 2025, 2026
+BEYOND_SEED = 2026  # neither the evaluation's (2024) nor the validation's (2025)
 TEACHER_BONUS = 100.0  # the striker's aimed teacher (aim_goal_bonus=100)
 
 
 def layout_sets(params) -> dict[str, np.ndarray]:
+    def arr(layouts):
+        return np.asarray(list(layouts.values()), np.float32)
+
     def first(num, seed):
-        return np.asarray(list(eval_layouts(params, num, 256, seed).values()), np.float32)
+        return arr(eval_layouts(params, num, 256, seed))
 
     fixed = fixed_layouts("paper")
-    return {"validation": first(64, VALIDATION_SEED), "evaluation": first(64, 2024),
+    return {"validation": arr(validation_layouts(params, 64)), "evaluation": first(64, 2024),
             "beyond": first(256, BEYOND_SEED),
             "fixed": np.asarray([fixed[n] for n in FIXED_NAMES], np.float32)}
 
