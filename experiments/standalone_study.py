@@ -12,9 +12,11 @@ on it) and 256 layouts beyond both (scored against the teacher's return on the s
 - beyond: 256 layouts from seed 2026, against the teacher alone (its `vs_teacher`).
 
 Each row gives the mean return and goal rate per set and the ratios, and when the run's
-evaluation-set curve first reached 0.95 of the oracle (the runner evaluates the evaluation set
-at every chunk; the validation set is scored at the end only); the teacher alone is the first
-row. A policy is played greedily from the run's last checkpoint, as `play` plays it.
+validation curve first reached 0.95 of the oracle (`optimality_validation`, which a run trained
+with num_validation_layouts=64 writes at every chunk; older runs have only the evaluation-set
+curve, `optimality_random`, and are timed on it, which the `curve` column says); the teacher
+alone is the first row. A policy is played greedily from the run's last checkpoint, as `play`
+plays it.
 """
 
 from __future__ import annotations
@@ -75,20 +77,23 @@ def score(played, teacher, oracles) -> dict[str, float]:
     return row
 
 
-def time_to(run: Path, seed: int, target: float = 0.95) -> tuple[int | None, float | None]:
-    """(env steps, wall seconds) at which the seed's evaluation-set curve (metrics.csv's
-    optimality_random, one point per chunk) first reaches `target`; the seconds are the run's
-    chunk times summed to that chunk (all of its seeds train together). (None, None): never."""
+def time_to(run: Path, seed: int, target: float = 0.95):
+    """(env steps, wall seconds, curve) at which the seed's validation curve (metrics.csv's
+    optimality_validation, one point per chunk; optimality_random, the evaluation set's, in a
+    run without one) first reaches `target`; the seconds are the run's chunk times summed to that
+    chunk (all of its seeds train together). (None, None, curve): never."""
     from gdqn_jax import runs
 
     rows = [r for r in runs.read_csv(run / "metrics.csv") if int(r["seed"]) == seed]
+    curve = "validation" if rows and rows[0].get("optimality_validation") else "evaluation"
+    column = "optimality_validation" if curve == "validation" else "optimality_random"
     wall = {int(t["env_steps"]): float(t["chunk_seconds"])
             for t in runs.read_csv(run / "timings.csv") if t["chunk_seconds"]}
     for r in rows:
-        if float(r["optimality_random"] or "nan") >= target:
+        if float(r[column] or "nan") >= target:
             step = int(r["env_steps"])
-            return step, sum(s for k, s in wall.items() if k <= step)
-    return None, None
+            return step, sum(s for k, s in wall.items() if k <= step), curve
+    return None, None, curve
 
 
 def main(argv=None) -> int:
@@ -120,14 +125,14 @@ def main(argv=None) -> int:
         for seed in seeds:
             pol = gdqn_jax.load_policy(run, seed=seed)
             played = play_sets(env, params, pol.grid_act, sets)
-            steps, wall = time_to(Path(run), seed)
+            steps, wall, curve = time_to(Path(run), seed)
             rows.append({"run": str(run), "seed": seed, **score(played, teacher, oracles),
-                         "steps_to_0.95": steps, "seconds_to_0.95": wall})
+                         "steps_to_0.95": steps, "seconds_to_0.95": wall, "curve": curve})
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1))
     cols = ["validation_optimality", "evaluation_optimality", "evaluation_goal_rate",
             "beyond_vs_teacher", "optimality_left", "optimality_middle", "optimality_right",
-            "fixed_goals", "steps_to_0.95", "seconds_to_0.95"]
+            "fixed_goals", "steps_to_0.95", "seconds_to_0.95", "curve"]
     print("| run | seed | " + " | ".join(cols) + " |")
     print("|---|---|" + "---|" * len(cols))
     for r in rows:

@@ -201,6 +201,9 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
     gdqn_jax.make(preset=config.preset, **env)  # validates the env overrides
     for p in points:
         make_hparams(config.algo, **p)
+        if p.get("distill_steps", 0) and config.imitation == "off":
+            raise UsageError("HParams.distill_steps: a distillation phase learns the teacher's "
+                             "labels; it needs imitation=every (or guided)")
     seeds = list(range(args.seed, args.seed + args.num_seeds))
     from gdqn_jax.runner import default_oracle
 
@@ -214,10 +217,11 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
             raise UsageError(f"--oracle {args.oracle}: no fixed-layout oracle ({err})") from None
     else:
         oracle = default_oracle(config)
-    from gdqn_jax.runner import default_oracle_random
+    from gdqn_jax.runner import default_oracle_random, default_oracle_validation
 
     spec = RunSpec(config, points, seeds, part_index, part_count, oracle,
-                   getattr(args, "hparams", None), default_oracle_random(config))
+                   getattr(args, "hparams", None), default_oracle_random(config),
+                   default_oracle_validation(config))
     if not spec.batch:
         raise UsageError(f"--process-id {part_index}: no sweep element for this process "
                          f"({len(spec.full_batch)} elements over {part_count} processes)")

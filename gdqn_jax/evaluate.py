@@ -24,13 +24,16 @@ class EvalSet(NamedTuple):
     random_layouts: jax.Array  # [N, 2]
     fixed_layouts: jax.Array  # [3, 2] left, middle, right
     q_states: jax.Array  # [M, 8] states for the average value
+    # [V, 2] the first validation layouts (TrainConfig.num_validation_layouts), or None
+    validation_layouts: jax.Array | None = None
 
 
 def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: int,
-                  seed: int) -> EvalSet:
+                  seed: int, num_validation: int = 0) -> EvalSet:
     """Random layouts drawn from a key of their own, the paper's three fixed layouts, and as the
     sample for the average value the states that the teacher passes through from the random
-    layouts (every 8th step of its approach), so the sample covers the states a striker sees."""
+    layouts (every 8th step of its approach), so the sample covers the states a striker sees.
+    num_validation > 0 adds the first validation layouts (`oracle.results.validation_layouts`)."""
     keys = jax.random.split(jax.random.key(seed), num_layouts)
     layouts = jax.vmap(sample_layout, in_axes=(0, None))(keys, params)
     fixed = jnp.asarray([fixed_layouts(preset)[n] for n in FIXED_NAMES], jnp.float32)
@@ -45,7 +48,13 @@ def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: i
     obs, done = jax.vmap(teacher_states)(layouts)
     obs = np.asarray(obs).reshape(-1, obs.shape[-1])
     keep = ~np.asarray(done).reshape(-1)
-    return EvalSet(random_layouts=layouts, fixed_layouts=fixed, q_states=jnp.asarray(obs[keep]))
+    val = None
+    if num_validation:
+        from gdqn_jax.oracle.results import validation_layouts
+
+        val = jnp.asarray(list(validation_layouts(params, num_validation).values()), jnp.float32)
+    return EvalSet(random_layouts=layouts, fixed_layouts=fixed, q_states=jnp.asarray(obs[keep]),
+                   validation_layouts=val)
 
 
 def greedy_rollout(env: StrikeEnv, params: EnvParams, policy, max_steps: int, puck_xy,
@@ -71,10 +80,13 @@ def make_evaluate(env: StrikeEnv, params: EnvParams, eval_set: EvalSet, policy, 
         roll = jax.vmap(lambda xy: rollout(env, params, xy, act, max_steps, continuous))
         # One rollout of the random and the fixed layouts together: one rollout program to
         # trace and compile, not two; each layout's episode is its own, whatever the batch.
-        both = roll(jnp.concatenate([eval_set.random_layouts, eval_set.fixed_layouts]))
+        val = eval_set.validation_layouts
+        sets = [eval_set.random_layouts, eval_set.fixed_layouts] + ([] if val is None else [val])
+        both = roll(jnp.concatenate(sets))
         n = eval_set.random_layouts.shape[0]
+        f = n + eval_set.fixed_layouts.shape[0]
         rnd = jax.tree.map(lambda x: x[:n], both)
-        fix = jax.tree.map(lambda x: x[n:], both)
+        fix = jax.tree.map(lambda x: x[n:f], both)
         out = {
             "eval_random_return": jnp.mean(rnd.ret),
             "eval_random_goal_rate": jnp.mean(rnd.goal.astype(jnp.float32)),
@@ -87,6 +99,9 @@ def make_evaluate(env: StrikeEnv, params: EnvParams, eval_set: EvalSet, policy, 
             out[f"eval_{name}_strike"] = fix.strike[i].astype(jnp.float32)
             out[f"eval_{name}_steps"] = fix.steps[i].astype(jnp.float32)
         out["mean_q"] = jnp.mean(value(net_params, eval_set.q_states))
+        if val is not None:
+            out["eval_validation_return"] = jnp.mean(both.ret[f:])
+            out["eval_validation_goal_rate"] = jnp.mean(both.goal[f:].astype(jnp.float32))
         if oracle_count:
             out["eval_oracle_set_return"] = jnp.mean(rnd.ret[:oracle_count])
             out["eval_oracle_set_goal_rate"] = jnp.mean(

@@ -69,7 +69,12 @@ class Run:
 
     def spec(self):
         from gdqn_jax.agents.gdqn import TrainConfig
-        from gdqn_jax.runner import RunSpec, default_oracle, default_oracle_random
+        from gdqn_jax.runner import (
+            RunSpec,
+            default_oracle,
+            default_oracle_random,
+            default_oracle_validation,
+        )
 
         cfg = dict(self.config)
         if "hidden" in cfg:
@@ -81,7 +86,8 @@ class Run:
         # the shipped oracle, as `gdqn-jax train` uses it: metrics.csv gains the optimality columns
         return RunSpec(config, [dict(p) for p in self.points], list(self.seeds),
                        oracle=default_oracle(config),
-                       oracle_random=default_oracle_random(config))
+                       oracle_random=default_oracle_random(config),
+                       oracle_validation=default_oracle_validation(config))
 
 
 @dataclasses.dataclass
@@ -272,7 +278,8 @@ def run_experiment(exp: Experiment, results: Path | str, *, progress: bool = Tru
         if state == "resume":  # keep the oracle the folder started with: one ruler per file
             stored = runs.read_json(folder / "config.json")
             spec = dataclasses.replace(spec, oracle=stored.get("oracle"),
-                                       oracle_random=stored.get("oracle_random"))
+                                       oracle_random=stored.get("oracle_random"),
+                                       oracle_validation=stored.get("oracle_validation"))
         where = f"{exp.name}/{run.dir}" if run.dir != "." else exp.name
         b = len(spec.batch)
         if state == "done":

@@ -37,9 +37,18 @@ METRIC_COLUMNS = [
     "eval_oracle_set_return", "eval_oracle_set_goal_rate", "optimality_random",
     "oracle_random_goal_rate",
 ]
+# with TrainConfig.num_validation_layouts > 0 only (`metric_columns`): the validation curve
+VALIDATION_COLUMNS = ["eval_validation_return", "eval_validation_goal_rate",
+                      "optimality_validation"]
 TIMING_COLUMNS = ["env_steps", "chunk_seconds", "eval_seconds", "steps_per_second",
                   "compile_seconds"]
 PACKAGES = ("jax", "jaxlib", "flax", "optax", "chex", "gymnasium", "numpy")
+
+
+def metric_columns(config) -> list[str]:
+    """The columns of a run's metrics.csv: METRIC_COLUMNS, then the validation curve's where
+    the run plays the validation layouts (older runs' files keep their columns)."""
+    return METRIC_COLUMNS + (VALIDATION_COLUMNS if config.num_validation_layouts else [])
 
 
 class NonFiniteLoss(RuntimeError):
@@ -77,6 +86,9 @@ class RunSpec:
     # The oracle on the first `count` random evaluation layouts: {"count", "best_return" (their
     # mean), "goal_rate"}; metrics.csv then gains optimality_random. None: see default_oracle.
     oracle_random: dict[str, float] | None = None
+    # The validation oracle on the run's validation layouts ({"count", "best_return",
+    # "goal_rate"}); metrics.csv then gains optimality_validation. See default_oracle_validation.
+    oracle_validation: dict[str, float] | None = None
 
     @property
     def full_batch(self) -> list[tuple[int, int]]:
@@ -95,7 +107,9 @@ class RunSpec:
         return {"config": cfg, "points": self.points, "seeds": self.seeds,
                 "part_index": self.part_index, "part_count": self.part_count,
                 "oracle": self.oracle, "option_set": self.option_set,
-                "oracle_random": self.oracle_random}
+                "oracle_random": self.oracle_random,
+                **({"oracle_validation": self.oracle_validation}
+                   if self.oracle_validation else {})}
 
     @staticmethod
     def from_json(obj: dict) -> RunSpec:
@@ -106,7 +120,7 @@ class RunSpec:
             return RunSpec(gdqn.TrainConfig(**cfg), list(obj["points"]), list(obj["seeds"]),
                            int(obj.get("part_index", 0)), int(obj.get("part_count", 1)),
                            obj.get("oracle"), obj.get("option_set"),
-                           obj.get("oracle_random"))
+                           obj.get("oracle_random"), obj.get("oracle_validation"))
         except (KeyError, TypeError) as err:
             raise runs.RunFolderError(f"config.json is not a gdqn_jax run spec ({err})") from None
 
@@ -118,7 +132,7 @@ def build(spec: RunSpec):
     algo = algo_module(config.algo)
     trainer = algo.make_train(config, env, env_params)
     eval_set = _eval_set(config.preset, tuple(tuple(kv) for kv in config.env_overrides),
-                         config.num_eval_layouts, config.eval_seed)
+                         config.num_eval_layouts, config.eval_seed, config.num_validation_layouts)
     evaluate = make_evaluate(env, env_params, eval_set, trainer.policy, trainer.value,
                              trainer.continuous,
                              int(spec.oracle_random["count"]) if spec.oracle_random else 0)
@@ -161,12 +175,13 @@ def build(spec: RunSpec):
 
 
 @functools.lru_cache(maxsize=8)
-def _eval_set(preset: str, env_overrides: tuple, num_layouts: int, seed: int):
-    """The evaluation set of a run, made once per process for each (preset, env, size, seed):
-    the runs one process builds (a sweep's resumed parts, a test session) share it. Its arrays
-    are never written to."""
+def _eval_set(preset: str, env_overrides: tuple, num_layouts: int, seed: int,
+              num_validation: int = 0):
+    """The evaluation set of a run, made once per process for each (preset, env, size, seed,
+    validation size): the runs one process builds (a sweep's resumed parts, a test session)
+    share it. Its arrays are never written to."""
     env, env_params = gdqn_jax.make(preset=preset, **dict(env_overrides))
-    return make_eval_set(env, env_params, preset, num_layouts, seed)
+    return make_eval_set(env, env_params, preset, num_layouts, seed, num_validation)
 
 
 def batched_init(trainer):
@@ -207,6 +222,21 @@ def default_oracle_random(config: gdqn.TrainConfig) -> dict[str, float] | None:
     return None if data is None else summary(data)
 
 
+def default_oracle_validation(config: gdqn.TrainConfig) -> dict[str, float] | None:
+    """The shipped validation oracle (gdqn_jax/oracle/data/PRESET_validation.json) over the run's
+    first num_validation_layouts validation layouts: {"count", "best_return" (their mean),
+    "goal_rate"}, for an unmodified preset whose file planned that many, else None."""
+    count = config.num_validation_layouts
+    if not count or default_oracle(config) is None:
+        return None
+    from gdqn_jax.oracle.results import shipped_oracle, summary
+
+    data = shipped_oracle(config.preset, "validation")
+    if data is None or len(data["layouts"]) < count:
+        return None
+    return summary({**data, "layouts": data["layouts"][:count]})
+
+
 def batch_sharding(batch_size: int):
     """Split the leading (seeds x points) axis over this process's devices: a 1-D Mesh and a
     NamedSharding, so the same program uses every local GPU, or every forced host device on a
@@ -245,6 +275,9 @@ def _rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
             row["optimality_random"] = (float(row["eval_oracle_set_return"])
                                         / spec.oracle_random["best_return"])
             row["oracle_random_goal_rate"] = spec.oracle_random["goal_rate"]
+        if spec.oracle_validation and "eval_validation_return" in row:
+            row["optimality_validation"] = (float(row["eval_validation_return"])
+                                            / spec.oracle_validation["best_return"])
         rows.append(row)
     return rows
 
@@ -278,7 +311,7 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
         runs.write_json(out / "config.json", {**spec.to_json(), "versions": package_versions(),
                                              "env_params": _env_params_json(prog["env_params"]),
                                              "hparams_resolved": _hparams_json(spec)})
-        runs.write_csv(out / "metrics.csv", rows, METRIC_COLUMNS)
+        runs.write_csv(out / "metrics.csv", rows, metric_columns(spec.config))
         if on_rows is not None:
             on_rows(rows)
     config = spec.config
@@ -312,7 +345,7 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
                         "compile_seconds": "first" if first else ""})
         first = False
         # metrics first, then the checkpoint: a resume trims rows past the checkpoint's step.
-        runs.write_csv(out / "metrics.csv", rows, METRIC_COLUMNS)
+        runs.write_csv(out / "metrics.csv", rows, metric_columns(spec.config))
         runs.write_csv(out / "timings.csv", timings, TIMING_COLUMNS)
         runs.save_checkpoint(out, ts, {"env_steps": done_steps})
         if on_rows is not None:  # after the checkpoint: a resume never logs a row twice

@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 
 from gdqn_jax import runs
-from gdqn_jax.runner import METRIC_COLUMNS, RunSpec
+from gdqn_jax.runner import RunSpec, metric_columns
 
 
 def part_dir(out: Path | str, index: int, count: int) -> Path:
@@ -67,7 +67,7 @@ def merge(out: Path | str) -> list[dict]:
     order = {(p, s): k for k, (p, s) in enumerate(specs[0].full_batch)}
     rows = [r for p in parts for r in runs.read_csv(p / "metrics.csv")]
     rows.sort(key=lambda r: (int(r["env_steps"]), order[(int(r["point"]), int(r["seed"]))]))
-    runs.write_csv(out / "metrics.csv", rows, METRIC_COLUMNS)
+    runs.write_csv(out / "metrics.csv", rows, metric_columns(specs[0].config))
     cfg = specs[0].to_json()
     cfg.update(part_index=0, part_count=1)
     runs.write_json(out / "config.json", {**cfg, "merged_from": [p.name for p in parts]})

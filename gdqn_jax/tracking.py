@@ -241,11 +241,11 @@ class RunLogs:
             self._logs.append(log)
 
     def __call__(self, rows: list[dict]) -> None:
-        from gdqn_jax.runner import METRIC_COLUMNS
+        from gdqn_jax.runner import METRIC_COLUMNS, VALIDATION_COLUMNS
 
         self.open()
         for row in rows:
-            step, values = row_values(row, METRIC_COLUMNS)
+            step, values = row_values(row, METRIC_COLUMNS + VALIDATION_COLUMNS)
             key = (int(row["point"]), int(row["seed"]))
             for log in self._logs:
                 log.log(key, step, values)

@@ -8,11 +8,13 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import gdqn_jax
 from gdqn_jax import runs
 from gdqn_jax.cli import main
 from gdqn_jax.env import aimed
+from gdqn_jax.oracle.results import shipped_oracle, validation_layouts
 from gdqn_jax.policy import play
 
 try:
@@ -25,7 +27,8 @@ FIXED = gdqn_jax.fixed_layouts("paper")
 # search, and the subject is the policy at run time).
 SETS = ["teacher=paper", "imitation=every", "eps_p=0.5", "learning_rate=1e-3",
         "chunk_steps=100", "buffer_size=64", "batch_size=16", "learning_starts=32",
-        "hidden=16,16", "num_eval_layouts=2", "max_steps_in_episode=40"]
+        "hidden=16,16", "num_eval_layouts=2", "max_steps_in_episode=40",
+        "num_validation_layouts=2"]
 
 
 def _search_shapes(fn, obs) -> set[tuple[int, ...]]:
@@ -66,6 +69,31 @@ def test_a_geom_run_acts_without_the_aim_search_and_replays_its_evaluation(tmp_p
         played = play(pol, FIXED[name])
         assert runs.format_value(np.float32(played.ret)) == row[f"eval_{name}_return"], name
         assert played.goal == bool(float(row[f"eval_{name}_goal"])), name
+    # the validation curve: every chunk's row plays the first validation layouts too
+    rows = runs.read_csv(out / "metrics.csv")
+    assert all(r["eval_validation_return"] != "" for r in rows) and len(rows) == 3
+    val = validation_layouts(pol.env_params, 2)
+    rets = [play(pol, xy) for xy in val.values()]
+    assert np.mean(np.float32([r.ret for r in rets])) == pytest.approx(
+        float(row["eval_validation_return"]), rel=1e-6)
+    assert np.mean([r.goal for r in rets]) == float(row["eval_validation_goal_rate"])
+    assert row["optimality_validation"] == ""  # a 40-step cap: no shipped oracle holds for it
+
+
+def test_the_validation_oracle_is_the_shipped_files_first_layouts():
+    from gdqn_jax.agents.gdqn import TrainConfig
+    from gdqn_jax.runner import default_oracle_validation, metric_columns
+
+    data = shipped_oracle("paper", "validation")
+    got = default_oracle_validation(TrainConfig(num_validation_layouts=3))
+    assert got["count"] == 3 and got["best_return"] == pytest.approx(
+        np.mean([e["best_return"] for e in data["layouts"][:3]]))
+    assert default_oracle_validation(TrainConfig()) is None
+    assert default_oracle_validation(TrainConfig(num_validation_layouts=65)) is None
+    assert default_oracle_validation(TrainConfig(
+        num_validation_layouts=3, env_overrides=(("max_accel", 5.0),))) is None
+    assert "optimality_validation" not in metric_columns(TrainConfig())
+    assert metric_columns(TrainConfig(num_validation_layouts=3))[-1] == "optimality_validation"
 
 
 def test_the_search_check_sees_the_search_in_an_aim_policy():

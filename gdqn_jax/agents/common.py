@@ -76,6 +76,9 @@ class GuidanceConfig:
 class EvalConfig:
     num_eval_layouts: int
     eval_seed: int  # the fixed evaluation layouts are the same for every seed
+    # > 0: every evaluation also plays the first V validation layouts (oracle.results
+    # .validation_layouts), for a validation curve to choose settings and run lengths on
+    num_validation_layouts: int
 
 
 GROUPS = {"loop": LoopConfig, "replay": ReplayConfig, "network": NetworkConfig,
@@ -120,6 +123,7 @@ class TrainConfig:
     jump_start: bool = False
     num_eval_layouts: int = 256
     eval_seed: int = 2024
+    num_validation_layouts: int = 0
     env_overrides: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self):
@@ -195,6 +199,9 @@ class TrainConfig:
         need(self.jump_start in (False, True, 0, 1), "jump_start", "must be 0 or 1")
         # the evaluation
         positive("num_eval_layouts")
+        need(isinstance(self.num_validation_layouts, int)
+             and 0 <= self.num_validation_layouts <= 256, "num_validation_layouts",
+             "must be an integer in [0, 256] (0: no validation curve)")
         if self.algo == "ddpg":  # continuous actions: no grid, no teacher, one table
             for name, plain in (("num_envs", 1), ("updates_per_step", 1), ("n_step", 1),
                                 ("teacher", "paper"), ("learning_starts_episodes", 0),

@@ -88,6 +88,9 @@ class HParams:
     demo_margin: jax.Array  # its margin, in return units
     # > 0: demo_weight fades linearly to 0 at this many env steps (0: constant)
     demo_fade_steps: jax.Array
+    # > 0: distillation first (DAgger): below this many env steps the loss is the imitation
+    # loss alone, on the teacher's labels of the learner's own states; the TD loss joins after
+    distill_steps: jax.Array
     # The jump start (TrainConfig.jump_start): the teacher's first horizon, in steps, how much
     # each shortening takes off, and the score's tolerance (a fraction of the reference).
     jump_horizon: jax.Array
@@ -113,7 +116,7 @@ HPARAM_DEFAULTS: dict[str, dict[str, float]] = {
         learning_rate=2.5e-4, discount=0.99, epsilon_start=1.0, epsilon_end=0.1,
         epsilon_warmup=10_000, eps_p=0.1, ou_theta=0.5, ou_sigma=5.0, ou_dt=0.05,
         ou_repel=0.0, explore_spread=0.0, demo_weight=1.0, demo_margin=10.0, demo_fade_steps=0,
-        jump_horizon=60, jump_step=5, jump_tolerance=0.05, target_first=200,
+        distill_steps=0, jump_horizon=60, jump_step=5, jump_tolerance=0.05, target_first=200,
         target_growth=1.2, target_grow_every=1, rms_decay=0.999, rms_eps=1e-6, lr_end=1.0,
     ),
 }
@@ -147,6 +150,7 @@ def validate_hparams(hp: HParams) -> HParams:
     need("demo_weight", lambda v: v >= 0, "must be non-negative")
     need("demo_margin", lambda v: v >= 0, "must be non-negative")
     need("demo_fade_steps", lambda v: v >= 0, "must be non-negative (0: no fading)")
+    need("distill_steps", lambda v: v >= 0, "must be non-negative (0: no distillation phase)")
     need("jump_horizon", lambda v: v >= 0, "a horizon in steps must be non-negative")
     need("jump_step", lambda v: v >= 1, "must be at least 1 step")
     need("jump_tolerance", lambda v: (v >= 0) & (v <= 1), "a fraction must lie in [0, 1]")
@@ -517,9 +521,11 @@ def step_tables(c: Components, ts: TrainState, hp: HParams, epsilon):
     return tab, buf, key, sample_key, out
 
 
-def loss_fn(c: Components, params, target_params, batch, discount, hp: HParams, demo_weight):
+def loss_fn(c: Components, params, target_params, batch, discount, hp: HParams, demo_weight,
+            distilling=False):
     """The double-DQN TD loss of a minibatch, plus `demo_weight` times the large-margin loss
-    towards the teacher's action where imitation is on (Q-filtered where config.q_filter)."""
+    towards the teacher's action where imitation is on (Q-filtered where config.q_filter).
+    `distilling` (traced, imitation on only): the imitation loss alone, no TD term."""
     cfg = c.config
     q_tm1 = c.q_stored(params, batch.obs)
     q_t_online = c.q_stored(params, batch.next_obs)
@@ -541,7 +547,9 @@ def loss_fn(c: Components, params, target_params, batch, discount, hp: HParams, 
             demo = demo * jax.vmap(losses.q_filter)(q_critic, q_tm1, label)
         margin = jax.vmap(losses.large_margin_loss, in_axes=(0, 0, None))(
             q_tm1, label, hp.demo_margin)
-        loss = loss + demo_weight * jnp.sum(demo * margin) / jnp.maximum(jnp.sum(demo), 1)
+        imitate = demo_weight * jnp.sum(demo * margin) / jnp.maximum(jnp.sum(demo), 1)
+        # a select, not a product: outside the distillation phase the loss keeps its bits
+        loss = jnp.where(distilling, 0.0, loss) + imitate
     return loss
 
 
@@ -567,11 +575,11 @@ def sample_batch(c: Components, buf, key, discount):
 
 
 def sgd_step(c: Components, params, target_params, opt_state, buf, hp: HParams, key,
-             demo_weight):
+             demo_weight, distilling=False):
     """One gradient step on a fresh minibatch: (params', opt_state', loss)."""
     batch, discount = sample_batch(c, buf, key, hp.discount)
     loss, grads = jax.value_and_grad(partial(loss_fn, c))(params, target_params, batch,
-                                                          discount, hp, demo_weight)
+                                                          discount, hp, demo_weight, distilling)
     updates, opt_state = c.optimizer.update(grads, opt_state, params)
     return optax.apply_updates(params, updates), opt_state, loss
 
@@ -579,13 +587,14 @@ def sgd_step(c: Components, params, target_params, opt_state, buf, hp: HParams, 
 def learn(c: Components, learner: Learner, buf, hp: HParams, key, env_steps, episodes):
     """updates_per_step gradient steps, each followed by the target schedule's check:
     (learner', mean loss). The learning rate is scaled towards lr_end over the run, and the
-    imitation weight faded over demo_fade_steps."""
+    imitation weight faded over demo_fade_steps; before distill_steps only imitation is learnt."""
     cfg = c.config
     demo_weight = schedules.fading_weight(env_steps, hp.demo_weight, hp.demo_fade_steps)
+    distilling = env_steps < hp.distill_steps
 
     def one(lrn: Learner, k):
         params, opt_state, loss = sgd_step(c, lrn.params, lrn.target_params, lrn.opt_state, buf,
-                                           hp, k, demo_weight)
+                                           hp, k, demo_weight, distilling)
         updates = lrn.updates + 1
         counter = updates if cfg.target_unit == "updates" else episodes
         target, do_copy = schedules.target_update(lrn.target, counter, hp.target_growth,

@@ -1,5 +1,5 @@
 """Ways for the learner to lean on its teacher less: the Q-filter on the margin loss, a fading
-imitation weight and the jump start, by hand and through the trainer."""
+imitation weight, the distillation phase and the jump start, by hand and through the trainer."""
 
 from __future__ import annotations
 
@@ -62,6 +62,39 @@ def test_only_the_filtered_rows_count_in_the_loss():
     np.testing.assert_allclose(with_filter - plain, 2.0 * 8.5, rtol=1e-6)
 
 
+def test_the_distillation_phase_keeps_the_imitation_loss_alone():
+    """distilling: the margin term of the loss by hand, and none of the TD term."""
+    c = make_components(CFG, ENV, PARAMS)._replace(q_stored=_fake_q)
+    online = {"q": jnp.asarray([[9.0, 0.0, 1.0], [9.0, 0.0, 1.0], [0.0, 9.0, 1.0]])}
+    obs = jnp.asarray([[0.0], [1.0], [2.0]])
+    batch = replay.Transition(obs=obs, action=jnp.asarray([0, 0, 1]),
+                              reward=jnp.asarray([100.0, -50.0, 7.0]), next_obs=obs,
+                              terminated=jnp.asarray([True, True, True]),
+                              teacher=jnp.asarray([2, 2, 1]))
+    hp = make_hparams("gdqn", demo_margin=0.5)
+    distil = loss_fn(c, online, online, batch, 0.99, hp, jnp.float32(2.0), jnp.bool_(True))
+    both = loss_fn(c, online, online, batch, 0.99, hp, jnp.float32(2.0), jnp.bool_(False))
+    # margins: rows 0 and 1 max(9.5, 0.5, 1) - 1 = 8.5; row 2 (label 1, greedy 1) 0; mean 17/3
+    np.testing.assert_allclose(distil, 2.0 * 17.0 / 3.0, rtol=1e-6)
+    assert float(both) > float(distil) + 100  # the TD errors of 91, 59 and 2 join
+
+
+def test_a_distillation_phase_learns_the_labels_and_ends_on_time():
+    """Through the trainer: a phase longer than the run changes the updates (no TD term), and
+    one that ends before the first update is no phase, bit for bit."""
+    trainer = make_train(CFG, ENV, PARAMS)
+    chunk = jax.jit(trainer.run_chunk)
+    out = {}
+    for steps in (0, 1, 10**6):
+        hp = make_hparams("gdqn", eps_p=0.5, demo_weight=1.0, distill_steps=steps)
+        out[steps] = chunk(trainer.init(jax.random.key(2), hp), hp)
+    for a, b in zip(jax.tree.leaves(out[0]), jax.tree.leaves(out[1]),
+                    strict=True):
+        np.testing.assert_array_equal(_bits(a), _bits(b))
+    assert any(not np.array_equal(a, b) for a, b in zip(
+        jax.tree.leaves(out[0][0].params), jax.tree.leaves(out[10**6][0].params), strict=True))
+
+
 @pytest.mark.parametrize("step, expect", [(0, 10.0), (25, 7.5), (50, 5.0), (100, 0.0),
                                           (150, 0.0)])
 def test_the_fading_weight_at_chosen_steps(step, expect):
@@ -110,6 +143,8 @@ def test_the_q_filter_runs_in_the_trainer_and_changes_the_updates():
     (["jump_start=1", "jump_horizon=-1"], "HParams.jump_horizon"),
     (["jump_start=1", "jump_tolerance=2"], "HParams.jump_tolerance"),
     (["jump_start=3"], "--set jump_start='3': must be 0 or 1"),
+    (["imitation=every", "distill_steps=-5"], "HParams.distill_steps"),
+    (["distill_steps=1000"], "HParams.distill_steps: a distillation phase"),
 ])
 def test_a_bad_guidance_setting_exits_2_naming_it(tmp_path, capsys, sets, named):
     out = tmp_path / "run"
