@@ -96,6 +96,14 @@ def test_the_validation_oracle_is_the_shipped_files_first_layouts():
     assert metric_columns(TrainConfig(num_validation_layouts=3))[-1] == "optimality_validation"
 
 
+def test_the_line_features_hold_no_search():
+    from gdqn_jax.agents.features import make_features
+
+    params = gdqn_jax.make()[1]
+    assert _search_shapes(make_features("line", params), jnp.zeros(8, jnp.float32)) == set()
+    assert _search_shapes(make_features("aim", params), jnp.zeros(8, jnp.float32))
+
+
 def test_the_search_check_sees_the_search_in_an_aim_policy():
     # the check's positive control: the aimed teacher as a policy of the observation
     params = gdqn_jax.make()[1]

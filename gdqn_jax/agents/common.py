@@ -51,7 +51,7 @@ class NetworkConfig:
 
     hidden: tuple[int, ...]
     layer_norm: bool
-    features: str  # "raw", "geom", "aim" or "advice" (gdqn_jax.agents.features)
+    features: str  # "raw", "geom", "line", "aim" or "advice" (gdqn_jax.agents.features)
     huber_delta: float  # > 0: a Huber TD loss with this delta (0: the paper's squared)
 
 

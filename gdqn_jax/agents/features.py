@@ -12,6 +12,11 @@ rotations itself for every layout. The feature sets, each a pure function of one
   point on the goal line, the puck-from-mallet offset and the mallet's velocity in that vector's
   frame, their distance, and the mallet's clearance to the four walls of its box. Geometry
   only: nothing here knows how to strike;
+- ``line``: geom, plus the strike straight at the target in closed form: the contact normal
+  along the puck-to-target line, the contact point c = p - (r_puck + r_mallet) n and the
+  run-up start behind it (the run-up distance of the discrete dynamics, clipped to the mallet's
+  box), both relative to the mallet. Geometry and kinematics only: no search, no impact model,
+  no teacher; the aim features' layout, with the straight line's normal for the searched one.
 - ``aim``: geom, plus the aimed teacher's chosen contact normal for this puck
   (`gdqn_jax.env.aimed.aim`: a function of the puck and the params alone) and the contact point
   and run-up start it implies, relative to the mallet. This hands the network the aim of a
@@ -31,7 +36,7 @@ import jax.numpy as jnp
 from gdqn_jax.env import aimed
 from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS, EnvParams
 
-FEATURES = ("raw", "geom", "aim", "advice")
+FEATURES = ("raw", "geom", "line", "aim", "advice")
 
 
 def obs_scale(params: EnvParams) -> jax.Array:
@@ -57,17 +62,32 @@ def _geom(obs, params: EnvParams) -> jax.Array:
 
 def _aim(obs, params: EnvParams, goal_bonus: float = 0.0, advice: bool = False,
          theta=None) -> jax.Array:
-    pos = params.x_max
     m, p = obs[jnp.array([0, 2])], obs[jnp.array([4, 6])]
+    advised = None
     if advice:  # the teacher's step searches the aim itself (if not given): one search for both
         ix, iy, theta = aimed.aimed_accel_levels(aimed.state_from_obs(obs), params, goal_bonus,
                                                  theta)
+        advised = ix * GRID_LEVELS + iy
     elif theta is None:
         theta = aimed.aim(p, params, goal_bonus)
+    return _plan_features(m, p, theta, params, advised)
+
+
+def _line(obs, params: EnvParams) -> jax.Array:
+    """The aim features of the strike along the puck-to-target line (closed form)."""
+    m, p = obs[jnp.array([0, 2])], obs[jnp.array([4, 6])]
+    to_target = jnp.stack([params.x_max, params.target_y]) - p
+    return _plan_features(m, p, jnp.arctan2(to_target[1], to_target[0]), params)
+
+
+def _plan_features(m, p, theta, params: EnvParams, advised=None) -> jax.Array:
+    """The contact normal of angle theta, the contact point and the run-up start relative to
+    the mallet, the strike's y sign, and the advised grid action one-hot where given."""
+    pos = params.x_max
     n, c, sign, start, _, _ = aimed._plan_axes(p, theta, params)
     parts = [n, (c - m) / pos, (start - m) / pos, sign[1:]]
-    if advice:
-        parts.append(jax.nn.one_hot(ix * GRID_LEVELS + iy, NUM_ACTIONS, dtype=jnp.float32))
+    if advised is not None:
+        parts.append(jax.nn.one_hot(advised, NUM_ACTIONS, dtype=jnp.float32))
     return jnp.concatenate(parts)
 
 
@@ -95,6 +115,8 @@ def make_features(kind: str, params: EnvParams, goal_bonus: float = 0.0):
         parts = [obs / scale]
         if kind != "raw":
             parts.append(_geom(obs, params))
+        if kind == "line":
+            parts.append(_line(obs, params))
         if kind in ("aim", "advice"):
             parts.append(_aim(obs, params, goal_bonus, advice=kind == "advice", theta=theta))
         return jnp.concatenate(parts).astype(jnp.float32)

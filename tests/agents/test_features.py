@@ -60,6 +60,25 @@ def test_aim_features_are_the_aimed_teachers_plan():
     assert a[6] == (1.0 if n[1] >= 0 else -1.0)
 
 
+def test_line_features_by_hand():
+    """The strike straight at the target, in closed form: the geom features, then the normal
+    along puck -> target, the contact point and the run-up start relative to the mallet."""
+    f = np.asarray(make_features("line", PARAMS)(OBS))
+    assert f.shape == (feature_size("line"),) == (28,)
+    np.testing.assert_array_equal(f[:21], np.asarray(make_features("geom", PARAMS)(OBS)))
+    a = f[21:]
+    n = np.array([25.0, 4.0]) / np.sqrt(641.0)  # puck (-5, -4) -> target (20, 0)
+    np.testing.assert_allclose(a[0:2], n, rtol=1e-6)
+    c = np.array([-5.0, -4.0]) - 3.0 * n  # r_puck + r_mallet = 3 behind the puck
+    np.testing.assert_allclose(a[2:4], (c - np.array([-17.0, 0.0])) / 20, rtol=1e-5)
+    # run-up: 20 steps of 0.05 s to 10 (0.05^2 * 10 * 20 * 19 / 2 = 4.75) plus 2 steps' coast
+    # (1.0), back along (+1, +1) from c; y stops at the box's -8 plus its margin of
+    # 0.1 * 10 * 0.05 + 1e-4 * 10 = 0.051
+    start = np.array([c[0] - 5.75, -8.0 + 0.051])
+    np.testing.assert_allclose(a[4:6], (start - np.array([-17.0, 0.0])) / 20, rtol=1e-5)
+    assert a[6] == 1.0
+
+
 def test_features_take_any_leading_axes_and_match_one_by_one():
     feats = make_features("geom", PARAMS)
     batch = jnp.stack([OBS, OBS.at[4].set(-8.0), OBS.at[6].set(3.0)]).reshape(3, 1, 8)
@@ -70,13 +89,13 @@ def test_features_take_any_leading_axes_and_match_one_by_one():
 
 
 def test_an_unknown_feature_set_is_refused_by_name():
-    with pytest.raises(ValueError, match="features must be one of raw, geom, aim, advice"):
+    with pytest.raises(ValueError, match="features must be one of raw, geom, line, aim, advice"):
         make_features("polar", PARAMS)
     with pytest.raises(ValueError, match=r"TrainConfig.features = 'polar'"):
         TrainConfig(features="polar").validate()
     with pytest.raises(ValueError, match=r"TrainConfig.features = 'geom': DDPG supports only"):
         TrainConfig(algo="ddpg", features="geom").validate()
-    assert FEATURES == ("raw", "geom", "aim", "advice")
+    assert FEATURES == ("raw", "geom", "line", "aim", "advice")
 
 
 def test_the_cli_refuses_an_unknown_feature_set_and_writes_nothing(tmp_path, capsys):
