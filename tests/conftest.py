@@ -6,7 +6,7 @@ workers, saves much of the suite's compile time without letting a stale entry fr
 
 The suite compiles some 1,400 programs, most of them tiny, and XLA's compile time, not the
 run, is most of its cost: it uses XLA CPU's legacy loop emitters, which compile them in about
-half the time (see _LEGACY below).
+half the time, and LLVM's -O1 rather than -O2, another fifth (see _LEGACY below).
 """
 
 from __future__ import annotations
@@ -28,11 +28,13 @@ os.environ.setdefault("GDQN_THREADS", "xla")
 # compare bits compare two programs compiled in the same process (under the same emitters), or
 # replay the tiny run folders in tests/data (written under the default), which hold under both.
 # They are not the library's setting: on the striker's program they run 30% slower and give
-# other bits (docs/training.md, "Reproducibility").
+# other bits (docs/training.md, "Reproducibility"). The backend's -O1 (XLA's default is -O2)
+# compiles a fifth faster again; -O0 is faster still but breaks the in-process equalities (a
+# vmapped program and a solo one no longer agree bit for bit), -O1 keeps them.
 # GDQN_TEST_XLA_EMITTERS=default runs the suite under the default. Only a jaxlib that knows the
 # flag gets it (XLA aborts on an unknown one): the probe runs once per session, and workers and
 # subprocesses inherit its answer.
-_LEGACY = "--xla_cpu_use_fusion_emitters=false"
+_LEGACY = "--xla_cpu_use_fusion_emitters=false --xla_backend_optimization_level=1"
 _EMITTERS = os.environ.get("GDQN_TEST_XLA_EMITTERS")
 if _EMITTERS is None:
     _probe = subprocess.run(
