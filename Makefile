@@ -18,8 +18,8 @@ REPRO = $(BIN)/python experiments/reproduce.py --results $(RESULTS) $(QUICK_FLAG
 
 help:
 	@echo "make train      train the striker: the learning study's recipe (--hparams striker,"
-	@echo "                1.6M env steps, about 7 minutes; creates .venv on first use)"
-	@echo "make train-seeds  the same recipe over seeds 0-4, one process per core (~21 minutes)"
+	@echo "                400k env steps, about 2 minutes; creates .venv on first use)"
+	@echo "make train-seeds  the same recipe over seeds 0-4, one process per core (~6 minutes)"
 	@echo "make train-paper  the paper's GDQN with its defaults (300,000 env steps, 2 minutes)"
 	@echo "make test       the fast test suite"
 	@echo "make test-slow  the learning checks (minutes)"
@@ -46,12 +46,14 @@ install: $(STAMP)
 # An interrupted `make train` resumes from its last checkpoint instead of starting over.
 # The learning study's best recipe (docs/learning-study.md): a guided DQN with
 # more prior knowledge than the paper's (the aimed teacher, its labels, the aim features).
+# Its length is set by its validation curve (round 5): 0.95 of the oracle by 120-160k env
+# steps on 2 seeds, level at 0.97 from 240k; 400k is 2.5 times the slower seed's figure.
 train: $(STAMP)
 	@if [ -f runs/train/checkpoint.msgpack ]; then \
 		$(BIN)/gdqn-jax train --resume runs/train $(ARGS); \
 	else \
-		$(BIN)/gdqn-jax train --hparams striker --total-steps 1600000 \
-			--set chunk_steps=80000 --out runs/train $(ARGS); \
+		$(BIN)/gdqn-jax train --hparams striker --total-steps 400000 \
+			--set chunk_steps=40000 --out runs/train $(ARGS); \
 	fi
 
 # The recipe over seeds 0-4 (the issue's "4 of 5 seeds"): two sweep processes, one per core
@@ -60,8 +62,8 @@ train: $(STAMP)
 PIN = $(if $(shell command -v taskset),taskset -c $$i)
 train-seeds: $(STAMP)
 	@pids=""; for i in 0 1; do \
-		$(PIN) $(BIN)/gdqn-jax sweep --hparams striker --num-seeds 5 --total-steps 1600000 \
-			--set chunk_steps=80000 --out runs/train-seeds --no-progress $(ARGS) \
+		$(PIN) $(BIN)/gdqn-jax sweep --hparams striker --num-seeds 5 --total-steps 400000 \
+			--set chunk_steps=40000 --out runs/train-seeds --no-progress $(ARGS) \
 			--num-processes 2 --process-id $$i --coordinator localhost:12357 & \
 		pids="$$pids $$!"; \
 	done; status=0; for p in $$pids; do wait $$p || status=1; done; exit $$status

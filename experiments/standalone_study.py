@@ -15,8 +15,9 @@ Each row gives the mean return and goal rate per set and the ratios, and when th
 validation curve first reached 0.95 of the oracle (`optimality_validation`, which a run trained
 with num_validation_layouts=64 writes at every chunk; older runs have only the evaluation-set
 curve, `optimality_random`, and are timed on it, which the `curve` column says); the teacher
-alone is the first row. A policy is played greedily from the run's last checkpoint, as `play`
-plays it.
+alone is the first row. `agreement` is the fraction of a policy's own steps on the validation
+layouts where it takes the teacher's action. A policy is played greedily from the run's last
+checkpoint, as `play` plays it.
 """
 
 from __future__ import annotations
@@ -61,6 +62,22 @@ def play_sets(env, params, policy, sets) -> dict[str, dict[str, np.ndarray]]:
         res = jax.jit(jax.vmap(lambda p: rollout(env, params, p, policy)))(jnp.asarray(xy))
         out[name] = {"ret": np.asarray(res.ret), "goal": np.asarray(res.goal)}
     return out
+
+
+def agreement(env, params, policy, teacher_policy, xy) -> float:
+    """The fraction of the policy's own greedy steps from the layouts `xy` (every step of each
+    episode) on which its action is the teacher's in that state: how closely it copies its
+    teacher where it goes (DAgger's measure), not where the teacher would have gone."""
+    from gdqn_jax.env.state import observation
+
+    def one(p):
+        traj = rollout(env, params, p, policy, record=True).trajectory
+        obs = jax.vmap(observation)(jax.tree.map(lambda x: x[:-1], traj.states))
+        same = traj.action == jax.vmap(teacher_policy)(obs)
+        return jnp.sum(same & traj.live), jnp.sum(traj.live)
+
+    same, live = jax.jit(jax.vmap(one))(jnp.asarray(xy))
+    return float(np.sum(same) / np.sum(live))
 
 
 def score(played, teacher, oracles) -> dict[str, float]:
@@ -127,12 +144,14 @@ def main(argv=None) -> int:
             played = play_sets(env, params, pol.grid_act, sets)
             steps, wall, curve = time_to(Path(run), seed)
             rows.append({"run": str(run), "seed": seed, **score(played, teacher, oracles),
+                         "agreement": agreement(env, params, pol.grid_act, teacher_policy,
+                                                sets["validation"]),
                          "steps_to_0.95": steps, "seconds_to_0.95": wall, "curve": curve})
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1))
     cols = ["validation_optimality", "evaluation_optimality", "evaluation_goal_rate",
             "beyond_vs_teacher", "optimality_left", "optimality_middle", "optimality_right",
-            "fixed_goals", "steps_to_0.95", "seconds_to_0.95", "curve"]
+            "fixed_goals", "agreement", "steps_to_0.95", "seconds_to_0.95", "curve"]
     print("| run | seed | " + " | ".join(cols) + " |")
     print("|---|---|" + "---|" * len(cols))
     for r in rows:
