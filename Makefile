@@ -19,7 +19,7 @@ REPRO = $(BIN)/python experiments/reproduce.py --results $(RESULTS) $(QUICK_FLAG
 help:
 	@echo "make train      train the striker: the learning study's recipe (--hparams striker,"
 	@echo "                400k env steps, about 2 minutes; creates .venv on first use)"
-	@echo "make train-seeds  the same recipe over seeds 0-4, one process per core (~6 minutes)"
+	@echo "make train-seeds  the same recipe over seeds 0-4, one process per core (~8 minutes)"
 	@echo "make train-paper  the paper's GDQN with its defaults (300,000 env steps, 2 minutes)"
 	@echo "make test       the fast test suite"
 	@echo "make test-slow  the learning checks (minutes)"
