@@ -283,11 +283,12 @@ def test_an_advice_run_loads_and_replays_its_own_evaluation(tmp_path):
     """A run whose network takes features=advice (the aim features and the aimed teacher's
     action one-hot), trained here in a few hundred steps: the loaded policy computes the
     features from the raw observation itself, and its episodes are the run's last evaluation.
-    Half the steps learn the teacher's labels (imitation=2, every episode guided), so the
+    Half the steps learn the teacher's labels (imitation=2, every episode guided; the paper's
+    teacher guides, whose line in curves.png compiles in a fraction of the aimed one's), so the
     trained network has left the initial one's play: its last evaluation differs from the
-    step-0 row, and the layouts end differently (a wall on the left, the time limit elsewhere)."""
+    step-0 row, and not every layout ends alike."""
     out = tmp_path / "run"
-    sets = ["features=advice", "teacher=aimed", "imitation=2", "eps_p=1", "learning_rate=1e-3",
+    sets = ["features=advice", "teacher=paper", "imitation=2", "eps_p=1", "learning_rate=1e-3",
             "chunk_steps=100", "buffer_size=64", "batch_size=16", "learning_starts=32",
             "hidden=16,16", "num_eval_layouts=2", "max_steps_in_episode=40"]
     assert main(["train", "--total-steps", "200", *[a for s in sets for a in ("--set", s)],
