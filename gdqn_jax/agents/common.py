@@ -61,6 +61,9 @@ class GuidanceConfig:
 
     teacher: str  # "paper" (Section 4.5), "aimed" or "oracle"
     imitation: str  # one of IMITATION
+    # the imitation loss: DQfD's large margin ("margin") or behaviour cloning's cross-entropy
+    # with the Q-values as logits ("ce")
+    demo_loss: str
     # The aimed teacher and the aim features prefer a goal to a harder near miss worth up to this
     # much more return (0: the env's reward alone; 100: a goal from every layout it can score).
     aim_goal_bonus: float
@@ -115,6 +118,7 @@ class TrainConfig:
     n_step: int = 1
     teacher: str = "paper"
     imitation: str = "off"
+    demo_loss: str = "margin"
     layer_norm: bool = False
     huber_delta: float = 0.0
     features: str = "raw"
@@ -194,6 +198,8 @@ class TrainConfig:
              "(every step)")
         number("aim_goal_bonus", "must be a non-negative number")
         need(self.q_filter in (False, True, 0, 1), "q_filter", "must be 0 or 1")
+        need(self.demo_loss in ("margin", "ce"), "demo_loss",
+             "choose 'margin' (DQfD's) or 'ce' (cross-entropy, the Q-values as logits)")
         need(not self.q_filter or self.imitation != "off", "q_filter",
              "filters the margin loss: set imitation to 'guided' or 'every' too")
         need(self.jump_start in (False, True, 0, 1), "jump_start", "must be 0 or 1")

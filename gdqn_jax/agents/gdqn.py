@@ -545,8 +545,9 @@ def loss_fn(c: Components, params, target_params, batch, discount, hp: HParams, 
         if cfg.q_filter:
             q_critic = c.q_stored(target_params, batch.obs)
             demo = demo * jax.vmap(losses.q_filter)(q_critic, q_tm1, label)
-        margin = jax.vmap(losses.large_margin_loss, in_axes=(0, 0, None))(
-            q_tm1, label, hp.demo_margin)
+        demo_loss = (losses.large_margin_loss if cfg.demo_loss == "margin"
+                     else losses.cross_entropy_loss)
+        margin = jax.vmap(demo_loss, in_axes=(0, 0, None))(q_tm1, label, hp.demo_margin)
         imitate = demo_weight * jnp.sum(demo * margin) / jnp.maximum(jnp.sum(demo), 1)
         # a select, not a product: outside the distillation phase the loss keeps its bits
         loss = jnp.where(distilling, 0.0, loss) + imitate

@@ -79,6 +79,13 @@ def large_margin_loss(q: jax.Array, a_e: jax.Array, margin: jax.Array) -> jax.Ar
     return jnp.max(q + penalty) - q[a_e]
 
 
+def cross_entropy_loss(q: jax.Array, a_e: jax.Array, margin=None) -> jax.Array:
+    """The behaviour-cloning loss of one labelled state, the Q-values read as logits:
+    -log softmax(q)[a_E] (`margin` is ignored: the imitation losses share one signature)."""
+    chex.assert_rank([q, a_e], [1, 0])
+    return -jax.nn.log_softmax(q)[a_e]
+
+
 def q_filter(q_critic: jax.Array, q_online: jax.Array, a_e: jax.Array) -> jax.Array:
     """The Q-filter (Nair et al. 2018) of one labelled state: 1.0 where the critic values the
     teacher's action above the learner's own greedy one, Q'(s, a_E) > Q'(s, argmax_a Q(s, a)),

@@ -79,6 +79,21 @@ def test_the_distillation_phase_keeps_the_imitation_loss_alone():
     assert float(both) > float(distil) + 100  # the TD errors of 91, 59 and 2 join
 
 
+def test_the_cross_entropy_imitation_loss_by_hand():
+    """demo_loss=ce: -log softmax(Q)[label] on each labelled row, weighted as the margin is."""
+    c = make_components(dataclasses.replace(CFG, demo_loss="ce"), ENV, PARAMS)
+    c = c._replace(q_stored=_fake_q)
+    online = {"q": jnp.asarray([[0.0, 0.0, np.log(2.0)], [0.0, 0.0, 0.0], [0.0, 9.0, 1.0]])}
+    obs = jnp.asarray([[0.0], [1.0]])
+    batch = replay.Transition(obs=obs, action=jnp.asarray([0, 0]), reward=jnp.zeros(2),
+                              next_obs=obs, terminated=jnp.asarray([True, True]),
+                              teacher=jnp.asarray([2, 1]))
+    hp = make_hparams("gdqn")
+    got = loss_fn(c, online, online, batch, 0.99, hp, jnp.float32(3.0), jnp.bool_(True))
+    # row 0: softmax of (0, 0, log 2) gives the label 2 / 4; row 1: 1 / 3; mean, weight 3
+    np.testing.assert_allclose(got, 3.0 * (np.log(2.0) + np.log(3.0)) / 2, rtol=1e-6)
+
+
 def test_a_distillation_phase_learns_the_labels_and_ends_on_time():
     """Through the trainer: a phase longer than the run changes the updates (no TD term), and
     one that ends before the first update is no phase, bit for bit."""
@@ -145,6 +160,7 @@ def test_the_q_filter_runs_in_the_trainer_and_changes_the_updates():
     (["jump_start=3"], "--set jump_start='3': must be 0 or 1"),
     (["imitation=every", "distill_steps=-5"], "HParams.distill_steps"),
     (["distill_steps=1000"], "HParams.distill_steps: a distillation phase"),
+    (["imitation=every", "demo_loss=hinge"], "TrainConfig.demo_loss"),
 ])
 def test_a_bad_guidance_setting_exits_2_naming_it(tmp_path, capsys, sets, named):
     out = tmp_path / "run"
