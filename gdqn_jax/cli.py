@@ -179,6 +179,7 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
     """A validated RunSpec from the train flags (ValueError naming what is wrong)."""
     import gdqn_jax
     from gdqn_jax import threads
+    from gdqn_jax.agents.common import check_point
     from gdqn_jax.agents.gdqn import TrainConfig
     from gdqn_jax.agents.registry import algo_module
     from gdqn_jax.runner import RunSpec
@@ -201,9 +202,7 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
     gdqn_jax.make(preset=config.preset, **env)  # validates the env overrides
     for p in points:
         make_hparams(config.algo, **p)
-        if p.get("distill_steps", 0) and config.imitation == "off":
-            raise UsageError("HParams.distill_steps: a distillation phase learns the teacher's "
-                             "labels; it needs imitation=every (or guided)")
+        check_point(config, p)
     seeds = list(range(args.seed, args.seed + args.num_seeds))
     from gdqn_jax.runner import default_oracle
 

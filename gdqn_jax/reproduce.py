@@ -196,11 +196,13 @@ def parse_experiment(obj: dict, name: str, quick: bool = False) -> Experiment:
     exp = Experiment(name=results_name(name), title=obj.get("title", name), runs=runs, kind=kind,
                      quick=quick, figures=figures)
     for run in exp.runs:  # validate everything on the host before anything trains
+        from gdqn_jax.agents.common import check_point
         from gdqn_jax.agents.registry import algo_module
 
         spec = run.spec()
         for p in spec.points:
             algo_module(run.algo).make_hparams(run.algo, **p)
+            check_point(spec.config, p)
     return exp
 
 

@@ -46,11 +46,16 @@ def obs_scale(params: EnvParams) -> jax.Array:
     return jnp.stack([pos, vel, pos, vel, pos, vel, pos, vel]).astype(jnp.float32)
 
 
+def _to_target(puck_pos, params: EnvParams) -> jax.Array:
+    """The vector from the puck to the target point on the opponent's goal line."""
+    return jnp.stack([params.x_max, params.target_y]) - puck_pos
+
+
 def _geom(obs, params: EnvParams) -> jax.Array:
     pos, vel = params.x_max, params.max_speed
     m, mv, p = obs[jnp.array([0, 2])], obs[jnp.array([1, 3])], obs[jnp.array([4, 6])]
     d = p - m
-    to_target = jnp.stack([params.x_max, params.target_y]) - p
+    to_target = _to_target(p, params)
     u = to_target / jnp.linalg.norm(to_target)
     rot = lambda v: jnp.stack([u[0] * v[0] + u[1] * v[1], -u[1] * v[0] + u[0] * v[1]])
     lo, hi = params.mallet_box
@@ -76,7 +81,7 @@ def _aim(obs, params: EnvParams, goal_bonus: float = 0.0, advice: bool = False,
 def _line(obs, params: EnvParams) -> jax.Array:
     """The aim features of the strike along the puck-to-target line (closed form)."""
     m, p = obs[jnp.array([0, 2])], obs[jnp.array([4, 6])]
-    to_target = jnp.stack([params.x_max, params.target_y]) - p
+    to_target = _to_target(p, params)
     return _plan_features(m, p, jnp.arctan2(to_target[1], to_target[0]), params)
 
 

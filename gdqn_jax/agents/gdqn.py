@@ -545,10 +545,10 @@ def loss_fn(c: Components, params, target_params, batch, discount, hp: HParams, 
         if cfg.q_filter:
             q_critic = c.q_stored(target_params, batch.obs)
             demo = demo * jax.vmap(losses.q_filter)(q_critic, q_tm1, label)
-        demo_loss = (losses.large_margin_loss if cfg.demo_loss == "margin"
-                     else losses.cross_entropy_loss)
-        margin = jax.vmap(demo_loss, in_axes=(0, 0, None))(q_tm1, label, hp.demo_margin)
-        imitate = demo_weight * jnp.sum(demo * margin) / jnp.maximum(jnp.sum(demo), 1)
+        one = (partial(losses.large_margin_loss, margin=hp.demo_margin)
+               if cfg.demo_loss == "margin" else losses.cross_entropy_loss)
+        per_row = jax.vmap(one)(q_tm1, label)
+        imitate = demo_weight * jnp.sum(demo * per_row) / jnp.maximum(jnp.sum(demo), 1)
         # a select, not a product: outside the distillation phase the loss keeps its bits
         loss = jnp.where(distilling, 0.0, loss) + imitate
     return loss

@@ -79,9 +79,9 @@ def large_margin_loss(q: jax.Array, a_e: jax.Array, margin: jax.Array) -> jax.Ar
     return jnp.max(q + penalty) - q[a_e]
 
 
-def cross_entropy_loss(q: jax.Array, a_e: jax.Array, margin=None) -> jax.Array:
+def cross_entropy_loss(q: jax.Array, a_e: jax.Array) -> jax.Array:
     """The behaviour-cloning loss of one labelled state, the Q-values read as logits:
-    -log softmax(q)[a_E] (`margin` is ignored: the imitation losses share one signature)."""
+    -log softmax(q)[a_E]."""
     chex.assert_rank([q, a_e], [1, 0])
     return -jax.nn.log_softmax(q)[a_e]
 

@@ -227,3 +227,15 @@ def test_the_trainers_curriculum_takes_its_first_reference_from_the_learners_epi
     assert int(m.episodes) >= 6  # 10-step episodes: every one a learner episode
     np.testing.assert_allclose(float(ts.jump.reference), float(m.train_return), rtol=1e-6)
     assert int(ts.jump.horizon) == 2  # the first chunk sets the reference only
+
+
+def test_an_experiment_file_refuses_a_distillation_phase_without_imitation():
+    # the same check as the command line's, where `make ablations` reads its runs
+    from gdqn_jax.reproduce import parse_experiment
+
+    bad = {"title": "t", "runs": [{"algo": "gdqn", "points": [{"distill_steps": 100}]}]}
+    with pytest.raises(ValueError, match="HParams.distill_steps: a distillation phase"):
+        parse_experiment(bad, "bad")
+    ok = {"title": "t", "config": {"imitation": "every"},
+          "runs": [{"algo": "gdqn", "points": [{"distill_steps": 100}]}]}
+    assert parse_experiment(ok, "ok").runs[0].points == [{"distill_steps": 100}]
