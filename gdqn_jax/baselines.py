@@ -24,7 +24,8 @@ from gdqn_jax.env.params import FIXED_NAMES
 def teacher_label(config) -> str:
     """The teacher's name in a legend: paper, aimed (with its goal bonus), oracle."""
     if config.teacher == "aimed" and config.aim_goal_bonus:
-        return f"aimed teacher (goal bonus {config.aim_goal_bonus:g})"
+        modes = ", per-mode aim" if config.aim_search == "modes" else ""
+        return f"aimed teacher (goal bonus {config.aim_goal_bonus:g}{modes})"
     return f"{config.teacher} teacher"
 
 
@@ -36,7 +37,7 @@ def teacher_scores(config, env, env_params, eval_set) -> dict[str, float]:
         return {}
     key = (config.preset, tuple(tuple(kv) for kv in config.env_overrides),
            config.num_eval_layouts, config.eval_seed, config.teacher,
-           float(config.aim_goal_bonus))
+           float(config.aim_goal_bonus), config.aim_search)
     if key not in _CACHE:  # the env and the evaluation set are the key's
         _CACHE[key] = _rollout_scores(config, env, env_params, eval_set)
     return dict(_CACHE[key])
@@ -57,7 +58,8 @@ def _rollout_scores(config, env, env_params, eval_set) -> dict[str, float]:
     layouts = jnp.concatenate([eval_set.random_layouts, eval_set.fixed_layouts])
 
     def one(xy):
-        aim = aimed.aim(xy, env_params, config.aim_goal_bonus) if config.teacher == "aimed" \
+        aim = aimed.aim(xy, env_params, config.aim_goal_bonus, config.aim_search) \
+            if config.teacher == "aimed" \
             else None
         act = lambda obs: guide.action(state_from_obs(obs), None, aim)
         return greedy_rollout(env, env_params, act, max_steps, xy)

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 
 from gdqn_jax.agents.features import FEATURES
 from gdqn_jax.env import EnvParams
+from gdqn_jax.env.aimed import AIM_SEARCHES
 
 TEACHERS = ("paper", "aimed", "oracle")
 # DQfD's large-margin loss towards the teacher's action: "off"; "guided": on the teacher's own
@@ -67,6 +68,10 @@ class GuidanceConfig:
     # The aimed teacher and the aim features prefer a goal to a harder near miss worth up to this
     # much more return (0: the env's reward alone; 100: a goal from every layout it can score).
     aim_goal_bonus: float
+    # How the aimed teacher and the aim features search the aim (`gdqn_jax.env.aimed.aim`):
+    # "grid" (coarse, then fine around the best) or "modes" (fine around each strike mode's
+    # best, so that the aim is a piecewise smooth function of the puck).
+    aim_search: str
     # The margin loss only where the target network values the teacher's action above the
     # learner's own greedy one (`losses.q_filter`).
     q_filter: bool
@@ -123,6 +128,7 @@ class TrainConfig:
     huber_delta: float = 0.0
     features: str = "raw"
     aim_goal_bonus: float = 0.0
+    aim_search: str = "grid"
     q_filter: bool = False
     jump_start: bool = False
     num_eval_layouts: int = 256
@@ -197,6 +203,8 @@ class TrainConfig:
              "must be 0 or 'off', 1 or 'guided' (the teacher's own steps), or 2 or 'every' "
              "(every step)")
         number("aim_goal_bonus", "must be a non-negative number")
+        need(self.aim_search in AIM_SEARCHES, "aim_search",
+             f"choose one of {list(AIM_SEARCHES)}")
         need(self.q_filter in (False, True, 0, 1), "q_filter", "must be 0 or 1")
         need(self.demo_loss in ("margin", "ce"), "demo_loss",
              "choose 'margin' (DQfD's) or 'ce' (cross-entropy, the Q-values as logits)")
@@ -213,7 +221,8 @@ class TrainConfig:
                                 ("teacher", "paper"), ("learning_starts_episodes", 0),
                                 ("imitation", "off"), ("layer_norm", False),
                                 ("huber_delta", 0.0), ("features", "raw"),
-                                ("aim_goal_bonus", 0.0), ("q_filter", False),
+                                ("aim_goal_bonus", 0.0), ("aim_search", "grid"),
+                                ("q_filter", False),
                                 ("jump_start", False)):
                 need(getattr(self, name) == plain, name, f"DDPG supports only {plain!r}")
         return self

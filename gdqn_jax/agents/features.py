@@ -66,15 +66,15 @@ def _geom(obs, params: EnvParams) -> jax.Array:
 
 
 def _aim(obs, params: EnvParams, goal_bonus: float = 0.0, advice: bool = False,
-         theta=None) -> jax.Array:
+         theta=None, search: str = "grid") -> jax.Array:
     m, p = obs[jnp.array([0, 2])], obs[jnp.array([4, 6])]
     advised = None
     if advice:  # the teacher's step searches the aim itself (if not given): one search for both
         ix, iy, theta = aimed.aimed_accel_levels(aimed.state_from_obs(obs), params, goal_bonus,
-                                                 theta)
+                                                 theta, search)
         advised = ix * GRID_LEVELS + iy
     elif theta is None:
-        theta = aimed.aim(p, params, goal_bonus)
+        theta = aimed.aim(p, params, goal_bonus, search)
     return _plan_features(m, p, theta, params, advised)
 
 
@@ -104,10 +104,12 @@ def feature_size(kind: str) -> int:
     return jax.eval_shape(make_features(kind, make_params("paper")), example).shape[-1]
 
 
-def make_features(kind: str, params: EnvParams, goal_bonus: float = 0.0):
+def make_features(kind: str, params: EnvParams, goal_bonus: float = 0.0,
+                  aim_search: str = "grid"):
     """`features(obs[..., 8], aim=None) -> [..., feature_size(kind)]` float32, for the named set.
     `goal_bonus` is the aim's (`gdqn_jax.env.aimed.aim`), so that the aim features show the
-    aim of the teacher that guides (TrainConfig.aim_goal_bonus). `aim` ([...], the aim and
+    aim of the teacher that guides (TrainConfig.aim_goal_bonus), and `aim_search` its search
+    (TrainConfig.aim_search). `aim` ([...], the aim and
     advice sets only) is the contact-normal angle already searched for each observation's puck:
     the aim depends on the puck at rest alone, so a trainer searches it once per episode and
     passes it here rather than searching again at every step. None searches it."""
@@ -123,7 +125,8 @@ def make_features(kind: str, params: EnvParams, goal_bonus: float = 0.0):
         if kind == "line":
             parts.append(_line(obs, params))
         if kind in ("aim", "advice"):
-            parts.append(_aim(obs, params, goal_bonus, advice=kind == "advice", theta=theta))
+            parts.append(_aim(obs, params, goal_bonus, advice=kind == "advice", theta=theta,
+                              search=aim_search))
         return jnp.concatenate(parts).astype(jnp.float32)
 
     def features(obs, aim=None):

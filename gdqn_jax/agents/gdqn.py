@@ -239,7 +239,8 @@ def make_q_network(config: TrainConfig, env_params: EnvParams):
         def q_values(params, obs):
             return net.apply(params, obs, scale)
     else:
-        features = make_features(config.features, env_params, config.aim_goal_bonus)
+        features = make_features(config.features, env_params, config.aim_goal_bonus,
+                                 config.aim_search)
 
         def q_values(params, obs):
             return net.apply(params, features(obs))
@@ -276,9 +277,9 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Gu
         return Guide(lambda state, plan, aim=None: env.teacher_action(state, env_params),
                      _start_anywhere)
     if config.teacher == "aimed":
-        bonus = float(config.aim_goal_bonus)
+        bonus, search = float(config.aim_goal_bonus), config.aim_search
         return Guide(lambda state, plan, aim=None: aimed.aimed_teacher_action(
-            state, env_params, bonus, aim), _start_anywhere)
+            state, env_params, bonus, aim, search), _start_anywhere)
     table = shipped_oracle_plans(config.preset)
     horizon = int(env_params.max_steps_in_episode)
     actions = np.full((len(FIXED_NAMES), horizon), NO_OP, np.int32)
@@ -330,7 +331,8 @@ def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) 
     if config.features == "raw":
         store, q_stored = (lambda obs, aim: obs), q_values
     else:
-        features = make_features(config.features, env_params, config.aim_goal_bonus)
+        features = make_features(config.features, env_params, config.aim_goal_bonus,
+                                 config.aim_search)
         if config.features in ("aim", "advice"):
             store = features
         else:
@@ -339,7 +341,8 @@ def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) 
     search_aim = None
     if config.features in ("aim", "advice") or config.teacher == "aimed":
         def search_aim(env_state):
-            return aimed.aim(env_state.puck_pos, env_params, config.aim_goal_bonus)
+            return aimed.aim(env_state.puck_pos, env_params, config.aim_goal_bonus,
+                             config.aim_search)
     return Components(
         config=config, env=env, env_params=env_params, net=net, q_values=q_values, store=store,
         q_stored=q_stored, search_aim=search_aim,

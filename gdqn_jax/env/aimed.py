@@ -169,23 +169,63 @@ def _aim_score(puck_pos, theta, params: EnvParams, goal_bonus=0.0):
     return jnp.where(inside & (n[0] > 0.0), reward - params.time_penalty * steps, -_BIG)
 
 
+def _robust_scores(thetas, spacing, puck_pos, params: EnvParams, goal_bonus):
+    """Each angle's worst score within +-AIM_MARGIN (`thetas` evenly spaced by `spacing`)."""
+    score = jax.vmap(_aim_score, in_axes=(None, 0, None, None))(puck_pos, thetas, params,
+                                                                goal_bonus)
+    half = max(1, int(round(AIM_MARGIN / spacing)))
+    return jax.lax.reduce_window(score, jnp.inf, jax.lax.min, (2 * half + 1,), (1,),
+                                 [(half, half)])
+
+
 def _robust_best(thetas, spacing, puck_pos, params: EnvParams, goal_bonus):
     """The angle of `thetas` (evenly spaced by `spacing` rad) whose worst score within
     +-AIM_MARGIN is the highest: a strike that still pays off with the normal turned a little."""
     thetas = jnp.asarray(thetas, jnp.float32)
-    score = jax.vmap(_aim_score, in_axes=(None, 0, None, None))(puck_pos, thetas, params,
-                                                                goal_bonus)
-    half = max(1, int(round(AIM_MARGIN / spacing)))
-    worst = jax.lax.reduce_window(score, jnp.inf, jax.lax.min, (2 * half + 1,), (1,),
-                                  [(half, half)])
-    return thetas[jnp.argmax(worst)]
+    return thetas[jnp.argmax(_robust_scores(thetas, spacing, puck_pos, params, goal_bonus))]
 
 
-def aim(puck_pos, params: EnvParams, goal_bonus=0.0):
+def strike_mode(puck_pos, theta, params: EnvParams):
+    """0: straight at the goal line; 1: off the +y wall first; 2: off the -y wall first. Where
+    the puck's straight path along normal angle theta (it leaves a puck at rest along the
+    normal) meets the goal line's x, in the unfolded table: within the walls, or past one."""
+    wall = params.y_max - params.puck_radius
+    y = puck_pos[1] + jnp.tan(theta) * (params.x_max - puck_pos[0])
+    return jnp.where(y > wall, 1, jnp.where(y < -wall, 2, 0))
+
+
+AIM_SEARCHES = ("grid", "modes")
+
+
+def aim(puck_pos, params: EnvParams, goal_bonus=0.0, search="grid"):
     """The chosen contact normal angle for a puck at rest at puck_pos (coarse then fine search).
-    A positive `goal_bonus` prefers a goal to a harder near miss worth up to that much more."""
-    best = _robust_best(AIM_COARSE, AIM_COARSE_STEP, puck_pos, params, goal_bonus)
-    return _robust_best(best + AIM_FINE, AIM_FINE_STEP, puck_pos, params, goal_bonus)
+    A positive `goal_bonus` prefers a goal to a harder near miss worth up to that much more.
+
+    `search`: "grid" refines the coarse search's best angle. "modes" refines the coarse best
+    of each strike mode (`strike_mode`: direct, off +y, off -y) and keeps the best refined one.
+    Where two modes score alike (a bank off either wall for a puck near the centre line), the
+    coarse grid's 1-degree steps decide "grid"'s choice by how each mode's best angle falls
+    between them, so its choice flips from one puck position to the next; "modes" compares
+    them at the fine search's 0.05 degrees, so the aim is a piecewise smooth function of the
+    puck, one a network can learn (docs/learning-study.md, round 6)."""
+    if search not in AIM_SEARCHES:
+        raise ValueError(f"aim search must be one of {AIM_SEARCHES}, got {search!r}")
+    coarse = jnp.asarray(AIM_COARSE)
+    if search == "grid":
+        best = _robust_best(coarse, AIM_COARSE_STEP, puck_pos, params, goal_bonus)
+        return _robust_best(best + AIM_FINE, AIM_FINE_STEP, puck_pos, params, goal_bonus)
+    worst = _robust_scores(coarse, AIM_COARSE_STEP, puck_pos, params, goal_bonus)
+    mode = strike_mode(puck_pos, coarse, params)
+
+    def refine(k):  # a mode with no feasible coarse angle refines the -_BIG one and loses
+        start = coarse[jnp.argmax(jnp.where(mode == k, worst, -jnp.inf))]
+        fine = start + jnp.asarray(AIM_FINE)
+        score = _robust_scores(fine, AIM_FINE_STEP, puck_pos, params, goal_bonus)
+        i = jnp.argmax(score)
+        return fine[i], score[i]
+
+    angles, scores = jax.vmap(refine)(jnp.arange(3))
+    return angles[jnp.argmax(scores)]
 
 
 def _axis_eval(x, v, c, start, sign, v_star, runup_t, lo, hi, params: EnvParams):
@@ -200,12 +240,13 @@ def _axis_eval(x, v, c, start, sign, v_star, runup_t, lo, hi, params: EnvParams)
     return tau, armed, going, rest
 
 
-def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0, theta=None):
+def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0, theta=None, search="grid"):
     """(ix, iy): the grid level indices of the aimed teacher's action, and the plan's angle.
     `theta`, when given, is the aim already chosen for this puck (`aim(state.puck_pos, ...)`,
-    fixed over an episode, so a caller can search it once at reset); None searches it here."""
+    fixed over an episode, so a caller can search it once at reset); None searches it here,
+    with `aim`'s `search`."""
     if theta is None:
-        theta = aim(state.puck_pos, params, goal_bonus)
+        theta = aim(state.puck_pos, params, goal_bonus, search)
     n, c, sign, start, room, inside = _plan_axes(state.puck_pos, theta, params)
     lo, hi = _axis_box(params, 0.0)
     dt, vmax = params.dt, params.max_speed
@@ -267,9 +308,11 @@ def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0, theta=None):
     return ix, iy, theta
 
 
-def aimed_teacher_action(state, params: EnvParams, goal_bonus=0.0, theta=None) -> jnp.ndarray:
+def aimed_teacher_action(state, params: EnvParams, goal_bonus=0.0, theta=None,
+                         search="grid") -> jnp.ndarray:
     """The aimed teacher's grid action (int32 in [0, 25)) for an env state. With the default
     `goal_bonus` = 0 it aims for the env's reward; a positive one trades reward for goals.
-    `theta`: the episode's aim, if already searched (see `aimed_accel_levels`)."""
-    ix, iy, _ = aimed_accel_levels(state, params, goal_bonus, theta)
+    `theta`: the episode's aim, if already searched (see `aimed_accel_levels`); `search`: how
+    to search it otherwise (`aim`)."""
+    ix, iy, _ = aimed_accel_levels(state, params, goal_bonus, theta, search)
     return (ix * GRID_LEVELS + iy).astype(jnp.int32)

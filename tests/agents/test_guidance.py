@@ -161,6 +161,7 @@ def test_the_q_filter_runs_in_the_trainer_and_changes_the_updates():
     (["imitation=every", "distill_steps=-5"], "HParams.distill_steps"),
     (["distill_steps=1000"], "HParams.distill_steps: a distillation phase"),
     (["imitation=every", "demo_loss=hinge"], "TrainConfig.demo_loss"),
+    (["teacher=aimed", "aim_search=fine"], "TrainConfig.aim_search"),
 ])
 def test_a_bad_guidance_setting_exits_2_naming_it(tmp_path, capsys, sets, named):
     out = tmp_path / "run"

@@ -113,3 +113,58 @@ def test_first_action_from_home_is_finite_for_a_degenerate_state():
                          puck_vel=state.puck_vel, time=state.time)
         a = int(ACTION(state, PAPER))
         assert 0 <= a < 25
+
+
+def test_strike_mode_by_hand():
+    # From (-5, 0) the goal line is 25 away and the puck's centre meets a side wall at |y| = 9:
+    # a path steeper than atan(9 / 25) = 19.8 degrees reaches that wall first.
+    mode = jax.jit(aimed.strike_mode)
+    p = jnp.asarray([-5.0, 0.0])
+    for deg, want in ((0.0, 0), (10.0, 0), (-19.0, 0), (21.0, 1), (-21.0, 2), (60.0, 1)):
+        assert int(mode(p, jnp.deg2rad(deg), PAPER)) == want, deg
+    # From (-5, 6) the +y wall is 3 away: 7 degrees (25 tan 7 = 3.07) already reaches it.
+    assert int(mode(jnp.asarray([-5.0, 6.0]), jnp.deg2rad(7.0), PAPER)) == 1
+    assert int(mode(jnp.asarray([-5.0, 6.0]), jnp.deg2rad(6.0), PAPER)) == 0
+
+
+def _grid_aim_reference(puck, goal_bonus):
+    """The two-stage search as first written (coarse best, then fine around it)."""
+    def best(thetas, spacing):
+        score = jax.vmap(lambda t: aimed._aim_score(puck, t, PAPER, goal_bonus))(thetas)
+        half = max(1, int(round(aimed.AIM_MARGIN / spacing)))
+        padded = jnp.pad(score, half, constant_values=jnp.inf)
+        worst = jnp.min(jnp.stack([padded[i:i + score.shape[0]] for i in range(2 * half + 1)]), 0)
+        return thetas[jnp.argmax(worst)]
+
+    coarse = best(jnp.asarray(aimed.AIM_COARSE), aimed.AIM_COARSE_STEP)
+    return best(coarse + jnp.asarray(aimed.AIM_FINE), aimed.AIM_FINE_STEP)
+
+
+def test_the_grid_search_is_the_two_stage_search():
+    pucks = jnp.asarray([[-5.0, 0.0], [-8.0, 1.3], [-3.0, -4.2], [-10.5, 3.7]], jnp.float32)
+    got = jax.jit(jax.vmap(lambda p: aimed.aim(p, PAPER, 100.0)))(pucks)
+    want = jax.jit(jax.vmap(lambda p: _grid_aim_reference(p, 100.0)))(pucks)
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+
+
+def test_the_per_mode_search_scores_at_least_the_grid_and_is_steady():
+    # A column of pucks 0.05 apart across the band where a bank off either wall scores alike:
+    # the grid search's choice flips between the walls from one puck to the next (how each
+    # wall's best angle falls between the 1-degree steps), the per-mode search's does not.
+    ys = np.arange(0.6, 1.9, 0.05)
+    pucks = jnp.asarray([[-8.0, y] for y in ys], jnp.float32)
+    search = lambda kind: jax.jit(jax.vmap(lambda p: aimed.aim(p, PAPER, 100.0, kind)))(pucks)
+    grid, modes = np.asarray(search("grid")), np.asarray(search("modes"))
+    flips = lambda th: int(np.sum(np.sign(th[1:]) != np.sign(th[:-1])))
+    assert flips(grid) >= 2 and flips(modes) == 0, (np.rad2deg(grid), np.rad2deg(modes))  # 3, 0
+    # The grid search's aim is the refined best of its own mode, one of the per-mode search's
+    # three candidates: the per-mode aim scores at least as well on the fine search's measure.
+    fine = lambda p, th: jnp.min(jax.vmap(lambda t: aimed._aim_score(p, t, PAPER, 100.0))(
+        th + aimed.AIM_FINE_STEP * jnp.arange(-14, 15)))
+    score = jax.jit(jax.vmap(fine))
+    assert np.all(np.asarray(score(pucks, modes)) >= np.asarray(score(pucks, grid)) - 1e-3)
+
+
+def test_an_unknown_aim_search_is_refused():
+    with pytest.raises(ValueError, match="aim search"):
+        aimed.aim(jnp.zeros(2), PAPER, 0.0, "fine")
