@@ -16,8 +16,9 @@ validation curve first reached 0.95 of the oracle (`optimality_validation`, whic
 with num_validation_layouts=64 writes at every chunk; older runs have only the evaluation-set
 curve, `optimality_random`, and are timed on it, which the `curve` column says); the teacher
 alone is the first row. `agreement` is the fraction of a policy's own steps on the validation
-layouts where it takes the teacher's action. A policy is played greedily from the run's last
-checkpoint, as `play` plays it.
+layouts where it takes its teacher's action (the aimed teacher with the run's aim_search; the
+teacher alone is a row for each search the runs used). A policy is played greedily from the
+run's last checkpoint, as `play` plays it.
 """
 
 from __future__ import annotations
@@ -131,20 +132,29 @@ def main(argv=None) -> int:
                "evaluation": summary(shipped_oracle("paper", "eval"))["best_return"],
                "fixed": np.asarray([fixed_oracle[n] for n in FIXED_NAMES])}
 
-    def teacher_policy(obs):
-        return aimed.aimed_teacher_action(state_from_obs(obs), params, TEACHER_BONUS)
+    def teacher_policy(search):
+        return lambda obs: aimed.aimed_teacher_action(state_from_obs(obs), params,
+                                                      TEACHER_BONUS, search=search)
 
-    teacher = play_sets(env, params, teacher_policy, sets)
-    rows = [{"run": "teacher alone (aimed, goal bonus 100)", "seed": None,
-             **score(teacher, teacher, oracles)}]
+    configs = {run: json.loads((Path(run) / "config.json").read_text()) for run in args.runs}
+    searches = ["grid"] + sorted({c["config"].get("aim_search", "grid") for c in
+                                  configs.values()} - {"grid"})
+    teachers = {k: play_sets(env, params, teacher_policy(k), sets) for k in searches}
+    # every run is measured against the teacher that trained it (its aim_search); the "beyond"
+    # ratio is always against the first row's teacher, the default search's
+    teacher = teachers["grid"]
+    rows = [{"run": "teacher alone (aimed, goal bonus 100" +
+             (")" if k == "grid" else f", aim_search={k})"), "seed": None,
+             **score(teachers[k], teacher, oracles)} for k in searches]
     for run in args.runs:
-        seeds = json.loads((Path(run) / "config.json").read_text())["seeds"]
+        seeds = configs[run]["seeds"]
+        own = teacher_policy(configs[run]["config"].get("aim_search", "grid"))
         for seed in seeds:
             pol = gdqn_jax.load_policy(run, seed=seed)
             played = play_sets(env, params, pol.grid_act, sets)
             steps, wall, curve = time_to(Path(run), seed)
             rows.append({"run": str(run), "seed": seed, **score(played, teacher, oracles),
-                         "agreement": agreement(env, params, pol.grid_act, teacher_policy,
+                         "agreement": agreement(env, params, pol.grid_act, own,
                                                 sets["validation"]),
                          "steps_to_0.95": steps, "seconds_to_0.95": wall, "curve": curve})
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
