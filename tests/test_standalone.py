@@ -1,7 +1,8 @@
 """A stand-alone striker: trained with a teacher's labels on every step, it acts at run time
-on closed-form geometry of the observation alone (`features=geom`). Its act function holds no
-aim search, read from the function itself, where the aimed teacher's does; loaded and played,
-it gives the run's own evaluation."""
+on the observation alone: closed-form geometry of it and the plan of a learned aim
+(`features=learned_aim`, the aim network fitted to the aimed teacher's aims when the run starts).
+Its act function holds no aim search, read from the function itself, where the aimed teacher's
+does; loaded and played, it gives the run's own evaluation."""
 
 from __future__ import annotations
 
@@ -50,16 +51,30 @@ def _search_shapes(fn, obs) -> set[tuple[int, ...]]:
     return found
 
 
-def _train(tmp_path, features):
+def _train(tmp_path, features, *extra):
     out = tmp_path / features
     assert main(["train", "--total-steps", "200", "--set", f"features={features}",
-                 *[a for s in SETS for a in ("--set", s)], "--no-progress", "--no-gif",
-                 "--out", str(out)]) == 0
+                 *[a for s in (*SETS, *extra) for a in ("--set", s)], "--no-progress",
+                 "--no-gif", "--out", str(out)]) == 0
     return out
 
 
-def test_a_geom_run_acts_without_the_aim_search_and_replays_its_evaluation(tmp_path):
-    out = _train(tmp_path, "geom")
+def test_a_learned_aim_run_acts_without_the_aim_search_and_replays_its_evaluation(
+        tmp_path, monkeypatch):
+    from gdqn_jax.agents import learned_aim
+
+    # a small fit (the default: 16,384 pucks, 4,000 steps): the subject is the run folder
+    for name, value in (("FIT_PUCKS", 64), ("FIT_STEPS", 20), ("FIT_BATCH", 16)):
+        monkeypatch.setattr(learned_aim, name, value)
+    out = _train(tmp_path, "learned_aim", "aim_search=modes")
+    # the aim network did not move in training: the learner's equals the target's (a copy of
+    # the learner's taken at the start, after the fit, or at the last target update)
+    learner = runs.read_state(out)[0]["learner"]
+    same = jax.tree.map(np.array_equal, learner["params"]["params"]["aim"],
+                        learner["target_params"]["params"]["aim"])
+    assert all(jax.tree.leaves(same))
+    assert not all(jax.tree.leaves(jax.tree.map(np.array_equal, learner["params"]["params"]["q"],
+                                                learner["target_params"]["params"]["q"])))
     pol = gdqn_jax.load_policy(out)
     obs = jnp.zeros(8, jnp.float32)
     assert _search_shapes(pol.act, obs) == set()

@@ -17,6 +17,10 @@ rotations itself for every layout. The feature sets, each a pure function of one
   run-up start behind it (the run-up distance of the discrete dynamics, clipped to the mallet's
   box), both relative to the mallet. Geometry and kinematics only: no search, no impact model,
   no teacher; the aim features' layout, with the straight line's normal for the searched one.
+- ``learned_aim``: the aim features' layout for the aim of a learned network
+  (`gdqn_jax.agents.learned_aim`: fitted to the teacher's aims before training, then frozen),
+  which the Q-network computes from the puck and hands in (`aim`, required). At run time:
+  the observation and a small network, no search, no impact model, no teacher.
 - ``aim``: geom, plus the aimed teacher's chosen contact normal for this puck
   (`gdqn_jax.env.aimed.aim`: a function of the puck and the params alone) and the contact point
   and run-up start it implies, relative to the mallet. This hands the network the aim of a
@@ -36,7 +40,8 @@ import jax.numpy as jnp
 from gdqn_jax.env import aimed
 from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS, EnvParams
 
-FEATURES = ("raw", "geom", "line", "aim", "advice")
+FEATURES = ("raw", "geom", "line", "learned_aim", "aim", "advice")
+AIMED = ("learned_aim", "aim", "advice")  # the sets that take an aim
 
 
 def obs_scale(params: EnvParams) -> jax.Array:
@@ -101,7 +106,8 @@ def feature_size(kind: str) -> int:
     from gdqn_jax.env.params import OBS_SIZE, make_params
 
     example = jax.ShapeDtypeStruct((OBS_SIZE,), jnp.float32)
-    return jax.eval_shape(make_features(kind, make_params("paper")), example).shape[-1]
+    aim = jax.ShapeDtypeStruct((), jnp.float32) if kind == "learned_aim" else None
+    return jax.eval_shape(make_features(kind, make_params("paper")), example, aim).shape[-1]
 
 
 def make_features(kind: str, params: EnvParams, goal_bonus: float = 0.0,
@@ -124,6 +130,9 @@ def make_features(kind: str, params: EnvParams, goal_bonus: float = 0.0,
             parts.append(_geom(obs, params))
         if kind == "line":
             parts.append(_line(obs, params))
+        if kind == "learned_aim":
+            parts.append(_plan_features(obs[jnp.array([0, 2])], obs[jnp.array([4, 6])], theta,
+                                        params))
         if kind in ("aim", "advice"):
             parts.append(_aim(obs, params, goal_bonus, advice=kind == "advice", theta=theta,
                               search=aim_search))
@@ -133,9 +142,11 @@ def make_features(kind: str, params: EnvParams, goal_bonus: float = 0.0,
         obs = jnp.asarray(obs, jnp.float32)
         flat = obs.reshape(-1, obs.shape[-1])
         if aim is None:
+            if kind == "learned_aim":
+                raise ValueError("features 'learned_aim' take the learned aim (aim=...)")
             out = jax.vmap(lambda o: one(o, None))(flat)
         else:
-            if kind not in ("aim", "advice"):
+            if kind not in AIMED:
                 raise ValueError(f"features {kind!r} take no aim")
             out = jax.vmap(one)(flat, jnp.asarray(aim, jnp.float32).reshape(-1))
         return out.reshape(obs.shape[:-1] + (-1,))

@@ -46,7 +46,7 @@ import numpy as np
 import optax
 from flax import struct
 
-from gdqn_jax.agents import exploration, losses, replay, schedules
+from gdqn_jax.agents import exploration, learned_aim, losses, replay, schedules
 from gdqn_jax.agents.common import (  # noqa: F401  (re-exported: their home was this module)
     IMITATION,
     TEACHERS,
@@ -59,6 +59,7 @@ from gdqn_jax.agents.common import (  # noqa: F401  (re-exported: their home was
 )
 from gdqn_jax.agents.features import make_features, obs_scale
 from gdqn_jax.agents.hyper import build_hparams, checker
+from gdqn_jax.agents.learned_aim import AimedQNetwork
 from gdqn_jax.agents.networks import QNetwork
 from gdqn_jax.env import EnvParams, StrikeEnv, aimed, step_autoreset
 from gdqn_jax.env.params import FIXED_NAMES, NUM_ACTIONS, OBS_SIZE
@@ -238,6 +239,11 @@ def make_q_network(config: TrainConfig, env_params: EnvParams):
 
         def q_values(params, obs):
             return net.apply(params, obs, scale)
+    elif config.features == "learned_aim":  # the aim network inside, on the raw observation
+        net = AimedQNetwork(features=make_features("learned_aim", env_params),
+                            env_params=env_params, hidden=tuple(config.hidden),
+                            num_actions=NUM_ACTIONS, layer_norm=bool(config.layer_norm))
+        q_values = net.apply
     else:
         features = make_features(config.features, env_params, config.aim_goal_bonus,
                                  config.aim_search)
@@ -328,7 +334,7 @@ class Components(NamedTuple):
 def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Components:
     config = config.validate()
     net, q_values = make_q_network(config, env_params)
-    if config.features == "raw":
+    if config.features in ("raw", "learned_aim"):  # the buffer holds the raw observation
         store, q_stored = (lambda obs, aim: obs), q_values
     else:
         features = make_features(config.features, env_params, config.aim_goal_bonus,
@@ -408,6 +414,10 @@ def init(c: Components, key, hp: HParams) -> TrainState:
     num_envs = c.config.num_envs
     key, net_key, env_key = jax.random.split(key, 3)
     params = c.net.init(net_key, c.store(jnp.zeros(OBS_SIZE, jnp.float32), jnp.float32(0)))
+    if c.config.features == "learned_aim":  # the aim network is fitted first, then frozen
+        aim = learned_aim.fit_aim(jax.random.fold_in(net_key, 1), params["params"]["aim"],
+                                  c.env_params, c.config.aim_goal_bonus, c.config.aim_search)
+        params = {**params, "params": {**params["params"], "aim": aim}}
     opt_state = _set_opt_hparams(c.optimizer.init(params), hp)
     key, guide_key = jax.random.split(key)
     if num_envs == 1:

@@ -89,13 +89,14 @@ def test_features_take_any_leading_axes_and_match_one_by_one():
 
 
 def test_an_unknown_feature_set_is_refused_by_name():
-    with pytest.raises(ValueError, match="features must be one of raw, geom, line, aim, advice"):
+    with pytest.raises(ValueError,
+                       match="features must be one of raw, geom, line, learned_aim, aim, advice"):
         make_features("polar", PARAMS)
     with pytest.raises(ValueError, match=r"TrainConfig.features = 'polar'"):
         TrainConfig(features="polar").validate()
     with pytest.raises(ValueError, match=r"TrainConfig.features = 'geom': DDPG supports only"):
         TrainConfig(algo="ddpg", features="geom").validate()
-    assert FEATURES == ("raw", "geom", "line", "aim", "advice")
+    assert FEATURES == ("raw", "geom", "line", "learned_aim", "aim", "advice")
 
 
 def test_the_cli_refuses_an_unknown_feature_set_and_writes_nothing(tmp_path, capsys):
