@@ -541,30 +541,36 @@ def loss_fn(c: Components, params, target_params, batch, discount, hp: HParams, 
     `distilling` (traced, imitation on only): the imitation loss alone, no TD term."""
     cfg = c.config
     q_tm1 = c.q_stored(params, batch.obs)
-    q_t_online = c.q_stored(params, batch.next_obs)
-    q_t_target = c.q_stored(target_params, batch.next_obs)
-    discount_t = discount * (1.0 - batch.terminated.astype(jnp.float32))
-    huber = float(cfg.huber_delta) or None
-    per_example = jax.vmap(lambda *a: losses.double_q_loss(*a, huber_delta=huber))(
-        q_tm1, batch.action, batch.reward, discount_t, q_t_target, q_t_online
-    )
-    loss = jnp.mean(per_example)
-    if cfg.imitation != "off":  # the teacher's action must beat the others by a margin: on its
-        # own (guided) steps, whose action it was, or on every step, by its stored label
-        if cfg.imitation == "guided":
-            label, demo = batch.action, batch.guided.astype(jnp.float32)
-        else:
-            label, demo = batch.teacher, jnp.ones_like(batch.reward)
-        if cfg.q_filter:
-            q_critic = c.q_stored(target_params, batch.obs)
-            demo = demo * jax.vmap(losses.q_filter)(q_critic, q_tm1, label)
-        one = (partial(losses.large_margin_loss, margin=hp.demo_margin)
-               if cfg.demo_loss == "margin" else losses.cross_entropy_loss)
-        per_row = jax.vmap(one)(q_tm1, label)
-        imitate = demo_weight * jnp.sum(demo * per_row) / jnp.maximum(jnp.sum(demo), 1)
-        # a select, not a product: outside the distillation phase the loss keeps its bits
-        loss = jnp.where(distilling, 0.0, loss) + imitate
-    return loss
+
+    def td():
+        q_t_online = c.q_stored(params, batch.next_obs)
+        q_t_target = c.q_stored(target_params, batch.next_obs)
+        discount_t = discount * (1.0 - batch.terminated.astype(jnp.float32))
+        huber = float(cfg.huber_delta) or None
+        per_example = jax.vmap(lambda *a: losses.double_q_loss(*a, huber_delta=huber))(
+            q_tm1, batch.action, batch.reward, discount_t, q_t_target, q_t_online
+        )
+        return jnp.mean(per_example)
+
+    if cfg.imitation == "off":
+        return td()
+    # the teacher's action must beat the others by a margin: on its own (guided) steps, whose
+    # action it was, or on every step, by its stored label
+    if cfg.imitation == "guided":
+        label, demo = batch.action, batch.guided.astype(jnp.float32)
+    else:
+        label, demo = batch.teacher, jnp.ones_like(batch.reward)
+    if cfg.q_filter:
+        q_critic = c.q_stored(target_params, batch.obs)
+        demo = demo * jax.vmap(losses.q_filter)(q_critic, q_tm1, label)
+    one = (partial(losses.large_margin_loss, margin=hp.demo_margin)
+           if cfg.demo_loss == "margin" else losses.cross_entropy_loss)
+    per_row = jax.vmap(one)(q_tm1, label)
+    imitate = demo_weight * jnp.sum(demo * per_row) / jnp.maximum(jnp.sum(demo), 1)
+    # In the distillation phase the TD term is not computed: a cond, which one seed's
+    # program (the runner does not vmap a batch of one) branches on, and a batch of seeds
+    # turns into a select of both.
+    return jax.lax.cond(distilling, lambda: jnp.float32(0.0), td) + imitate
 
 
 def sample_batch(c: Components, buf, key, discount):
