@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# The stand-alone recipe (--hparams standalone) on seeds, each seed alone in its process (one
+# seed's program branches past the TD term in DAgger; a vmapped batch would compute it), the
+# processes pinned one per core and run in turn:
+#     experiments/standalone_seeds.sh CORE OUT SEED [SEED ...]
+# e.g. `experiments/standalone_seeds.sh 0 runs/standalone 0 2 4 & experiments/standalone_seeds.sh
+# 1 runs/standalone 1 3`, then `python experiments/standalone_study.py runs/standalone/seed-*`.
+set -euo pipefail
+core=$1 out=$2; shift 2
+bin=$(dirname "$0")/../.venv/bin
+for seed in "$@"; do
+    dir=$out/seed-$seed
+    if [ -f "$dir/checkpoint.msgpack" ]; then
+        taskset -c "$core" "$bin/gdqn-jax" train --resume "$dir" --no-progress --no-gif
+    else
+        taskset -c "$core" "$bin/gdqn-jax" train --hparams standalone --seed "$seed" \
+            --total-steps 1600000 --set chunk_steps=80000 --out "$dir" --no-progress --no-gif
+    fi
+done
