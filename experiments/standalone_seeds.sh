@@ -5,15 +5,20 @@
 #     experiments/standalone_seeds.sh CORE OUT SEED [SEED ...]
 # e.g. `experiments/standalone_seeds.sh 0 runs/standalone 0 2 4 & experiments/standalone_seeds.sh
 # 1 runs/standalone 1 3`, then `python experiments/standalone_study.py runs/standalone/seed-*`.
+# STEPS (env steps, default 1600000) and SETS (more --set flags, e.g. "lr_end=0.02") vary it.
 set -euo pipefail
+pin() { if command -v taskset > /dev/null; then taskset -c "$core" "$@"; else "$@"; fi; }
 core=$1 out=$2; shift 2
 bin=$(dirname "$0")/../.venv/bin
 for seed in "$@"; do
     dir=$out/seed-$seed
     if [ -f "$dir/checkpoint.msgpack" ]; then
-        taskset -c "$core" "$bin/gdqn-jax" train --resume "$dir" --no-progress --no-gif
+        pin "$bin/gdqn-jax" train --resume "$dir" --no-progress --no-gif
     else
-        taskset -c "$core" "$bin/gdqn-jax" train --hparams standalone --seed "$seed" \
-            --total-steps 1600000 --set chunk_steps=80000 --out "$dir" --no-progress --no-gif
+        extra=()
+        for s in ${SETS:-}; do extra+=(--set "$s"); done
+        pin "$bin/gdqn-jax" train --hparams standalone --seed "$seed" \
+            --total-steps "${STEPS:-1600000}" --set chunk_steps=80000 "${extra[@]}" \
+            --out "$dir" --no-progress --no-gif
     fi
 done
