@@ -4,7 +4,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 ARGS ?=
 
-.PHONY: help install train train-seeds train-paper striker test test-slow lint bench demo clean
+.PHONY: help install train train-seeds train-advice train-paper striker test test-slow lint bench demo clean
 .PHONY: fig-ddqn fig-all ablations sweep figures summary reproduce plan
 
 # The paper's experiments (experiments/*.json, sweeps in experiments/sweeps/). Each target trains
@@ -17,9 +17,11 @@ RESULTS ?= $(if $(QUICK_FLAG),results/quick,results)
 REPRO = $(BIN)/python experiments/reproduce.py --results $(RESULTS) $(QUICK_FLAG)
 
 help:
-	@echo "make train      train the striker: the learning study's recipe (--hparams striker,"
-	@echo "                400k env steps, about 2 minutes; creates .venv on first use)"
-	@echo "make train-seeds  the same recipe over seeds 0-4, one process per core (~8 minutes)"
+	@echo "make train      train the stand-alone striker (--hparams standalone, $(STEPS) env"
+	@echo "                steps, about 12 minutes on one core; creates .venv on first use)"
+	@echo "make train-seeds  the same recipe over seeds 0-4, one process per core (~40 minutes)"
+	@echo "make train-advice  the advice recipe (--hparams striker: the teacher's action as an"
+	@echo "                input, 400k env steps, about 3 minutes)"
 	@echo "make train-paper  the paper's GDQN with its defaults (300,000 env steps, 2 minutes)"
 	@echo "make test       the fast test suite"
 	@echo "make test-slow  the learning checks (minutes)"
@@ -44,30 +46,39 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 # An interrupted `make train` resumes from its last checkpoint instead of starting over.
-# The learning study's best recipe (docs/learning-study.md): a guided DQN with
-# more prior knowledge than the paper's (the aimed teacher, its labels, the aim features).
-# Its length is set by its validation curve (round 5): 0.95 of the oracle by 120-160k env
-# steps on 2 seeds, level at 0.97 from 240k; 400k is 2.5 times the slower seed's figure.
+# The stand-alone striker (docs/learning-study.md, round 6): a learned aim and DAgger alone;
+# at run time the observation alone. Its length: 0.95 on the validation curve by 0.8-1.2M env
+# steps over the round's seeds.
+STEPS := 1760000
 train: $(STAMP)
 	@if [ -f runs/train/checkpoint.msgpack ]; then \
 		$(BIN)/gdqn-jax train --resume runs/train $(ARGS); \
 	else \
-		$(BIN)/gdqn-jax train --hparams striker --total-steps 400000 \
-			--set chunk_steps=40000 --out runs/train $(ARGS); \
+		$(BIN)/gdqn-jax train --hparams standalone --total-steps $(STEPS) \
+			--set chunk_steps=80000 --out runs/train $(ARGS); \
 	fi
 
-# The recipe over seeds 0-4 (the issue's "4 of 5 seeds"): two sweep processes, one per core
-# (seeds 0, 2, 4 and 1, 3), then their parts merged into runs/train-seeds/metrics.csv. Run again
-# after an interruption, it resumes each part from its checkpoint.
-PIN = $(if $(shell command -v taskset),taskset -c $$i)
+# The recipe over seeds 0-4 (the issue's "4 of 5 seeds"): two processes, one per core, each
+# training its seeds one at a time (seeds 0, 2, 4 and 1, 3; one seed's program skips DAgger's
+# TD term, a vmapped batch would not), then a table of the five. Run again after an
+# interruption, it resumes each seed from its checkpoint.
 train-seeds: $(STAMP)
-	@pids=""; for i in 0 1; do \
-		$(PIN) $(BIN)/gdqn-jax sweep --hparams striker --num-seeds 5 --total-steps 400000 \
-			--set chunk_steps=40000 --out runs/train-seeds --no-progress $(ARGS) \
-			--num-processes 2 --process-id $$i --coordinator localhost:12357 & \
-		pids="$$pids $$!"; \
-	done; status=0; for p in $$pids; do wait $$p || status=1; done; exit $$status
-	$(BIN)/gdqn-jax sweep --merge runs/train-seeds
+	@STEPS=$(STEPS) experiments/standalone_seeds.sh 0 runs/train-seeds 0 2 4 & p0=$$!; \
+	STEPS=$(STEPS) experiments/standalone_seeds.sh 1 runs/train-seeds 1 3 & p1=$$!; \
+	status=0; wait $$p0 || status=1; wait $$p1 || status=1; exit $$status
+	$(BIN)/python experiments/study_table.py runs/train-seeds --layout random
+	$(BIN)/python experiments/study_table.py runs/train-seeds --layout fixed
+
+# The advice recipe (rounds 3-5): the teacher's action is an input, so the policy consults the
+# teacher at run time. 0.95 of the oracle by 120-160k env steps on the validation curve, level
+# at 0.97 from 240k; 400k is 2.5 times the slower seed's figure.
+train-advice: $(STAMP)
+	@if [ -f runs/train-advice/checkpoint.msgpack ]; then \
+		$(BIN)/gdqn-jax train --resume runs/train-advice $(ARGS); \
+	else \
+		$(BIN)/gdqn-jax train --hparams striker --total-steps 400000 \
+			--set chunk_steps=40000 --out runs/train-advice $(ARGS); \
+	fi
 
 # Algorithm 1 as the paper states it, with the CLI's defaults (`gdqn-jax train`).
 train-paper: $(STAMP)
@@ -77,7 +88,7 @@ train-paper: $(STAMP)
 		$(BIN)/gdqn-jax train --out runs/train-paper $(ARGS); \
 	fi
 
-striker: train  # the earlier name of the recipe's target
+striker: train-advice  # the earlier name of the advice recipe's target
 
 demo: $(STAMP)
 	$(BIN)/python experiments/demo_teacher.py --out runs/demo

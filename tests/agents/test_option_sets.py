@@ -14,8 +14,16 @@ from gdqn_jax.agents.gdqn import make_hparams
 from gdqn_jax.env.params import make_params
 
 
-def test_the_three_sets_ship():
-    assert option_sets.shipped() == ["authors", "paper", "striker"]
+def test_the_four_sets_ship():
+    assert option_sets.shipped() == ["authors", "paper", "standalone", "striker"]
+
+
+def test_the_standalone_set_needs_no_teacher_at_run_time():
+    # its input is the observation and a learned aim (features without the search), and it is
+    # DAgger throughout: the distillation phase outlasts any run, so no TD term is learnt
+    s = option_sets.option_set("standalone")
+    assert s["config"]["features"] == "learned_aim" and s["config"]["imitation"] == "every"
+    assert s["hparams"]["distill_steps"] >= 1e9 and s["config"]["demo_loss"] == "ce"
 
 
 @pytest.mark.parametrize("name", option_sets.shipped())
