@@ -19,7 +19,7 @@ REPRO = $(BIN)/python experiments/reproduce.py --results $(RESULTS) $(QUICK_FLAG
 help:
 	@echo "make train      train the stand-alone striker (--hparams standalone, $(STEPS) env"
 	@echo "                steps, about 12 minutes on one core; creates .venv on first use)"
-	@echo "make train-seeds  the same recipe over seeds 0-4, one process per core (~40 minutes)"
+	@echo "make train-seeds  the same recipe over seeds 0-4, one process per core (~30 minutes)"
 	@echo "make train-advice  the advice recipe (--hparams striker: the teacher's action as an"
 	@echo "                input, 400k env steps, about 3 minutes)"
 	@echo "make train-paper  the paper's GDQN with its defaults (300,000 env steps, 2 minutes)"
