@@ -1,4 +1,5 @@
-"""The slow check that GDQN learns (`make test-slow`): a run on the middle layout alone."""
+"""The slow checks that GDQN learns (`make test-slow`): the middle layout alone, the left one
+guided by the oracle's plans, and the advice and stand-alone recipes on random layouts."""
 
 from __future__ import annotations
 
@@ -70,3 +71,23 @@ def test_the_striker_recipe_learns_the_aimed_strike_on_random_layouts(tmp_path):
     assert float(last["eval_oracle_set_goal_rate"]) >= 0.9
     assert all(float(last[f"eval_{name}_goal"]) == 1.0 for name in ("left", "middle", "right"))
     assert float(last["optimality_mean"]) >= 0.9
+
+
+def test_the_standalone_recipe_learns_a_striker_that_needs_no_teacher(tmp_path):
+    """`make train`'s recipe at a little over half its length: the `standalone` option set
+    (the learned aim, DAgger alone) over 960k env steps, its rate falling over them. Its
+    policy acts on the observation alone, and it is a good copy of its teacher already: seed 0
+    measured 0.966 of the oracle (validation 0.965), goals from 91% of the 64 layouts and from
+    each fixed one. 6 minutes on one core of the EPYC."""
+    from gdqn_jax import cli
+
+    args = cli.build_parser().parse_args(["train", "--hparams", "standalone", "--total-steps",
+                                          "960000", "--set", "chunk_steps=80000"])
+    rows = train_run(cli.spec_from_args(args), tmp_path, progress=False)["rows"]
+    first, last = rows[0], rows[-1]
+    assert int(last["env_steps"]) == 960_000
+    assert float(first["optimality_random"]) < 0.2
+    assert float(last["optimality_validation"]) >= 0.9  # make train's target is 0.95 at 1.76M
+    assert float(last["optimality_random"]) >= 0.9
+    assert float(last["eval_oracle_set_goal_rate"]) >= 0.8
+    assert all(float(last[f"eval_{name}_goal"]) == 1.0 for name in ("left", "middle", "right"))
