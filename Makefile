@@ -66,8 +66,7 @@ train-seeds: $(STAMP)
 	@STEPS=$(STEPS) experiments/standalone_seeds.sh 0 runs/train-seeds 0 2 4 & p0=$$!; \
 	STEPS=$(STEPS) experiments/standalone_seeds.sh 1 runs/train-seeds 1 3 & p1=$$!; \
 	status=0; wait $$p0 || status=1; wait $$p1 || status=1; exit $$status
-	$(BIN)/python experiments/study_table.py runs/train-seeds --layout random
-	$(BIN)/python experiments/study_table.py runs/train-seeds --layout fixed
+	$(BIN)/python experiments/final_rows.py runs/train-seeds/seed-*
 
 # The advice recipe (rounds 3-5): the teacher's action is an input, so the policy consults the
 # teacher at run time. 0.95 of the oracle by 120-160k env steps on the validation curve, level
