@@ -59,7 +59,6 @@ from gdqn_jax.agents.common import (  # noqa: F401  (re-exported: their home was
 )
 from gdqn_jax.agents.features import make_features, obs_scale
 from gdqn_jax.agents.hyper import build_hparams, checker
-from gdqn_jax.agents.learned_aim import AimedQNetwork
 from gdqn_jax.agents.networks import QNetwork
 from gdqn_jax.env import EnvParams, StrikeEnv, aimed, step_autoreset
 from gdqn_jax.env.params import FIXED_NAMES, NUM_ACTIONS, OBS_SIZE
@@ -240,9 +239,10 @@ def make_q_network(config: TrainConfig, env_params: EnvParams):
         def q_values(params, obs):
             return net.apply(params, obs, scale)
     elif config.features == "learned_aim":  # the aim network inside, on the raw observation
-        net = AimedQNetwork(features=make_features("learned_aim", env_params),
-                            env_params=env_params, hidden=tuple(config.hidden),
-                            num_actions=NUM_ACTIONS, layer_norm=bool(config.layer_norm))
+        net = learned_aim.AimedQNetwork(
+            features=make_features("learned_aim", env_params), env_params=env_params,
+            hidden=tuple(config.hidden), num_actions=NUM_ACTIONS,
+            layer_norm=bool(config.layer_norm))
         q_values = net.apply
     else:
         features = make_features(config.features, env_params, config.aim_goal_bonus,

@@ -30,10 +30,11 @@ from gdqn_jax.env.params import EnvParams
 
 NUM_MODES = 3  # aimed.strike_mode: direct, off +y, off -y
 AIM_HIDDEN = (64, 64, 64)
-# The fit, measured on the paper table's 64 validation layouts with the per-mode search
-# (docs/learning-study.md, round 6): a median aim error of 0.05 degrees, 2% of pucks in the
-# other mode (next to a mode boundary, where both modes score alike), and the teacher's own
-# controller flying the learned aim scores what it scores with the searched one.
+# The fit, measured against the per-mode search on the paper table's validation and beyond
+# layouts (docs/learning-study.md, round 6; experiments/aim_map.py): a median aim error of
+# 0.07-0.09 degrees, 0-2.3% of pucks in the other mode (next to a mode border, where both modes
+# score alike), and the teacher's own controller flying the learned aim scores what it scores
+# with the searched one.
 FIT_PUCKS = 16384
 FIT_STEPS = 4000
 FIT_BATCH = 512
@@ -41,12 +42,20 @@ FIT_LR = 3e-3
 ANGLE_WEIGHT = 100.0  # rad^2 against the mode's cross-entropy: 0.1 rad of error costs 1 nat
 
 
+def _spawn_box(params: EnvParams):
+    return (jnp.stack([params.spawn_x_lo, params.spawn_y_lo]),
+            jnp.stack([params.spawn_x_hi, params.spawn_y_hi]))
+
+
+def _scaled(pucks: jax.Array, params: EnvParams) -> jax.Array:
+    lo, hi = _spawn_box(params)
+    return (pucks - (lo + hi) / 2) / ((hi - lo) / 2)
+
+
 def puck_input(obs: jax.Array, params: EnvParams) -> jax.Array:
-    """The puck's position [..., 2] scaled to [-1, 1] over the spawn box."""
-    lo = jnp.stack([params.spawn_x_lo, params.spawn_y_lo])
-    hi = jnp.stack([params.spawn_x_hi, params.spawn_y_hi])
-    p = jnp.stack([obs[..., 4], obs[..., 6]], axis=-1)
-    return (p - (lo + hi) / 2) / ((hi - lo) / 2)
+    """The puck's position [..., 2] of observations [..., 8], scaled to [-1, 1] over the spawn
+    box."""
+    return _scaled(jnp.stack([obs[..., 4], obs[..., 6]], axis=-1), params)
 
 
 class AimNet(nn.Module):
@@ -62,10 +71,13 @@ class AimNet(nn.Module):
         return out[..., :NUM_MODES], out[..., NUM_MODES:]
 
 
+def _angle_of(angles: jax.Array, mode: jax.Array) -> jax.Array:
+    return jnp.take_along_axis(angles, mode[..., None], axis=-1)[..., 0]
+
+
 def aim_of(logits: jax.Array, angles: jax.Array) -> jax.Array:
     """The angle of the likeliest mode."""
-    mode = jnp.argmax(logits, axis=-1)
-    return jnp.take_along_axis(angles, mode[..., None], axis=-1)[..., 0]
+    return _angle_of(angles, jnp.argmax(logits, axis=-1))
 
 
 class AimedQNetwork(nn.Module):
@@ -100,19 +112,17 @@ def fit_aim(key: jax.Array, aim_params, params: EnvParams, goal_bonus: float = 0
     cosine-decayed from FIT_LR; the loss is the mode's cross-entropy plus ANGLE_WEIGHT times
     the squared error of the labelled mode's angle."""
     puck_key, batch_key = jax.random.split(key)
-    lo = jnp.stack([params.spawn_x_lo, params.spawn_y_lo])
-    hi = jnp.stack([params.spawn_x_hi, params.spawn_y_hi])
+    lo, hi = _spawn_box(params)
     pucks = jax.random.uniform(puck_key, (FIT_PUCKS, 2), minval=lo, maxval=hi)
     theta, mode = aim_labels(pucks, params, goal_bonus, search)
-    obs = jnp.zeros((FIT_PUCKS, 8)).at[:, 4].set(pucks[:, 0]).at[:, 6].set(pucks[:, 1])
-    x = puck_input(obs, params)
+    x = _scaled(pucks, params)
     net = AimNet()
     opt = optax.adam(optax.cosine_decay_schedule(FIT_LR, FIT_STEPS))
 
     def loss(w, i):
         logits, angles = net.apply({"params": w}, x[i])
         ce = optax.softmax_cross_entropy_with_integer_labels(logits, mode[i])
-        err = jnp.take_along_axis(angles, mode[i][:, None], axis=-1)[:, 0] - theta[i]
+        err = _angle_of(angles, mode[i]) - theta[i]
         return jnp.mean(ce + ANGLE_WEIGHT * err**2)
 
     def step(carry, k):
