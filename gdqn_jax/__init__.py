@@ -18,23 +18,39 @@ from gdqn_jax.env import (
 
 __version__ = "0.1.0"
 
-ENV_NAMES = ("AirHockeyStrike-v0",)
+ENV_NAMES = ("AirHockeyStrike-v0", "AirHockeyGoal-v0")
 
 
-def make(name: str = "AirHockeyStrike-v0", preset: str = "paper", **overrides: Any):
-    """The pure-functional env and its validated params. ValueError on a bad name or value."""
+def make(name: str = "AirHockeyStrike-v0", preset: str = "paper", goals: Any = None,
+         **overrides: Any):
+    """The pure-functional env and its validated params. ValueError on a bad name or value.
+
+    "AirHockeyGoal-v0" is the goal-conditioned task (gdqn_jax.env.goals): its params are
+    GoalParams, and `goals` its goal distribution (a `parse_goals` spelling such as "uniform"
+    or "skill:bank_plus", or a GoalDistribution; default "fixed", direct at the centre)."""
     bare = name.removeprefix("gdqn_jax/")
     if bare not in ENV_NAMES:
         raise ValueError(f"unknown env {name!r}; available: {list(ENV_NAMES)}")
     params = make_params(preset, **overrides)
+    if bare == "AirHockeyGoal-v0":
+        from gdqn_jax.env import goals as goals_lib
+
+        dist = goals_lib.parse_goals("fixed" if goals is None else goals, params) if (
+            goals is None or isinstance(goals, str)) else goals_lib.validate_goals(goals, params)
+        return goals_lib.GoalStrikeEnv(preset), goals_lib.GoalParams(env=params, goals=dist)
+    if goals is not None:
+        raise ValueError(f"goals= is for AirHockeyGoal-v0; {name!r} has one fixed goal "
+                         f"(EnvParams.target_y and bank)")
     return StrikeEnv(preset), params
 
 
-def as_gymnax(env: StrikeEnv):
-    """The gymnax-compatible view (auto-resetting step, gymnax-like spaces)."""
-    from gdqn_jax.env.gymnax_view import GymnaxView
+def as_gymnax(env):
+    """The gymnax-compatible view (auto-resetting step, gymnax-like spaces) of a StrikeEnv or
+    a GoalStrikeEnv."""
+    from gdqn_jax.env.goals import GoalStrikeEnv
+    from gdqn_jax.env.gymnax_view import GoalGymnaxView, GymnaxView
 
-    return GymnaxView(env)
+    return GoalGymnaxView(env) if isinstance(env, GoalStrikeEnv) else GymnaxView(env)
 
 
 def load_policy(run_dir, seed: int | None = None, point: int | None = None):
@@ -49,8 +65,10 @@ def load_policy(run_dir, seed: int | None = None, point: int | None = None):
 
 def _register() -> None:
     from gdqn_jax.env.gym import register_envs
+    from gdqn_jax.env.gym_goal import register_goal_env
 
     register_envs()
+    register_goal_env()
 
 
 _register()

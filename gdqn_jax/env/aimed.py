@@ -156,7 +156,9 @@ def _aim_score(puck_pos, theta, params: EnvParams, goal_bonus=0.0):
     speed = jnp.minimum(vmax, jnp.sqrt(2.0 * amax * room))
     v_after = physics.impact(sign * speed, jnp.zeros(2), n, params)
     cross = physics.goal_crossing(puck_pos, v_after, params)
-    bonus = jnp.where(rewards.is_goal(cross, params), goal_bonus, 0.0)
+    # A goal by the aimed skill: for a bank shot (params.bank != 0), off that wall first.
+    skill_ok = (params.bank == 0) | (cross.first_wall == params.bank)
+    bonus = jnp.where(rewards.is_goal(cross, params) & skill_ok, goal_bonus, 0.0)
     reward = rewards.strike_reward(v_after, puck_pos, cross, params) + bonus
     # Time from home: each axis to rest at its run-up start, then the run-up; an axis at home
     # already behind its start (strike frame) just runs up from there.
@@ -226,6 +228,20 @@ def aim(puck_pos, params: EnvParams, goal_bonus=0.0, search="grid"):
 
     angles, scores = jax.vmap(refine)(jnp.arange(3))
     return angles[jnp.argmax(scores)]
+
+
+def skill_aim(puck_pos, params: EnvParams, goal_bonus=0.0):
+    """The aim restricted to the strike mode of params.bank (`strike_mode`: 0 straight at the
+    line, +1 off the +y wall, -1 off the -y wall): the coarse best angle of that mode, refined.
+    The paper's reward pays a direct target's r_d whatever the puck's path, so `aim` often
+    banks a direct shot; the goal-conditioned task's skills (env/goals.py) fly their own mode."""
+    coarse = jnp.asarray(AIM_COARSE)
+    worst = _robust_scores(coarse, AIM_COARSE_STEP, puck_pos, params, goal_bonus)
+    want = jnp.where(params.bank == 0, 0, jnp.where(params.bank > 0, 1, 2))
+    start = coarse[jnp.argmax(jnp.where(strike_mode(puck_pos, coarse, params) == want, worst,
+                                        -jnp.inf))]
+    fine = start + jnp.asarray(AIM_FINE)
+    return fine[jnp.argmax(_robust_scores(fine, AIM_FINE_STEP, puck_pos, params, goal_bonus))]
 
 
 def _axis_eval(x, v, c, start, sign, v_star, runup_t, lo, hi, params: EnvParams):

@@ -19,6 +19,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from gdqn_jax.env.goals import GOAL_OBS_SIZE, GoalParams, GoalStrikeEnv
+from gdqn_jax.env.goals import step_autoreset as goal_step_autoreset
 from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams
 from gdqn_jax.env.strike import EnvState, StrikeEnv, step_autoreset
 
@@ -87,9 +89,13 @@ class Box:
 class GymnaxView:
     """The striking env behind gymnax's interface. `params=None` means `default_params`."""
 
+    _kind = StrikeEnv
+    _autoreset = staticmethod(step_autoreset)
+
     def __init__(self, env: StrikeEnv):
-        if not isinstance(env, StrikeEnv):
-            raise ValueError(f"GymnaxView wraps a StrikeEnv, got {type(env).__name__}")
+        if not isinstance(env, self._kind):
+            raise ValueError(f"{type(self).__name__} wraps a {self._kind.__name__}, got "
+                             f"{type(env).__name__}")
         self._env = env
         self._default_params = env.default_params
 
@@ -123,7 +129,7 @@ class GymnaxView:
         info adds to the env's: "final_obs" (the true next obs), "terminated", "truncated" and
         "discount" = 1 - terminated (float32).
         """
-        obs, state, reward, terminated, truncated, info = step_autoreset(
+        obs, state, reward, terminated, truncated, info = self._autoreset(
             self._env, key, state, action, self._params(params)
         )
         info = {
@@ -167,3 +173,24 @@ class GymnaxView:
         if name.startswith("_"):
             raise AttributeError(name)
         return getattr(self._env, name)
+
+
+class GoalGymnaxView(GymnaxView):
+    """The goal-conditioned env (env/goals.py) behind gymnax's interface: params are GoalParams,
+    observations [10] (the paper's 8, then the goal [y_g, bank]); `reset_at(params, puck_xy,
+    goal)` reaches the pure env's."""
+
+    _kind = GoalStrikeEnv
+    _autoreset = staticmethod(goal_step_autoreset)
+
+    @property
+    def name(self) -> str:
+        return "AirHockeyGoal-v0"
+
+    def observation_space(self, params: GoalParams | None = None) -> Box:
+        p = self._params(params).env
+        low, high = observation_bounds(p)
+        wall = p.y_max - p.puck_radius
+        low = jnp.concatenate([low, jnp.stack([-wall, -1.0]).astype(jnp.float32)])
+        high = jnp.concatenate([high, jnp.stack([wall, 1.0]).astype(jnp.float32)])
+        return Box(low, high, (GOAL_OBS_SIZE,), jnp.float32)

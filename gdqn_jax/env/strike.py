@@ -75,6 +75,9 @@ def transition(state: EnvState, accel, params: EnvParams):
         "wall": wall,
         "goal": strike & rewards.is_goal(cross, params),
         "cross_y": jnp.where(strike, cross.y, 0.0),
+        # the rest of the crossing, for the goal-conditioned env (env/goals.py)
+        "crosses": strike & cross.crosses,
+        "first_wall": jnp.where(strike, cross.first_wall, 0.0),
         "cross_dist": jnp.where(strike, rewards.crossing_distance(cross, params), 2 * params.y_max),
         "puck_vel_after": jnp.where(strike, v_after, 0.0),
     }

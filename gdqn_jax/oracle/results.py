@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gdqn_jax.env import goals as goals_lib
 from gdqn_jax.env.params import fixed_layouts, make_params
 from gdqn_jax.env.rollout import Episode, record_plan
 from gdqn_jax.env.strike import StrikeEnv, sample_layout
@@ -119,29 +120,67 @@ def validation_layouts(params, num: int) -> dict[str, tuple[float, float]]:
     return {name.replace("eval_", "val_"): xy for name, xy in layouts.items()}
 
 
+GOAL_SEED = 2026  # the targets of the (layout, goal) sets
+
+
+def goal_pairs(params, split: str, num: int):
+    """The (layout, goal) sets of the goal-conditioned task: each of the first `num` layouts of
+    `split` ("eval" or "validation") under each skill, with a target y_g drawn uniformly over
+    the scoring band (from GOAL_SEED, per split and skill). Returns (layouts, goals), two
+    mappings keyed "eval_000/bank_plus", ...: 3 num pairs."""
+    if split not in ("eval", "validation"):
+        raise ValueError(f"goal pairs: split {split!r} must be 'eval' or 'validation'")
+    base = eval_layouts(params, num) if split == "eval" else validation_layouts(params, num)
+    band = goals_lib.scoring_band(params)
+    layouts, goals = {}, {}
+    for k, skill in enumerate(goals_lib.SKILLS):
+        key = jax.random.fold_in(jax.random.key(GOAL_SEED), 2 * k + (split == "validation"))
+        ys = np.asarray(jax.random.uniform(key, (num,), minval=-band, maxval=band), np.float64)
+        for (name, xy), y in zip(base.items(), ys, strict=True):
+            pair = f"{name}/{skill}"
+            layouts[pair] = xy
+            goals[pair] = (float(y), goals_lib.SKILL_BANK[k])
+    return layouts, goals
+
+
 def plan_layouts(layouts, *, preset: str = "paper", params=None,
                  config: OracleConfig | None = None, seed: int = 0, layouts_per_call: int = 8,
-                 bound: bool = True, progress=None) -> dict:
+                 bound: bool = True, progress=None, goals=None) -> dict:
     """Plan every layout and return the oracle file's content (see the module docstring).
 
     layouts: a mapping name -> (x, y) or an [L, 2] array (named layout_000, ...). params: the
     env's (default: the preset's). The layouts are planned `layouts_per_call` at a time in one
     compiled call each (the last batch is padded), with the one key jax.random.key(seed), so a
-    layout's plan does not depend on which others are planned with it."""
+    layout's plan does not depend on which others are planned with it.
+
+    goals: None, or a mapping name -> goal [y_g, bank] (env/goals.py) for every layout: each is
+    planned under `with_goal(params, goal)` (one layout per call, the same executable for all)
+    from the skill teacher's plan (`goals.SkillTeacherEnv`), and its entry gains "goal", "skill",
+    "cross_y", "first_wall" and "skill_goal" (a goal with the goal's skill)."""
     config = OracleConfig() if config is None else config
     if not isinstance(layouts_per_call, int) or layouts_per_call < 1:
         raise ValueError(f"layouts_per_call = {layouts_per_call!r}: must be an integer >= 1")
     params = make_params(preset) if params is None else params
     layouts = _as_layouts(layouts)
     _check_on_table(layouts, params)
-    env = StrikeEnv(preset)
-    planner = make_planner(env, params, config)
     names = list(layouts)
+    if goals is not None:
+        missing = [n for n in names if n not in goals]
+        if missing:
+            raise ValueError(f"goals: no goal for layout(s) {missing[:3]}")
+        goal_of = {n: goals_lib.check_goal(goals[n], params) for n in names}
+        layouts_per_call = 1
+    env = StrikeEnv(preset) if goals is None else goals_lib.SkillTeacherEnv(preset)
+    planner = make_planner(env, params, config)
     xy = np.asarray([layouts[n] for n in names], np.float32)
     batch = min(layouts_per_call, len(names))
     key = jax.random.key(seed)
 
     params = jax.tree.map(jnp.asarray, params)
+
+    def params_of(name):
+        return params if goals is None else goals_lib.with_goal(params, goal_of[name])
+
     t0 = time.perf_counter()
     compiled = planner.compiled(key, params, batch)
     compile_s = time.perf_counter() - t0
@@ -152,7 +191,7 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
         chunk = xy[start:start + batch]
         pad = batch - len(chunk)
         padded = np.concatenate([chunk, np.repeat(chunk[-1:], pad, axis=0)]) if pad else chunk
-        out = jax.device_get(compiled(key, params, jnp.asarray(padded)))
+        out = jax.device_get(compiled(key, params_of(names[start]), jnp.asarray(padded)))
         plans.extend(jax.tree.map(lambda a, i=i: a[i], out) for i in range(len(chunk)))
         if progress is not None:
             progress(min(start + batch, len(names)), len(names))
@@ -163,15 +202,16 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
     if bound:
         t0 = time.perf_counter()
         max_steps = planner.max_steps
+        stacked = jax.tree.map(lambda *a: jnp.stack(a), *[params_of(n) for n in names])
         bounds = jax.device_get(jax.jit(jax.vmap(
-            lambda p: strike_upper_bound(params, p, max_steps)))(jnp.asarray(xy)))
+            lambda q, p: strike_upper_bound(q, p, max_steps)))(stacked, jnp.asarray(xy)))
         bound_s = time.perf_counter() - t0
 
     entries = []
     for i, (name, plan) in enumerate(zip(names, plans, strict=True)):
         steps = int(plan.steps)
         actions = np.asarray(plan.actions)[:steps]
-        check = replay(params, xy[i], actions)
+        check = replay(params_of(name), xy[i], actions)
         planned = float(plan.best_return)
         if check.steps != steps or not math.isclose(check.ret, planned, rel_tol=1e-5,
                                                     abs_tol=1e-4):
@@ -192,6 +232,14 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
         }
         if bounds is not None:
             entry["upper_bound"] = float(bounds.value[i])
+        if goals is not None:
+            goal = goal_of[name]
+            last = check.infos[-1]
+            wall = float(last["first_wall"]) if check.strike else 0.0
+            entry.update(goal=[float(v) for v in goal],
+                         skill=goals_lib.SKILLS[goals_lib.SKILL_BANK.index(float(goal[1]))],
+                         cross_y=float(last["cross_y"]) if check.strike else None,
+                         first_wall=wall, skill_goal=bool(check.goal and wall == goal[1]))
         entries.append(entry)
 
     steps_per_layout = config.env_steps_per_layout(planner.max_steps)
@@ -366,6 +414,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--layouts-per-call", type=int, default=8,
                    help="layouts planned together in one compiled call")
     p.add_argument("--no-bound", action="store_true", help="skip the per-layout upper bound")
+    p.add_argument("--goals", action="store_true",
+                   help="the goal-conditioned task: plan each eval / validation layout under "
+                        "each skill with a drawn target (goal_pairs), from the skill teacher")
     p.add_argument("--quiet", action="store_true")
     return p
 
@@ -389,6 +440,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail("--num-random only applies to --layouts random")
     if args.seed < 0:
         return fail(f"--seed {args.seed}: must be >= 0")
+    if args.goals and args.layouts not in ("eval", "validation"):
+        return fail(f"--goals plans the eval or validation layouts, not --layouts {args.layouts}")
     if args.layouts_per_call < 1:
         return fail(f"--layouts-per-call {args.layouts_per_call}: must be >= 1")
     try:
@@ -408,6 +461,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             num = 32 if args.num_random is None else args.num_random
             layouts = random_layouts(params, num, args.seed)
+        goals = None
+        if args.goals:
+            layouts, goals = goal_pairs(params, args.layouts, len(layouts))
     except ValueError as err:
         return fail(str(err))
 
@@ -417,8 +473,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     data = plan_layouts(layouts, preset=args.preset, params=params, config=config,
                         seed=args.seed, layouts_per_call=args.layouts_per_call,
-                        bound=not args.no_bound, progress=progress)
-    data["settings"]["layouts"] = args.layouts
+                        bound=not args.no_bound, progress=progress, goals=goals)
+    data["settings"]["layouts"] = f"goals_{args.layouts}" if args.goals else args.layouts
     write_json(data, out)
     if not args.quiet:
         t = data["timing"]
