@@ -4,7 +4,8 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 ARGS ?=
 
-.PHONY: help install train train-seeds train-advice train-paper striker test test-slow lint bench demo clean
+.PHONY: help install train train-seeds train-advice train-paper train-skills train-skills-seeds
+.PHONY: striker test test-slow lint bench demo clean sb3-her
 .PHONY: fig-ddqn fig-all ablations sweep figures summary reproduce plan
 
 # The paper's experiments (experiments/*.json, sweeps in experiments/sweeps/). Each target trains
@@ -23,6 +24,10 @@ help:
 	@echo "make train-advice  the advice recipe (--hparams striker: the teacher's action as an"
 	@echo "                input, 400k env steps, about 3 minutes)"
 	@echo "make train-paper  the paper's GDQN with its defaults (300,000 env steps, 2 minutes)"
+	@echo "make train-skills the goal-conditioned striker (--hparams skills, $(SKILL_STEPS) env"
+	@echo "                steps) and its per-skill report, under runs/skills/report"
+	@echo "make train-skills-seeds  the same over seeds 0-4, one process per core"
+	@echo "make sb3-her    SB3's DQN + HerReplayBuffer on the goal env (needs .[bench])"
 	@echo "make test       the fast test suite"
 	@echo "make test-slow  the learning checks (minutes)"
 	@echo "make demo       the teacher striking from the three fixed layouts"
@@ -67,6 +72,30 @@ train-seeds: $(STAMP)
 	STEPS=$(STEPS) experiments/standalone_seeds.sh 1 runs/train-seeds 1 3 & p1=$$!; \
 	status=0; wait $$p0 || status=1; wait $$p1 || status=1; exit $$status
 	$(BIN)/python experiments/final_rows.py runs/train-seeds/seed-*
+
+# The goal-conditioned striker (docs/skills.md): one network for every goal, then its report
+# (per skill against the per-goal oracle and the skill teacher, the chooser against the
+# direct-only striker of `make train` where runs/train holds one).
+SKILL_STEPS := 2400000
+train-skills: $(STAMP)
+	@if [ -f runs/skills/checkpoint.msgpack ]; then \
+		$(BIN)/gdqn-jax train --resume runs/skills --no-gif $(ARGS); \
+	else \
+		$(BIN)/gdqn-jax train --hparams skills --total-steps $(SKILL_STEPS) \
+			--set chunk_steps=80000 --out runs/skills --no-gif $(ARGS); \
+	fi
+	$(BIN)/python experiments/skills_report.py runs/skills \
+		$(if $(wildcard runs/train/checkpoint.msgpack),--direct runs/train)
+
+train-skills-seeds: $(STAMP)
+	@HPARAMS=skills STEPS=$(SKILL_STEPS) experiments/standalone_seeds.sh 0 runs/skills-seeds 0 2 4 \
+		& p0=$$!; \
+	HPARAMS=skills STEPS=$(SKILL_STEPS) experiments/standalone_seeds.sh 1 runs/skills-seeds 1 3 \
+		& p1=$$!; status=0; wait $$p0 || status=1; wait $$p1 || status=1; exit $$status
+	for d in runs/skills-seeds/seed-*; do $(BIN)/python experiments/skills_report.py $$d; done
+
+sb3-her: $(STAMP)
+	$(BIN)/python experiments/sb3_her.py
 
 # The advice recipe (rounds 3-5): the teacher's action is an input, so the policy consults the
 # teacher at run time. 0.95 of the oracle by 120-160k env steps on the validation curve, level

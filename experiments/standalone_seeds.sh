@@ -5,8 +5,9 @@
 #     experiments/standalone_seeds.sh CORE OUT SEED [SEED ...]
 # e.g. `experiments/standalone_seeds.sh 0 runs/standalone 0 2 4 & experiments/standalone_seeds.sh
 # 1 runs/standalone 1 3`, then `python experiments/standalone_study.py runs/standalone/seed-*`.
-# STEPS (env steps, default 1760000, as make train) and SETS (more --set flags, e.g.
-# "lr_end=0.1") vary it.
+# STEPS (env steps, default 1760000, as make train), SETS (more --set flags, e.g.
+# "lr_end=0.1") and HPARAMS (the option set, default standalone; make train-skills-seeds gives
+# skills) vary it.
 set -euo pipefail
 pin() { if command -v taskset > /dev/null; then taskset -c "$core" "$@"; else "$@"; fi; }
 core=$1 out=$2; shift 2
@@ -18,7 +19,7 @@ for seed in "$@"; do
     else
         extra=()
         for s in ${SETS:-}; do extra+=(--set "$s"); done
-        pin "$bin/gdqn-jax" train --hparams standalone --seed "$seed" \
+        pin "$bin/gdqn-jax" train --hparams "${HPARAMS:-standalone}" --seed "$seed" \
             --total-steps "${STEPS:-1760000}" --set chunk_steps=80000 "${extra[@]}" \
             --out "$dir" --no-progress --no-gif
     fi

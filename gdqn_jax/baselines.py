@@ -37,7 +37,7 @@ def teacher_scores(config, env, env_params, eval_set) -> dict[str, float]:
         return {}
     key = (config.preset, tuple(tuple(kv) for kv in config.env_overrides),
            config.num_eval_layouts, config.eval_seed, config.teacher,
-           float(config.aim_goal_bonus), config.aim_search)
+           float(config.aim_goal_bonus), config.aim_search, bool(config.goals))
     if key not in _CACHE:  # the env and the evaluation set are the key's
         _CACHE[key] = _rollout_scores(config, env, env_params, eval_set)
     return dict(_CACHE[key])
@@ -48,19 +48,29 @@ _CACHE: dict[tuple, dict[str, float]] = {}
 
 def _rollout_scores(config, env, env_params, eval_set) -> dict[str, float]:
     """The guide the trainer builds for `config` (`gdqn.make_guide`), played alone."""
-    from gdqn_jax.agents.gdqn import make_guide
+    from gdqn_jax.agents.gdqn import Guide, make_guide
     from gdqn_jax.env import aimed
     from gdqn_jax.env.state import state_from_obs
     from gdqn_jax.evaluate import greedy_rollout
 
-    guide = make_guide(config, env, env_params)
+    if config.goals:  # a goal run's teacher at the striking env's goal: direct at the centre
+        from gdqn_jax.env.goals import skill_teacher_action
+        from gdqn_jax.env.strike import StrikeEnv
+
+        env, env_params = StrikeEnv(config.preset), env_params.env
+        bonus = float(config.aim_goal_bonus)
+        guide = Guide(lambda state, plan, aim=None: skill_teacher_action(
+            state, env_params, bonus, aim) if config.teacher == "aimed"
+            else env.teacher_action(state, env_params), None)
+        search = lambda xy: aimed.skill_aim(xy, env_params, bonus)
+    else:
+        guide = make_guide(config, env, env_params)
+        search = lambda xy: aimed.aim(xy, env_params, config.aim_goal_bonus, config.aim_search)
     max_steps = int(env_params.max_steps_in_episode)
     layouts = jnp.concatenate([eval_set.random_layouts, eval_set.fixed_layouts])
 
     def one(xy):
-        aim = aimed.aim(xy, env_params, config.aim_goal_bonus, config.aim_search) \
-            if config.teacher == "aimed" \
-            else None
+        aim = search(xy) if config.teacher == "aimed" else None
         act = lambda obs: guide.action(state_from_obs(obs), None, aim)
         return greedy_rollout(env, env_params, act, max_steps, xy)
 

@@ -281,6 +281,7 @@ def finish(spec, out: Path, result, gif: bool = True) -> None:
 def _learned_gif(result, out: Path) -> None:
     """The first batch element's greedy strike from the left layout, as a GIF."""
     import jax
+    import jax.numpy as jnp
 
     try:
         from gdqn_jax.env import render
@@ -292,6 +293,11 @@ def _learned_gif(result, out: Path) -> None:
     env, env_params = prog["env"], prog["env_params"]
     left = prog["eval_set"].fixed_layouts[0]
     greedy = jax.jit(lambda obs: trainer.policy(params, obs))
+    if hasattr(env_params, "goals"):  # a goal run strikes at the centre, straight (y_g = 0)
+        from gdqn_jax.env.strike import StrikeEnv
+
+        env, env_params = StrikeEnv(env.preset), env_params.env
+        greedy = jax.jit(lambda obs: trainer.policy(params, jnp.concatenate([obs, jnp.zeros(2)])))
     if trainer.continuous:  # a continuous policy is drawn through the nearest grid action
         greedy = jax.jit(lambda obs: env.project(trainer.policy(params, obs), env_params))
     policy = lambda state: greedy(env.observation(state))  # traced: the rollout is one program

@@ -14,7 +14,9 @@ action P_A for the Discrete(25) Gymnasium face.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -130,7 +132,7 @@ def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None 
     is read as `gdqn-jax train --resume` reads it (with a CheckpointMigrated warning).
     `run_dir` may also be a policy file that `gdqn-jax export` wrote (its seed and point, if
     given, must be the file's)."""
-    import gdqn_jax
+    from gdqn_jax.agents.common import make_env
     from gdqn_jax.agents.registry import algo_module
     from gdqn_jax.export import read_policy_file
     from gdqn_jax.runner import RunSpec
@@ -147,7 +149,7 @@ def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None 
         raw = env_steps = None
         source = folder / runs.CHECKPOINT
     config = spec.config
-    env, env_params = gdqn_jax.make(preset=config.preset, **dict(config.env_overrides))
+    env, env_params = make_env(config)
     algo = algo_module(config.algo)
     trainer = algo.make_train(config, env, env_params)
     hp = algo.make_hparams(config.algo, **spec.points[point])
@@ -228,14 +230,37 @@ def check_layout(puck_xy, env_params) -> tuple[float, float]:
     return x, y
 
 
-def play(policy: Policy, puck_xy, max_steps: int | None = None) -> Played:
+def _goal_act(act_fn, params, goal, obs):
+    return act_fn(params, jnp.concatenate([obs, goal]))
+
+
+@functools.lru_cache(maxsize=16)
+def _goal_policy(act_fn):
+    """One function per policy, so that its recorded rollout compiles once."""
+    return partial(_goal_act, act_fn)
+
+
+def play(policy: Policy, puck_xy, max_steps: int | None = None, goal=None) -> Played:
     """The greedy policy's episode from a layout: the recorded rollout (`env.rollout`) with the
-    network parameters as its argument, ended by the episode's end or after `max_steps`."""
+    network parameters as its argument, ended by the episode's end or after `max_steps`.
+    A goal run's policy plays towards `goal` ([y_g, bank] or (skill, y_g); default: direct at
+    the centre), under that goal's reward."""
     from gdqn_jax.env.rollout import record_episode
 
-    xy = check_layout(puck_xy, policy.env_params)
-    ep = record_episode(policy.env_params, xy, policy.act_fn, args=(policy.params,),
-                        max_steps=max_steps, continuous=policy.continuous)
+    goal_run = hasattr(policy.env_params, "goals")
+    env_params = policy.env_params.env if goal_run else policy.env_params
+    xy = check_layout(puck_xy, env_params)
+    if goal_run:
+        from gdqn_jax.env.goals import check_goal, with_goal
+
+        g = jnp.asarray(check_goal((0.0, 0.0) if goal is None else goal, env_params))
+        ep = record_episode(with_goal(env_params, g), xy, _goal_policy(policy.act_fn),
+                            args=(policy.params, g), max_steps=max_steps)
+    else:
+        if goal is not None:
+            raise ValueError("goal=: this run was not trained with goals (TrainConfig.goals)")
+        ep = record_episode(env_params, xy, policy.act_fn, args=(policy.params,),
+                            max_steps=max_steps, continuous=policy.continuous)
     return Played(ret=ep.ret, steps=ep.steps, goal=ep.goal, strike=ep.strike, wall=ep.wall,
                   episode=ep)
 
@@ -255,3 +280,28 @@ def export_policy(run_dir: Path | str, out: Path | str | None = None, seed: int 
     data = policy_bytes(run_config, policy.point, policy.seed, policy.env_steps, policy.params)
     runs.atomic_write_bytes(path, data)
     return path, policy
+
+
+def candidate_goals(env_params, num_targets: int = 5) -> jax.Array:
+    """[3 num_targets, 2] goals: each skill at num_targets targets evenly over the scoring band."""
+    from gdqn_jax.env.goals import SKILL_BANK, scoring_band
+
+    if not isinstance(num_targets, int) or num_targets < 1:
+        raise ValueError(f"num_targets = {num_targets!r}: must be an integer >= 1")
+    band = scoring_band(env_params)
+    ys = np.linspace(-band, band, num_targets) if num_targets > 1 else np.zeros(1)
+    return jnp.asarray([[y, b] for b in SKILL_BANK for y in ys], jnp.float32)
+
+
+def choose_skill(policy: Policy, obs, candidates=None) -> jax.Array:
+    """The high-level chooser of a goal run's policy: of the candidate goals ([G, 2]; default
+    `candidate_goals`), the one whose greedy value max_a Q(s, g, a) is highest from the
+    observation obs [8] (the paper's, no goal). Pure and jittable in obs."""
+    if not hasattr(policy.env_params, "goals"):
+        raise ValueError("choose_skill: this run was not trained with goals (TrainConfig.goals)")
+    goals = candidate_goals(policy.env_params.env) if candidates is None else jnp.asarray(
+        candidates, jnp.float32)
+    obs = jnp.asarray(obs, jnp.float32)
+    both = jnp.concatenate([jnp.broadcast_to(obs, (goals.shape[0], obs.shape[-1])), goals], -1)
+    value = jnp.max(policy.q_fn(policy.params, both), axis=-1)
+    return goals[jnp.argmax(value)]

@@ -23,7 +23,9 @@ import numpy as np
 import gdqn_jax
 from gdqn_jax import runs
 from gdqn_jax.agents import gdqn
+from gdqn_jax.agents.common import make_env
 from gdqn_jax.agents.registry import algo_module
+from gdqn_jax.env.strike import StrikeEnv
 from gdqn_jax.evaluate import FIXED_NAMES, make_eval_set, make_evaluate
 
 METRIC_COLUMNS = [
@@ -47,8 +49,12 @@ PACKAGES = ("jax", "jaxlib", "flax", "optax", "chex", "gymnasium", "numpy")
 
 def metric_columns(config) -> list[str]:
     """The columns of a run's metrics.csv: METRIC_COLUMNS, then the validation curve's where
-    the run plays the validation layouts (older runs' files keep their columns)."""
-    return METRIC_COLUMNS + (VALIDATION_COLUMNS if config.num_validation_layouts else [])
+    the run plays the validation layouts (older runs' files keep their columns), then a goal
+    run's per-skill ones (`goal_eval.goal_columns`)."""
+    from gdqn_jax.goal_eval import goal_columns
+
+    return (METRIC_COLUMNS + (VALIDATION_COLUMNS if config.num_validation_layouts else [])
+            + (goal_columns() if getattr(config, "goals", "") else []))
 
 
 class NonFiniteLoss(RuntimeError):
@@ -128,14 +134,17 @@ class RunSpec:
 def build(spec: RunSpec):
     """The env, the trainer and the batched, compiled functions of a run."""
     config = spec.config
-    env, env_params = gdqn_jax.make(preset=config.preset, **dict(config.env_overrides))
+    env, env_params = make_env(config)
     algo = algo_module(config.algo)
     trainer = algo.make_train(config, env, env_params)
     eval_set = _eval_set(config.preset, tuple(tuple(kv) for kv in config.env_overrides),
                          config.num_eval_layouts, config.eval_seed, config.num_validation_layouts)
-    evaluate = make_evaluate(env, env_params, eval_set, trainer.policy, trainer.value,
-                             trainer.continuous,
-                             int(spec.oracle_random["count"]) if spec.oracle_random else 0)
+    oracle_count = int(spec.oracle_random["count"]) if spec.oracle_random else 0
+    if config.goals:
+        evaluate = _goal_run_evaluate(config, env_params, eval_set, trainer, oracle_count)
+    else:
+        evaluate = make_evaluate(env, env_params, eval_set, trainer.policy, trainer.value,
+                                 trainer.continuous, oracle_count)
     hp_points = [algo.make_hparams(config.algo, **p) for p in spec.points]
     batch = spec.batch
     if not batch:
@@ -172,6 +181,24 @@ def build(spec: RunSpec):
         evaluate=jax.jit(jax.vmap(evaluate)),
         eval_set=eval_set,
     )
+
+
+def _goal_run_evaluate(config, params, eval_set, trainer, oracle_count: int):
+    """A goal run's evaluation: the striking env's columns at the fixed goal (direct, y_g = 0),
+    and the per-skill columns over the goal sets (`goal_eval`)."""
+    from gdqn_jax import goal_eval
+
+    centre = jnp.zeros(2, jnp.float32)
+
+    def with_centre(obs):
+        return jnp.concatenate([obs, jnp.broadcast_to(centre, obs.shape[:-1] + (2,))], -1)
+
+    base = make_evaluate(StrikeEnv(config.preset), params.env, eval_set,
+                         lambda p, obs: trainer.policy(p, with_centre(obs)),
+                         lambda p, obs: trainer.value(p, with_centre(obs)), False, oracle_count)
+    goal_set = goal_eval.make_goal_eval_set(params.env, config.preset, not config.env_overrides)
+    goals = goal_eval.make_goal_evaluate(params.env, goal_set, trainer.policy)
+    return lambda net_params: {**base(net_params), **goals(net_params)}
 
 
 @functools.lru_cache(maxsize=8)
@@ -257,6 +284,13 @@ def _rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
     steps = np.asarray(host(ts.env_steps))
     episodes = np.asarray(host(ts.episodes))
     updates = np.asarray(host(ts.updates))
+    goal_means = {}
+    if getattr(spec.config, "goals", ""):
+        from gdqn_jax.env.params import make_params
+        from gdqn_jax.goal_eval import goal_oracle_means
+
+        goal_means = goal_oracle_means(make_params(spec.config.preset), spec.config.preset,
+                                       not spec.config.env_overrides)
     rows = []
     for b, (p, s) in enumerate(spec.batch):
         row = {"point": p, "seed": s, "env_steps": int(steps[b]), "episodes": int(episodes[b]),
@@ -278,6 +312,9 @@ def _rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
         if spec.oracle_validation and "eval_validation_return" in row:
             row["optimality_validation"] = (float(row["eval_validation_return"])
                                             / spec.oracle_validation["best_return"])
+        for (split, skill), best in goal_means.items():
+            tag = f"goal_{split}_{skill}"
+            row[f"optimality_{tag}"] = float(row[f"return_{tag}"]) / best
         rows.append(row)
     return rows
 
@@ -372,7 +409,11 @@ def _progress(total, initial, enabled):
 
 
 def _env_params_json(p) -> dict:
-    return {k: np.asarray(v).tolist() for k, v in dataclasses.asdict(p).items()}
+    """The env's params as JSON (a goal run's: the striking env's, and its goal distribution
+    under "goals")."""
+    if hasattr(p, "goals"):
+        return {**_env_params_json(p.env), "goals": _env_params_json(p.goals)}
+    return {k: np.asarray(getattr(p, k)).tolist() for k in (f.name for f in dataclasses.fields(p))}
 
 
 def _hparams_json(spec: RunSpec) -> list[dict]:

@@ -89,7 +89,17 @@ class EvalConfig:
     num_validation_layouts: int
 
 
-GROUPS = {"loop": LoopConfig, "replay": ReplayConfig, "network": NetworkConfig,
+@dataclasses.dataclass(frozen=True)
+class TaskConfig:
+    # "" : the striking env of the paper; else the goal-conditioned task (env/goals.py) with
+    # this goal distribution, as `goals.parse_goals` spells it ("uniform", "skill:bank_plus")
+    goals: str
+    # A goal run's hindsight relabelling (HER): the fraction of sampled windows that end in
+    # their episode's strike whose goal is set to the goal that strike achieved (0: off)
+    her_prob: float
+
+
+GROUPS = {"task": TaskConfig, "loop": LoopConfig, "replay": ReplayConfig, "network": NetworkConfig,
           "guidance": GuidanceConfig, "evaluation": EvalConfig}
 
 
@@ -135,6 +145,8 @@ class TrainConfig:
     eval_seed: int = 2024
     num_validation_layouts: int = 0
     env_overrides: tuple[tuple[str, float], ...] = ()
+    goals: str = ""
+    her_prob: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "imitation", _imitation_name(self.imitation))
@@ -144,6 +156,7 @@ class TrainConfig:
         cls = GROUPS[name]
         return cls(**{f.name: getattr(self, f.name) for f in dataclasses.fields(cls)})
 
+    task = property(lambda self: self.group("task"))
     loop = property(lambda self: self.group("loop"))
     replay = property(lambda self: self.group("replay"))
     network = property(lambda self: self.group("network"))
@@ -216,6 +229,26 @@ class TrainConfig:
         need(isinstance(self.num_validation_layouts, int)
              and 0 <= self.num_validation_layouts <= 256, "num_validation_layouts",
              "must be an integer in [0, 256] (0: no validation curve)")
+        # the task
+        need(isinstance(self.goals, str), "goals", "must be a goal distribution's spelling")
+        if self.goals:
+            from gdqn_jax.agents.skills import GOAL_FEATURES
+            from gdqn_jax.env.goals import parse_goals
+            from gdqn_jax.env.params import make_params
+
+            try:
+                parse_goals(self.goals, make_params(self.preset, **dict(self.env_overrides)))
+            except ValueError as err:
+                need(False, "goals", str(err))
+            need(self.algo != "ddpg", "goals", "the goal-conditioned task trains GDQN or DDQN")
+            need(self.features in GOAL_FEATURES, "features",
+                 f"a goal-conditioned run takes one of {list(GOAL_FEATURES)}")
+            need(self.teacher in ("paper", "aimed"), "teacher",
+                 "a goal-conditioned run is guided by 'aimed' (the skill teacher) or 'paper'")
+        need(isinstance(self.her_prob, int | float) and not isinstance(self.her_prob, bool)
+             and 0.0 <= self.her_prob <= 1.0, "her_prob", "a fraction must lie in [0, 1]")
+        need(not self.her_prob or bool(self.goals), "her_prob",
+             "hindsight relabelling needs a goal-conditioned run (set goals too)")
         if self.algo == "ddpg":  # continuous actions: no grid, no teacher, one table
             for name, plain in (("num_envs", 1), ("updates_per_step", 1), ("n_step", 1),
                                 ("teacher", "paper"), ("learning_starts_episodes", 0),
@@ -235,6 +268,20 @@ class TrainConfig:
     def scan_steps(self) -> int:
         """Scan steps per chunk: each steps every table once."""
         return self.chunk_steps // self.num_envs
+
+
+def make_env(config: TrainConfig):
+    """(env, env_params) of a run: the striking env and its EnvParams, or with `goals` the
+    goal-conditioned env and its GoalParams."""
+    from gdqn_jax.env.goals import GoalParams, GoalStrikeEnv, parse_goals
+    from gdqn_jax.env.params import make_params
+    from gdqn_jax.env.strike import StrikeEnv
+
+    params = make_params(config.preset, **dict(config.env_overrides))
+    if not config.goals:
+        return StrikeEnv(config.preset), params
+    return GoalStrikeEnv(config.preset), GoalParams(env=params,
+                                                    goals=parse_goals(config.goals, params))
 
 
 def check_point(config: TrainConfig, point: dict) -> None:

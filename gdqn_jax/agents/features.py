@@ -37,7 +37,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from gdqn_jax.env import aimed
+from gdqn_jax.env import aimed, rewards
 from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS, EnvParams
 
 FEATURES = ("raw", "geom", "line", "learned_aim", "aim", "advice")
@@ -52,8 +52,9 @@ def obs_scale(params: EnvParams) -> jax.Array:
 
 
 def _to_target(puck_pos, params: EnvParams) -> jax.Array:
-    """The vector from the puck to the target point on the opponent's goal line."""
-    return jnp.stack([params.x_max, params.target_y]) - puck_pos
+    """The vector from the puck to the target point on the opponent's goal line (for a bank
+    shot its mirror image across the chosen wall, `rewards.target_point`: the unfolded path)."""
+    return rewards.target_point(params) - puck_pos
 
 
 def _geom(obs, params: EnvParams) -> jax.Array:

@@ -46,7 +46,7 @@ import numpy as np
 import optax
 from flax import struct
 
-from gdqn_jax.agents import exploration, learned_aim, losses, replay, schedules
+from gdqn_jax.agents import exploration, learned_aim, losses, replay, schedules, skills
 from gdqn_jax.agents.common import (  # noqa: F401  (re-exported: their home was this module)
     IMITATION,
     TEACHERS,
@@ -61,7 +61,9 @@ from gdqn_jax.agents.features import make_features, obs_scale
 from gdqn_jax.agents.hyper import build_hparams, checker
 from gdqn_jax.agents.networks import QNetwork
 from gdqn_jax.env import EnvParams, StrikeEnv, aimed, step_autoreset
-from gdqn_jax.env.params import FIXED_NAMES, NUM_ACTIONS, OBS_SIZE
+from gdqn_jax.env import goals as goals_lib
+from gdqn_jax.env.goals import GoalParams
+from gdqn_jax.env.params import FIXED_NAMES, NUM_ACTIONS
 from gdqn_jax.oracle.planner import NO_OP
 from gdqn_jax.oracle.results import shipped_oracle_plans
 
@@ -230,7 +232,10 @@ class TrainState:
 
 def make_q_network(config: TrainConfig, env_params: EnvParams):
     """(net, q_values(params, obs[..., 8])). `net.init` takes the raw observation, or with
-    features on an input of `features.feature_size(config.features)`."""
+    features on an input of `features.feature_size(config.features)`. A goal run's network
+    (GoalParams) takes the goal env's observation [..., 10] (`skills.make_goal_q_network`)."""
+    if isinstance(env_params, GoalParams):
+        return skills.make_goal_q_network(config, env_params)
     net = QNetwork(hidden=tuple(config.hidden), num_actions=NUM_ACTIONS,
                    layer_norm=bool(config.layer_norm))
     if config.features == "raw":  # the paper's input, scaled inside the network (as always)
@@ -329,11 +334,22 @@ class Components(NamedTuple):
     # features="advice" with the aimed teacher: the features hold the guide's own action (the
     # observation holds the state exactly), so acting reads it instead of searching again.
     advice_is_guide: bool
+    autoreset: Callable = step_autoreset  # the env's step with auto-reset (a goal run's own)
 
 
 def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Components:
     config = config.validate()
     net, q_values = make_q_network(config, env_params)
+    if isinstance(env_params, GoalParams):  # the goal-conditioned task (agents/skills.py)
+        return Components(
+            config=config, env=env, env_params=env_params, net=net, q_values=q_values,
+            store=lambda obs, aim: obs, q_stored=q_values,
+            search_aim=skills.search_aim(config, env_params) if config.teacher == "aimed"
+            else None,
+            buffer=replay.make_replay(config.buffer_size, config.batch_size),
+            optimizer=make_optimizer(), grid=env.action_grid(env_params),
+            guide=Guide(skills.guide_action(config, env, env_params), _start_anywhere),
+            advice_is_guide=False, autoreset=goals_lib.step_autoreset)
     if config.features in ("raw", "learned_aim"):  # the buffer holds the raw observation
         store, q_stored = (lambda obs, aim: obs), q_values
     else:
@@ -389,7 +405,7 @@ def _set_opt_hparams(opt_state, hp: HParams):
 
 
 def transition(c: Components, obs, action, reward, next_obs, terminated, done=None,
-               guided=None, teacher=None) -> replay.Transition:
+               guided=None, teacher=None, her=None) -> replay.Transition:
     """The stored transition, with the optional leaves the config asks for and None (no leaf,
     no buffer column) elsewhere: `done` for n-step windows, `guided` for imitation of the
     teacher's own steps, `teacher` (its action) for imitation on every step."""
@@ -399,6 +415,7 @@ def transition(c: Components, obs, action, reward, next_obs, terminated, done=No
         done=done if cfg.n_step > 1 else None,
         guided=guided if cfg.imitation != "off" else None,
         teacher=teacher if cfg.imitation == "every" else None,
+        her=her if cfg.her_prob > 0 else None,
     )
 
 
@@ -413,10 +430,16 @@ def init_table(c: Components, env_key, guide_key, hp: HParams) -> Table:
 def init(c: Components, key, hp: HParams) -> TrainState:
     num_envs = c.config.num_envs
     key, net_key, env_key = jax.random.split(key, 3)
-    params = c.net.init(net_key, c.store(jnp.zeros(OBS_SIZE, jnp.float32), jnp.float32(0)))
+    params = c.net.init(net_key, c.store(jnp.zeros(c.env.obs_size, jnp.float32),
+                                         jnp.float32(0)))
     if c.config.features == "learned_aim":  # the aim network is fitted first, then frozen
-        aim = learned_aim.fit_aim(jax.random.fold_in(net_key, 1), params["params"]["aim"],
-                                  c.env_params, c.config.aim_goal_bonus, c.config.aim_search)
+        fit_key = jax.random.fold_in(net_key, 1)
+        if isinstance(c.env_params, GoalParams):
+            aim = skills.fit_goal_aim(fit_key, params["params"]["aim"], c.env_params.env,
+                                      c.config.aim_goal_bonus)
+        else:
+            aim = learned_aim.fit_aim(fit_key, params["params"]["aim"], c.env_params,
+                                      c.config.aim_goal_bonus, c.config.aim_search)
         params = {**params, "params": {**params["params"], "aim": aim}}
     opt_state = _set_opt_hparams(c.optimizer.init(params), hp)
     key, guide_key = jax.random.split(key)
@@ -430,7 +453,8 @@ def init(c: Components, key, hp: HParams) -> TrainState:
     one_obs = tab.obs if num_envs == 1 else tab.obs[0]
     one_obs = c.store(one_obs, jnp.float32(0))  # the row's shape only
     example = transition(c, one_obs, jnp.int32(0), jnp.float32(0), one_obs, jnp.bool_(False),
-                         done=jnp.bool_(False), guided=jnp.bool_(False), teacher=jnp.int32(0))
+                         done=jnp.bool_(False), guided=jnp.bool_(False), teacher=jnp.int32(0),
+                         her=jnp.zeros(8, jnp.float32))
     learner = Learner(params=params, target_params=params, opt_state=opt_state,
                       target=schedules.target_init(hp.target_first), updates=jnp.int32(0))
     return TrainState(learner=learner, tables=tab, buffer=c.buffer.init(example), key=key,
@@ -469,14 +493,19 @@ def table_step(c: Components, tab: Table, params, hp: HParams, epsilon, act_key,
     x = c.store(tab.obs, tab.aim)
     lead = tab.guided if horizon is None else tab.guided | (tab.env_state.time < horizon)
     action, ou, teacher = act(c, tab, x, params, hp, epsilon, act_key, scale, lead)
-    obs, env_state, reward, terminated, truncated, info = step_autoreset(
+    obs, env_state, reward, terminated, truncated, info = c.autoreset(
         c.env, reset_key, tab.env_state, action, c.env_params
     )
     done = terminated | truncated
     # final_obs is still this episode's: its aim. (After a strike the puck has moved, but a
     # terminal next state is never bootstrapped from.)
+    her = None
+    if c.config.her_prob > 0:  # a goal run's strike, for hindsight relabelling
+        her = jnp.concatenate([info["achieved_goal"], jnp.stack([info["strike"], info["crosses"]]
+                                                                ).astype(jnp.float32),
+                               info["puck_vel_after"], info["strike_pos"]])
     stored = transition(c, x, action, reward, c.store(info["final_obs"], tab.aim), terminated,
-                        done=done, guided=lead, teacher=teacher)
+                        done=done, guided=lead, teacher=teacher, her=her)
     episode_return = tab.episode_return + reward
     new_guided = jax.random.bernoulli(guide_key, hp.eps_p)
     guided = jnp.where(done, new_guided, tab.guided)
@@ -493,7 +522,8 @@ def table_step(c: Components, tab: Table, params, hp: HParams, epsilon, act_key,
         plan=plan,
         aim=tab.aim,  # the next episode's, where one started: step_tables searches it
     )
-    out = dict(done=done, ret=episode_return, goal=info["goal"])
+    # a goal run counts goals scored with the goal's skill
+    out = dict(done=done, ret=episode_return, goal=info.get("is_success", info["goal"]))
     if horizon is not None:  # the jump start scores the learner's own (unguided) episodes
         out["guided"] = tab.guided
     return new_tab, stored, out
@@ -560,6 +590,8 @@ def loss_fn(c: Components, params, target_params, batch, discount, hp: HParams, 
         label, demo = batch.action, batch.guided.astype(jnp.float32)
     else:
         label, demo = batch.teacher, jnp.ones_like(batch.reward)
+    if batch.her is not None:  # a relabelled row's label is its original goal's: not imitated
+        demo = demo * (1.0 - batch.her.astype(jnp.float32))
     if cfg.q_filter:
         q_critic = c.q_stored(target_params, batch.obs)
         demo = demo * jax.vmap(losses.q_filter)(q_critic, q_tm1, label)
@@ -573,14 +605,51 @@ def loss_fn(c: Components, params, target_params, batch, discount, hp: HParams, 
     return jax.lax.cond(distilling, lambda: jnp.float32(0.0), td) + imitate
 
 
+def relabel(c: Components, win: replay.Transition, last, key):
+    """Hindsight relabelling (HER, Andrychowicz et al. 2017) of sampled windows [B, n]: a window
+    whose episode ends inside it with a strike (at `last` [B]) is, with probability
+    config.her_prob, given that strike's achieved goal in every observation, and the strike's
+    reward becomes the one it earns against that goal (`goals.goal_reward`, the reward
+    `compute_reward` gives). Returns (windows, relabelled [B] bool)."""
+    rows = jnp.arange(last.shape[0])
+    end = win.her[rows, last]
+    eligible = win.terminated[rows, last] & (end[:, 2] > 0.5)
+    chosen = eligible & (jax.random.uniform(key, last.shape) < c.config.her_prob)
+    new_goal = end[:, :2]
+
+    def regoal(obs):
+        goal = jnp.where(chosen[:, None, None], new_goal[:, None, :], obs[..., -2:])
+        return obs.at[..., -2:].set(goal)
+
+    strike_r = jax.vmap(goals_lib.goal_reward, in_axes=(0, 0, 0, 0, 0, 0, None))(
+        new_goal, new_goal, end[:, 2] > 0.5, end[:, 3] > 0.5, end[:, 4:6], end[:, 6:8],
+        c.env_params.env)
+    reward = win.reward.at[rows, last].set(jnp.where(chosen, strike_r, win.reward[rows, last]))
+    return win.replace(obs=regoal(win.obs), next_obs=regoal(win.next_obs), reward=reward), chosen
+
+
 def sample_batch(c: Components, buf, key, discount):
     """A minibatch and its discount. With n-step targets: the window's first transition with
     its reward replaced by the n-step return, the bootstrap obs, and a discount that already
-    holds gamma^m (1 - terminated); `terminated` is then False so loss_fn keeps that discount."""
+    holds gamma^m (1 - terminated); `terminated` is then False so loss_fn keeps that discount.
+    With hindsight relabelling (config.her_prob) the batch's `her` marks the rows relabelled."""
     n_step = c.config.n_step
+    her = c.config.her_prob > 0
+    if her:
+        key, her_key = jax.random.split(key)
     if n_step == 1:
-        return c.buffer.sample(buf, key), discount
+        batch = c.buffer.sample(buf, key)
+        if not her:
+            return batch, discount
+        win = jax.tree.map(lambda x: x[:, None], batch)
+        win, chosen = relabel(c, win, jnp.zeros(batch.reward.shape, jnp.int32), her_key)
+        return jax.tree.map(lambda x: x[:, 0], win).replace(her=chosen), discount
     win = c.buffer.sample_windows(buf, key, n_step, c.config.num_envs)
+    chosen = None
+    if her:
+        _, _, last = jax.vmap(losses.n_step_return, in_axes=(0, 0, 0, None))(
+            win.reward, win.terminated, win.done, discount)
+        win, chosen = relabel(c, win, last, her_key)
     g, disc, last = jax.vmap(losses.n_step_return, in_axes=(0, 0, 0, None))(
         win.reward, win.terminated, win.done, discount
     )
@@ -590,6 +659,7 @@ def sample_batch(c: Components, buf, key, discount):
         next_obs=win.next_obs[rows, last], terminated=jnp.zeros_like(win.terminated[:, 0]),
         guided=None if win.guided is None else win.guided[:, 0],
         teacher=None if win.teacher is None else win.teacher[:, 0],
+        her=chosen,
     )
     return batch, disc
 

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from gdqn_jax.env import actions, aimed, physics, rewards
+from gdqn_jax.env import actions, aimed, physics, rewards, teacher
 from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams, make_params
 from gdqn_jax.env.state import EnvState, observation, sample_layout, state_at
 from gdqn_jax.env.strike import StrikeEnv, transition
@@ -300,6 +300,17 @@ class GoalStrikeEnv:
         """The skill teacher (`skill_teacher_action`) aiming at the episode's goal."""
         return skill_teacher_action(state.env, with_goal(params.env, state.goal), goal_bonus,
                                     theta)
+
+    def paper_teacher_action(self, state: GoalState, params: GoalParams) -> jnp.ndarray:
+        """The paper's teacher (Section 4.5): it heads for the puck whatever the goal."""
+        return teacher.teacher_grid_action(state.env.mallet_pos, state.env.mallet_vel,
+                                           state.env.puck_pos, params.env)
+
+    def action_grid(self, params: GoalParams) -> jnp.ndarray:
+        return actions.action_grid(params.env)
+
+    def project(self, accel, params: GoalParams) -> jnp.ndarray:
+        return actions.project(accel, params.env)
 
     def observation(self, state: GoalState) -> jnp.ndarray:
         return goal_observation(state)

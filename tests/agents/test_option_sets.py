@@ -14,8 +14,17 @@ from gdqn_jax.agents.gdqn import make_hparams
 from gdqn_jax.env.params import make_params
 
 
-def test_the_four_sets_ship():
-    assert option_sets.shipped() == ["authors", "paper", "standalone", "striker"]
+def test_the_five_sets_ship():
+    assert option_sets.shipped() == ["authors", "paper", "skills", "standalone", "striker"]
+
+
+def test_the_skills_set_is_the_standalone_recipe_on_goals():
+    skills, alone = option_sets.option_set("skills"), option_sets.option_set("standalone")
+    assert skills["config"]["goals"] == "uniform"
+    assert skills["hparams"] == alone["hparams"]
+    same = {k: v for k, v in alone["config"].items()
+            if k not in ("aim_search", "num_validation_layouts")}
+    assert {k: skills["config"][k] for k in same} == same
 
 
 def test_the_standalone_set_needs_no_teacher_at_run_time():

@@ -1,0 +1,173 @@
+"""The goal-conditioned striker's pieces: one Q-network for every goal, the goal among its inputs.
+
+With `TrainConfig.goals` set, the trainer runs on the goal-conditioned env (`env.goals`): its
+observation is the paper's 8 numbers and the episode's goal [y_g, bank]. Everything here is the
+stand-alone striker's (gdqn_jax.agents.features, learned_aim) made a function of the goal:
+
+- the features of an observation are the striking env's features under `with_goal(params, g)`
+  (the geometry towards the goal's target point, for a bank its mirror image), and the goal
+  itself (`goal_input`: y_g over the scoring band, the skill one-hot);
+- the learned aim maps the puck and the goal to the skill teacher's aim (`aimed.skill_aim`),
+  fitted before training on pucks and goals drawn uniformly, then frozen;
+- the guide is the skill teacher of each table's goal, its aim searched once per episode.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import optax
+
+from gdqn_jax.agents import learned_aim
+from gdqn_jax.agents.features import make_features
+from gdqn_jax.agents.networks import QNetwork
+from gdqn_jax.env import aimed, goals
+from gdqn_jax.env.goals import GoalParams, with_goal
+from gdqn_jax.env.params import OBS_SIZE, EnvParams
+
+GOAL_FEATURES = ("raw", "geom", "line", "learned_aim")  # the sets a goal run may use
+GOAL_INPUT_SIZE = 4
+
+
+def skill_of(bank) -> jax.Array:
+    """The skill index (goals.SKILLS) of a bank code 0 / +1 / -1."""
+    bank = jnp.asarray(bank)
+    return jnp.where(bank == 0, 0, jnp.where(bank > 0, 1, 2)).astype(jnp.int32)
+
+
+def goal_input(goal, params: EnvParams) -> jax.Array:
+    """The network's view of goals [..., 2]: y_g over the scoring band, the skill one-hot."""
+    goal = jnp.asarray(goal, jnp.float32)
+    band = params.goal_half_width - params.puck_radius
+    return jnp.concatenate([goal[..., :1] / band,
+                            jax.nn.one_hot(skill_of(goal[..., 1]), 3, dtype=jnp.float32)], -1)
+
+
+def goal_features(kind: str, params: EnvParams) -> Callable:
+    """`features(obs[..., 10], aim=None) -> [..., n]`: the striking env's `kind` features of the
+    first 8 entries under the goal's params, then `goal_input` of the goal."""
+    if kind not in GOAL_FEATURES:
+        raise ValueError(f"a goal-conditioned run takes features {list(GOAL_FEATURES)}, got "
+                         f"{kind!r}: the aim and advice sets search the teacher's aim at run time")
+
+    def one(obs, theta):
+        g = obs[OBS_SIZE:]
+        f = make_features(kind, with_goal(params, g))(obs[:OBS_SIZE], theta)
+        return jnp.concatenate([f, goal_input(g, params)])
+
+    def features(obs, aim=None):
+        obs = jnp.asarray(obs, jnp.float32)
+        flat = obs.reshape(-1, obs.shape[-1])
+        if kind == "learned_aim":
+            if aim is None:
+                raise ValueError("features 'learned_aim' take the learned aim (aim=...)")
+            out = jax.vmap(one)(flat, jnp.asarray(aim, jnp.float32).reshape(-1))
+        else:
+            out = jax.vmap(lambda o: one(o, None))(flat)
+        return out.reshape(obs.shape[:-1] + (-1,))
+
+    return features
+
+
+def aim_input(obs, params: EnvParams) -> jax.Array:
+    """The aim network's input of observations [..., 10]: the scaled puck, the goal input."""
+    return jnp.concatenate([learned_aim.puck_input(obs[..., :OBS_SIZE], params),
+                            goal_input(obs[..., OBS_SIZE:], params)], -1)
+
+
+def learned_skill_aim(net_out, goal) -> jax.Array:
+    """The aim of the goal's skill from AimNet's (logits, angles [..., 3])."""
+    _, angles = net_out
+    return jnp.take_along_axis(angles, skill_of(goal[..., 1])[..., None], axis=-1)[..., 0]
+
+
+class GoalQNetwork(nn.Module):
+    """Q(s, g, .) on observations [..., 10]: the goal features, with `learned` the frozen aim
+    network's aim of the goal's skill handed in."""
+
+    features: Callable
+    env_params: EnvParams
+    learned: bool
+    hidden: Sequence[int] = (256, 256)
+    num_actions: int = 25
+    layer_norm: bool = False
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        obs = jnp.asarray(obs, jnp.float32)
+        theta = None
+        if self.learned:
+            out = learned_aim.AimNet(name="aim")(aim_input(obs, self.env_params))
+            theta = jax.lax.stop_gradient(learned_skill_aim(out, obs[..., OBS_SIZE:]))
+        x = self.features(obs, theta)
+        return QNetwork(self.hidden, self.num_actions, self.layer_norm, name="q")(x)
+
+
+def make_goal_q_network(config, params: GoalParams):
+    """(net, q_values(params, obs[..., 10])) of a goal run (gdqn.make_q_network's)."""
+    env_params = params.env
+    net = GoalQNetwork(features=goal_features(config.features, env_params),
+                       env_params=env_params, learned=config.features == "learned_aim",
+                       hidden=tuple(config.hidden), layer_norm=bool(config.layer_norm))
+    return net, net.apply
+
+
+def sample_pucks_and_goals(key, n: int, params: EnvParams):
+    """n pucks from the spawn box and n goals, each skill alike, y_g uniform over the band."""
+    k_puck, k_goal = jax.random.split(key)
+    lo, hi = learned_aim._spawn_box(params)
+    pucks = jax.random.uniform(k_puck, (n, 2), minval=lo, maxval=hi)
+    dist = goals.goal_distribution(params, "uniform")
+    gs = jax.vmap(goals.sample_goal, in_axes=(0, None))(jax.random.split(k_goal, n), dist)
+    return pucks, gs
+
+
+def fit_goal_aim(key, aim_params, params: EnvParams, goal_bonus: float = 0.0):
+    """AimNet's weights fitted to the skill teacher's aim (`aimed.skill_aim` under each goal) on
+    FIT_PUCKS pucks and goals (`sample_pucks_and_goals`), as `learned_aim.fit_aim` fits the
+    striker's: the squared error of the goal skill's angle (the skill is the goal's, no mode
+    to learn)."""
+    data_key, batch_key = jax.random.split(key)
+    n = learned_aim.FIT_PUCKS
+    pucks, gs = sample_pucks_and_goals(data_key, n, params)
+    theta = jax.vmap(lambda p, g: aimed.skill_aim(p, with_goal(params, g), goal_bonus))(pucks, gs)
+    obs = jnp.zeros((n, OBS_SIZE), jnp.float32).at[:, 4].set(pucks[:, 0]).at[:, 6].set(
+        pucks[:, 1])
+    x = aim_input(jnp.concatenate([obs, gs], -1), params)
+    net = learned_aim.AimNet()
+    steps = learned_aim.FIT_STEPS
+    opt = optax.adam(optax.cosine_decay_schedule(learned_aim.FIT_LR, steps))
+
+    def loss(w, i):
+        err = learned_skill_aim(net.apply({"params": w}, x[i]), gs[i]) - theta[i]
+        return jnp.mean(err**2)
+
+    def step(carry, k):
+        w, state = carry
+        grads = jax.grad(loss)(w, jax.random.randint(k, (learned_aim.FIT_BATCH,), 0, n))
+        updates, state = opt.update(grads, state, w)
+        return (optax.apply_updates(w, updates), state), None
+
+    (aim_params, _), _ = jax.lax.scan(step, (aim_params, opt.init(aim_params)),
+                                      jax.random.split(batch_key, steps))
+    return aim_params
+
+
+def search_aim(config, params: GoalParams) -> Callable:
+    """(GoalState) -> the skill teacher's aim for the table's puck and goal."""
+    bonus = float(config.aim_goal_bonus)
+    return lambda state: aimed.skill_aim(state.env.puck_pos, with_goal(params.env, state.goal),
+                                         bonus)
+
+
+def guide_action(config, env, params: GoalParams) -> Callable:
+    """The guide's action(state, plan, aim) of a goal run: the skill teacher of the table's
+    goal ("aimed"), or the paper's teacher, which heads for the puck whatever the goal."""
+    if config.teacher == "aimed":
+        bonus = float(config.aim_goal_bonus)
+        return lambda state, plan, aim=None: goals.skill_teacher_action(
+            state.env, with_goal(params.env, state.goal), bonus, aim)
+    return lambda state, plan, aim=None: env.paper_teacher_action(state, params)

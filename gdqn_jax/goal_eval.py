@@ -1,0 +1,146 @@
+"""The evaluation of a goal-conditioned striker (TrainConfig.goals): greedy episodes from the
+(layout, goal) pairs of the shipped goal oracle's sets, per skill.
+
+Per split ("eval", "validation") and skill the metrics are the mean return (and, from the
+runner, its ratio to the per-goal oracle's mean, `optimality_goal_SPLIT_SKILL`), the rate of
+goals scored with the goal's skill, and the median |y* - y_g| over the pairs the oracle scores
+a goal on. The striking env's own columns (random and fixed layouts) are played at the fixed
+goal (direct, y_g = 0), today's task.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gdqn_jax.env.goals import SKILLS, skill_success, with_goal
+from gdqn_jax.env.params import EnvParams
+from gdqn_jax.env.rollout import rollout
+from gdqn_jax.env.strike import StrikeEnv
+
+GOAL_SPLITS = ("eval", "validation")
+NUM_PER_SKILL = 64  # the pairs of each skill in each shipped set
+
+
+def goal_columns() -> list[str]:
+    """The metrics.csv columns a goal run adds."""
+    return [f"{k}_goal_{split}_{skill}" for split in GOAL_SPLITS for skill in SKILLS
+            for k in ("return", "success", "dy", "optimality")]
+
+
+class GoalEvalSet(NamedTuple):
+    xy: jax.Array  # [K, 2] the layouts of every pair, split after split
+    goal: jax.Array  # [K, 2]
+    scored: jax.Array  # [K] bool: the oracle scores a goal there (all True without an oracle)
+    groups: tuple  # ((split, skill, start, stop), ...) the pairs of each split and skill
+
+
+@functools.lru_cache(maxsize=4)
+def shipped_goal_oracle(preset: str, split: str):
+    """The shipped goal oracle's content for a split (oracle/data/PRESET_goals_SPLIT.json), or
+    None."""
+    from gdqn_jax.oracle.results import shipped_oracle
+
+    return shipped_oracle(preset, f"goals_{split}")
+
+
+def make_goal_eval_set(params: EnvParams, preset: str, plain: bool) -> GoalEvalSet:
+    """The pairs of both splits (`oracle.results.goal_pairs`, NUM_PER_SKILL layouts per skill),
+    marked by the shipped oracle where `plain` (an unmodified preset) and a file is shipped."""
+    from gdqn_jax.oracle.results import entries, goal_pairs
+
+    xy, goal, scored, groups = [], [], [], []
+    for split in GOAL_SPLITS:
+        layouts, goals = goal_pairs(params, split, NUM_PER_SKILL)
+        data = shipped_goal_oracle(preset, split) if plain else None
+        known = {} if data is None else entries(data)
+        for skill in SKILLS:
+            names = [n for n in layouts if n.endswith("/" + skill)]
+            start = len(xy)
+            for n in names:
+                xy.append(layouts[n])
+                goal.append(goals[n])
+                scored.append(bool(known[n]["goal"]) if n in known else True)
+            groups.append((split, skill, start, len(xy)))
+    return GoalEvalSet(xy=jnp.asarray(xy, jnp.float32), goal=jnp.asarray(goal, jnp.float32),
+                       scored=jnp.asarray(scored), groups=tuple(groups))
+
+
+def goal_oracle_means(params: EnvParams, preset: str, plain: bool
+                      ) -> dict[tuple[str, str], float]:
+    """(split, skill) -> the shipped oracle's mean best return over the pairs the evaluation
+    plays (the first NUM_PER_SKILL of each skill); {} where no file applies."""
+    from gdqn_jax.oracle.results import entries, goal_pairs
+
+    if not plain:
+        return {}
+    out = {}
+    for split in GOAL_SPLITS:
+        data = shipped_goal_oracle(preset, split)
+        if data is None:
+            continue
+        known = entries(data)
+        layouts, _ = goal_pairs(params, split, NUM_PER_SKILL)
+        for skill in SKILLS:
+            best = [known[n]["best_return"] for n in layouts if n.endswith("/" + skill)
+                    and n in known]
+            if best and len(best) == NUM_PER_SKILL:
+                out[(split, skill)] = float(np.mean(best))
+    return out
+
+
+def goal_rollout(params: EnvParams, policy, max_steps: int, xy, goal, record=False):
+    """One greedy episode of policy(obs [10]) from layout xy towards `goal` (the striking env
+    under the goal's params, the goal appended to each observation)."""
+    return rollout(StrikeEnv(), with_goal(params, goal), xy,
+                   lambda obs: policy(jnp.concatenate([obs, goal])), max_steps, record=record)
+
+
+def pair_outcomes(params: EnvParams, policy, xy, goal) -> dict:
+    """Per pair of layouts xy [K, 2] and goals [K, 2], the greedy episode of policy(obs [10]):
+    {"ret", "strike", "success" (a goal with the goal's skill), "cross_y", "first_wall",
+    "dy" (|y* - y_g| of a strike that crosses the line, else NaN)}, each [K]. Jit-able."""
+    max_steps = int(params.max_steps_in_episode)
+
+    def one(xy, goal):
+        out = goal_rollout(params, policy, max_steps, xy, goal, record=True)
+        traj = out.trajectory
+        info = jax.tree.map(lambda x: x[jnp.argmax(traj.info["strike"] & traj.live)], traj.info)
+        crossed = out.strike & info["crosses"]
+        return {"ret": out.ret, "strike": out.strike,
+                "success": out.strike & skill_success(info, goal),
+                "cross_y": jnp.where(crossed, info["cross_y"], jnp.nan),
+                "first_wall": jnp.where(out.strike, info["first_wall"], 0.0),
+                "dy": jnp.where(crossed, jnp.abs(info["cross_y"] - goal[0]), jnp.nan)}
+
+    return jax.vmap(one)(xy, goal)
+
+
+def group_metrics(outcomes: dict, scored, y_max) -> dict:
+    """One group's return, skill-goal rate and median |y* - y_g| over the pairs the oracle
+    scores (a missed or absent crossing counts as the farthest miss, 2 y_max, so a policy that
+    rarely crosses the line is not credited with the few that do)."""
+    dy = jnp.where(jnp.isnan(outcomes["dy"]), 2.0 * y_max, outcomes["dy"])
+    return {"return": jnp.mean(outcomes["ret"]),
+            "success": jnp.mean(outcomes["success"].astype(jnp.float32)),
+            "dy": jnp.nanmedian(jnp.where(scored, dy, jnp.nan))}
+
+
+def make_goal_evaluate(params: EnvParams, goal_set: GoalEvalSet, policy):
+    """`evaluate(net_params) -> {column: scalar}` over the goal set (jit-able; vmap for seeds)."""
+
+    def evaluate(net_params):
+        out = pair_outcomes(params, lambda obs: policy(net_params, obs), goal_set.xy,
+                            goal_set.goal)
+        cols = {}
+        for split, skill, a, b in goal_set.groups:
+            part = jax.tree.map(lambda x, a=a, b=b: x[a:b], out)
+            for k, v in group_metrics(part, goal_set.scored[a:b], params.y_max).items():
+                cols[f"{k}_goal_{split}_{skill}"] = v
+        return cols
+
+    return evaluate

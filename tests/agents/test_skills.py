@@ -1,0 +1,168 @@
+"""The goal-conditioned striker (TrainConfig.goals, agents/skills.py, goal_eval.py): its
+inputs by hand, its DAgger labels against the skill teacher called afresh, and a run folder
+whose loaded policy replays the run's per-skill evaluation."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import gdqn_jax
+from gdqn_jax import goal_eval, runs
+from gdqn_jax.agents import learned_aim, skills
+from gdqn_jax.agents.common import TrainConfig, make_env
+from gdqn_jax.agents.features import make_features
+from gdqn_jax.agents.gdqn import make_components, make_hparams, make_train, sample_batch
+from gdqn_jax.cli import main
+from gdqn_jax.env import goals
+from gdqn_jax.env.gym_goal import AirHockeyGoalGym
+from gdqn_jax.env.params import make_params
+from gdqn_jax.env.state import state_from_obs
+from gdqn_jax.oracle.results import goal_pairs
+from gdqn_jax.policy import play
+
+P = make_params("paper")
+
+
+@pytest.fixture
+def small_fit(monkeypatch):
+    # the subject is the trainer, not the fit (16,384 pucks, 4,000 steps by default)
+    for name, value in (("FIT_PUCKS", 64), ("FIT_STEPS", 20), ("FIT_BATCH", 16)):
+        monkeypatch.setattr(learned_aim, name, value)
+
+
+def test_the_goal_input_by_hand():
+    # the scoring band is |y| <= goal_half_width - puck_radius = 1
+    g = skills.goal_input(jnp.float32([[0.5, 0.0], [-1.0, 1.0], [0.25, -1.0]]), P)
+    np.testing.assert_allclose(g, [[0.5, 1, 0, 0], [-1.0, 0, 1, 0], [0.25, 0, 0, 1]])
+
+
+def test_goal_features_are_the_striking_envs_under_the_goal_then_the_goal():
+    obs = jnp.float32([-15.0, 1.0, 2.0, -3.0, -5.0, 0.0, 2.5, 0.0])
+    feats = skills.goal_features("geom", P)
+    centre = feats(jnp.concatenate([obs, jnp.zeros(2)]))
+    np.testing.assert_array_equal(centre[:-4], make_features("geom", P)(obs))
+    # a bank off +y aimed at y_g = 0.5: the unit vector from the puck to the target points at
+    # the target's mirror image across the wall's bounce line y = 9, (20, 17.5)
+    bank = feats(jnp.concatenate([obs, jnp.float32([0.5, 1.0])]))
+    u = np.float32([25.0, 15.0]) / np.hypot(25.0, 15.0)
+    base = 8 + 2  # the scaled observation, then the puck relative to the mallet
+    np.testing.assert_allclose(bank[base:base + 2], u, rtol=1e-6)
+    with pytest.raises(ValueError, match="goal-conditioned run takes features"):
+        skills.goal_features("aim", P)
+
+
+@pytest.fixture(scope="module")
+def goal_run():
+    """A small goal run (two tables, half the episodes guided, DAgger labels, hindsight
+    relabelling on every eligible row), one chunk that fills its buffer (a batch is the whole
+    buffer, so it learns nothing): its components and its state."""
+    mp = pytest.MonkeyPatch()
+    for name, value in (("FIT_PUCKS", 64), ("FIT_STEPS", 20), ("FIT_BATCH", 16)):
+        mp.setattr(learned_aim, name, value)
+    cfg = TrainConfig(goals="uniform", features="learned_aim", teacher="aimed",
+                      imitation="every", aim_goal_bonus=100.0, total_steps=240, chunk_steps=240,
+                      buffer_size=240, batch_size=240, learning_starts=240, hidden=(8,),
+                      num_envs=2, num_eval_layouts=2, her_prob=1.0)
+    env, params = make_env(cfg)
+    comps = make_components(cfg, env, params)
+    trainer = make_train(cfg, env, params)
+    hp = make_hparams("gdqn", eps_p=0.5)
+    ts, _ = jax.jit(trainer.run_chunk)(jax.jit(trainer.init)(jax.random.key(1), hp), hp)
+    yield comps, ts
+    mp.undo()
+
+
+def test_labels_on_every_stored_step_are_the_skill_teachers_of_its_goal(goal_run):
+    # imitation=every: each stored row is the goal env's observation, its label the skill
+    # teacher's action for that state and goal, called here afresh (its own aim search)
+    _, ts = goal_run
+    data = ts.buffer.data
+    obs, label, guided, done = (np.asarray(x) for x in (
+        data.obs, data.teacher, data.guided, data.terminated))
+    assert obs.shape == (240, 10)
+    fresh = jax.jit(jax.vmap(lambda o: goals.skill_teacher_action(
+        state_from_obs(o[:8]), goals.with_goal(P, o[8:]), 100.0)))(obs)
+    np.testing.assert_array_equal(label, np.asarray(fresh))
+    assert guided.any() and (~guided).any() and done.any()
+    # more than one goal, and each table's goal fixed within its episode: a row's goal is its
+    # table's next row's (2 rows on) unless the episode ended between them
+    assert len({tuple(g) for g in obs[:, 8:].tolist()}) > 2
+    for t in range(0, 236, 2):
+        for k in range(2):
+            if not done[t + k]:
+                np.testing.assert_array_equal(obs[t + k, 8:], obs[t + 2 + k, 8:])
+
+
+def test_a_relabelled_rows_reward_is_compute_rewards_with_its_new_goal(goal_run):
+    # her_prob=1: every sampled strike is relabelled with the goal it achieved; its reward is
+    # what the Gymnasium face's compute_reward gives for that goal, its observations carry it,
+    # and the rows that are no strike are the buffer's own
+    comps, ts = goal_run
+    key = jax.random.key(7)
+    batch, _ = jax.jit(lambda b, k: sample_batch(comps, b, k, 0.99))(ts.buffer, key)
+    raw = comps.buffer.sample(ts.buffer, jax.random.split(key)[0])  # the rows drawn
+    her, chosen = np.asarray(raw.her), np.asarray(batch.her)
+    strikes = np.asarray(raw.terminated) & (her[:, 2] > 0.5)
+    assert strikes.any() and (~strikes).any()
+    np.testing.assert_array_equal(chosen, strikes)
+    info = {"strike": her[:, 2] > 0.5, "crosses": her[:, 3] > 0.5,
+            "puck_vel_after": her[:, 4:6], "strike_pos": her[:, 6:8]}
+    expected = AirHockeyGoalGym().compute_reward(her[:, :2], her[:, :2], info)
+    np.testing.assert_allclose(np.asarray(batch.reward)[chosen], expected[chosen], rtol=1e-6)
+    for name in ("obs", "next_obs"):
+        got, was = np.asarray(getattr(batch, name)), np.asarray(getattr(raw, name))
+        np.testing.assert_array_equal(got[chosen, 8:], her[chosen, :2])
+        np.testing.assert_array_equal(got[chosen, :8], was[chosen, :8])
+        np.testing.assert_array_equal(got[~chosen], was[~chosen])
+    np.testing.assert_array_equal(np.asarray(batch.reward)[~chosen],
+                                  np.asarray(raw.reward)[~chosen])
+    # a miss priced for the goal it achieved pays the accuracy term in full
+    missed = chosen & (np.abs(np.asarray(raw.obs)[:, 8] - her[:, 0]) > 1.0) & (her[:, 3] > 0.5)
+    assert np.all(np.asarray(batch.reward)[missed] > np.asarray(raw.reward)[missed])
+
+
+def test_bad_goal_settings_exit_2_naming_them(tmp_path, capsys):
+    for sets, match in ((["goals=fixed:direct:3"], "outside the goal mouth"),
+                        (["goals=uniform", "features=aim"], "goal-conditioned run takes one of"),
+                        (["goals=uniform", "teacher=oracle"], "skill teacher"),
+                        (["goals=spin"], "unknown goal distribution 'spin'")):
+        out = tmp_path / "run"
+        assert main(["train", "--total-steps", "200", "--set", "chunk_steps=100",
+                     *[a for s in sets for a in ("--set", s)], "--no-progress",
+                     "--out", str(out)]) == 2
+        assert match in capsys.readouterr().err
+        assert not out.exists()
+
+
+def test_a_goal_run_folder_loads_and_replays_its_per_skill_evaluation(tmp_path, small_fit,
+                                                                      monkeypatch):
+    monkeypatch.setattr(goal_eval, "NUM_PER_SKILL", 2)
+    out = tmp_path / "run"
+    sets = ["goals=uniform", "features=learned_aim", "teacher=aimed", "imitation=every",
+            "aim_goal_bonus=100", "learning_rate=1e-3", "chunk_steps=100", "buffer_size=64",
+            "batch_size=16", "learning_starts=32", "hidden=16,16", "num_eval_layouts=2",
+            "max_steps_in_episode=60"]
+    assert main(["train", "--total-steps", "200", *[a for s in sets for a in ("--set", s)],
+                 "--no-progress", "--no-gif", "--out", str(out)]) == 0
+    row = runs.read_csv(out / "metrics.csv")[-1]
+    pol = gdqn_jax.load_policy(out)
+    params = make_params("paper", max_steps_in_episode=60)
+    for split in goal_eval.GOAL_SPLITS:
+        layouts, gs = goal_pairs(params, split, 2)
+        for skill in goals.SKILLS:
+            names = [n for n in layouts if n.endswith("/" + skill)]
+            played = [play(pol, layouts[n], goal=gs[n]) for n in names]
+            rets = np.float32([p.ret for p in played])
+            tag = f"goal_{split}_{skill}"
+            assert float(np.mean(rets)) == pytest.approx(float(row[f"return_{tag}"]),
+                                                         rel=1e-5, abs=1e-3)
+            wins = [p.goal and float(p.episode.infos[-1]["first_wall"]) == gs[n][1]
+                    for p, n in zip(played, names, strict=True)]
+            assert float(np.mean(wins)) == pytest.approx(float(row[f"success_{tag}"]))
+    # an env override leaves the shipped oracle out: no optimality columns filled
+    assert row["optimality_goal_eval_direct"] == ""
+    with pytest.raises(ValueError, match="outside the goal mouth"):
+        play(pol, layouts[names[0]], goal=("direct", 1.5))
