@@ -68,7 +68,7 @@ def oracle_rows(names, oracle, params) -> dict:
     rows = {}
     for skill in SKILLS:
         es = [oracle[n] for n in names if n.endswith("/" + skill)]
-        dy = [abs(e["cross_y"] - e["goal"][0]) if e["cross_y"] is not None else 2 * float(
+        dy = [abs(e["cross_y"] - e["target"][0]) if e["cross_y"] is not None else 2 * float(
             params.y_max) for e in es if e["goal"]]
         rows[skill] = {"return": float(np.mean([e["best_return"] for e in es])),
                        "success": float(np.mean([e["skill_goal"] for e in es])),

@@ -1,6 +1,7 @@
 """The oracle planner: hand-solvable strikes, exact replays, determinism, batching, the bound and
 the command line. One small planner config is compiled once (for batches of 3) and shared."""
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -217,7 +218,10 @@ def test_config_rejects_bad_values_by_name():
         oracle.OracleConfig(iterations=0, polish=0, profile_iterations=0)
 
 
-SHIPPED = sorted((Path(oracle.__file__).parent / "data").glob("*.json"))
+ALL_SHIPPED = sorted((Path(oracle.__file__).parent / "data").glob("*.json"))
+# the goal-conditioned task's (layout, goal) files: PRESET_goals_SPLIT.json, checked apart
+GOAL_FILES = [p for p in ALL_SHIPPED if "_goals_" in p.stem]
+SHIPPED = [p for p in ALL_SHIPPED if p not in GOAL_FILES]
 
 
 def _shipped_eval_set(preset):
@@ -294,3 +298,42 @@ def test_a_shipped_fixed_layout_oracle_planned_the_fixed_layouts(path):
     np.testing.assert_array_equal(got.astype(np.float32),
                                   np.asarray(_shipped_eval_set(preset).fixed_layouts),
                                   err_msg=f"{path.name}: not the evaluation's fixed layouts")
+
+
+def test_the_goal_oracle_files_are_shipped_for_both_splits():
+    assert {p.stem for p in GOAL_FILES} == {"paper_goals_eval", "paper_goals_validation"}
+
+
+@pytest.mark.parametrize("path", GOAL_FILES, ids=lambda p: p.stem)
+def test_a_shipped_goal_oracle_planned_the_goal_pairs_and_its_plans_replay(path):
+    """The goal runs' optimality per skill divides by these files' mean best returns: each must
+    hold the split's pairs (`goal_pairs`: its first 64 layouts under each skill, a drawn
+    target), in order, float32-exact, planned with the oracle's default search; a sample of
+    its plans replays to its best return under the pair's goal."""
+    from gdqn_jax.env.goals import SKILLS, with_goal
+    from gdqn_jax.oracle.planner import OracleConfig
+    from gdqn_jax.oracle.results import goal_pairs
+
+    split = path.stem.split("_goals_")[1]
+    data = oracle.read_oracle(path)
+    assert data["settings"]["layouts"] == f"goals_{split}"
+    params = make_params("paper")
+    entries = data["layouts"]
+    layouts, goals = goal_pairs(params, split, len(entries) // 3)
+    assert len(entries) == 3 * 64 and [e["name"] for e in entries] == list(layouts)
+    np.testing.assert_array_equal(np.float32([e["puck_xy"] for e in entries]),
+                                  np.float32(list(layouts.values())))
+    np.testing.assert_array_equal(np.float32([e["target"] for e in entries]),
+                                  np.float32(list(goals.values())))
+    assert [e["skill"] for e in entries] == [n.split("/")[1] for n in layouts]
+    assert {e["skill"] for e in entries} == set(SKILLS)
+    search = {k: v for k, v in data["settings"].items() if k in OracleConfig.__dataclass_fields__}
+    assert search == dataclasses.asdict(OracleConfig())
+    for e in entries[::24]:  # 8 of them, every skill
+        target = np.float32(e["target"])
+        ep = oracle.replay(with_goal(params, target), e["puck_xy"], e["actions"])
+        assert ep.ret == pytest.approx(e["best_return"], rel=1e-5, abs=1e-4), e["name"]
+        assert ep.steps == e["steps"] and ep.goal == e["goal"], e["name"]
+        skill_goal = ep.goal and float(ep.infos[-1]["first_wall"]) == target[1]
+        assert skill_goal == e["skill_goal"], e["name"]
+        assert e["best_return"] >= e["teacher_return"] - 1e-3  # never below its skill teacher

@@ -147,7 +147,7 @@ def _plan_axes(puck_pos, theta, params: EnvParams):
     return n, c, sign, start, room, inside
 
 
-def _aim_score(puck_pos, theta, params: EnvParams, goal_bonus=0.0):
+def _aim_score(puck_pos, theta, params: EnvParams, goal_bonus=0.0, precision=0.0):
     """Reward of the strike along normal angle theta at the speed its run-up room allows, minus
     the time penalty of the estimated steps from home; -_BIG if infeasible. `goal_bonus` is
     added where it is a goal (0: the env's reward alone)."""
@@ -160,6 +160,8 @@ def _aim_score(puck_pos, theta, params: EnvParams, goal_bonus=0.0):
     skill_ok = (params.bank == 0) | (cross.first_wall == params.bank)
     bonus = jnp.where(rewards.is_goal(cross, params) & skill_ok, goal_bonus, 0.0)
     reward = rewards.strike_reward(v_after, puck_pos, cross, params) + bonus
+    if precision:  # (a Python constant) each unit of |y* - y_g| costs this much
+        reward = reward - precision * rewards.crossing_distance(cross, params)
     # Time from home: each axis to rest at its run-up start, then the run-up; an axis at home
     # already behind its start (strike frame) just runs up from there.
     runup_t = speed / amax + jnp.maximum(room - speed**2 / (2.0 * amax), 0.0) / vmax
@@ -171,10 +173,10 @@ def _aim_score(puck_pos, theta, params: EnvParams, goal_bonus=0.0):
     return jnp.where(inside & (n[0] > 0.0), reward - params.time_penalty * steps, -_BIG)
 
 
-def _robust_scores(thetas, spacing, puck_pos, params: EnvParams, goal_bonus):
+def _robust_scores(thetas, spacing, puck_pos, params: EnvParams, goal_bonus, precision=0.0):
     """Each angle's worst score within +-AIM_MARGIN (`thetas` evenly spaced by `spacing`)."""
-    score = jax.vmap(_aim_score, in_axes=(None, 0, None, None))(puck_pos, thetas, params,
-                                                                goal_bonus)
+    score = jax.vmap(_aim_score, in_axes=(None, 0, None, None, None))(puck_pos, thetas, params,
+                                                                      goal_bonus, precision)
     half = max(1, int(round(AIM_MARGIN / spacing)))
     return jax.lax.reduce_window(score, jnp.inf, jax.lax.min, (2 * half + 1,), (1,),
                                  [(half, half)])
@@ -230,18 +232,24 @@ def aim(puck_pos, params: EnvParams, goal_bonus=0.0, search="grid"):
     return angles[jnp.argmax(scores)]
 
 
-def skill_aim(puck_pos, params: EnvParams, goal_bonus=0.0):
+SKILL_PRECISION = 60.0  # return per unit of |y* - y_g| the skill teacher's aim gives up
+
+
+def skill_aim(puck_pos, params: EnvParams, goal_bonus=0.0, precision=SKILL_PRECISION):
     """The aim restricted to the strike mode of params.bank (`strike_mode`: 0 straight at the
     line, +1 off the +y wall, -1 off the -y wall): the coarse best angle of that mode, refined.
     The paper's reward pays a direct target's r_d whatever the puck's path, so `aim` often
-    banks a direct shot; the goal-conditioned task's skills (env/goals.py) fly their own mode."""
+    banks a direct shot; the goal-conditioned task's skills (env/goals.py) fly their own mode.
+    The reward's accuracy term is flat within the window w of the target, so each unit of
+    |y* - y_g| also costs `precision`: of the strikes that pay alike, the one on the target."""
     coarse = jnp.asarray(AIM_COARSE)
-    worst = _robust_scores(coarse, AIM_COARSE_STEP, puck_pos, params, goal_bonus)
+    worst = _robust_scores(coarse, AIM_COARSE_STEP, puck_pos, params, goal_bonus, precision)
     want = jnp.where(params.bank == 0, 0, jnp.where(params.bank > 0, 1, 2))
     start = coarse[jnp.argmax(jnp.where(strike_mode(puck_pos, coarse, params) == want, worst,
                                         -jnp.inf))]
     fine = start + jnp.asarray(AIM_FINE)
-    return fine[jnp.argmax(_robust_scores(fine, AIM_FINE_STEP, puck_pos, params, goal_bonus))]
+    return fine[jnp.argmax(_robust_scores(fine, AIM_FINE_STEP, puck_pos, params, goal_bonus,
+                                          precision))]
 
 
 def _axis_eval(x, v, c, start, sign, v_star, runup_t, lo, hi, params: EnvParams):

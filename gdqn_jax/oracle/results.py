@@ -155,8 +155,9 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
 
     goals: None, or a mapping name -> goal [y_g, bank] (env/goals.py) for every layout: each is
     planned under `with_goal(params, goal)` (one layout per call, the same executable for all)
-    from the skill teacher's plan (`goals.SkillTeacherEnv`), and its entry gains "goal", "skill",
-    "cross_y", "first_wall" and "skill_goal" (a goal with the goal's skill)."""
+    from the skill teacher's plan (`goals.SkillTeacherEnv`), and its entry gains "target" (the
+    goal [y_g, bank]), "skill", "cross_y", "first_wall" and "skill_goal" (a goal scored with
+    the goal's skill; "goal" stays whether the plan scores at all)."""
     config = OracleConfig() if config is None else config
     if not isinstance(layouts_per_call, int) or layouts_per_call < 1:
         raise ValueError(f"layouts_per_call = {layouts_per_call!r}: must be an integer >= 1")
@@ -236,7 +237,7 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
             goal = goal_of[name]
             last = check.infos[-1]
             wall = float(last["first_wall"]) if check.strike else 0.0
-            entry.update(goal=[float(v) for v in goal],
+            entry.update(target=[float(v) for v in goal],
                          skill=goals_lib.SKILLS[goals_lib.SKILL_BANK.index(float(goal[1]))],
                          cross_y=float(last["cross_y"]) if check.strike else None,
                          first_wall=wall, skill_goal=bool(check.goal and wall == goal[1]))

@@ -12,16 +12,16 @@ import pytest
 import gdqn_jax
 from gdqn_jax import goal_eval, runs
 from gdqn_jax.agents import learned_aim, skills
-from gdqn_jax.agents.common import TrainConfig, make_env
+from gdqn_jax.agents.common import make_env
 from gdqn_jax.agents.features import make_features
-from gdqn_jax.agents.gdqn import make_components, make_hparams, make_train, sample_batch
+from gdqn_jax.agents.gdqn import make_components, sample_batch
 from gdqn_jax.cli import main
 from gdqn_jax.env import goals
 from gdqn_jax.env.gym_goal import AirHockeyGoalGym
 from gdqn_jax.env.params import make_params
 from gdqn_jax.env.state import state_from_obs
 from gdqn_jax.oracle.results import goal_pairs
-from gdqn_jax.policy import play
+from gdqn_jax.policy import candidate_goals, choose_skill, play
 
 P = make_params("paper")
 
@@ -54,31 +54,40 @@ def test_goal_features_are_the_striking_envs_under_the_goal_then_the_goal():
         skills.goal_features("aim", P)
 
 
+SETS = ["goals=uniform", "features=learned_aim", "teacher=aimed", "imitation=every",
+        "aim_goal_bonus=100", "her_prob=1", "num_envs=2", "chunk_steps=120", "buffer_size=240",
+        "batch_size=240", "learning_starts=240", "hidden=16,16", "num_eval_layouts=2",
+        "max_steps_in_episode=60", "eps_p=0.5"]
+
+
 @pytest.fixture(scope="module")
-def goal_run():
-    """A small goal run (two tables, half the episodes guided, DAgger labels, hindsight
-    relabelling on every eligible row), one chunk that fills its buffer (a batch is the whole
-    buffer, so it learns nothing): its components and its state."""
+def goal_run(tmp_path_factory):
+    """A small goal run through the command line (two tables, half the episodes guided, DAgger
+    labels, hindsight relabelling on every eligible row, its per-skill evaluation over two
+    pairs per skill), 240 env steps that fill its buffer (a batch would be the whole buffer:
+    it learns nothing). Its folder, components and train state."""
+    from gdqn_jax.runner import RunSpec, build
+
     mp = pytest.MonkeyPatch()
     for name, value in (("FIT_PUCKS", 64), ("FIT_STEPS", 20), ("FIT_BATCH", 16)):
         mp.setattr(learned_aim, name, value)
-    cfg = TrainConfig(goals="uniform", features="learned_aim", teacher="aimed",
-                      imitation="every", aim_goal_bonus=100.0, total_steps=240, chunk_steps=240,
-                      buffer_size=240, batch_size=240, learning_starts=240, hidden=(8,),
-                      num_envs=2, num_eval_layouts=2, her_prob=1.0)
-    env, params = make_env(cfg)
-    comps = make_components(cfg, env, params)
-    trainer = make_train(cfg, env, params)
-    hp = make_hparams("gdqn", eps_p=0.5)
-    ts, _ = jax.jit(trainer.run_chunk)(jax.jit(trainer.init)(jax.random.key(1), hp), hp)
-    yield comps, ts
+    mp.setattr(goal_eval, "NUM_PER_SKILL", 2)
+    out = tmp_path_factory.mktemp("goal") / "run"
+    assert main(["train", "--total-steps", "240", *[a for s in SETS for a in ("--set", s)],
+                 "--no-progress", "--no-gif", "--out", str(out)]) == 0
+    spec = RunSpec.from_json(runs.read_json(out / "config.json"))
+    prog = build(spec)
+    template = prog["init"](prog["keys"], prog["hparams"])  # (compiled by the run: cached)
+    ts = jax.tree.map(lambda x: x[0], runs.load_checkpoint(out, template)[0])
+    env, params = make_env(spec.config)
+    yield out, make_components(spec.config, env, params), ts
     mp.undo()
 
 
 def test_labels_on_every_stored_step_are_the_skill_teachers_of_its_goal(goal_run):
     # imitation=every: each stored row is the goal env's observation, its label the skill
     # teacher's action for that state and goal, called here afresh (its own aim search)
-    _, ts = goal_run
+    _, _, ts = goal_run
     data = ts.buffer.data
     obs, label, guided, done = (np.asarray(x) for x in (
         data.obs, data.teacher, data.guided, data.terminated))
@@ -100,7 +109,7 @@ def test_a_relabelled_rows_reward_is_compute_rewards_with_its_new_goal(goal_run)
     # her_prob=1: every sampled strike is relabelled with the goal it achieved; its reward is
     # what the Gymnasium face's compute_reward gives for that goal, its observations carry it,
     # and the rows that are no strike are the buffer's own
-    comps, ts = goal_run
+    _, comps, ts = goal_run
     key = jax.random.key(7)
     batch, _ = jax.jit(lambda b, k: sample_batch(comps, b, k, 0.99))(ts.buffer, key)
     raw = comps.buffer.sample(ts.buffer, jax.random.split(key)[0])  # the rows drawn
@@ -137,16 +146,8 @@ def test_bad_goal_settings_exit_2_naming_them(tmp_path, capsys):
         assert not out.exists()
 
 
-def test_a_goal_run_folder_loads_and_replays_its_per_skill_evaluation(tmp_path, small_fit,
-                                                                      monkeypatch):
-    monkeypatch.setattr(goal_eval, "NUM_PER_SKILL", 2)
-    out = tmp_path / "run"
-    sets = ["goals=uniform", "features=learned_aim", "teacher=aimed", "imitation=every",
-            "aim_goal_bonus=100", "learning_rate=1e-3", "chunk_steps=100", "buffer_size=64",
-            "batch_size=16", "learning_starts=32", "hidden=16,16", "num_eval_layouts=2",
-            "max_steps_in_episode=60"]
-    assert main(["train", "--total-steps", "200", *[a for s in sets for a in ("--set", s)],
-                 "--no-progress", "--no-gif", "--out", str(out)]) == 0
+def test_a_goal_run_folder_loads_and_replays_its_per_skill_evaluation(goal_run):
+    out = goal_run[0]
     row = runs.read_csv(out / "metrics.csv")[-1]
     pol = gdqn_jax.load_policy(out)
     params = make_params("paper", max_steps_in_episode=60)
@@ -166,3 +167,9 @@ def test_a_goal_run_folder_loads_and_replays_its_per_skill_evaluation(tmp_path, 
     assert row["optimality_goal_eval_direct"] == ""
     with pytest.raises(ValueError, match="outside the goal mouth"):
         play(pol, layouts[names[0]], goal=("direct", 1.5))
+    # the chooser: of its 15 candidates (3 skills x 5 targets), the goal of highest greedy value
+    obs = jnp.float32([-17.0, 0.0, 0.0, 0.0, -5.0, 0.0, 2.0, 0.0])
+    cands = candidate_goals(params)
+    assert cands.shape == (15, 2) and set(np.asarray(cands[:, 1]).tolist()) == {0.0, 1.0, -1.0}
+    values = [float(np.max(pol.q(jnp.concatenate([obs, g])))) for g in cands]
+    np.testing.assert_array_equal(choose_skill(pol, obs), cands[int(np.argmax(values))])

@@ -133,16 +133,18 @@ def test_the_step_reward_is_compute_reward_for_every_transition_of_a_rollout():
 
 
 def test_the_teacher_scores_a_bank_goal_from_a_hand_picked_layout():
+    # the puck on the centre line: each bank off its wall, within a quarter of a unit of the
+    # target (its aim pays SKILL_PRECISION per unit of miss inside the reward's flat window)
     env = AirHockeyGoalGym()
-    for skill, y in (("bank_plus", 0.5), ("bank_minus", -0.5)):
+    for skill, y in (("bank_plus", 0.5), ("bank_minus", -0.5), ("direct", 0.6)):
         env.reset(seed=0, options={"puck_xy": (-5.0, 0.0), "goal": (skill, y)})
         done = False
         while not done:
             obs, r, te, tr, info = env.step(env.teacher_action())
             done = te or tr
-        bank = 1.0 if skill == "bank_plus" else -1.0
+        bank = {"direct": 0.0, "bank_plus": 1.0, "bank_minus": -1.0}[skill]
         assert info["goal"] and info["first_wall"] == bank and info["is_success"]
-        assert abs(info["cross_y"] - y) <= 1.0  # within the accuracy window
+        assert abs(info["cross_y"] - y) <= 0.25, skill
 
 
 def test_gymnasiums_env_checker_passes():
