@@ -76,6 +76,26 @@ def oracle_rows(names, oracle, params) -> dict:
     return rows
 
 
+def straight_rows(pol, params, path) -> dict:
+    """The direct skill against the straight-shot oracle: the striker's and the skill teacher's
+    episodes on its pairs, scored by the straight reward (no accuracy term after a side wall)."""
+    data = json.loads(Path(path).read_text())["layouts"]
+    xy = jnp.asarray([e["puck_xy"] for e in data], jnp.float32)
+    scored = jnp.asarray([e["target"] for e in data], jnp.float32)
+    goal = scored.at[:, 1].set(0.0)  # what the policies are asked: the direct skill
+    best = float(np.mean([e["best_return"] for e in data]))
+    rows = {}
+    for who, policy in (("striker", pol.act), ("teacher", teacher_policy(params))):
+        out = jax.jit(lambda a, b, c, policy=policy: goal_eval.pair_outcomes(
+            params, policy, a, b, c))(xy, goal, scored)
+        rows[who] = {"return": float(np.mean(np.asarray(out["ret"]))),
+                     "optimality": float(np.mean(np.asarray(out["ret"]))) / best}
+    rows["oracle"] = {"return": best, "optimality": 1.0,
+                      "skill_goal": float(np.mean([e["skill_goal"] for e in data])),
+                      "count": len(data)}
+    return rows
+
+
 def chooser_rows(pol, direct, params, n: int = 64) -> dict:
     """The chooser's and the direct-only striker's episodes on the first n evaluation layouts,
     scored by the striking env's reward (and the chooser's under its own goal's)."""
@@ -136,6 +156,9 @@ def main(argv=None) -> int:
     ap.add_argument("--direct", default=None, help="a run of the striking env (direct only)")
     ap.add_argument("--split", choices=goal_eval.GOAL_SPLITS, default="eval")
     ap.add_argument("--seed", type=int, default=None)
+    ap.add_argument("--straight", default=None,
+                    help="the straight-shot oracle of the direct pairs "
+                         "(experiments/straight_oracle.py): the direct skill's second ruler")
     ap.add_argument("--out", default=None, help="default: RUN/report")
     args = ap.parse_args(argv)
     out = Path(args.out or Path(args.run) / "report")
@@ -156,6 +179,8 @@ def main(argv=None) -> int:
               "striker": table(names, striker, oracle, params),
               "teacher": table(names, teacher, oracle, params),
               "oracle": oracle_rows(names, oracle, params)}
+    if args.straight:
+        report["straight"] = straight_rows(pol, params, args.straight)
     direct = gdqn_jax.load_policy(args.direct) if args.direct else None
     report["chooser"] = chooser_rows(pol, direct, params)
     crossings_figure(names, goal, striker, teacher, out / "crossings.png")
@@ -190,6 +215,11 @@ def _markdown(r: dict) -> str:
             m = r[who][skill]
             lines.append(f"| {skill} | {who} | {m['optimality']:.3f} ({m['return']:.1f}) | "
                          f"{m['success']:.2f} | {m['dy']:.2f} |")
+    if "straight" in r:
+        s = r["straight"]
+        lines += ["", f"The direct skill against the straight-shot oracle ({s['oracle']['count']} "
+                  f"pairs, mean {s['oracle']['return']:.1f}): striker "
+                  f"{s['striker']['optimality']:.3f}, teacher {s['teacher']['optimality']:.3f}."]
     c = r["chooser"]
     lines += ["", f"Chooser on the first 64 evaluation layouts, scored by the striking env's "
               f"reward: return {c['chooser_return']:.1f}, goals {c['chooser_goal_rate']:.2f} "

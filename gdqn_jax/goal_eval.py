@@ -93,21 +93,26 @@ def goal_oracle_means(params: EnvParams, preset: str, plain: bool
     return out
 
 
-def goal_rollout(params: EnvParams, policy, max_steps: int, xy, goal, record=False):
+def goal_rollout(params: EnvParams, policy, max_steps: int, xy, goal, record=False,
+                 reward_goal=None):
     """One greedy episode of policy(obs [10]) from layout xy towards `goal` (the striking env
-    under the goal's params, the goal appended to each observation)."""
-    return rollout(StrikeEnv(), with_goal(params, goal), xy,
+    under the goal's params, the goal appended to each observation); `reward_goal`, if given,
+    is the goal the episode is scored against instead (e.g. a direct goal's straight code)."""
+    scored = goal if reward_goal is None else reward_goal
+    return rollout(StrikeEnv(), with_goal(params, scored), xy,
                    lambda obs: policy(jnp.concatenate([obs, goal])), max_steps, record=record)
 
 
-def pair_outcomes(params: EnvParams, policy, xy, goal) -> dict:
+def pair_outcomes(params: EnvParams, policy, xy, goal, reward_goal=None) -> dict:
     """Per pair of layouts xy [K, 2] and goals [K, 2], the greedy episode of policy(obs [10]):
     {"ret", "strike", "success" (a goal with the goal's skill), "cross_y", "first_wall",
-    "dy" (|y* - y_g| of a strike that crosses the line, else NaN)}, each [K]. Jit-able."""
+    "dy" (|y* - y_g| of a strike that crosses the line, else NaN)}, each [K]. Jit-able.
+    `reward_goal` [K, 2], if given, scores each episode against it (`goal_rollout`)."""
     max_steps = int(params.max_steps_in_episode)
+    scored = goal if reward_goal is None else reward_goal
 
-    def one(xy, goal):
-        out = goal_rollout(params, policy, max_steps, xy, goal, record=True)
+    def one(xy, goal, scored):
+        out = goal_rollout(params, policy, max_steps, xy, goal, record=True, reward_goal=scored)
         traj = out.trajectory
         info = jax.tree.map(lambda x: x[jnp.argmax(traj.info["strike"] & traj.live)], traj.info)
         crossed = out.strike & info["crosses"]
@@ -117,7 +122,7 @@ def pair_outcomes(params: EnvParams, policy, xy, goal) -> dict:
                 "first_wall": jnp.where(out.strike, info["first_wall"], 0.0),
                 "dy": jnp.where(crossed, jnp.abs(info["cross_y"] - goal[0]), jnp.nan)}
 
-    return jax.vmap(one)(xy, goal)
+    return jax.vmap(one)(xy, goal, scored)
 
 
 def group_metrics(outcomes: dict, scored, y_max) -> dict:

@@ -220,8 +220,9 @@ def test_config_rejects_bad_values_by_name():
 
 ALL_SHIPPED = sorted((Path(oracle.__file__).parent / "data").glob("*.json"))
 # the goal-conditioned task's (layout, goal) files: PRESET_goals_SPLIT.json, checked apart
-GOAL_FILES = [p for p in ALL_SHIPPED if "_goals_" in p.stem]
-SHIPPED = [p for p in ALL_SHIPPED if p not in GOAL_FILES]
+STRAIGHT_FILES = [p for p in ALL_SHIPPED if "_goals_straight_" in p.stem]
+GOAL_FILES = [p for p in ALL_SHIPPED if "_goals_" in p.stem and p not in STRAIGHT_FILES]
+SHIPPED = [p for p in ALL_SHIPPED if p not in GOAL_FILES + STRAIGHT_FILES]
 
 
 def _shipped_eval_set(preset):
@@ -337,3 +338,27 @@ def test_a_shipped_goal_oracle_planned_the_goal_pairs_and_its_plans_replay(path)
         skill_goal = ep.goal and float(ep.infos[-1]["first_wall"]) == target[1]
         assert skill_goal == e["skill_goal"], e["name"]
         assert e["best_return"] >= e["teacher_return"] - 1e-3  # never below its skill teacher
+
+
+@pytest.mark.parametrize("path", STRAIGHT_FILES, ids=lambda p: p.stem)
+def test_the_straight_shot_oracle_planned_the_direct_pairs_under_the_straight_reward(path):
+    """The direct skill's second ruler (experiments/straight_oracle.py): the split's direct
+    pairs, their targets with bank = STRAIGHT; a sample of its plans replays to its best
+    return under that reward, and none is below the skill teacher's."""
+    from gdqn_jax.env.goals import with_goal
+    from gdqn_jax.env.rewards import STRAIGHT
+    from gdqn_jax.oracle.results import goal_pairs
+
+    split = path.stem.split("_goals_straight_")[1]
+    data = oracle.read_oracle(path)
+    params = make_params("paper")
+    layouts, goals = goal_pairs(params, split, 64)
+    direct = [n for n in layouts if n.endswith("/direct")]
+    entries = data["layouts"]
+    assert [e["name"] for e in entries] == direct
+    np.testing.assert_array_equal(np.float32([e["target"] for e in entries]),
+                                  np.float32([[goals[n][0], STRAIGHT] for n in direct]))
+    for e in entries[::8]:
+        ep = oracle.replay(with_goal(params, np.float32(e["target"])), e["puck_xy"], e["actions"])
+        assert ep.ret == pytest.approx(e["best_return"], rel=1e-5, abs=1e-4), e["name"]
+        assert e["best_return"] >= e["teacher_return"] - 1e-3

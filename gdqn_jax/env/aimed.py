@@ -157,8 +157,8 @@ def _aim_score(puck_pos, theta, params: EnvParams, goal_bonus=0.0, precision=0.0
     v_after = physics.impact(sign * speed, jnp.zeros(2), n, params)
     cross = physics.goal_crossing(puck_pos, v_after, params)
     # A goal by the aimed skill: for a bank shot (params.bank != 0), off that wall first.
-    skill_ok = (params.bank == 0) | (cross.first_wall == params.bank)
-    bonus = jnp.where(rewards.is_goal(cross, params) & skill_ok, goal_bonus, 0.0)
+    bonus = jnp.where(rewards.is_goal(cross, params) & rewards.path_ok(cross, params),
+                      goal_bonus, 0.0)
     reward = rewards.strike_reward(v_after, puck_pos, cross, params) + bonus
     if precision:  # (a Python constant) each unit of |y* - y_g| costs this much
         reward = reward - precision * rewards.crossing_distance(cross, params)
@@ -244,7 +244,8 @@ def skill_aim(puck_pos, params: EnvParams, goal_bonus=0.0, precision=SKILL_PRECI
     |y* - y_g| also costs `precision`: of the strikes that pay alike, the one on the target."""
     coarse = jnp.asarray(AIM_COARSE)
     worst = _robust_scores(coarse, AIM_COARSE_STEP, puck_pos, params, goal_bonus, precision)
-    want = jnp.where(params.bank == 0, 0, jnp.where(params.bank > 0, 1, 2))
+    want = jnp.where((params.bank == 0) | (params.bank == rewards.STRAIGHT), 0,
+                     jnp.where(params.bank > 0, 1, 2))
     start = coarse[jnp.argmax(jnp.where(strike_mode(puck_pos, coarse, params) == want, worst,
                                         -jnp.inf))]
     fine = start + jnp.asarray(AIM_FINE)

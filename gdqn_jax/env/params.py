@@ -58,7 +58,7 @@ class EnvParams:
     accuracy_decay: jnp.ndarray  # d
     time_penalty: jnp.ndarray  # r_time
     target_y: jnp.ndarray  # x_g of the paper: the aimed point on the goal line (a y-coordinate)
-    bank: jnp.ndarray  # 0: direct shot; +1 / -1: bank shot off the wall at y = +y_max / -y_max
+    bank: jnp.ndarray  # 0: direct; +1 / -1: bank off the wall at y = +y_max / -y_max; 2: straight
     backward_strike_zero: jnp.ndarray  # 1: a strike with puck v_x <= 0 pays nothing (authors' code)
 
     @property
@@ -150,7 +150,8 @@ def validate(params):
     need(v["x_max"] > v["puck_radius"], "x_max", "the opponent's goal line must lie at x > 0")
     need(v["goal_half_width"] <= v["y_max"], "goal_half_width", "the goal is wider than the table")
     need(np.isin(v["impact_model"], (0, 1)), "impact_model", "must be 0 (ideal) or 1 (authors')")
-    need(np.isin(v["bank"], (-1, 0, 1)), "bank", "must be 0 (direct), +1 or -1 (side wall)")
+    need(np.isin(v["bank"], (-1, 0, 1, 2)), "bank",
+         "must be 0 (direct), +1 or -1 (side wall), or 2 (direct, no side wall first)")
     need(np.isin(v["backward_strike_zero"], (0, 1)), "backward_strike_zero", "must be 0 or 1")
     need(np.abs(v["target_y"]) <= v["y_max"], "target_y", "the target lies off the goal line")
     # The mallet's home must be a legal, non-terminal position.

@@ -10,6 +10,11 @@ import jax.numpy as jnp
 from gdqn_jax.env.params import EnvParams
 from gdqn_jax.env.physics import Crossing
 
+# EnvParams.bank = STRAIGHT: a direct shot whose accuracy term counts only with no side wall
+# before the line (the paper's bank = 0 pays it whatever the path). The straight-shot oracle of
+# the goal-conditioned task's direct skill plans it (docs/skills.md).
+STRAIGHT = 2
+
 
 def target_point(params: EnvParams) -> jnp.ndarray:
     """The aimed point on the goal line: (x_max, x_g), or for a bank shot its mirror image across
@@ -17,7 +22,7 @@ def target_point(params: EnvParams) -> jnp.ndarray:
     the unfolded path of the bank shot."""
     wall = params.y_max - params.puck_radius
     mirrored = 2.0 * params.bank * wall - params.target_y
-    y = jnp.where(params.bank == 0, params.target_y, mirrored)
+    y = jnp.where((params.bank == 0) | (params.bank == STRAIGHT), params.target_y, mirrored)
     return jnp.stack([params.x_max, y])
 
 
@@ -37,13 +42,19 @@ def crossing_distance(cross: Crossing, params: EnvParams) -> jnp.ndarray:
 
 def accuracy_term(cross: Crossing, params: EnvParams) -> jnp.ndarray:
     """r_d = c if |y* - x_g| <= w, else c exp(-d (|y* - x_g| - w)); 0 if the puck never reaches the
-    line, and for a bank shot unless the chosen side wall is the first one touched."""
+    line, and unless the path is the one params.bank asks for (`path_ok`)."""
     dist = crossing_distance(cross, params)
     r_d = params.accuracy_scale * jnp.exp(
         -params.accuracy_decay * jnp.maximum(dist - params.accuracy_window, 0.0)
     )
-    bank_ok = (params.bank == 0) | (cross.first_wall == params.bank)
-    return jnp.where(cross.crosses & bank_ok, r_d, 0.0)
+    return jnp.where(cross.crosses & path_ok(cross, params), r_d, 0.0)
+
+
+def path_ok(cross: Crossing, params: EnvParams) -> jnp.ndarray:
+    """The crossing's path is the one params.bank asks for: any (0, the paper's direct shot),
+    off that side wall first (+1 / -1), or no side wall before the line (STRAIGHT)."""
+    lenient = (params.bank == 0) | (cross.first_wall == params.bank)
+    return jnp.where(params.bank == STRAIGHT, cross.first_wall == 0, lenient)
 
 
 def is_goal(cross: Crossing, params: EnvParams) -> jnp.ndarray:

@@ -39,6 +39,11 @@ def _info(v, pos, strike=True, crosses=True):
     ([0.5, 1.0], [0.5, 1.0], [15.0, 10.5], 50 + 15.0**2 + 10.5**2 + 100 - 0.5),
     # the same strike had it touched the -y wall first: no accuracy credit
     ([0.5, -1.0], [0.5, 1.0], [15.0, 10.5], 50 + 15.0**2 + 10.5**2 - 0.5),
+    # a direct target pays r_d whatever the path (the paper's); the straight code (2, the
+    # straight-shot oracle's) only with no side wall before the line
+    ([0.0, 1.0], [0.0, 0.0], [20.0, 0.0], 50 + 400 + 100 - 0.5),
+    ([0.0, 1.0], [0.0, 2.0], [20.0, 0.0], 50 + 400 - 0.5),
+    ([0.0, 0.0], [0.0, 2.0], [20.0, 0.0], 50 + 400 + 100 - 0.5),
 ])
 def test_compute_reward_by_hand(achieved, desired, v, expected):
     env = AirHockeyGoalGym()

@@ -169,7 +169,7 @@ def test_fractional_step_cap_is_rejected():
 
 def test_other_range_checks():
     _raises_naming("impact_model", impact_model=2)
-    _raises_naming("bank", bank=2)
+    _raises_naming("bank", bank=3)
     _raises_naming("backward_strike_zero", backward_strike_zero=0.5)
     _raises_naming("target_y", target_y=11.0)
     _raises_naming("home_x", home_x=-1.0)  # home across the centre line (x > -r_m)
