@@ -41,6 +41,12 @@ def main(paths) -> int:
     for r in reports:
         lines.append(f"| seed {r['seed']} ({r['env_steps'] / 1e6:.2f}M) | {cells(r['striker'])} "
                      f"| {meets(r['striker'])} |")
+    if all("straight" in r for r in reports):
+        lines += ["", "The direct skill against the straight-shot oracle (no side wall before the "
+                  f"line; {reports[0]['straight']['oracle']['count']} pairs): the skill teacher "
+                  f"{reports[0]['straight']['teacher']['optimality']:.3f}, the seeds "
+                  + ", ".join(f"{r['straight']['striker']['optimality']:.3f}" for r in reports)
+                  + "."]
     lines += ["", "| seed | chooser return (own goals) | chooser goals | skills chosen | "
               "direct-only return | direct-only goals |", "|---|---|---|---|---|---|"]
     for r in reports:
