@@ -77,6 +77,7 @@ train-seeds: $(STAMP)
 # (per skill against the per-goal oracle and the skill teacher, the chooser against the
 # direct-only striker of `make train` where runs/train holds one).
 SKILL_STEPS := 2400000
+STRAIGHT := --straight gdqn_jax/oracle/data/paper_goals_straight_eval.json
 train-skills: $(STAMP)
 	@if [ -f runs/skills/checkpoint.msgpack ]; then \
 		$(BIN)/gdqn-jax train --resume runs/skills --no-gif $(ARGS); \
@@ -84,7 +85,7 @@ train-skills: $(STAMP)
 		$(BIN)/gdqn-jax train --hparams skills --total-steps $(SKILL_STEPS) \
 			--set chunk_steps=80000 --out runs/skills --no-gif $(ARGS); \
 	fi
-	$(BIN)/python experiments/skills_report.py runs/skills \
+	$(BIN)/python experiments/skills_report.py runs/skills $(STRAIGHT) \
 		$(if $(wildcard runs/train/checkpoint.msgpack),--direct runs/train)
 
 train-skills-seeds: $(STAMP)
@@ -92,7 +93,9 @@ train-skills-seeds: $(STAMP)
 		& p0=$$!; \
 	HPARAMS=skills STEPS=$(SKILL_STEPS) experiments/standalone_seeds.sh 1 runs/skills-seeds 1 3 \
 		& p1=$$!; status=0; wait $$p0 || status=1; wait $$p1 || status=1; exit $$status
-	for d in runs/skills-seeds/seed-*; do $(BIN)/python experiments/skills_report.py $$d; done
+	for d in runs/skills-seeds/seed-*; do $(BIN)/python experiments/skills_report.py $$d \
+		$(STRAIGHT); done
+	$(BIN)/python experiments/skills_table.py runs/skills-seeds/seed-*/report/report.json
 
 sb3-her: $(STAMP)
 	$(BIN)/python experiments/sb3_her.py
