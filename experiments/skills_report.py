@@ -96,11 +96,11 @@ def straight_rows(pol, params, path) -> dict:
     return rows
 
 
-def chooser_rows(pol, direct, params, n: int = 64) -> dict:
+def chooser_rows(pol, direct, params, n: int = 64, value: str = "q") -> dict:
     """The chooser's and the direct-only striker's episodes on the first n evaluation layouts,
     scored by the striking env's reward (and the chooser's under its own goal's)."""
     layouts = list(eval_layouts(params, n).values())
-    choose = jax.jit(lambda obs: choose_skill(pol, obs))
+    choose = jax.jit(lambda obs: choose_skill(pol, obs, value=value))
     out = {"chooser": [], "chooser_own_goal": [], "chooser_goals": [], "skills": []}
     for xy in layouts:
         obs = observation(state_at(params, xy))
@@ -183,6 +183,7 @@ def main(argv=None) -> int:
         report["straight"] = straight_rows(pol, params, args.straight)
     direct = gdqn_jax.load_policy(args.direct) if args.direct else None
     report["chooser"] = chooser_rows(pol, direct, params)
+    report["chooser_rollout"] = chooser_rows(pol, direct, params, value="rollout")
     crossings_figure(names, goal, striker, teacher, out / "crossings.png")
     _bank_gif(pol, names, xy, goal, striker, out / "bank_plus.gif")
     (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
@@ -228,6 +229,10 @@ def _markdown(r: dict) -> str:
     if "direct_return" in c:
         lines.append(f"Direct-only striker on the same layouts: return {c['direct_return']:.1f}, "
                      f"goals {c['direct_goal_rate']:.2f}.")
+    if "chooser_rollout" in r:
+        c = r["chooser_rollout"]
+        lines.append(f"The rollout chooser (value='rollout'): return {c['chooser_return']:.1f}, "
+                     f"goals {c['chooser_goal_rate']:.2f}; skills chosen {c['chooser_skills']}.")
     return "\n".join(lines)
 
 

@@ -56,6 +56,13 @@ def main(paths) -> int:
                      f" | {c['chooser_goal_rate']:.2f} | {c['chooser_skills']} | "
                      f"{c.get('direct_return', float('nan')):.1f} | "
                      f"{c.get('direct_goal_rate', float('nan')):.2f} |")
+    if all("chooser_rollout" in r for r in reports):
+        lines += ["", "| seed | rollout chooser return | goals | skills chosen |",
+                  "|---|---|---|---|"]
+        for r in reports:
+            c = r["chooser_rollout"]
+            lines.append(f"| {r['seed']} | {c['chooser_return']:.1f} | "
+                         f"{c['chooser_goal_rate']:.2f} | {c['chooser_skills']} |")
     print("\n".join(lines))
     return 0
 

@@ -293,15 +293,56 @@ def candidate_goals(env_params, num_targets: int = 5) -> jax.Array:
     return jnp.asarray([[y, b] for b in SKILL_BANK for y in ys], jnp.float32)
 
 
-def choose_skill(policy: Policy, obs, candidates=None) -> jax.Array:
+CHOOSER_VALUES = ("q", "rollout")
+
+
+def skill_return(policy: Policy, obs, goal, reward_goal=None) -> jax.Array:
+    """The return of the greedy policy's episode towards `goal` from the state of observation
+    obs [8] (the env is deterministic: the greedy policy's value there), simulated over the
+    episode cap and scored against `reward_goal` (default: the striking env's own, direct at
+    y_g = 0). Pure and jittable."""
+    from gdqn_jax.env.goals import with_goal
+    from gdqn_jax.env.state import state_from_obs
+    from gdqn_jax.env.strike import StrikeEnv
+
+    params = policy.env_params.env
+    goal = jnp.asarray(goal, jnp.float32)
+    scored = with_goal(params, jnp.zeros(2) if reward_goal is None else reward_goal)
+    env = StrikeEnv()
+
+    def body(carry, _):
+        state, o, done, ret = carry
+        a = policy.act_fn(policy.params, jnp.concatenate([o, goal]))
+        o2, state2, r, term, trunc, _ = env.step(None, state, a, scored)
+        return (state2, o2, done | term | trunc, ret + jnp.where(done, 0.0, r)), None
+
+    obs = jnp.asarray(obs, jnp.float32)
+    init = (state_from_obs(obs), obs, jnp.bool_(False), jnp.float32(0.0))
+    (_, _, _, ret), _ = jax.lax.scan(body, init, None,
+                                     length=int(params.max_steps_in_episode))
+    return ret
+
+
+def choose_skill(policy: Policy, obs, candidates=None, value: str = "q") -> jax.Array:
     """The high-level chooser of a goal run's policy: of the candidate goals ([G, 2]; default
-    `candidate_goals`), the one whose greedy value max_a Q(s, g, a) is highest from the
-    observation obs [8] (the paper's, no goal). Pure and jittable in obs."""
+    `candidate_goals`), the one whose greedy value is highest from the observation obs [8]
+    (the paper's, no goal). Pure and jittable in obs.
+
+    value "q": max_a Q(s, g, a), the network's own. A DAgger-trained network's Q-values are
+    its teacher-imitating logits, not returns (docs/skills.md), so this ranks goals by the
+    policy's confidence. "rollout": `skill_return`, the greedy episode simulated towards each
+    goal and scored by the striking env's reward; it needs the simulator at decision time."""
     if not hasattr(policy.env_params, "goals"):
         raise ValueError("choose_skill: this run was not trained with goals (TrainConfig.goals)")
+    if value not in CHOOSER_VALUES:
+        raise ValueError(f"choose_skill: value {value!r} must be one of {list(CHOOSER_VALUES)}")
     goals = candidate_goals(policy.env_params.env) if candidates is None else jnp.asarray(
         candidates, jnp.float32)
     obs = jnp.asarray(obs, jnp.float32)
-    both = jnp.concatenate([jnp.broadcast_to(obs, (goals.shape[0], obs.shape[-1])), goals], -1)
-    value = jnp.max(policy.q_fn(policy.params, both), axis=-1)
-    return goals[jnp.argmax(value)]
+    if value == "rollout":
+        scores = jax.vmap(lambda g: skill_return(policy, obs, g))(goals)
+    else:
+        both = jnp.concatenate([jnp.broadcast_to(obs, (goals.shape[0], obs.shape[-1])), goals],
+                               -1)
+        scores = jnp.max(policy.q_fn(policy.params, both), axis=-1)
+    return goals[jnp.argmax(scores)]

@@ -19,9 +19,10 @@ from gdqn_jax.cli import main
 from gdqn_jax.env import goals
 from gdqn_jax.env.gym_goal import AirHockeyGoalGym
 from gdqn_jax.env.params import make_params
+from gdqn_jax.env.rollout import record_plan
 from gdqn_jax.env.state import state_from_obs
 from gdqn_jax.oracle.results import goal_pairs
-from gdqn_jax.policy import candidate_goals, choose_skill, play
+from gdqn_jax.policy import candidate_goals, choose_skill, play, skill_return
 
 P = make_params("paper")
 
@@ -173,3 +174,16 @@ def test_a_goal_run_folder_loads_and_replays_its_per_skill_evaluation(goal_run):
     assert cands.shape == (15, 2) and set(np.asarray(cands[:, 1]).tolist()) == {0.0, 1.0, -1.0}
     values = [float(np.max(pol.q(jnp.concatenate([obs, g])))) for g in cands]
     np.testing.assert_array_equal(choose_skill(pol, obs), cands[int(np.argmax(values))])
+    # value="rollout": the greedy episode towards each goal, simulated and scored by the
+    # striking env's reward; from a layout's first state it is the played episode's return
+    # under that reward, and the chooser takes the best
+    xy = (-5.0, 2.0)
+    rets = jax.jit(jax.vmap(lambda g: skill_return(pol, obs, g)))(cands)
+    for i in (0, 7, 12):
+        ep = play(pol, xy, goal=np.asarray(cands[i])).episode
+        assert float(rets[i]) == pytest.approx(record_plan(params, xy, ep.actions).ret,
+                                               rel=1e-5, abs=1e-3)
+    np.testing.assert_array_equal(jax.jit(lambda o: choose_skill(pol, o, value="rollout"))(obs),
+                                  cands[int(np.argmax(np.asarray(rets)))])
+    with pytest.raises(ValueError, match="value 'v' must be one of"):
+        choose_skill(pol, obs, value="v")
