@@ -334,7 +334,6 @@ class Components(NamedTuple):
     # features="advice" with the aimed teacher: the features hold the guide's own action (the
     # observation holds the state exactly), so acting reads it instead of searching again.
     advice_is_guide: bool
-    autoreset: Callable = step_autoreset  # the env's step with auto-reset (a goal run's own)
 
 
 def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Components:
@@ -349,7 +348,7 @@ def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) 
             buffer=replay.make_replay(config.buffer_size, config.batch_size),
             optimizer=make_optimizer(), grid=env.action_grid(env_params),
             guide=Guide(skills.guide_action(config, env, env_params), _start_anywhere),
-            advice_is_guide=False, autoreset=goals_lib.step_autoreset)
+            advice_is_guide=False)
     if config.features in ("raw", "learned_aim"):  # the buffer holds the raw observation
         store, q_stored = (lambda obs, aim: obs), q_values
     else:
@@ -493,7 +492,7 @@ def table_step(c: Components, tab: Table, params, hp: HParams, epsilon, act_key,
     x = c.store(tab.obs, tab.aim)
     lead = tab.guided if horizon is None else tab.guided | (tab.env_state.time < horizon)
     action, ou, teacher = act(c, tab, x, params, hp, epsilon, act_key, scale, lead)
-    obs, env_state, reward, terminated, truncated, info = c.autoreset(
+    obs, env_state, reward, terminated, truncated, info = step_autoreset(
         c.env, reset_key, tab.env_state, action, c.env_params
     )
     done = terminated | truncated

@@ -270,7 +270,8 @@ class GoalStrikeEnv:
         return goal_observation(state), state
 
     def step(self, key, state: GoalState, action, params: GoalParams):
-        """One step under grid action `action`. No auto-reset (`step_autoreset` below)."""
+        """One step under grid action `action`. No auto-reset: `strike.step_autoreset` takes
+        this env as it takes the striking one."""
         accel = actions.action_grid(params.env)[jnp.asarray(action, jnp.int32)]
         return self.step_accel(key, state, accel, params)
 
@@ -318,13 +319,3 @@ class GoalStrikeEnv:
     def __repr__(self) -> str:
         return f"GoalStrikeEnv(preset={self.preset!r})"
 
-
-def step_autoreset(env: GoalStrikeEnv, key, state: GoalState, action, params: GoalParams):
-    """`env.step`, then where the episode ended `env.reset(key)` (a new layout and goal);
-    info["final_obs"] is the true next observation of this transition."""
-    obs, new_state, reward, terminated, truncated, info = env.step(key, state, action, params)
-    reset_obs, reset_state = env.reset(key, params)
-    done = terminated | truncated
-    state_out = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, new_state)
-    obs_out = jnp.where(done, reset_obs, obs)
-    return obs_out, state_out, reward, terminated, truncated, {**info, "final_obs": obs}

@@ -84,14 +84,24 @@ def check_puck_xy(puck_xy, params: EnvParams) -> np.ndarray:
     return xy.astype(np.float32)
 
 
-def check_options(options: Any) -> dict:
+def check_can_step(state, done: bool) -> None:
+    """ResetNeeded before the first reset, and after an episode's end."""
+    if state is None:
+        raise gymnasium.error.ResetNeeded("call reset() before step()")
+    if done:
+        raise gymnasium.error.ResetNeeded(
+            "the episode has ended (terminated or truncated): call reset() before step()")
+
+
+def check_options(options: Any, valid=RESET_OPTIONS) -> dict:
+    """reset's options as a dict; ValueError for a non-mapping or a name not in `valid`."""
     if options is None:
         return {}
     if not isinstance(options, Mapping):
         raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
-    unknown = sorted(set(options) - set(RESET_OPTIONS))
+    unknown = sorted(set(options) - set(valid))
     if unknown:
-        raise ValueError(f"unknown reset option(s) {unknown}; valid options: {list(RESET_OPTIONS)}")
+        raise ValueError(f"unknown reset option(s) {unknown}; valid options: {list(valid)}")
     return dict(options)
 
 
@@ -167,12 +177,7 @@ class AirHockeyStrikeGym(gymnasium.Env):
         return obs, {}
 
     def step(self, action):
-        if self._state is None:
-            raise gymnasium.error.ResetNeeded("call reset() before step()")
-        if self._done:
-            raise gymnasium.error.ResetNeeded(
-                "the episode has ended (terminated or truncated): call reset() before step()"
-            )
+        check_can_step(self._state, self._done)
         a = check_action(action)
         puck_before = np.asarray(self._state.puck_pos, np.float64)
         obs, state, reward, terminated, truncated, info = step_jit(self._state, a, self.params)

@@ -39,7 +39,14 @@ from gdqn_jax.env.goals import (
     validate_goals,
     with_goal,
 )
-from gdqn_jax.env.gym import check_action, check_puck_xy, draw_key_seed, observation_space
+from gdqn_jax.env.gym import (
+    check_action,
+    check_can_step,
+    check_options,
+    check_puck_xy,
+    draw_key_seed,
+    observation_space,
+)
 from gdqn_jax.env.params import NUM_ACTIONS, make_params
 from gdqn_jax.env.render import puck_path, render_frame
 
@@ -150,13 +157,7 @@ class AirHockeyGoalGym(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if options is not None and not isinstance(options, Mapping):
-            raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
-        options = dict(options or {})
-        unknown = sorted(set(options) - set(GOAL_RESET_OPTIONS))
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {unknown}; valid options: "
-                             f"{list(GOAL_RESET_OPTIONS)}")
+        options = check_options(options, GOAL_RESET_OPTIONS)
         key_seed = draw_key_seed(self.np_random)  # always drawn: fixed options shift nothing
         env_params = self.params.env
         xy = check_puck_xy(options["puck_xy"], env_params) if "puck_xy" in options else None
@@ -173,11 +174,7 @@ class AirHockeyGoalGym(gymnasium.Env):
         return obs, {}
 
     def step(self, action):
-        if self._state is None:
-            raise gymnasium.error.ResetNeeded("call reset() before step()")
-        if self._done:
-            raise gymnasium.error.ResetNeeded(
-                "the episode has ended (terminated or truncated): call reset() before step()")
+        check_can_step(self._state, self._done)
         a = check_action(action)
         obs, state, _, terminated, truncated, info = jax.device_get(
             _step(self._state, a, self.params))

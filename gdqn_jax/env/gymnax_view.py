@@ -20,7 +20,6 @@ import jax
 import jax.numpy as jnp
 
 from gdqn_jax.env.goals import GOAL_OBS_SIZE, GoalParams, GoalStrikeEnv
-from gdqn_jax.env.goals import step_autoreset as goal_step_autoreset
 from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams
 from gdqn_jax.env.strike import EnvState, StrikeEnv, step_autoreset
 
@@ -90,7 +89,6 @@ class GymnaxView:
     """The striking env behind gymnax's interface. `params=None` means `default_params`."""
 
     _kind = StrikeEnv
-    _autoreset = staticmethod(step_autoreset)
 
     def __init__(self, env: StrikeEnv):
         if not isinstance(env, self._kind):
@@ -129,7 +127,7 @@ class GymnaxView:
         info adds to the env's: "final_obs" (the true next obs), "terminated", "truncated" and
         "discount" = 1 - terminated (float32).
         """
-        obs, state, reward, terminated, truncated, info = self._autoreset(
+        obs, state, reward, terminated, truncated, info = step_autoreset(
             self._env, key, state, action, self._params(params)
         )
         info = {
@@ -181,7 +179,6 @@ class GoalGymnaxView(GymnaxView):
     goal)` reaches the pure env's."""
 
     _kind = GoalStrikeEnv
-    _autoreset = staticmethod(goal_step_autoreset)
 
     @property
     def name(self) -> str:
