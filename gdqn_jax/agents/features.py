@@ -34,6 +34,8 @@ rotations itself for every layout. The feature sets, each a pure function of one
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 
@@ -102,6 +104,26 @@ def _plan_features(m, p, theta, params: EnvParams, advised=None) -> jax.Array:
     return jnp.concatenate(parts)
 
 
+@partial(jax.jit, static_argnames=("kind", "goal_bonus", "search"))
+def _one(obs, theta, params: EnvParams, kind: str, goal_bonus: float, search: str) -> jax.Array:
+    """The `kind` features of one observation [8] (`theta`: its aim, or None to search it).
+    One jitted function for every feature set and params: a program that computes features
+    in several places (acting, storing, evaluating) traces them once and reuses the jaxpr."""
+    obs = jnp.asarray(obs, jnp.float32)
+    parts = [obs / obs_scale(params)]
+    if kind != "raw":
+        parts.append(_geom(obs, params))
+    if kind == "line":
+        parts.append(_line(obs, params))
+    if kind == "learned_aim":
+        parts.append(_plan_features(obs[jnp.array([0, 2])], obs[jnp.array([4, 6])], theta,
+                                    params))
+    if kind in ("aim", "advice"):
+        parts.append(_aim(obs, params, goal_bonus, advice=kind == "advice", theta=theta,
+                          search=search))
+    return jnp.concatenate(parts).astype(jnp.float32)
+
+
 def feature_size(kind: str) -> int:
     """The width of the named feature set (read off its function's output shape)."""
     from gdqn_jax.env.params import OBS_SIZE, make_params
@@ -122,22 +144,8 @@ def make_features(kind: str, params: EnvParams, goal_bonus: float = 0.0,
     passes it here rather than searching again at every step. None searches it."""
     if kind not in FEATURES:
         raise ValueError(f"features must be one of {', '.join(FEATURES)}, got {kind!r}")
-    scale = obs_scale(params)
-
-    def one(obs, theta):
-        obs = jnp.asarray(obs, jnp.float32)
-        parts = [obs / scale]
-        if kind != "raw":
-            parts.append(_geom(obs, params))
-        if kind == "line":
-            parts.append(_line(obs, params))
-        if kind == "learned_aim":
-            parts.append(_plan_features(obs[jnp.array([0, 2])], obs[jnp.array([4, 6])], theta,
-                                        params))
-        if kind in ("aim", "advice"):
-            parts.append(_aim(obs, params, goal_bonus, advice=kind == "advice", theta=theta,
-                              search=aim_search))
-        return jnp.concatenate(parts).astype(jnp.float32)
+    goal_bonus = float(goal_bonus)
+    one = lambda obs, theta: _one(obs, theta, params, kind, goal_bonus, aim_search)
 
     def features(obs, aim=None):
         obs = jnp.asarray(obs, jnp.float32)

@@ -32,6 +32,8 @@ Everything is closed form or a fixed-length vectorised sum: pure jnp, jit- and v
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -201,6 +203,11 @@ def strike_mode(puck_pos, theta, params: EnvParams):
 AIM_SEARCHES = ("grid", "modes")
 
 
+# The searches and the controller are jitted functions of (puck or state, params, ...): a program
+# that runs the teacher or the aim features in several places (acting, storing, evaluating),
+# and every program of a process, trace each once and reuse its jaxpr, rather than re-tracing
+# some thousand jnp operations per call site (XLA inlines the calls).
+@partial(jax.jit, static_argnames=("search",))
 def aim(puck_pos, params: EnvParams, goal_bonus=0.0, search="grid"):
     """The chosen contact normal angle for a puck at rest at puck_pos (coarse then fine search).
     A positive `goal_bonus` prefers a goal to a harder near miss worth up to that much more.
@@ -235,6 +242,7 @@ def aim(puck_pos, params: EnvParams, goal_bonus=0.0, search="grid"):
 SKILL_PRECISION = 60.0  # return per unit of |y* - y_g| the skill teacher's aim gives up
 
 
+@partial(jax.jit, static_argnames=("precision",))
 def skill_aim(puck_pos, params: EnvParams, goal_bonus=0.0, precision=SKILL_PRECISION):
     """The aim restricted to the strike mode of params.bank (`strike_mode`: 0 straight at the
     line, +1 off the +y wall, -1 off the -y wall): the coarse best angle of that mode, refined.
@@ -265,6 +273,7 @@ def _axis_eval(x, v, c, start, sign, v_star, runup_t, lo, hi, params: EnvParams)
     return tau, armed, going, rest
 
 
+@partial(jax.jit, static_argnames=("search",))
 def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0, theta=None, search="grid"):
     """(ix, iy): the grid level indices of the aimed teacher's action, and the plan's angle.
     `theta`, when given, is the aim already chosen for this puck (`aim(state.puck_pos, ...)`,

@@ -22,6 +22,7 @@ class EnvState:
     time: jnp.ndarray  # int32 steps taken this episode
 
 
+@jax.jit  # traced once per process, not at each of its many call sites
 def observation(state: EnvState) -> jnp.ndarray:
     m, mv, p, pv = state.mallet_pos, state.mallet_vel, state.puck_pos, state.puck_vel
     return jnp.stack([m[0], mv[0], m[1], mv[1], p[0], pv[0], p[1], pv[1]]).astype(jnp.float32)

@@ -21,6 +21,9 @@ from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams, make_params
 from gdqn_jax.env.state import EnvState, observation, sample_layout, state_at  # noqa: F401
 
 
+# Jitted so that every program of a process traces the step once and reuses its jaxpr (a trainer
+# steps its tables, evaluates, and records episodes; XLA inlines the call).
+@jax.jit
 def transition(state: EnvState, accel, params: EnvParams):
     """One step under a continuous acceleration [2] (clipped to the limits).
 
