@@ -45,7 +45,9 @@ def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: i
         before = jax.tree.map(lambda x: x[:-1:8], traj.states)  # the states the steps start from
         return jax.vmap(observation)(before), ~traj.live[::8]
 
-    obs, done = jax.vmap(teacher_states)(layouts)
+    # jitted: one compile (a cache hit for the next run of that size), not an eager rollout's
+    # many small ones; the same states
+    obs, done = jax.jit(jax.vmap(teacher_states))(layouts)
     obs = np.asarray(obs).reshape(-1, obs.shape[-1])
     keep = ~np.asarray(done).reshape(-1)
     val = None
