@@ -33,9 +33,9 @@ GOAL_INPUT_SIZE = 4
 
 
 def skill_of(bank) -> jax.Array:
-    """The skill index (goals.SKILLS) of a bank code 0 / +1 / -1."""
-    bank = jnp.asarray(bank)
-    return jnp.where(bank == 0, 0, jnp.where(bank > 0, 1, 2)).astype(jnp.int32)
+    """The skill index (goals.SKILLS) of a bank code 0 / +1 / -1: the strike mode it asks for
+    (`aimed.bank_mode`; the skills are listed in the strike modes' order)."""
+    return aimed.bank_mode(bank)
 
 
 def goal_input(goal, params: EnvParams) -> jax.Array:

@@ -200,6 +200,14 @@ def strike_mode(puck_pos, theta, params: EnvParams):
     return jnp.where(y > wall, 1, jnp.where(y < -wall, 2, 0))
 
 
+def bank_mode(bank) -> jax.Array:
+    """The strike mode (`strike_mode`'s code) a bank code asks for: 0 for a direct target (0)
+    and a straight one (`rewards.STRAIGHT`), 1 for a bank off +y (+1), 2 for one off -y (-1)."""
+    bank = jnp.asarray(bank)
+    return jnp.where((bank == 0) | (bank == rewards.STRAIGHT), 0,
+                     jnp.where(bank > 0, 1, 2)).astype(jnp.int32)
+
+
 AIM_SEARCHES = ("grid", "modes")
 
 
@@ -252,8 +260,7 @@ def skill_aim(puck_pos, params: EnvParams, goal_bonus=0.0, precision=SKILL_PRECI
     |y* - y_g| also costs `precision`: of the strikes that pay alike, the one on the target."""
     coarse = jnp.asarray(AIM_COARSE)
     worst = _robust_scores(coarse, AIM_COARSE_STEP, puck_pos, params, goal_bonus, precision)
-    want = jnp.where((params.bank == 0) | (params.bank == rewards.STRAIGHT), 0,
-                     jnp.where(params.bank > 0, 1, 2))
+    want = bank_mode(params.bank)
     start = coarse[jnp.argmax(jnp.where(strike_mode(puck_pos, coarse, params) == want, worst,
                                         -jnp.inf))]
     fine = start + jnp.asarray(AIM_FINE)
