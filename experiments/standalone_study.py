@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import gdqn_jax
+from gdqn_jax.agents import learned_aim
 from gdqn_jax.env import aimed
 from gdqn_jax.env.params import FIXED_NAMES, fixed_layouts
 from gdqn_jax.env.rollout import rollout
@@ -157,6 +158,12 @@ def main(argv=None) -> int:
                          "agreement": agreement(env, params, pol.grid_act, own,
                                                 sets["validation"]),
                          "steps_to_0.95": steps, "seconds_to_0.95": wall, "curve": curve})
+            if configs[run]["config"].get("aim_refine"):  # its teacher: the refined controller
+                ctl = learned_aim.refined_controller(pol.params, params)
+                rows[-1]["agreement"] = agreement(env, params, pol.grid_act, ctl,
+                                                  sets["validation"])
+                rows.append({"run": f"{run} (the refined controller)", "seed": seed,
+                             **score(play_sets(env, params, ctl, sets), teacher, oracles)})
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1))
     cols = ["validation_optimality", "evaluation_optimality", "evaluation_goal_rate",

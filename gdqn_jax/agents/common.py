@@ -72,6 +72,11 @@ class GuidanceConfig:
     # "grid" (coarse, then fine around the best) or "modes" (fine around each strike mode's
     # best, so that the aim is a piecewise smooth function of the puck).
     aim_search: str
+    # features="learned_aim" only: after the aim network's fit, an offset network learns to turn
+    # its aim where the teacher's controller, flying it through the env, strikes better
+    # (`learned_aim.fit_offset`); the teacher then flies the refined aim and the Q-network sees
+    # its plan (docs/learning-study.md, round 7).
+    aim_refine: bool
     # The margin loss only where the target network values the teacher's action above the
     # learner's own greedy one (`losses.q_filter`).
     q_filter: bool
@@ -139,6 +144,7 @@ class TrainConfig:
     features: str = "raw"
     aim_goal_bonus: float = 0.0
     aim_search: str = "grid"
+    aim_refine: bool = False
     q_filter: bool = False
     jump_start: bool = False
     num_eval_layouts: int = 256
@@ -218,6 +224,11 @@ class TrainConfig:
         number("aim_goal_bonus", "must be a non-negative number")
         need(self.aim_search in AIM_SEARCHES, "aim_search",
              f"choose one of {list(AIM_SEARCHES)}")
+        need(self.aim_refine in (False, True, 0, 1), "aim_refine", "must be 0 or 1")
+        need(not self.aim_refine or (self.features == "learned_aim" and self.teacher == "aimed"
+                                     and not self.goals), "aim_refine",
+             "refines the learned aim of the striking env: set features=learned_aim and "
+             "teacher=aimed (and no goals)")
         need(self.q_filter in (False, True, 0, 1), "q_filter", "must be 0 or 1")
         need(self.demo_loss in ("margin", "ce"), "demo_loss",
              "choose 'margin' (DQfD's) or 'ce' (cross-entropy, the Q-values as logits)")
@@ -255,7 +266,7 @@ class TrainConfig:
                                 ("imitation", "off"), ("layer_norm", False),
                                 ("huber_delta", 0.0), ("features", "raw"),
                                 ("aim_goal_bonus", 0.0), ("aim_search", "grid"),
-                                ("q_filter", False),
+                                ("aim_refine", False), ("q_filter", False),
                                 ("jump_start", False)):
                 need(getattr(self, name) == plain, name, f"DDPG supports only {plain!r}")
         return self

@@ -247,7 +247,7 @@ def make_q_network(config: TrainConfig, env_params: EnvParams):
         net = learned_aim.AimedQNetwork(
             features=make_features("learned_aim", env_params), env_params=env_params,
             hidden=tuple(config.hidden), num_actions=NUM_ACTIONS,
-            layer_norm=bool(config.layer_norm))
+            layer_norm=bool(config.layer_norm), refine=bool(config.aim_refine))
         q_values = net.apply
     else:
         features = make_features(config.features, env_params, config.aim_goal_bonus,
@@ -326,7 +326,9 @@ class Components(NamedTuple):
     # for every minibatch). `q_stored(params, stored)` is the network on a stored row.
     store: Callable
     q_stored: Callable
-    search_aim: Callable | None  # (env_state) -> the episode's aim; None where unused
+    # (env_state, params) -> the episode's aim (params: the learner's, for the learned aim that
+    # `aim_refine`'s teacher flies); None where unused
+    search_aim: Callable | None
     buffer: replay.Replay
     optimizer: optax.GradientTransformation
     grid: jax.Array  # the 5x5 action grid's accelerations
@@ -343,8 +345,8 @@ def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) 
         return Components(
             config=config, env=env, env_params=env_params, net=net, q_values=q_values,
             store=lambda obs, aim: obs, q_stored=q_values,
-            search_aim=skills.search_aim(config, env_params) if config.teacher == "aimed"
-            else None,
+            search_aim=_ignore_params(skills.search_aim(config, env_params))
+            if config.teacher == "aimed" else None,
             buffer=replay.make_replay(config.buffer_size, config.batch_size),
             optimizer=make_optimizer(), grid=env.action_grid(env_params),
             guide=Guide(skills.guide_action(config, env, env_params), _start_anywhere),
@@ -360,8 +362,12 @@ def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) 
             store = lambda obs, aim: features(obs)
         q_stored = net.apply
     search_aim = None
-    if config.features in ("aim", "advice") or config.teacher == "aimed":
-        def search_aim(env_state):
+    if config.aim_refine:  # the teacher flies the fitted aim network's (refined) aim
+        def search_aim(env_state, params):
+            return learned_aim.fitted_aim(params["params"]["aim"], env_state.puck_pos,
+                                          env_params, params["params"]["aim_offset"])
+    elif config.features in ("aim", "advice") or config.teacher == "aimed":
+        def search_aim(env_state, params):
             return aimed.aim(env_state.puck_pos, env_params, config.aim_goal_bonus,
                              config.aim_search)
     return Components(
@@ -372,6 +378,10 @@ def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) 
         guide=make_guide(config, env, env_params),
         advice_is_guide=config.features == "advice" and config.teacher == "aimed",
     )
+
+
+def _ignore_params(search_aim: Callable) -> Callable:
+    return lambda env_state, params: search_aim(env_state)
 
 
 def jump_init(hp: HParams) -> JumpStart:
@@ -418,11 +428,11 @@ def transition(c: Components, obs, action, reward, next_obs, terminated, done=No
     )
 
 
-def init_table(c: Components, env_key, guide_key, hp: HParams) -> Table:
+def init_table(c: Components, env_key, guide_key, hp: HParams, params) -> Table:
     obs, env_state = c.env.reset(env_key, c.env_params)
     guided = jax.random.bernoulli(guide_key, hp.eps_p)
     obs, env_state, plan = c.guide.start(guide_key, obs, env_state, guided)
-    aim = None if c.search_aim is None else c.search_aim(env_state)
+    aim = None if c.search_aim is None else c.search_aim(env_state, params)
     return Table(env_state, obs, exploration.ou_init(2), guided, jnp.float32(0), plan, aim)
 
 
@@ -440,14 +450,19 @@ def init(c: Components, key, hp: HParams) -> TrainState:
             aim = learned_aim.fit_aim(fit_key, params["params"]["aim"], c.env_params,
                                       c.config.aim_goal_bonus, c.config.aim_search)
         params = {**params, "params": {**params["params"], "aim": aim}}
+        if c.config.aim_refine:  # then the offset that the aim's flown returns ask for
+            offset = learned_aim.fit_offset(jax.random.fold_in(net_key, 2),
+                                            params["params"]["aim_offset"], aim, c.env_params)
+            params = {**params, "params": {**params["params"], "aim_offset": offset}}
     opt_state = _set_opt_hparams(c.optimizer.init(params), hp)
     key, guide_key = jax.random.split(key)
     if num_envs == 1:
-        tab = init_table(c, env_key, guide_key, hp)
+        tab = init_table(c, env_key, guide_key, hp, params)
     else:
         env_keys = jax.random.split(env_key, num_envs)
         guide_keys = jax.random.split(guide_key, num_envs)
-        tab = jax.vmap(partial(init_table, c), in_axes=(0, 0, None))(env_keys, guide_keys, hp)
+        tab = jax.vmap(partial(init_table, c), in_axes=(0, 0, None, None))(env_keys, guide_keys,
+                                                                           hp, params)
         key = jax.random.split(key, num_envs)  # each table draws from its own key
     one_obs = tab.obs if num_envs == 1 else tab.obs[0]
     one_obs = c.store(one_obs, jnp.float32(0))  # the row's shape only
@@ -528,13 +543,13 @@ def table_step(c: Components, tab: Table, params, hp: HParams, epsilon, act_key,
     return new_tab, stored, out
 
 
-def new_aims(c: Components, tab: Table, done):
+def new_aims(c: Components, tab: Table, done, params):
     """The aim of each table that starts a new episode; the search runs only at a step where
     some table's episode ended (a cond over all the tables: under an outer vmap over seeds it
     becomes a select, which searches at every step, once)."""
-    search = c.search_aim if c.config.num_envs == 1 else jax.vmap(c.search_aim)
+    search = c.search_aim if c.config.num_envs == 1 else jax.vmap(c.search_aim, (0, None))
     return jax.lax.cond(jnp.any(done),
-                        lambda: jnp.where(done, search(tab.env_state), tab.aim),
+                        lambda: jnp.where(done, search(tab.env_state, params), tab.aim),
                         lambda: tab.aim)
 
 
@@ -559,7 +574,7 @@ def step_tables(c: Components, ts: TrainState, hp: HParams, epsilon):
           horizon)
         buf = c.buffer.add_batch(ts.buffer, stored)
     if c.search_aim is not None:
-        tab = tab.replace(aim=new_aims(c, tab, out["done"]))
+        tab = tab.replace(aim=new_aims(c, tab, out["done"], ts.learner.params))
     return tab, buf, key, sample_key, out
 
 

@@ -8,6 +8,11 @@ its aim is the angle of the likeliest mode. `fit_aim` fits it by supervised lear
 drawn from the spawn box, each labelled by the teacher's search, before training starts: the
 search, and the impact model inside it, serve in training only.
 
+With `aim_refine`, `fit_offset` then improves on the teacher: the fitted aim, turned by a grid
+of small offsets, is flown by the teacher's controller through the env, and `OffsetNet` learns
+the offset of each puck that maximises those flown returns. The searched aim keeps a margin
+against its impact model's error; the strikes themselves say which side of it pays.
+
 `AimedQNetwork` is the Q-network of `features="learned_aim"`: the aim network's aim, with its
 gradient stopped (the fit is frozen), gives the closed-form plan features of that strike
 (`features.make_features("learned_aim")`: the contact point and the run-up start relative to
@@ -22,11 +27,14 @@ from collections.abc import Callable, Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
 from gdqn_jax.agents.networks import QNetwork
 from gdqn_jax.env import aimed
 from gdqn_jax.env.params import EnvParams
+from gdqn_jax.env.state import state_at, state_from_obs
+from gdqn_jax.env.strike import transition
 
 NUM_MODES = 3  # aimed.strike_mode: direct, off +y, off -y
 AIM_HIDDEN = (64, 64, 64)
@@ -40,6 +48,16 @@ FIT_STEPS = 4000
 FIT_BATCH = 512
 FIT_LR = 3e-3
 ANGLE_WEIGHT = 100.0  # rad^2 against the mode's cross-entropy: 0.1 rad of error costs 1 nat
+# The refinement by returns (`fit_offset`, docs/learning-study.md, round 7): on REFINE_PUCKS
+# pucks, the fitted aim turned by each of REFINE_OFFSETS is flown by the aimed teacher's
+# controller through the env, and a small network learns the offset that maximises those
+# flown returns (each offset scored by its worst return within +-REFINE_WINDOW grid steps).
+REFINE_STEP = float(np.deg2rad(0.1))
+REFINE_OFFSETS = (np.arange(-12, 13) * REFINE_STEP).astype(np.float32)  # +-1.2 degrees
+REFINE_WINDOW = 1  # grid steps each side: +-0.1 degrees
+REFINE_PUCKS = 4096
+REFINE_STEPS = 4000
+REFINE_BATCH = 16  # pucks flown in lockstep (a while loop under vmap runs to its slowest)
 
 
 def _spawn_box(params: EnvParams):
@@ -80,20 +98,50 @@ def aim_of(logits: jax.Array, angles: jax.Array) -> jax.Array:
     return _angle_of(angles, jnp.argmax(logits, axis=-1))
 
 
+def fitted_aim(aim_params, puck_pos: jax.Array, params: EnvParams,
+               offset_params=None) -> jax.Array:
+    """The fitted aim network's aim for a puck at rest at puck_pos [..., 2] (`aim_of`), plus
+    the refinement's offset where `offset_params` (OffsetNet's) are given."""
+    x = _scaled(puck_pos, params)
+    theta = aim_of(*AimNet().apply({"params": aim_params}, x))
+    if offset_params is not None:
+        theta = theta + OffsetNet().apply({"params": offset_params}, x)
+    return theta
+
+
+def refined_controller(net_params, params: EnvParams) -> Callable[[jax.Array], jax.Array]:
+    """obs [8] -> grid action: the aimed teacher's controller flying the run's refined aim
+    (`fitted_aim` of a `aim_refine` run's network parameters, `Policy.params`), with no search
+    and no impact model: the aim that the Q-network of that run sees, flown closed loop."""
+    w = net_params["params"]
+
+    def act(obs):
+        puck = jnp.stack([obs[..., 4], obs[..., 6]], axis=-1)
+        theta = fitted_aim(w["aim"], puck, params, w["aim_offset"])
+        return aimed.aimed_teacher_action(state_from_obs(obs), params, 0.0, theta)
+
+    return act
+
+
 class AimedQNetwork(nn.Module):
-    """Q(s, .) on raw obs [..., 8]: `features(obs, aim)` of the aim network's (frozen) aim."""
+    """Q(s, .) on raw obs [..., 8]: `features(obs, aim)` of the aim network's (frozen) aim,
+    plus the offset network's with `refine`."""
 
     features: Callable  # (obs, aim) -> the Q-network's input (make_features("learned_aim"))
     env_params: EnvParams
     hidden: Sequence[int] = (256, 256)
     num_actions: int = 25
     layer_norm: bool = False
+    refine: bool = False  # the aim plus a refinement offset (OffsetNet "aim_offset")
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         obs = jnp.asarray(obs, jnp.float32)
-        logits, angles = AimNet(name="aim")(puck_input(obs, self.env_params))
-        theta = jax.lax.stop_gradient(aim_of(logits, angles))
+        x = puck_input(obs, self.env_params)
+        theta = aim_of(*AimNet(name="aim")(x))
+        if self.refine:
+            theta = theta + OffsetNet(name="aim_offset")(x)
+        theta = jax.lax.stop_gradient(theta)
         x = self.features(obs, theta)
         return QNetwork(self.hidden, self.num_actions, self.layer_norm, name="q")(x)
 
@@ -103,6 +151,109 @@ def aim_labels(pucks: jax.Array, params: EnvParams, goal_bonus: float, search: s
     theta = jax.vmap(lambda p: aimed.aim(p, params, goal_bonus, search))(pucks)
     mode = jax.vmap(lambda p, t: aimed.strike_mode(p, t, params))(pucks, theta)
     return theta, mode
+
+
+def flown_return(puck: jax.Array, theta: jax.Array, params: EnvParams) -> jax.Array:
+    """The return of one episode from the layout `puck`, the mallet at home, flown by the aimed
+    teacher's controller towards the contact normal `theta` (fixed over the episode): the
+    env's rewards summed until the episode ends (a while loop: it stops at the end)."""
+
+    def cond(carry):
+        return ~carry[1]
+
+    def body(carry):
+        state, _, ret = carry
+        ix, iy, _ = aimed.aimed_accel_levels(state, params, 0.0, theta)
+        accel = aimed.grid_levels(params)[jnp.stack([ix, iy])]
+        state, reward, terminated, truncated, _ = transition(state, accel, params)
+        return state, terminated | truncated, ret + reward
+
+    init = (state_at(params, puck), jnp.bool_(False), jnp.float32(0))
+    return jax.lax.while_loop(cond, body, init)[2]
+
+
+def flown_returns(pucks: jax.Array, theta: jax.Array, offsets: jax.Array,
+                  params: EnvParams) -> jax.Array:
+    """[N, K]: `flown_return` of each puck [N, 2] towards its aim theta [N] turned by each of
+    `offsets` [K]."""
+
+    def one(args):
+        puck, th = args
+        return jax.vmap(lambda o: flown_return(puck, th + o, params))(offsets)
+
+    return jax.lax.map(one, (pucks, theta), batch_size=REFINE_BATCH)
+
+
+def window_min(returns: jax.Array, window: int) -> jax.Array:
+    """Each offset's worst return [..., K] within +-`window` grid steps of it; steps beyond
+    either end of the grid are left out (an end is scored by what lies inside)."""
+    if window == 0:
+        return returns
+    k = returns.shape[-1]
+    pad = [(0, 0)] * (returns.ndim - 1) + [(window, window)]
+    padded = jnp.pad(returns, pad, constant_values=jnp.inf)
+    return jnp.min(jnp.stack([padded[..., i:i + k] for i in range(2 * window + 1)]), axis=0)
+
+
+def interpolated_return(returns: jax.Array, offset: jax.Array, offsets: jax.Array) -> jax.Array:
+    """The piecewise-linear interpolation [N] of returns [N, K], given on the evenly spaced
+    grid `offsets` [K], at offset [N] (clipped to the grid): a differentiable score of an
+    offset between the flown ones."""
+    k = offsets.shape[0]
+    step = offsets[1] - offsets[0]
+    u = jnp.clip((offset - offsets[0]) / step, 0.0, k - 1.0)
+    i = jnp.minimum(jnp.floor(u).astype(jnp.int32), k - 2)
+    f = u - i
+    r0 = jnp.take_along_axis(returns, i[:, None], axis=1)[:, 0]
+    r1 = jnp.take_along_axis(returns, i[:, None] + 1, axis=1)[:, 0]
+    return r0 + f * (r1 - r0)
+
+
+class OffsetNet(nn.Module):
+    """Scaled puck position [..., 2] -> an offset of the fitted aim [...] in rad, within the
+    refinement's grid (tanh-bounded)."""
+
+    hidden: Sequence[int] = AIM_HIDDEN
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        for size in self.hidden:
+            x = nn.relu(nn.Dense(size)(x))
+        return jnp.tanh(nn.Dense(1)(x)[..., 0]) * float(np.max(REFINE_OFFSETS))
+
+
+def fit_offset(key: jax.Array, offset_params, aim_params, params: EnvParams):
+    """`offset_params` (OffsetNet's) fitted to maximise the flown returns of the fitted aim
+    network's aim plus the offset: on REFINE_PUCKS pucks drawn from the spawn box, each
+    puck's aim turned by each of REFINE_OFFSETS is flown by the aimed teacher's controller
+    (`flown_returns`: the env, in training only, is the judge), each offset scored by its
+    worst return within +-REFINE_WINDOW grid steps (`window_min`); then Adam ascends the
+    mean interpolated score (`interpolated_return`) for REFINE_STEPS minibatch steps. The
+    search scores a strike by the impact model at the speed its run-up allows and keeps a
+    margin (aimed.AIM_MARGIN) against the model's error; the flown returns say which side of
+    the margin pays, which a smooth function of the puck can learn only in part (round 7)."""
+    puck_key, batch_key = jax.random.split(key)
+    lo, hi = _spawn_box(params)
+    pucks = jax.random.uniform(puck_key, (REFINE_PUCKS, 2), minval=lo, maxval=hi)
+    x = _scaled(pucks, params)
+    base = jax.lax.stop_gradient(aim_of(*AimNet().apply({"params": aim_params}, x)))
+    offsets = jnp.asarray(REFINE_OFFSETS)
+    score = window_min(flown_returns(pucks, base, offsets, params), REFINE_WINDOW)
+    net = OffsetNet()
+    opt = optax.adam(optax.cosine_decay_schedule(FIT_LR, REFINE_STEPS))
+
+    def loss(w, i):
+        return -jnp.mean(interpolated_return(score[i], net.apply({"params": w}, x[i]), offsets))
+
+    def step(carry, k):
+        w, state = carry
+        grads = jax.grad(loss)(w, jax.random.randint(k, (FIT_BATCH,), 0, REFINE_PUCKS))
+        updates, state = opt.update(grads, state, w)
+        return (optax.apply_updates(w, updates), state), None
+
+    (offset_params, _), _ = jax.lax.scan(step, (offset_params, opt.init(offset_params)),
+                                         jax.random.split(batch_key, REFINE_STEPS))
+    return offset_params
 
 
 def fit_aim(key: jax.Array, aim_params, params: EnvParams, goal_bonus: float = 0.0,
