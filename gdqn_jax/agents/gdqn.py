@@ -452,7 +452,8 @@ def init(c: Components, key, hp: HParams) -> TrainState:
         params = {**params, "params": {**params["params"], "aim": aim}}
         if c.config.aim_refine:  # then the offset that the aim's flown returns ask for
             offset = learned_aim.fit_offset(jax.random.fold_in(net_key, 2),
-                                            params["params"]["aim_offset"], aim, c.env_params)
+                                            params["params"]["aim_offset"], aim, c.env_params,
+                                            c.config.aim_goal_bonus)
             params = {**params, "params": {**params["params"], "aim_offset": offset}}
     opt_state = _set_opt_hparams(c.optimizer.init(params), hp)
     key, guide_key = jax.random.split(key)

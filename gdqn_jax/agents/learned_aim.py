@@ -153,33 +153,36 @@ def aim_labels(pucks: jax.Array, params: EnvParams, goal_bonus: float, search: s
     return theta, mode
 
 
-def flown_return(puck: jax.Array, theta: jax.Array, params: EnvParams) -> jax.Array:
+def flown_return(puck: jax.Array, theta: jax.Array, params: EnvParams,
+                 goal_bonus: float = 0.0) -> jax.Array:
     """The return of one episode from the layout `puck`, the mallet at home, flown by the aimed
     teacher's controller towards the contact normal `theta` (fixed over the episode): the
-    env's rewards summed until the episode ends (a while loop: it stops at the end)."""
+    env's rewards summed until the episode ends (a while loop: it stops at the end), plus
+    `goal_bonus` if it ends in a goal (the teacher's search prefers goals by as much)."""
 
     def cond(carry):
         return ~carry[1]
 
     def body(carry):
-        state, _, ret = carry
+        state, _, ret, _ = carry
         ix, iy, _ = aimed.aimed_accel_levels(state, params, 0.0, theta)
         accel = aimed.grid_levels(params)[jnp.stack([ix, iy])]
-        state, reward, terminated, truncated, _ = transition(state, accel, params)
-        return state, terminated | truncated, ret + reward
+        state, reward, terminated, truncated, info = transition(state, accel, params)
+        return state, terminated | truncated, ret + reward, info["goal"]
 
-    init = (state_at(params, puck), jnp.bool_(False), jnp.float32(0))
-    return jax.lax.while_loop(cond, body, init)[2]
+    init = (state_at(params, puck), jnp.bool_(False), jnp.float32(0), jnp.bool_(False))
+    _, _, ret, goal = jax.lax.while_loop(cond, body, init)
+    return ret + jnp.where(goal, goal_bonus, 0.0) if goal_bonus else ret
 
 
 def flown_returns(pucks: jax.Array, theta: jax.Array, offsets: jax.Array,
-                  params: EnvParams) -> jax.Array:
+                  params: EnvParams, goal_bonus: float = 0.0) -> jax.Array:
     """[N, K]: `flown_return` of each puck [N, 2] towards its aim theta [N] turned by each of
     `offsets` [K]."""
 
     def one(args):
         puck, th = args
-        return jax.vmap(lambda o: flown_return(puck, th + o, params))(offsets)
+        return jax.vmap(lambda o: flown_return(puck, th + o, params, goal_bonus))(offsets)
 
     return jax.lax.map(one, (pucks, theta), batch_size=REFINE_BATCH)
 
@@ -222,12 +225,13 @@ class OffsetNet(nn.Module):
         return jnp.tanh(nn.Dense(1)(x)[..., 0]) * float(np.max(REFINE_OFFSETS))
 
 
-def fit_offset(key: jax.Array, offset_params, aim_params, params: EnvParams):
+def fit_offset(key: jax.Array, offset_params, aim_params, params: EnvParams,
+               goal_bonus: float = 0.0):
     """`offset_params` (OffsetNet's) fitted to maximise the flown returns of the fitted aim
     network's aim plus the offset: on REFINE_PUCKS pucks drawn from the spawn box, each
     puck's aim turned by each of REFINE_OFFSETS is flown by the aimed teacher's controller
-    (`flown_returns`: the env, in training only, is the judge), each offset scored by its
-    worst return within +-REFINE_WINDOW grid steps (`window_min`); then Adam ascends the
+    (`flown_returns`: the env, in training only, is the judge; a goal earns `goal_bonus` more,
+    as in the teacher's search), each offset scored by its worst return within +-REFINE_WINDOW grid steps (`window_min`); then Adam ascends the
     mean interpolated score (`interpolated_return`) for REFINE_STEPS minibatch steps. The
     search scores a strike by the impact model at the speed its run-up allows and keeps a
     margin (aimed.AIM_MARGIN) against the model's error; the flown returns say which side of
@@ -238,7 +242,7 @@ def fit_offset(key: jax.Array, offset_params, aim_params, params: EnvParams):
     x = _scaled(pucks, params)
     base = jax.lax.stop_gradient(aim_of(*AimNet().apply({"params": aim_params}, x)))
     offsets = jnp.asarray(REFINE_OFFSETS)
-    score = window_min(flown_returns(pucks, base, offsets, params), REFINE_WINDOW)
+    score = window_min(flown_returns(pucks, base, offsets, params, goal_bonus), REFINE_WINDOW)
     net = OffsetNet()
     opt = optax.adam(optax.cosine_decay_schedule(FIT_LR, REFINE_STEPS))
 

@@ -27,14 +27,17 @@ def test_the_flown_return_is_the_rollouts_return_of_the_teacher_flying_that_aim(
     @jax.jit
     def both(theta):
         teacher = OnState(lambda s: aimed.aimed_teacher_action(s, PARAMS, 100.0, theta))
+        out = rollout(ENV, PARAMS, PUCK, teacher)
         return (learned_aim.flown_return(PUCK, theta, PARAMS),
-                rollout(ENV, PARAMS, PUCK, teacher).ret)
+                learned_aim.flown_return(PUCK, theta, PARAMS, 100.0), out.ret, out.goal)
 
     theta = aimed.aim(PUCK, PARAMS, 100.0, "modes")
-    got = [both(t) for t in (theta, theta + 0.01, theta - 0.02)]
-    for flown, played in got:
+    got = [both(t) for t in (theta, theta + 0.01, theta - 0.02, theta + 0.3)]
+    for flown, bonused, played, goal in got:
         np.testing.assert_allclose(float(flown), float(played), rtol=1e-6)
-    assert len({float(f) for f, _ in got}) == 3  # the aim matters
+        np.testing.assert_allclose(float(bonused), float(played) + 100.0 * bool(goal), rtol=1e-6)
+    assert len({float(g[0]) for g in got}) == 4  # the aim matters
+    assert {bool(g[3]) for g in got} == {True, False}  # a goal, and a miss (turned by 17 deg)
 
 
 def test_the_window_min_and_the_interpolation_by_hand():
@@ -54,7 +57,7 @@ def test_a_refinement_offset_learns_the_side_that_pays(monkeypatch):
     # with y > 0 and -0.6 for y < 0: the fitted offset network must find each side
     best = np.deg2rad(0.6)
 
-    def fake_returns(pucks, theta, offsets, params):
+    def fake_returns(pucks, theta, offsets, params, goal_bonus=0.0):
         want = jnp.where(pucks[:, 1:2] > 0, best, -best)
         return 600.0 - 5e4 * (offsets[None, :] - want) ** 2
 
