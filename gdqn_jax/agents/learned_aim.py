@@ -172,7 +172,7 @@ def flown_return(puck: jax.Array, theta: jax.Array, params: EnvParams,
 
     init = (state_at(params, puck), jnp.bool_(False), jnp.float32(0), jnp.bool_(False))
     _, _, ret, goal = jax.lax.while_loop(cond, body, init)
-    return ret + jnp.where(goal, goal_bonus, 0.0) if goal_bonus else ret
+    return ret + jnp.where(goal, goal_bonus, 0.0)
 
 
 def flown_returns(pucks: jax.Array, theta: jax.Array, offsets: jax.Array,

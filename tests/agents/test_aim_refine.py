@@ -23,23 +23,6 @@ ENV, PARAMS = StrikeEnv(), make_params("paper")
 PUCK = jnp.float32([-9.80745792388916, 3.1907596588134766])
 
 
-def test_the_flown_return_is_the_rollouts_return_of_the_teacher_flying_that_aim():
-    @jax.jit
-    def both(theta):
-        teacher = OnState(lambda s: aimed.aimed_teacher_action(s, PARAMS, 100.0, theta))
-        out = rollout(ENV, PARAMS, PUCK, teacher)
-        return (learned_aim.flown_return(PUCK, theta, PARAMS),
-                learned_aim.flown_return(PUCK, theta, PARAMS, 100.0), out.ret, out.goal)
-
-    theta = aimed.aim(PUCK, PARAMS, 100.0, "modes")
-    got = [both(t) for t in (theta, theta + 0.01, theta - 0.02, theta + 0.3)]
-    for flown, bonused, played, goal in got:
-        np.testing.assert_allclose(float(flown), float(played), rtol=1e-6)
-        np.testing.assert_allclose(float(bonused), float(played) + 100.0 * bool(goal), rtol=1e-6)
-    assert len({float(g[0]) for g in got}) == 4  # the aim matters
-    assert {bool(g[3]) for g in got} == {True, False}  # a goal, and a miss (turned by 17 deg)
-
-
 def test_the_window_min_and_the_interpolation_by_hand():
     r = jnp.float32([[9.0, 1.0, 3.0, 4.0, 4.0]])
     np.testing.assert_array_equal(learned_aim.window_min(r, 0), r)
@@ -73,13 +56,30 @@ def test_a_refinement_offset_learns_the_side_that_pays(monkeypatch):
     np.testing.assert_allclose(got, [0.6, 0.6, -0.6, -0.6], atol=0.15)
 
 
-def test_the_flown_returns_find_a_better_strike_where_the_searched_aims_margin_costs():
+def test_the_flown_returns_are_the_rollouts_and_beat_the_searched_aim_where_its_margin_costs():
+    # the refinement's grid, and one offset of 17 degrees that misses
+    offsets = jnp.concatenate([jnp.asarray(learned_aim.REFINE_OFFSETS), jnp.float32([0.3])])
+
+    @jax.jit  # one program
+    def flown_and_played(theta):
+        def played(t):
+            teacher = OnState(lambda s: aimed.aimed_teacher_action(s, PARAMS, 100.0, t))
+            out = rollout(ENV, PARAMS, PUCK, teacher)
+            return out.ret, out.goal
+
+        return (learned_aim.flown_returns(PUCK[None], theta[None], offsets, PARAMS)[0],
+                learned_aim.flown_returns(PUCK[None], theta[None], offsets, PARAMS, 100.0)[0],
+                *jax.vmap(played)(theta + offsets))
+
     theta = aimed.aim(PUCK, PARAMS, 100.0, "modes")
-    offsets = jnp.asarray(learned_aim.REFINE_OFFSETS)
-    r = jax.jit(learned_aim.flown_returns)(PUCK[None], theta[None], offsets, PARAMS)[0]
-    centre = len(offsets) // 2
-    gain = float(jnp.max(learned_aim.window_min(r, learned_aim.REFINE_WINDOW)) - r[centre])
-    assert gain > 10.0, gain  # measured: about 50 of some 600
+    flown, bonused, ret, goal = (np.asarray(x) for x in flown_and_played(theta))
+    np.testing.assert_allclose(flown, ret, rtol=1e-6)
+    np.testing.assert_allclose(bonused, ret + 100.0 * goal, rtol=1e-6)
+    assert goal[centre := len(learned_aim.REFINE_OFFSETS) // 2] and not goal.all()  # and misses
+    assert len(np.unique(flown)) > 5  # the aim matters
+    best = float(np.max(learned_aim.window_min(jnp.asarray(flown[:-1]),
+                                               learned_aim.REFINE_WINDOW)))
+    assert best - flown[centre] > 10.0, (best, flown[centre])  # measured: about 50 of some 600
 
 
 CFG = TrainConfig(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8, hidden=(8,),
