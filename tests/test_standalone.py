@@ -124,3 +124,17 @@ def test_the_search_check_sees_the_search_in_an_aim_policy():
     params = gdqn_jax.make()[1]
     teacher = lambda o: aimed.aimed_teacher_action(aimed.state_from_obs(o), params, 100.0)
     assert _search_shapes(teacher, jnp.zeros(8, jnp.float32))
+
+
+def test_the_refined_controller_holds_no_search():
+    # `aim_refine`'s controller flies the two aim networks' aim: no search at run time
+    from gdqn_jax.agents import learned_aim
+    from gdqn_jax.agents.features import make_features
+
+    params = gdqn_jax.make()[1]
+    net = learned_aim.AimedQNetwork(features=make_features("learned_aim", params),
+                                    env_params=params, hidden=(8,), refine=True)
+    obs = jnp.zeros(8, jnp.float32)
+    w = jax.jit(net.init)(jax.random.key(0), obs)
+    assert set(w["params"]) == {"aim", "aim_offset", "q"}
+    assert _search_shapes(learned_aim.refined_controller(w, params), obs) == set()
