@@ -14,7 +14,9 @@ refinement's grid of offsets (learned_aim.REFINE_OFFSETS) around the searched ai
 fitted on the first set in two ways, and scored on the second by the flown return at its
 nearest grid offset, over the teacher's: (a) regression of the aim network onto each puck's
 best offset by its worst return within +-w steps; (b) the offset network maximising the
-interpolated flown returns (`learned_aim.fit_offset`'s objective), on the first N pucks.
+interpolated flown returns (`learned_aim.fit_offset`'s objective), on the first N pucks; (c) the
+same with the run-up's arrival phases as inputs too (where within a step each axis's full-effort
+run-up from its start would reach the contact point), which might order the sides by time.
 """
 
 from __future__ import annotations
@@ -89,6 +91,26 @@ def _fit(loss, init, steps, n):
     return go(init)
 
 
+def arrival_phases(pucks, theta, params):
+    """[N, 6]: sin and cos of the fractional step at which each axis's run-up from rest at its
+    start reaches the contact point, and the run-up room per axis (over 10)."""
+
+    def one(p, t):
+        n, c, sign, start, room, inside = aimed._plan_axes(p, t, params)
+        lo, hi = aimed._axis_box(params, 0.0)
+        back = jnp.where(sign > 0, lo, -hi)
+        tau = jax.vmap(aimed.run_up, in_axes=(0, None, 0, 0, None))(
+            sign * start, 0.0, sign * c, back - 1.0, params)[0]
+        phase = 2 * jnp.pi * (tau / params.dt - jnp.floor(tau / params.dt))
+        return jnp.concatenate([jnp.sin(phase), jnp.cos(phase), room / 10.0])
+
+    return jax.jit(jax.vmap(one))(jnp.asarray(pucks), jnp.asarray(theta))
+
+
+class _OffsetOf(la.OffsetNet):
+    """OffsetNet on any inputs."""
+
+
 def pucks(args, params):
     lo, hi = la._spawn_box(params)
     offsets = jnp.asarray(la.REFINE_OFFSETS)
@@ -143,6 +165,19 @@ def pucks(args, params):
                      la.REFINE_STEPS, n)
             off_b = np.asarray(net.apply({"params": v}, xb))
             print(f"(b) offset network, {n} pucks, window {w}: held out {held_out(off_b):.4f}")
+    # (c) the arrival phases as inputs too, window 1, every puck of the first set
+    fa = jnp.concatenate([xa, arrival_phases(pa, ta, params)], -1)
+    fb = jnp.concatenate([xb, arrival_phases(pb, tb, params)], -1)
+    score = la.window_min(jnp.asarray(ra), 1)
+    net = _OffsetOf()
+
+    def loss_c(v, i):
+        return -jnp.mean(la.interpolated_return(score[i], net.apply({"params": v}, fa[i]),
+                                                offsets))
+
+    v = _fit(loss_c, net.init(jax.random.key(0), fa[:1])["params"], la.REFINE_STEPS, len(pa))
+    off_b = np.asarray(net.apply({"params": v}, fb))
+    print(f"(c) offset network with the arrival phases, window 1: held out {held_out(off_b):.4f}")
 
 
 def main(argv=None):
