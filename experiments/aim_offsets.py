@@ -16,7 +16,9 @@ nearest grid offset, over the teacher's: (a) regression of the aim network onto 
 best offset by its worst return within +-w steps; (b) the offset network maximising the
 interpolated flown returns (`learned_aim.fit_offset`'s objective), on the first N pucks; (c) the
 same with the run-up's arrival phases as inputs too (where within a step each axis's full-effort
-run-up from its start would reach the contact point), which might order the sides by time.
+run-up from its start would reach the contact point), which might order the sides by time; (d)
+the mean offset of 4 offset networks, each fitted on its own 4,096 pucks of the first set.
+`--parts` picks which of a-d to fit.
 """
 
 from __future__ import annotations
@@ -136,7 +138,7 @@ def pucks(args, params):
         ratio = ra[np.arange(len(ra)), pick].mean() / ra[:, centre].mean()
         print(f"exact per puck, window {w}: {ratio:.4f}")
     xa, xb = la._scaled(pa, params), la._scaled(pb, params)
-    for w in (1, 2, 3):  # (a) regression onto the refined aims
+    for w in ((1, 2, 3) if "a" in args.parts else ()):  # (a) regression onto the refined aims
         target = jnp.asarray(ta + grid[best_by_window(ra, w)])
         mode = jax.vmap(lambda q, t: aimed.strike_mode(q, t, params))(pa, target)
         net = la.AimNet()
@@ -151,7 +153,7 @@ def pucks(args, params):
         aim_b = np.asarray(la.aim_of(*net.apply({"params": v}, xb)))
         print(f"(a) regression onto the best by window {w}: held out {held_out(aim_b - tb):.4f}")
     for n in (args.pucks, 8192, 4096):  # (b) the offset network on the flown returns
-        if n > args.pucks:
+        if n > args.pucks or "b" not in args.parts:
             continue
         for w in (0, 1, 2):
             score = la.window_min(jnp.asarray(ra[:n]), w)
@@ -165,7 +167,28 @@ def pucks(args, params):
                      la.REFINE_STEPS, n)
             off_b = np.asarray(net.apply({"params": v}, xb))
             print(f"(b) offset network, {n} pucks, window {w}: held out {held_out(off_b):.4f}")
-    # (c) the arrival phases as inputs too, window 1, every puck of the first set
+    if "c" in args.parts:
+        arrival(params, pa, ta, ra, pb, tb, xa, xb, offsets, held_out)
+    if "d" in args.parts:  # (d) bagging: the mean of 4 offset networks on disjoint pucks
+        score = la.window_min(jnp.asarray(ra), 1)
+        means = []
+        for i in range(4):
+            part = slice(4096 * i, 4096 * (i + 1))
+            net = la.OffsetNet()
+
+            def loss_d(v, j, net=net, s=score[part], x=xa[part]):
+                return -jnp.mean(la.interpolated_return(s[j], net.apply({"params": v}, x[j]),
+                                                        offsets))
+
+            v = _fit(loss_d, net.init(jax.random.key(i), jnp.zeros(2))["params"],
+                     la.REFINE_STEPS, 4096)
+            means.append(np.asarray(net.apply({"params": v}, xb)))
+        print(f"(d) single networks: {', '.join(f'{held_out(m):.4f}' for m in means)}; "
+              f"their mean offset: held out {held_out(np.mean(means, 0)):.4f}")
+
+
+def arrival(params, pa, ta, ra, pb, tb, xa, xb, offsets, held_out):
+    """(c): the offset network with the arrival phases as inputs too, window 1."""
     fa = jnp.concatenate([xa, arrival_phases(pa, ta, params)], -1)
     fb = jnp.concatenate([xb, arrival_phases(pb, tb, params)], -1)
     score = la.window_min(jnp.asarray(ra), 1)
@@ -188,6 +211,7 @@ def main(argv=None):
     lay.add_argument("--num", type=int, default=61)
     puc = sub.add_parser("pucks")
     puc.add_argument("--pucks", type=int, default=16384)
+    puc.add_argument("--parts", default="abcd", help="which fits to run (letters of a-d)")
     args = p.parse_args(argv)
     _, params = gdqn_jax.make()
     (layouts if args.what == "layouts" else pucks)(args, params)
