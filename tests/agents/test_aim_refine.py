@@ -89,15 +89,19 @@ CFG = TrainConfig(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8
 
 
 @pytest.fixture
-def small_fit(monkeypatch):
-    # the subject is the trainer, not the fits
-    for name, value in (("FIT_PUCKS", 16), ("FIT_STEPS", 5), ("FIT_BATCH", 8),
-                        ("REFINE_OFFSETS", learned_aim.REFINE_OFFSETS[10:15]),
-                        ("REFINE_PUCKS", 8), ("REFINE_STEPS", 5), ("REFINE_BATCH", 4)):
+def no_fits(monkeypatch):
+    # the subject is the trainer's use of the two networks, not their fits: the aim network
+    # keeps its initial weights, and the flown returns are a landscape that asks for +0.6 deg
+    def fake_returns(pucks, theta, offsets, params, goal_bonus=0.0):
+        return 600.0 - 5e4 * (offsets[None, :] - np.deg2rad(0.6)) ** 2 + 0.0 * pucks[:, :1]
+
+    monkeypatch.setattr(learned_aim, "fit_aim", lambda key, w, *args, **kwargs: w)
+    monkeypatch.setattr(learned_aim, "flown_returns", fake_returns)
+    for name, value in (("REFINE_PUCKS", 64), ("REFINE_STEPS", 50), ("FIT_BATCH", 16)):
         monkeypatch.setattr(learned_aim, name, value)
 
 
-def test_the_trainers_teacher_flies_the_refined_aim(small_fit):
+def test_the_trainers_teacher_flies_the_refined_aim(no_fits):
     hp = make_hparams("gdqn", eps_p=0.0, epsilon_warmup=0, epsilon_end=0.5)
     trainer = make_train(CFG, ENV, PARAMS)
     ts = jax.jit(trainer.init)(jax.random.key(3), hp)
@@ -106,11 +110,12 @@ def test_the_trainers_teacher_flies_the_refined_aim(small_fit):
     def fitted(tables, offset=off):
         return learned_aim.fitted_aim(w, tables.env_state.puck_pos, PARAMS, offset)
 
-    np.testing.assert_array_equal(ts.tables.aim, fitted(ts.tables))
+    # (the same function in another program: equal to a few units in the last place)
+    np.testing.assert_allclose(ts.tables.aim, fitted(ts.tables), rtol=1e-6)
     assert not np.array_equal(np.asarray(ts.tables.aim), np.asarray(fitted(ts.tables, None)))
     ts2, m = jax.jit(trainer.run_chunk)(ts, hp)
     assert int(m.episodes) >= 1  # new episodes began, each with its own refined aim
-    np.testing.assert_array_equal(ts2.tables.aim, fitted(ts2.tables))
+    np.testing.assert_allclose(ts2.tables.aim, fitted(ts2.tables), rtol=1e-6)
     # the aim and offset networks stay as fitted
     for a, b in zip(jax.tree.leaves((w, off)), jax.tree.leaves(
             (ts2.params["params"]["aim"], ts2.params["params"]["aim_offset"])), strict=True):
