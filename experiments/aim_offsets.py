@@ -109,6 +109,18 @@ def arrival_phases(pucks, theta, params):
     return jax.jit(jax.vmap(one))(jnp.asarray(pucks), jnp.asarray(theta))
 
 
+def other_side(p, side, chunk=1024):
+    """The fraction of pucks p [N, 2] whose nearest other puck has the opposite sign of `side`
+    (pucks with side 0, or whose neighbour's is 0, left out)."""
+    near = np.empty(len(p), int)
+    for i in range(0, len(p), chunk):
+        d = ((p[i:i + chunk, None, :] - p[None, :, :]) ** 2).sum(-1)
+        d[np.arange(d.shape[0]), np.arange(i, i + d.shape[0])] = np.inf
+        near[i:i + chunk] = d.argmin(1)
+    both = (side != 0) & (side[near] != 0)
+    return float(np.mean(side[both] != side[near][both]))
+
+
 class _OffsetOf(la.OffsetNet):
     """OffsetNet on any inputs."""
 
@@ -129,9 +141,12 @@ def pucks(args, params):
     (pa, ta, ra), (pb, tb, rb) = sets
     centre = len(grid) // 2
 
+    def on(r, offset):  # the flown return at the nearest grid offset, over the teacher's
+        idx = np.clip(np.round(offset / la.REFINE_STEP).astype(int) + centre, 0, len(grid) - 1)
+        return r[np.arange(len(r)), idx].mean() / r[:, centre].mean()
+
     def held_out(offset_b):
-        idx = np.clip(np.round(offset_b / la.REFINE_STEP).astype(int) + centre, 0, len(grid) - 1)
-        return rb[np.arange(len(rb)), idx].mean() / rb[:, centre].mean()
+        return on(rb, offset_b)
 
     for w in (0, 1, 2):
         pick = best_by_window(ra, w)
@@ -150,8 +165,13 @@ def pucks(args, params):
 
         v = _fit(loss, net.init(jax.random.key(0), jnp.zeros(2))["params"], la.FIT_STEPS,
                  len(pa))
-        aim_b = np.asarray(la.aim_of(*net.apply({"params": v}, xb)))
-        print(f"(a) regression onto the best by window {w}: held out {held_out(aim_b - tb):.4f}")
+        aim_a, aim_b = (np.asarray(la.aim_of(*net.apply({"params": v}, x))) for x in (xa, xb))
+        print(f"(a) regression onto the best by window {w}: held out {held_out(aim_b - tb):.4f}"
+              f", on its own pucks {on(ra, aim_a - ta):.4f}")
+        if w == 1:
+            side = np.sign(grid[best_by_window(ra, w)])
+            print(f"    pucks whose nearest neighbour's best offset (window {w}) lies on the "
+                  f"other side: {other_side(np.asarray(pa), side):.3f}")
     for n in (args.pucks, 8192, 4096):  # (b) the offset network on the flown returns
         if n > args.pucks or "b" not in args.parts:
             continue
