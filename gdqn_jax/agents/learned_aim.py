@@ -111,7 +111,7 @@ def fitted_aim(aim_params, puck_pos: jax.Array, params: EnvParams,
 
 def refined_controller(net_params, params: EnvParams) -> Callable[[jax.Array], jax.Array]:
     """obs [8] -> grid action: the aimed teacher's controller flying the run's refined aim
-    (`fitted_aim` of a `aim_refine` run's network parameters, `Policy.params`), with no search
+    (`fitted_aim` of an `aim_refine` run's network parameters, `Policy.params`), with no search
     and no impact model: the aim that the Q-network of that run sees, flown closed loop."""
     w = net_params["params"]
 
