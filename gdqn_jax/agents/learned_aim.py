@@ -232,10 +232,11 @@ def fit_offset(key: jax.Array, offset_params, aim_params, params: EnvParams,
     puck's aim turned by each of REFINE_OFFSETS is flown by the aimed teacher's controller
     (`flown_returns`: the env, in training only, is the judge; a goal earns `goal_bonus` more,
     as in the teacher's search), each offset scored by its worst return within
-    +-REFINE_WINDOW grid steps (`window_min`); then Adam ascends the mean interpolated score (`interpolated_return`) for REFINE_STEPS minibatch steps. The
-    search scores a strike by the impact model at the speed its run-up allows and keeps a
-    margin (aimed.AIM_MARGIN) against the model's error; the flown returns say which side of
-    the margin pays, which a smooth function of the puck can learn only in part (round 7)."""
+    +-REFINE_WINDOW grid steps (`window_min`); then Adam ascends the mean interpolated score
+    (`interpolated_return`) for REFINE_STEPS minibatch steps. The search scores a strike by
+    the impact model at the speed its run-up allows and keeps a margin (aimed.AIM_MARGIN)
+    against the model's error; the flown returns say which side of the margin pays, which a
+    smooth function of the puck can learn only in part (round 7)."""
     puck_key, batch_key = jax.random.split(key)
     lo, hi = _spawn_box(params)
     pucks = jax.random.uniform(puck_key, (REFINE_PUCKS, 2), minval=lo, maxval=hi)
