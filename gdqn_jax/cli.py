@@ -374,6 +374,13 @@ def cmd_play(args) -> int:
     if args.gif is not None and not args.gif.lower().endswith(".gif"):
         raise UsageError(f"--gif {args.gif!r}: the file name must end in .gif")
     policy = load_policy(args.dir, seed=args.seed, point=args.point)
+    if args.controller:
+        from gdqn_jax.policy import controller_policy
+
+        try:
+            policy = controller_policy(policy)
+        except ValueError as err:
+            raise UsageError(f"--controller: {err}") from None
     if xy is None:
         xy = fixed_layouts(policy.preset)[name]
     try:
@@ -381,7 +388,8 @@ def cmd_play(args) -> int:
     except ValueError as err:
         raise UsageError(f"--layout {args.layout}: {err}") from None
     played = play(policy, xy)
-    print(f"{policy.folder}: {policy.algo}, point {policy.point}, seed {policy.seed}, "
+    who = ", the refined controller" if args.controller else ""
+    print(f"{policy.folder}: {policy.algo}{who}, point {policy.point}, seed {policy.seed}, "
           f"checkpoint at env step {policy.env_steps}")
     yes = lambda b: "yes" if b else "no"
     print(f"layout {name} ({xy[0]:g}, {xy[1]:g}): return {played.ret:.4f}, steps {played.steps}, "
@@ -462,6 +470,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--layout", default="left", metavar="left|middle|right|x,y",
                     help="a fixed layout or the puck's x,y (a negative x as --layout=-5,1)")
     pl.add_argument("--gif", default=None, metavar="FILE.gif", help="write the strike as a GIF")
+    pl.add_argument("--controller", action="store_true",
+                    help="an aim_refine run: play the teacher's controller flying the run's "
+                         "refined aim instead of its Q-network")
     x = sub.add_parser("export", help="write one seed's policy (networks and config, no replay "
                                       "buffer) to a small file that load_policy and play take")
     x.add_argument("dir")

@@ -240,6 +240,26 @@ def _goal_policy(act_fn):
     return partial(_goal_act, act_fn)
 
 
+def controller_policy(policy: Policy) -> Policy:
+    """An `aim_refine` run's refined controller as a policy: the aimed teacher's controller
+    flying the run's learned, refined aim (`learned_aim.refined_controller`; no search, no
+    impact model). `act` and `grid_act` are its grid action; `q` stays the run's Q-network.
+    ValueError for a run without a refined aim."""
+    from gdqn_jax.agents import learned_aim
+
+    nets = policy.params.get("params", {}) if isinstance(policy.params, dict) else {}
+    if "aim_offset" not in nets:
+        raise ValueError(f"{policy.folder}: not an aim_refine run (no refined aim to fly)")
+    env_params = policy.env_params
+
+    def act_fn(params, obs):
+        one = lambda o: learned_aim.refined_controller(params, env_params)(o)
+        return jnp.vectorize(one, signature="(8)->()")(obs)
+
+    act = lambda obs: act_fn(policy.params, obs)
+    return dataclasses.replace(policy, act=act, grid_act=act, act_fn=act_fn)
+
+
 def play(policy: Policy, puck_xy, max_steps: int | None = None, goal=None) -> Played:
     """The greedy policy's episode from a layout: the recorded rollout (`env.rollout`) with the
     network parameters as its argument, ended by the episode's end or after `max_steps`.

@@ -11,7 +11,6 @@ import pytest
 
 from gdqn_jax import cli
 from gdqn_jax.agents import learned_aim
-from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train
 from gdqn_jax.env import aimed
 from gdqn_jax.env.params import make_params
 from gdqn_jax.env.rollout import OnState, rollout
@@ -82,12 +81,6 @@ def test_the_flown_returns_are_the_rollouts_and_beat_the_searched_aim_where_its_
     assert best - flown[centre] > 10.0, (best, flown[centre])  # measured: about 50 of some 600
 
 
-CFG = TrainConfig(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8, hidden=(8,),
-                  learning_starts=8, num_envs=2, teacher="aimed", imitation="every",
-                  demo_loss="ce", features="learned_aim", aim_search="modes",
-                  aim_goal_bonus=100.0, aim_refine=True, num_eval_layouts=2)
-
-
 @pytest.fixture
 def no_fits(monkeypatch):
     # the subject is the trainer's use of the two networks, not their fits: the aim network
@@ -101,32 +94,70 @@ def no_fits(monkeypatch):
         monkeypatch.setattr(learned_aim, name, value)
 
 
-def test_the_trainers_teacher_flies_the_refined_aim(no_fits):
-    hp = make_hparams("gdqn", eps_p=0.0, epsilon_warmup=0, epsilon_end=0.5)
-    trainer = make_train(CFG, ENV, PARAMS)
-    ts = jax.jit(trainer.init)(jax.random.key(3), hp)
-    w, off = ts.params["params"]["aim"], ts.params["params"]["aim_offset"]
+SETS = ["features=learned_aim", "teacher=aimed", "aim_search=modes", "aim_goal_bonus=100",
+        "aim_refine=1", "imitation=every", "demo_loss=ce", "eps_p=0.5", "num_envs=2",
+        "chunk_steps=120", "buffer_size=240", "batch_size=16", "learning_starts=32",
+        "hidden=16,16", "num_eval_layouts=2", "max_steps_in_episode=60"]
 
-    def fitted(tables, offset=off):
-        return learned_aim.fitted_aim(w, tables.env_state.puck_pos, PARAMS, offset)
 
-    # (the same function in another program: equal to a few units in the last place)
-    np.testing.assert_allclose(ts.tables.aim, fitted(ts.tables), rtol=1e-6)
-    assert not np.array_equal(np.asarray(ts.tables.aim), np.asarray(fitted(ts.tables, None)))
-    ts2, m = jax.jit(trainer.run_chunk)(ts, hp)
-    assert int(m.episodes) >= 1  # new episodes began, each with its own refined aim
-    np.testing.assert_allclose(ts2.tables.aim, fitted(ts2.tables), rtol=1e-6)
-    # the aim and offset networks stay as fitted
-    for a, b in zip(jax.tree.leaves((w, off)), jax.tree.leaves(
-            (ts2.params["params"]["aim"], ts2.params["params"]["aim_offset"])), strict=True):
-        np.testing.assert_array_equal(a, b)
+def test_a_refine_run_flies_the_refined_aim_and_plays_its_network_and_its_controller(
+        no_fits, tmp_path, capsys):
+    from gdqn_jax import runs
+    from gdqn_jax.env.params import fixed_layouts
+    from gdqn_jax.policy import controller_policy, load_policy, play
+    from gdqn_jax.runner import RunSpec, build
+
+    out = tmp_path / "run"
+    assert cli.main(["train", "--total-steps", "240", *[a for s in SETS for a in ("--set", s)],
+                     "--no-progress", "--no-gif", "--out", str(out)]) == 0
+    spec = RunSpec.from_json(runs.read_json(out / "config.json"))
+    prog = build(spec)
+    template = prog["init"](prog["keys"], prog["hparams"])  # (compiled by the run: cached)
+    ts = jax.tree.map(lambda x: x[0], runs.load_checkpoint(out, template)[0])
+    assert int(ts.episodes) >= 1  # episodes ended, and new ones began with their own aims
+    nets = ts.params["params"]
+    w, off = nets["aim"], nets["aim_offset"]
+
+    def fitted(puck, offset=off):
+        return learned_aim.fitted_aim(w, puck, PARAMS, offset)
+
+    # each table's carried aim is the two networks' aim of its puck (the same function in
+    # another program: equal to a few units in the last place), which the offset moved
+    puck = ts.tables.env_state.puck_pos
+    np.testing.assert_allclose(ts.tables.aim, fitted(puck), rtol=1e-6)
+    assert not np.array_equal(np.asarray(ts.tables.aim), np.asarray(fitted(puck, None)))
+    # both networks stay as fitted: the learner's equal the target's (copied at the start)
+    for name in ("aim", "aim_offset"):
+        same = jax.tree.map(np.array_equal, nets[name], ts.target_params["params"][name])
+        assert all(jax.tree.leaves(same)), name
     # every stored label is the controller's action towards its step's refined aim
-    data = jax.tree.map(lambda x: np.asarray(x)[:60], ts2.buffer.data)
-    theta = learned_aim.fitted_aim(w, jnp.stack([data.obs[:, 4], data.obs[:, 6]], -1), PARAMS,
-                                   off)
+    data = jax.tree.map(np.asarray, ts.buffer.data)
+    theta = fitted(jnp.stack([data.obs[:, 4], data.obs[:, 6]], -1))
     again = jax.jit(jax.vmap(lambda o, t: aimed.aimed_teacher_action(
         state_from_obs(o), PARAMS, 100.0, t)))(data.obs, theta)
     np.testing.assert_array_equal(data.teacher, again)
+    assert data.guided.any() and (~data.guided).any()
+    # loaded, the Q-network replays the run's evaluation; the controller flies the refined aim
+    pol = load_policy(out)
+    row = runs.read_csv(out / "metrics.csv")[-1]
+    left = fixed_layouts("paper")["left"]
+    assert runs.format_value(np.float32(play(pol, left).ret)) == row["eval_left_return"]
+    flown = play(controller_policy(pol), left)
+    capsys.readouterr()
+    assert cli.main(["play", str(out), "--controller", "--layout", "left"]) == 0
+    said = capsys.readouterr().out
+    assert "the refined controller" in said and f"return {flown.ret:.4f}," in said
+
+
+def test_the_controller_of_a_run_without_a_refined_aim_is_refused(tmp_path):
+    from gdqn_jax.policy import controller_policy
+
+    class Fake:  # only what controller_policy reads
+        params = {"params": {"aim": {}, "q": {}}}
+        folder = tmp_path
+
+    with pytest.raises(ValueError, match="not an aim_refine run"):
+        controller_policy(Fake())
 
 
 @pytest.mark.parametrize("sets", [
