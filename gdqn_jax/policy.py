@@ -252,8 +252,8 @@ def controller_policy(policy: Policy) -> Policy:
         raise ValueError(f"{policy.folder}: not an aim_refine run (no refined aim to fly)")
     env_params = policy.env_params
 
-    def act_fn(params, obs):
-        one = lambda o: learned_aim.refined_controller(params, env_params)(o)
+    def act_fn(params, obs):  # obs [..., 8]
+        one = learned_aim.refined_controller(params, env_params)
         return jnp.vectorize(one, signature="(8)->()")(obs)
 
     act = lambda obs: act_fn(policy.params, obs)

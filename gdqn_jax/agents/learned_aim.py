@@ -116,9 +116,9 @@ def refined_controller(net_params, params: EnvParams) -> Callable[[jax.Array], j
     w = net_params["params"]
 
     def act(obs):
-        puck = jnp.stack([obs[..., 4], obs[..., 6]], axis=-1)
-        theta = fitted_aim(w["aim"], puck, params, w["aim_offset"])
-        return aimed.aimed_teacher_action(state_from_obs(obs), params, 0.0, theta)
+        state = state_from_obs(obs)
+        theta = fitted_aim(w["aim"], state.puck_pos, params, w["aim_offset"])
+        return aimed.aimed_teacher_action(state, params, 0.0, theta)
 
     return act
 
@@ -225,6 +225,23 @@ class OffsetNet(nn.Module):
         return jnp.tanh(nn.Dense(1)(x)[..., 0]) * float(np.max(REFINE_OFFSETS))
 
 
+def adam_fit(key: jax.Array, weights, loss: Callable, steps: int, num: int):
+    """`weights` after `steps` Adam steps on `loss(weights, rows)`, each on FIT_BATCH rows drawn
+    uniformly with replacement from [0, num) by the steps' keys (`key` split), the rate
+    cosine-decayed from FIT_LR: the loop of every fit here (the aim, its offset, the skills')."""
+    opt = optax.adam(optax.cosine_decay_schedule(FIT_LR, steps))
+
+    def step(carry, k):
+        w, state = carry
+        grads = jax.grad(loss)(w, jax.random.randint(k, (FIT_BATCH,), 0, num))
+        updates, state = opt.update(grads, state, w)
+        return (optax.apply_updates(w, updates), state), None
+
+    (weights, _), _ = jax.lax.scan(step, (weights, opt.init(weights)),
+                                   jax.random.split(key, steps))
+    return weights
+
+
 def fit_offset(key: jax.Array, offset_params, aim_params, params: EnvParams,
                goal_bonus: float = 0.0):
     """`offset_params` (OffsetNet's) fitted to maximise the flown returns of the fitted aim
@@ -245,20 +262,11 @@ def fit_offset(key: jax.Array, offset_params, aim_params, params: EnvParams,
     offsets = jnp.asarray(REFINE_OFFSETS)
     score = window_min(flown_returns(pucks, base, offsets, params, goal_bonus), REFINE_WINDOW)
     net = OffsetNet()
-    opt = optax.adam(optax.cosine_decay_schedule(FIT_LR, REFINE_STEPS))
 
     def loss(w, i):
         return -jnp.mean(interpolated_return(score[i], net.apply({"params": w}, x[i]), offsets))
 
-    def step(carry, k):
-        w, state = carry
-        grads = jax.grad(loss)(w, jax.random.randint(k, (FIT_BATCH,), 0, REFINE_PUCKS))
-        updates, state = opt.update(grads, state, w)
-        return (optax.apply_updates(w, updates), state), None
-
-    (offset_params, _), _ = jax.lax.scan(step, (offset_params, opt.init(offset_params)),
-                                         jax.random.split(batch_key, REFINE_STEPS))
-    return offset_params
+    return adam_fit(batch_key, offset_params, loss, REFINE_STEPS, REFINE_PUCKS)
 
 
 def fit_aim(key: jax.Array, aim_params, params: EnvParams, goal_bonus: float = 0.0,
@@ -273,7 +281,6 @@ def fit_aim(key: jax.Array, aim_params, params: EnvParams, goal_bonus: float = 0
     theta, mode = aim_labels(pucks, params, goal_bonus, search)
     x = _scaled(pucks, params)
     net = AimNet()
-    opt = optax.adam(optax.cosine_decay_schedule(FIT_LR, FIT_STEPS))
 
     def loss(w, i):
         logits, angles = net.apply({"params": w}, x[i])
@@ -281,12 +288,4 @@ def fit_aim(key: jax.Array, aim_params, params: EnvParams, goal_bonus: float = 0
         err = _angle_of(angles, mode[i]) - theta[i]
         return jnp.mean(ce + ANGLE_WEIGHT * err**2)
 
-    def step(carry, k):
-        w, state = carry
-        grads = jax.grad(loss)(w, jax.random.randint(k, (FIT_BATCH,), 0, FIT_PUCKS))
-        updates, state = opt.update(grads, state, w)
-        return (optax.apply_updates(w, updates), state), None
-
-    (aim_params, _), _ = jax.lax.scan(step, (aim_params, opt.init(aim_params)),
-                                      jax.random.split(batch_key, FIT_STEPS))
-    return aim_params
+    return adam_fit(batch_key, aim_params, loss, FIT_STEPS, FIT_PUCKS)

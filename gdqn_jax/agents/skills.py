@@ -19,7 +19,6 @@ from collections.abc import Callable, Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
-import optax
 
 from gdqn_jax.agents import learned_aim
 from gdqn_jax.agents.features import make_features
@@ -138,22 +137,12 @@ def fit_goal_aim(key, aim_params, params: EnvParams, goal_bonus: float = 0.0):
         pucks[:, 1])
     x = aim_input(jnp.concatenate([obs, gs], -1), params)
     net = learned_aim.AimNet()
-    steps = learned_aim.FIT_STEPS
-    opt = optax.adam(optax.cosine_decay_schedule(learned_aim.FIT_LR, steps))
 
     def loss(w, i):
         err = learned_skill_aim(net.apply({"params": w}, x[i]), gs[i]) - theta[i]
         return jnp.mean(err**2)
 
-    def step(carry, k):
-        w, state = carry
-        grads = jax.grad(loss)(w, jax.random.randint(k, (learned_aim.FIT_BATCH,), 0, n))
-        updates, state = opt.update(grads, state, w)
-        return (optax.apply_updates(w, updates), state), None
-
-    (aim_params, _), _ = jax.lax.scan(step, (aim_params, opt.init(aim_params)),
-                                      jax.random.split(batch_key, steps))
-    return aim_params
+    return learned_aim.adam_fit(batch_key, aim_params, loss, learned_aim.FIT_STEPS, n)
 
 
 def search_aim(config, params: GoalParams) -> Callable:
