@@ -139,7 +139,7 @@ def cmd_train(args) -> int:
             raise UsageError(f"--out {out}: already holds a run; use --resume {out} or a new --out")
         resume = False
     result = _train(spec, out, resume, not args.no_progress, backends, group=out)
-    finish(spec, out, result, gif=not args.no_gif)
+    finish(spec, out, result, gif=not args.no_gif, plot=not args.no_plot)
     return 0
 
 
@@ -252,26 +252,28 @@ def cmd_sweep(args) -> int:
         spec = saved
     result = _train(spec, out, resume, not args.no_progress, backends, group=Path(args.out))
     if n == 1:
-        finish(spec, out, result, gif=not args.no_gif)
+        finish(spec, out, result, gif=not args.no_gif, plot=not args.no_plot)
     else:
         print(f"process {i} of {n} wrote {out}; join the parts with: gdqn-jax sweep --merge "
               f"{args.out}")
     return 0
 
 
-def finish(spec, out: Path, result, gif: bool = True) -> None:
+def finish(spec, out: Path, result, gif: bool = True, plot: bool = True) -> None:
     """The run folder's figure, the GIF of the learned strike and the printed table."""
     from gdqn_jax import runs
-    from gdqn_jax.baselines import reference_lines
-    from gdqn_jax.plots import option_set_name, plot_curves, point_labels, run_title
     from gdqn_jax.runner import final_table
 
     rows = runs.read_csv(out / "metrics.csv")
-    config = spec.config
-    labels = point_labels(spec.points, option_set_name(spec.option_set) or config.algo)
-    oracle, teacher = reference_lines(spec, result["program"])
-    plot_curves(rows, out / "curves.png", labels=labels, oracle=oracle, teacher=teacher,
-                title=run_title(config.algo, config.preset, spec.option_set))
+    if plot:
+        from gdqn_jax.baselines import reference_lines
+        from gdqn_jax.plots import option_set_name, plot_curves, point_labels, run_title
+
+        config = spec.config
+        labels = point_labels(spec.points, option_set_name(spec.option_set) or config.algo)
+        oracle, teacher = reference_lines(spec, result["program"])
+        plot_curves(rows, out / "curves.png", labels=labels, oracle=oracle, teacher=teacher,
+                    title=run_title(config.algo, config.preset, spec.option_set))
     if gif:
         _learned_gif(result, out)
     print(final_table(rows, spec))
@@ -441,7 +443,9 @@ def _train_flags(t) -> None:
                    help="fixed-layout oracle for the optimality columns (default: the shipped "
                         "one for an unmodified preset)")
     t.add_argument("--no-progress", action="store_true")
-    t.add_argument("--no-gif", action="store_true")
+    t.add_argument("--no-gif", action="store_true", help="no strike_left.gif of the learned strike")
+    t.add_argument("--no-plot", action="store_true",
+                   help="no curves.png (its teacher lines play the teacher on the evaluation set)")
     t.add_argument("--log", action="append", default=[], metavar="tensorboard|wandb",
                    help="also log each (point, seed) to TensorBoard or W&B (repeat or comma "
                         "list; needs the log extra: pip install -e '.[log]')")

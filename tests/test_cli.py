@@ -55,7 +55,7 @@ def test_resume_is_byte_identical(full_run, tmp_path):
     out = tmp_path / "resumed"
     assert _train(out, 50, "--seed", "3", "--num-seeds", "2") == 0
     assert main(["train", "--resume", str(out), "--total-steps", "100", "--no-progress",
-                 "--no-gif"]) == 0
+                 "--no-gif", "--no-plot"]) == 0
     assert (out / "metrics.csv").read_bytes() == (full_run / "metrics.csv").read_bytes()
 
 

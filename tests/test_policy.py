@@ -292,7 +292,8 @@ def test_an_advice_run_loads_and_replays_its_own_evaluation(tmp_path):
             "chunk_steps=100", "buffer_size=64", "batch_size=16", "learning_starts=32",
             "hidden=16,16", "num_eval_layouts=2", "max_steps_in_episode=40"]
     assert main(["train", "--total-steps", "200", *[a for s in sets for a in ("--set", s)],
-                 "--no-progress", "--no-gif", "--out", str(out)]) == 0
+                 "--no-progress", "--no-gif", "--no-plot", "--out", str(out)]) == 0
+    assert not (out / "curves.png").exists() and not (out / "strike_left.gif").exists()
     pol = gdqn_jax.load_policy(out)
     assert (pol.algo, pol.seed, pol.env_steps, pol.continuous) == ("gdqn", 0, 200, False)
     assert int(pol.env_params.max_steps_in_episode) == 40

@@ -55,7 +55,7 @@ def _train(tmp_path, features, *extra):
     out = tmp_path / features
     assert main(["train", "--total-steps", "200", "--set", f"features={features}",
                  *[a for s in (*SETS, *extra) for a in ("--set", s)], "--no-progress",
-                 "--no-gif", "--out", str(out)]) == 0
+                 "--no-gif", "--no-plot", "--out", str(out)]) == 0
     return out
 
 

@@ -18,7 +18,8 @@ from gdqn_jax.sweep import merge, part_dir
 TINY = ["--total-steps", "40", "--set", "chunk_steps=20", "--set", "buffer_size=40",
         "--set", "batch_size=8", "--set", "hidden=4", "--set", "learning_starts=16",
         "--set", "num_eval_layouts=2", "--set", "max_steps_in_episode=10",
-        "--set", "learning_rate=1e-3,5e-4", "--num-seeds", "2", "--no-progress", "--no-gif"]
+        "--set", "learning_rate=1e-3,5e-4", "--num-seeds", "2", "--no-progress", "--no-gif",
+        "--no-plot"]
 
 
 def _free_port() -> int:

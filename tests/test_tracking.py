@@ -24,7 +24,7 @@ from gdqn_jax.runner import METRIC_COLUMNS
 
 TINY = ["--set", "chunk_steps=50", "--set", "buffer_size=100", "--set", "batch_size=8",
         "--set", "hidden=8", "--set", "learning_starts=32", "--set", "num_eval_layouts=2",
-        "--set", "eps_p=0.1,0.5", "--seed", "3", "--no-progress", "--no-gif"]
+        "--set", "eps_p=0.1,0.5", "--seed", "3", "--no-progress", "--no-gif", "--no-plot"]
 ELEMENTS = {"point0-seed3": (0, 3), "point1-seed3": (1, 3)}
 
 

@@ -109,7 +109,7 @@ def test_a_refine_run_flies_the_refined_aim_and_plays_its_network_and_its_contro
 
     out = tmp_path / "run"
     assert cli.main(["train", "--total-steps", "240", *[a for s in SETS for a in ("--set", s)],
-                     "--no-progress", "--no-gif", "--out", str(out)]) == 0
+                     "--no-progress", "--no-gif", "--no-plot", "--out", str(out)]) == 0
     spec = RunSpec.from_json(runs.read_json(out / "config.json"))
     prog = build(spec)
     template = prog["init"](prog["keys"], prog["hparams"])  # (compiled by the run: cached)

@@ -75,7 +75,7 @@ def goal_run(tmp_path_factory):
     mp.setattr(goal_eval, "NUM_PER_SKILL", 2)
     out = tmp_path_factory.mktemp("goal") / "run"
     assert main(["train", "--total-steps", "240", *[a for s in SETS for a in ("--set", s)],
-                 "--no-progress", "--no-gif", "--out", str(out)]) == 0
+                 "--no-progress", "--no-gif", "--no-plot", "--out", str(out)]) == 0
     spec = RunSpec.from_json(runs.read_json(out / "config.json"))
     prog = build(spec)
     template = prog["init"](prog["keys"], prog["hparams"])  # (compiled by the run: cached)

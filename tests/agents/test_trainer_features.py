@@ -342,7 +342,7 @@ def test_evaluating_the_teacher_gives_its_hand_derived_returns():
 
 TINY = ["--set", "chunk_steps=50", "--set", "buffer_size=100", "--set", "batch_size=8",
         "--set", "hidden=8", "--set", "learning_starts=60", "--set", "num_eval_layouts=2",
-        "--no-progress", "--no-gif"]
+        "--no-progress", "--no-gif", "--no-plot"]
 
 
 def test_a_non_finite_loss_stops_with_status_1_and_keeps_the_last_good_checkpoint(
