@@ -313,7 +313,7 @@ def candidate_goals(env_params, num_targets: int = 5) -> jax.Array:
     return jnp.asarray([[y, b] for b in SKILL_BANK for y in ys], jnp.float32)
 
 
-CHOOSER_VALUES = ("q", "rollout")
+CHOOSER_VALUES = ("q", "rollout", "fitted")
 
 
 def skill_return(policy: Policy, obs, goal, reward_goal=None) -> jax.Array:
@@ -343,7 +343,8 @@ def skill_return(policy: Policy, obs, goal, reward_goal=None) -> jax.Array:
     return ret
 
 
-def choose_skill(policy: Policy, obs, candidates=None, value: str = "q") -> jax.Array:
+def choose_skill(policy: Policy, obs, candidates=None, value: str = "q",
+                 values=None) -> jax.Array:
     """The high-level chooser of a goal run's policy: of the candidate goals ([G, 2]; default
     `candidate_goals`), the one whose greedy value is highest from the observation obs [8]
     (the paper's, no goal). Pure and jittable in obs.
@@ -351,11 +352,23 @@ def choose_skill(policy: Policy, obs, candidates=None, value: str = "q") -> jax.
     value "q": max_a Q(s, g, a), the network's own. A DAgger-trained network's Q-values are
     its teacher-imitating logits, not returns (docs/skills.md), so this ranks goals by the
     policy's confidence. "rollout": `skill_return`, the greedy episode simulated towards each
-    goal and scored by the striking env's reward; it needs the simulator at decision time."""
+    goal and scored by the striking env's reward; it needs the simulator at decision time.
+    "fitted": the value head `values` (`gdqn_jax.skill_values.fit_skill_values`): the
+    returns the simulator gave when it was fitted, learned as a function of the puck; it
+    scores its own goals (`candidates` must be None)."""
     if not hasattr(policy.env_params, "goals"):
         raise ValueError("choose_skill: this run was not trained with goals (TrainConfig.goals)")
     if value not in CHOOSER_VALUES:
         raise ValueError(f"choose_skill: value {value!r} must be one of {list(CHOOSER_VALUES)}")
+    if (value == "fitted") != (values is not None):
+        raise ValueError("choose_skill: value 'fitted' takes values=fit_skill_values(...), and "
+                         "only it does")
+    if value == "fitted":  # a skill_values.SkillValues (not imported: it imports this module)
+        if candidates is not None:
+            raise ValueError("choose_skill: value 'fitted' scores the goals it was fitted on "
+                             "(values.goals); leave candidates None")
+        scores = values.returns(jnp.asarray(obs, jnp.float32), policy.env_params.env)
+        return values.goals[jnp.argmax(scores)]
     goals = candidate_goals(policy.env_params.env) if candidates is None else jnp.asarray(
         candidates, jnp.float32)
     obs = jnp.asarray(obs, jnp.float32)

@@ -4,13 +4,15 @@ whose loaded policy replays the run's per-skill evaluation."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import gdqn_jax
-from gdqn_jax import goal_eval, runs
+from gdqn_jax import goal_eval, runs, skill_values
 from gdqn_jax.agents import learned_aim, skills
 from gdqn_jax.agents.common import make_env
 from gdqn_jax.agents.features import make_features
@@ -22,7 +24,7 @@ from gdqn_jax.env.params import make_params
 from gdqn_jax.env.rollout import record_plan
 from gdqn_jax.env.state import state_from_obs
 from gdqn_jax.oracle.results import goal_pairs
-from gdqn_jax.policy import candidate_goals, choose_skill, play, skill_return
+from gdqn_jax.policy import candidate_goals, choose_skill, load_policy, play, skill_return
 
 P = make_params("paper")
 
@@ -187,3 +189,59 @@ def test_a_goal_run_folder_loads_and_replays_its_per_skill_evaluation(goal_run):
                                   cands[int(np.argmax(np.asarray(rets)))])
     with pytest.raises(ValueError, match="value 'v' must be one of"):
         choose_skill(pol, obs, value="v")
+
+
+def test_the_fitted_chooser_learns_which_goal_pays_where(goal_run, monkeypatch):
+    # the flights start from each puck's reset (the mallet at home), the state of a layout's
+    # first observation
+    pol = load_policy(goal_run[0])
+    params = pol.env_params.env
+    np.testing.assert_array_equal(
+        np.asarray(skill_values.reset_observation(jnp.float32([-5.0, 2.0]), params)),
+        [-17.0, 0.0, 0.0, 0.0, -5.0, 0.0, 2.0, 0.0])
+    # and each is the played episode towards its goal, scored by the striking env's reward
+    cands = np.asarray(candidate_goals(params))
+    flown = jax.jit(lambda p: skill_values.flown_skill_returns(pol, p, cands[[0, 7, 12]]))(
+        jnp.float32([[-5.0, 2.0]]))
+    for j, i in enumerate((0, 7, 12)):
+        ep = play(pol, (-5.0, 2.0), goal=cands[i]).episode
+        assert float(flown[0, j]) == pytest.approx(
+            record_plan(params, (-5.0, 2.0), ep.actions).ret, rel=1e-5, abs=1e-3)
+    # a scripted landscape of flown returns: the bank off +y pays on the +y half of the spawn
+    # box, the bank off -y on the other, every other goal less, and the direct one least
+    plus = int(np.flatnonzero((cands[:, 0] == 0.0) & (cands[:, 1] == 1.0))[0])
+    minus = int(np.flatnonzero((cands[:, 0] == 0.0) & (cands[:, 1] == -1.0))[0])
+
+    def scripted(policy, pucks, goals):
+        y = pucks[:, 1:2]
+        ret = 400.0 - 50.0 * (goals[None, :, 1] == 0.0)
+        return ret + 200.0 * jnp.where(y > 0, jnp.arange(len(goals)) == plus,
+                                       jnp.arange(len(goals)) == minus)
+
+    monkeypatch.setattr(skill_values, "flown_skill_returns", scripted)
+    values = skill_values.fit_skill_values(pol, jax.random.key(0), num_pucks=512, steps=1500)
+    np.testing.assert_array_equal(values.goals, cands)
+    # held out: pucks off the border between the halves
+    xs, ys = np.meshgrid(np.linspace(-11.0, -1.5, 5), [-4.5, -3.0, -1.5, 1.5, 3.0, 4.5])
+    for x, y in zip(xs.ravel(), ys.ravel(), strict=True):
+        obs = skill_values.reset_observation(jnp.float32([x, y]), params)
+        pred = np.asarray(values.returns(obs, params))
+        best = plus if y > 0 else minus
+        np.testing.assert_allclose(pred[best], 600.0, atol=25.0)
+        np.testing.assert_array_equal(
+            jax.jit(lambda o: choose_skill(pol, o, value="fitted", values=values))(obs),
+            cands[best])
+    # bad input, named
+    obs = skill_values.reset_observation(jnp.float32([-5.0, 2.0]), params)
+    with pytest.raises(ValueError, match="value 'fitted' takes values="):
+        choose_skill(pol, obs, value="fitted")
+    with pytest.raises(ValueError, match="value 'fitted' takes values="):
+        choose_skill(pol, obs, values=values)
+    with pytest.raises(ValueError, match="leave candidates None"):
+        choose_skill(pol, obs, cands[:3], value="fitted", values=values)
+    for name, kw in (("num_pucks", dict(num_pucks=0)), ("steps", dict(steps=-1))):
+        with pytest.raises(ValueError, match=f"{name} = "):
+            skill_values.fit_skill_values(pol, jax.random.key(0), **kw)
+    plain = load_policy(Path(__file__).parents[1] / "data" / "tiny_gdqn", seed=0)
+    with pytest.raises(ValueError, match="not trained with goals"):
+        skill_values.fit_skill_values(plain, jax.random.key(0))
