@@ -33,6 +33,7 @@ from gdqn_jax.env.rollout import record_plan
 from gdqn_jax.env.state import observation, state_at, state_from_obs
 from gdqn_jax.oracle.results import entries, eval_layouts, goal_pairs
 from gdqn_jax.policy import choose_skill, play
+from gdqn_jax.skill_values import fit_skill_values
 
 BONUS = 100.0
 
@@ -96,11 +97,11 @@ def straight_rows(pol, params, path) -> dict:
     return rows
 
 
-def chooser_rows(pol, direct, params, n: int = 64, value: str = "q") -> dict:
+def chooser_rows(pol, direct, params, n: int = 64, value: str = "q", values=None) -> dict:
     """The chooser's and the direct-only striker's episodes on the first n evaluation layouts,
     scored by the striking env's reward (and the chooser's under its own goal's)."""
     layouts = list(eval_layouts(params, n).values())
-    choose = jax.jit(lambda obs: choose_skill(pol, obs, value=value))
+    choose = jax.jit(lambda obs: choose_skill(pol, obs, value=value, values=values))
     out = {"chooser": [], "chooser_own_goal": [], "chooser_goals": [], "skills": []}
     for xy in layouts:
         obs = observation(state_at(params, xy))
@@ -160,6 +161,8 @@ def main(argv=None) -> int:
                     help="the straight-shot oracle of the direct pairs "
                          "(experiments/straight_oracle.py): the direct skill's second ruler")
     ap.add_argument("--out", default=None, help="default: RUN/report")
+    ap.add_argument("--values-key", type=int, default=0,
+                    help="the key of the fitted chooser's spawn-box pucks (skill_values)")
     args = ap.parse_args(argv)
     out = Path(args.out or Path(args.run) / "report")
     out.mkdir(parents=True, exist_ok=True)
@@ -184,6 +187,8 @@ def main(argv=None) -> int:
     direct = gdqn_jax.load_policy(args.direct) if args.direct else None
     report["chooser"] = chooser_rows(pol, direct, params)
     report["chooser_rollout"] = chooser_rows(pol, direct, params, value="rollout")
+    values = fit_skill_values(pol, jax.random.key(args.values_key))  # spawn-box pucks, no layouts
+    report["chooser_fitted"] = chooser_rows(pol, None, params, value="fitted", values=values)
     crossings_figure(names, goal, striker, teacher, out / "crossings.png")
     _bank_gif(pol, names, xy, goal, striker, out / "bank_plus.gif")
     (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
@@ -233,6 +238,11 @@ def _markdown(r: dict) -> str:
         c = r["chooser_rollout"]
         lines.append(f"The rollout chooser (value='rollout'): return {c['chooser_return']:.1f}, "
                      f"goals {c['chooser_goal_rate']:.2f}; skills chosen {c['chooser_skills']}.")
+    if "chooser_fitted" in r:
+        c = r["chooser_fitted"]
+        lines.append(f"The fitted chooser (value='fitted', skill_values): return "
+                     f"{c['chooser_return']:.1f}, goals {c['chooser_goal_rate']:.2f}; skills "
+                     f"chosen {c['chooser_skills']}.")
     return "\n".join(lines)
 
 

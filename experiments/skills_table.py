@@ -56,13 +56,14 @@ def main(paths) -> int:
                      f" | {c['chooser_goal_rate']:.2f} | {c['chooser_skills']} | "
                      f"{c.get('direct_return', float('nan')):.1f} | "
                      f"{c.get('direct_goal_rate', float('nan')):.2f} |")
-    if all("chooser_rollout" in r for r in reports):
-        lines += ["", "| seed | rollout chooser return | goals | skills chosen |",
-                  "|---|---|---|---|"]
-        for r in reports:
-            c = r["chooser_rollout"]
-            lines.append(f"| {r['seed']} | {c['chooser_return']:.1f} | "
-                         f"{c['chooser_goal_rate']:.2f} | {c['chooser_skills']} |")
+    for key, name in (("chooser_rollout", "rollout"), ("chooser_fitted", "fitted")):
+        if all(key in r for r in reports):
+            lines += ["", f"| seed | {name} chooser return | goals | skills chosen |",
+                      "|---|---|---|---|"]
+            for r in reports:
+                c = r[key]
+                lines.append(f"| {r['seed']} | {c['chooser_return']:.1f} | "
+                             f"{c['chooser_goal_rate']:.2f} | {c['chooser_skills']} |")
     print("\n".join(lines))
     return 0
 
