@@ -25,7 +25,7 @@ from flax import struct
 
 from gdqn_jax.agents.learned_aim import AIM_HIDDEN, _scaled, _spawn_box, adam_fit, puck_input
 
-VALUE_PUCKS = 2048  # pucks flown towards every candidate goal
+VALUE_PUCKS = 8192  # pucks flown towards every candidate goal (2048: 3 less on validation)
 VALUE_STEPS = 4000  # Adam steps of the regression (learned_aim.adam_fit's minibatches and rate)
 VALUE_SCALE = 100.0  # the network's output unit, in return
 FLY_BATCH = 16  # pucks per lax.map step of the flights
