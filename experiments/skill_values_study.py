@@ -6,9 +6,9 @@ validation layouts (docs/skills.md, "The fitted chooser").
 The greedy episode towards each of the 15 candidate goals is flown from each of the 64
 validation layouts (what the rollout chooser computes at decision time); each fit's choice is
 scored by the flown return of the goal it picks, beside the best goal's (the rollout chooser)
-and the direct goal at the centre's. The fits: mean squared error on N spawn-box pucks (the
-default, N = skill_values.VALUE_PUCKS), and a softmax over the goals ascending the expected
-flown return (the choice itself, not the values).
+and the direct goal at the centre's. The fits: mean squared error on N spawn-box pucks (2,048
+and 8,192; the default is skill_values.VALUE_PUCKS), and a softmax over the goals ascending the
+expected flown return (the choice itself, not the values).
 """
 
 from __future__ import annotations
