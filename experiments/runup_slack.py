@@ -90,8 +90,7 @@ def layouts(args, params):
 
 
 def fly_set(args, params):
-    lo, hi = la._spawn_box(params)
-    pucks = jax.random.uniform(jax.random.key(args.seed), (args.pucks, 2), minval=lo, maxval=hi)
+    pucks = la.spawn_pucks(jax.random.key(args.seed), args.pucks, params)
     out = {"pucks": np.asarray(pucks)}
     for s in SLACKS:
         out[f"ret{s}"], out[f"goal{s}"], _ = fly(pucks, s, params)

@@ -21,7 +21,7 @@ import numpy as np
 
 import gdqn_jax
 from gdqn_jax import skill_values as sv
-from gdqn_jax.agents.learned_aim import _scaled, _spawn_box, adam_fit
+from gdqn_jax.agents.learned_aim import _scaled, adam_fit, spawn_pucks
 from gdqn_jax.oracle.results import entries, shipped_oracle
 from gdqn_jax.policy import candidate_goals
 
@@ -42,8 +42,7 @@ def main(argv=None):
     direct = int(np.flatnonzero((np.asarray(goals) == [0.0, 0.0]).all(1))[0])
     print(f"{args.run} (seed {pol.seed}), validation layouts: rollout chooser "
           f"{flown_val.max(1).mean():.1f}, direct at the centre {flown_val[:, direct].mean():.1f}")
-    lo, hi = _spawn_box(params)
-    pucks = jax.random.uniform(jax.random.key(0), (max(args.pucks), 2), minval=lo, maxval=hi)
+    pucks = spawn_pucks(jax.random.key(0), max(args.pucks), params)
     flown = fly(pucks) / sv.VALUE_SCALE  # the first N of these for each N
     x, xv = _scaled(pucks, params), _scaled(val, params)
     net = sv.SkillValueNet(int(goals.shape[0]))

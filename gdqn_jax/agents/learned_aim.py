@@ -65,6 +65,13 @@ def _spawn_box(params: EnvParams):
             jnp.stack([params.spawn_x_hi, params.spawn_y_hi]))
 
 
+def spawn_pucks(key: jax.Array, n: int, params: EnvParams) -> jax.Array:
+    """n puck positions [n, 2] drawn uniformly from the spawn box: the fits' training pucks,
+    never the layout sets."""
+    lo, hi = _spawn_box(params)
+    return jax.random.uniform(key, (n, 2), minval=lo, maxval=hi)
+
+
 def _scaled(pucks: jax.Array, params: EnvParams) -> jax.Array:
     lo, hi = _spawn_box(params)
     return (pucks - (lo + hi) / 2) / ((hi - lo) / 2)
@@ -255,8 +262,7 @@ def fit_offset(key: jax.Array, offset_params, aim_params, params: EnvParams,
     against the model's error; the flown returns say which side of the margin pays, which a
     smooth function of the puck can learn only in part (round 7)."""
     puck_key, batch_key = jax.random.split(key)
-    lo, hi = _spawn_box(params)
-    pucks = jax.random.uniform(puck_key, (REFINE_PUCKS, 2), minval=lo, maxval=hi)
+    pucks = spawn_pucks(puck_key, REFINE_PUCKS, params)
     x = _scaled(pucks, params)
     base = jax.lax.stop_gradient(aim_of(*AimNet().apply({"params": aim_params}, x)))
     offsets = jnp.asarray(REFINE_OFFSETS)
@@ -276,8 +282,7 @@ def fit_aim(key: jax.Array, aim_params, params: EnvParams, goal_bonus: float = 0
     cosine-decayed from FIT_LR; the loss is the mode's cross-entropy plus ANGLE_WEIGHT times
     the squared error of the labelled mode's angle."""
     puck_key, batch_key = jax.random.split(key)
-    lo, hi = _spawn_box(params)
-    pucks = jax.random.uniform(puck_key, (FIT_PUCKS, 2), minval=lo, maxval=hi)
+    pucks = spawn_pucks(puck_key, FIT_PUCKS, params)
     theta, mode = aim_labels(pucks, params, goal_bonus, search)
     x = _scaled(pucks, params)
     net = AimNet()

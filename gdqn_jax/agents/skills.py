@@ -117,8 +117,7 @@ def make_goal_q_network(config, params: GoalParams):
 def sample_pucks_and_goals(key, n: int, params: EnvParams):
     """n pucks from the spawn box and n goals, each skill alike, y_g uniform over the band."""
     k_puck, k_goal = jax.random.split(key)
-    lo, hi = learned_aim._spawn_box(params)
-    pucks = jax.random.uniform(k_puck, (n, 2), minval=lo, maxval=hi)
+    pucks = learned_aim.spawn_pucks(k_puck, n, params)
     dist = goals.goal_distribution(params, "uniform")
     gs = jax.vmap(goals.sample_goal, in_axes=(0, None))(jax.random.split(k_goal, n), dist)
     return pucks, gs
