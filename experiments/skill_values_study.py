@@ -2,18 +2,24 @@
 validation layouts (docs/skills.md, "The fitted chooser").
 
     python experiments/skill_values_study.py runs/skills-seeds/seed-0 [--pucks 2048 8192]
+        [--ensemble K] [--margins 0 2 5]
 
 The greedy episode towards each of the 15 candidate goals is flown from each of the 64
 validation layouts (what the rollout chooser computes at decision time); each fit's choice is
 scored by the flown return of the goal it picks, beside the best goal's (the rollout chooser)
 and the direct goal at the centre's. The fits: mean squared error on N spawn-box pucks (2,048
 and 8,192; the default is skill_values.VALUE_PUCKS), and a softmax over the goals ascending the
-expected flown return (the choice itself, not the values).
+expected flown return (the choice itself, not the values). `--ensemble K` adds the mean of K
+mean-squared-error fits on the same pucks (their own init and minibatch keys); `--margins`
+scores each mean-squared-error fit's choice with the direct goal at the centre preferred by that
+much predicted return (a prior for the goal the direct-only striker plays). The flights are
+kept under RUN/values-study/ and read back by a later call.
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -26,10 +32,25 @@ from gdqn_jax.oracle.results import entries, shipped_oracle
 from gdqn_jax.policy import candidate_goals
 
 
+def _flown(path: Path, compute):
+    """The flights at `path` (.npy), flown and written the first time."""
+    if path.exists():
+        return np.load(path)
+    out = np.asarray(compute())
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npy")
+    np.save(tmp, out)
+    tmp.replace(path)
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("run")
     ap.add_argument("--pucks", type=int, nargs="+", default=[2048, 8192])
+    ap.add_argument("--ensemble", type=int, default=0)
+    ap.add_argument("--margins", type=float, nargs="*", default=[])
+    ap.add_argument("--no-softmax", action="store_true")
     args = ap.parse_args(argv)
     pol = gdqn_jax.load_policy(args.run)
     params = pol.env_params.env
@@ -37,28 +58,47 @@ def main(argv=None):
     fly = jax.jit(lambda p: sv.flown_skill_returns(pol, p, goals))
     val = jnp.asarray([e["puck_xy"] for e in entries(shipped_oracle("paper", "validation"))
                        .values()], jnp.float32)
-    flown_val = np.asarray(fly(val))  # [64, G]
+    cache = Path(args.run) / "values-study"
+    flown_val = _flown(cache / "flown-validation.npy", lambda: fly(val))  # [64, G]
     rows = np.arange(len(val))
     direct = int(np.flatnonzero((np.asarray(goals) == [0.0, 0.0]).all(1))[0])
     print(f"{args.run} (seed {pol.seed}), validation layouts: rollout chooser "
           f"{flown_val.max(1).mean():.1f}, direct at the centre {flown_val[:, direct].mean():.1f}")
-    pucks = spawn_pucks(jax.random.key(0), max(args.pucks), params)
-    flown = fly(pucks) / sv.VALUE_SCALE  # the first N of these for each N
+    n_max = max(args.pucks)
+    pucks = spawn_pucks(jax.random.key(0), n_max, params)
+    flown = jnp.asarray(_flown(cache / f"flown-pucks-{n_max}.npy", lambda: fly(pucks)))
+    flown = flown / sv.VALUE_SCALE  # the first N of these for each N (spawn_pucks' one draw)
     x, xv = _scaled(pucks, params), _scaled(val, params)
     net = sv.SkillValueNet(int(goals.shape[0]))
+
+    def score(pred, label):
+        pick = np.asarray(jnp.argmax(pred, -1))
+        print(f"  {label}: {flown_val[rows, pick].mean():.1f} "
+              f"(the rollout chooser's goal on {np.mean(pick == flown_val.argmax(1)):.2f})")
+
+    def fit(loss, n, k):
+        w = net.init(jax.random.key(1 + 10 * k), x[:1])["params"]
+        return jax.jit(lambda key, w: adam_fit(key, w, loss, sv.VALUE_STEPS, n))(
+            jax.random.key(2 + 10 * k), w)
+
     for n in args.pucks:
-        objectives = {
-            "mse": lambda w, i: jnp.mean((net.apply({"params": w}, x[i]) - flown[i]) ** 2),
-            "softmax": lambda w, i: -jnp.mean(jnp.sum(
-                jax.nn.softmax(net.apply({"params": w}, x[i])) * flown[i], -1)),
-        }
-        for name, loss in objectives.items():
-            w = net.init(jax.random.key(1), x[:1])["params"]
-            w = jax.jit(lambda k, w, loss=loss, n=n: adam_fit(k, w, loss, sv.VALUE_STEPS, n))(
-                jax.random.key(2), w)
-            pick = np.asarray(jnp.argmax(net.apply({"params": w}, xv), -1))
-            print(f"  {name}, {n} pucks: {flown_val[rows, pick].mean():.1f} "
-                  f"(the rollout chooser's goal on {np.mean(pick == flown_val.argmax(1)):.2f})")
+        mse = lambda w, i: jnp.mean((net.apply({"params": w}, x[i]) - flown[i]) ** 2)
+        preds = [net.apply({"params": fit(mse, n, 0)}, xv)]
+        score(preds[0], f"mse, {n} pucks")
+        if not args.no_softmax:
+            soft = lambda w, i: -jnp.mean(jnp.sum(
+                jax.nn.softmax(net.apply({"params": w}, x[i])) * flown[i], -1))
+            score(net.apply({"params": fit(soft, n, 0)}, xv), f"softmax, {n} pucks")
+        for k in range(1, args.ensemble):
+            preds.append(net.apply({"params": fit(mse, n, k)}, xv))
+        if args.ensemble > 1:
+            score(jnp.mean(jnp.stack(preds), 0), f"mean of {args.ensemble} mse fits, {n} pucks")
+        for m in args.margins:
+            bonus = jnp.zeros(goals.shape[0]).at[direct].set(m / sv.VALUE_SCALE)
+            score(preds[0] + bonus, f"mse, {n} pucks, direct preferred by {m:g}")
+            if args.ensemble > 1:
+                score(jnp.mean(jnp.stack(preds), 0) + bonus,
+                      f"mean of {args.ensemble}, {n} pucks, direct preferred by {m:g}")
 
 
 if __name__ == "__main__":
