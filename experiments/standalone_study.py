@@ -133,23 +133,34 @@ def main(argv=None) -> int:
                "evaluation": summary(shipped_oracle("paper", "eval"))["best_return"],
                "fixed": np.asarray([fixed_oracle[n] for n in FIXED_NAMES])}
 
-    def teacher_policy(search):
+    def teacher_policy(search_margin):
+        search, margin = search_margin
         return lambda obs: aimed.aimed_teacher_action(state_from_obs(obs), params,
-                                                      TEACHER_BONUS, search=search)
+                                                      TEACHER_BONUS, search=search, margin=margin)
+
+    def teacher_of(config):  # (aim_search, aim_margin) of a run's config
+        return (config.get("aim_search", "grid"), float(config.get("aim_margin",
+                                                                   aimed.AIM_MARGIN)))
 
     configs = {run: json.loads((Path(run) / "config.json").read_text()) for run in args.runs}
-    searches = ["grid"] + sorted({c["config"].get("aim_search", "grid") for c in
-                                  configs.values()} - {"grid"})
+    default = ("grid", aimed.AIM_MARGIN)
+    searches = [default] + sorted({teacher_of(c["config"]) for c in configs.values()} -
+                                  {default})
     teachers = {k: play_sets(env, params, teacher_policy(k), sets) for k in searches}
-    # every run is measured against the teacher that trained it (its aim_search); the "beyond"
-    # ratio is always against the first row's teacher, the default search's
-    teacher = teachers["grid"]
-    rows = [{"run": "teacher alone (aimed, goal bonus 100" +
-             (")" if k == "grid" else f", aim_search={k})"), "seed": None,
-             **score(teachers[k], teacher, oracles)} for k in searches]
+    # every run is measured against the teacher that trained it (its aim_search and margin);
+    # the "beyond" ratio is always against the first row's teacher, the default one's
+
+    def teacher_name(k):
+        extra = "" if k[0] == "grid" else f", aim_search={k[0]}"
+        extra += "" if k[1] == aimed.AIM_MARGIN else f", aim_margin={k[1]:g}"
+        return f"teacher alone (aimed, goal bonus 100{extra})"
+
+    teacher = teachers[default]
+    rows = [{"run": teacher_name(k), "seed": None, **score(teachers[k], teacher, oracles)}
+            for k in searches]
     for run in args.runs:
         seeds = configs[run]["seeds"]
-        own = teacher_policy(configs[run]["config"].get("aim_search", "grid"))
+        own = teacher_policy(teacher_of(configs[run]["config"]))
         for seed in seeds:
             pol = gdqn_jax.load_policy(run, seed=seed)
             played = play_sets(env, params, pol.grid_act, sets)
@@ -163,6 +174,11 @@ def main(argv=None) -> int:
                 rows[-1]["agreement"] = agreement(env, params, pol.grid_act, ctl,
                                                   sets["validation"])
                 rows.append({"run": f"{run} (the refined controller)", "seed": seed,
+                             **score(play_sets(env, params, ctl, sets), teacher, oracles)})
+            elif configs[run]["config"].get("features") == "learned_aim":
+                # the fitted aim network flown by the teacher's controller (no Q-network)
+                ctl = learned_aim.aim_controller(pol.params, params)
+                rows.append({"run": f"{run} (its aim network's controller)", "seed": seed,
                              **score(play_sets(env, params, ctl, sets), teacher, oracles)})
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1))

@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gdqn_jax.env.aimed import AIM_MARGIN
 from gdqn_jax.env.params import FIXED_NAMES
 
 
@@ -25,6 +26,8 @@ def teacher_label(config) -> str:
     """The teacher's name in a legend: paper, aimed (with its goal bonus), oracle."""
     if config.teacher == "aimed" and config.aim_goal_bonus:
         modes = ", per-mode aim" if config.aim_search == "modes" else ""
+        if float(config.aim_margin) != AIM_MARGIN:
+            modes += f", margin {float(config.aim_margin):g} rad"
         return f"aimed teacher (goal bonus {config.aim_goal_bonus:g}{modes})"
     return f"{config.teacher} teacher"
 
@@ -37,7 +40,8 @@ def teacher_scores(config, env, env_params, eval_set) -> dict[str, float]:
         return {}
     key = (config.preset, tuple(tuple(kv) for kv in config.env_overrides),
            config.num_eval_layouts, config.eval_seed, config.teacher,
-           float(config.aim_goal_bonus), config.aim_search, bool(config.goals))
+           float(config.aim_goal_bonus), config.aim_search, float(config.aim_margin),
+           bool(config.goals))
     if key not in _CACHE:  # the env and the evaluation set are the key's
         _CACHE[key] = _rollout_scores(config, env, env_params, eval_set)
     return dict(_CACHE[key])
@@ -65,7 +69,8 @@ def _rollout_scores(config, env, env_params, eval_set) -> dict[str, float]:
         search = lambda xy: aimed.skill_aim(xy, env_params, bonus)
     else:
         guide = make_guide(config, env, env_params)
-        search = lambda xy: aimed.aim(xy, env_params, config.aim_goal_bonus, config.aim_search)
+        search = lambda xy: aimed.aim(xy, env_params, config.aim_goal_bonus, config.aim_search,
+                                      float(config.aim_margin))
     max_steps = int(env_params.max_steps_in_episode)
     layouts = jnp.concatenate([eval_set.random_layouts, eval_set.fixed_layouts])
 

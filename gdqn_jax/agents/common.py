@@ -17,7 +17,7 @@ import jax.numpy as jnp
 
 from gdqn_jax.agents.features import FEATURES
 from gdqn_jax.env import EnvParams
-from gdqn_jax.env.aimed import AIM_SEARCHES
+from gdqn_jax.env.aimed import AIM_MARGIN, AIM_SEARCHES
 
 TEACHERS = ("paper", "aimed", "oracle")
 # DQfD's large-margin loss towards the teacher's action: "off"; "guided": on the teacher's own
@@ -72,6 +72,9 @@ class GuidanceConfig:
     # "grid" (coarse, then fine around the best) or "modes" (fine around each strike mode's
     # best, so that the aim is a piecewise smooth function of the puck).
     aim_search: str
+    # The search's margin (rad): each candidate normal is scored by its worst score within
+    # +-aim_margin (`aimed.AIM_MARGIN`, 0.012, by default; docs/learning-study.md, round 8).
+    aim_margin: float
     # features="learned_aim" only: after the aim network's fit, an offset network learns to turn
     # its aim where the teacher's controller, flying it through the env, strikes better
     # (`learned_aim.fit_offset`); the teacher then flies the refined aim and the Q-network sees
@@ -144,6 +147,7 @@ class TrainConfig:
     features: str = "raw"
     aim_goal_bonus: float = 0.0
     aim_search: str = "grid"
+    aim_margin: float = AIM_MARGIN
     aim_refine: bool = False
     q_filter: bool = False
     jump_start: bool = False
@@ -224,6 +228,8 @@ class TrainConfig:
         number("aim_goal_bonus", "must be a non-negative number")
         need(self.aim_search in AIM_SEARCHES, "aim_search",
              f"choose one of {list(AIM_SEARCHES)}")
+        need(isinstance(self.aim_margin, int | float) and not isinstance(self.aim_margin, bool)
+             and self.aim_margin > 0, "aim_margin", "must be a positive number of radians")
         need(self.aim_refine in (False, True, 0, 1), "aim_refine", "must be 0 or 1")
         need(not self.aim_refine or (self.features == "learned_aim" and self.teacher == "aimed"
                                      and not self.goals), "aim_refine",
@@ -266,6 +272,7 @@ class TrainConfig:
                                 ("imitation", "off"), ("layer_norm", False),
                                 ("huber_delta", 0.0), ("features", "raw"),
                                 ("aim_goal_bonus", 0.0), ("aim_search", "grid"),
+                                ("aim_margin", AIM_MARGIN),
                                 ("aim_refine", False), ("q_filter", False),
                                 ("jump_start", False)):
                 need(getattr(self, name) == plain, name, f"DDPG supports only {plain!r}")

@@ -74,15 +74,15 @@ def _geom(obs, params: EnvParams) -> jax.Array:
 
 
 def _aim(obs, params: EnvParams, goal_bonus: float = 0.0, advice: bool = False,
-         theta=None, search: str = "grid") -> jax.Array:
+         theta=None, search: str = "grid", margin=None) -> jax.Array:
     m, p = obs[jnp.array([0, 2])], obs[jnp.array([4, 6])]
     advised = None
     if advice:  # the teacher's step searches the aim itself (if not given): one search for both
         ix, iy, theta = aimed.aimed_accel_levels(aimed.state_from_obs(obs), params, goal_bonus,
-                                                 theta, search)
+                                                 theta, search, margin)
         advised = ix * GRID_LEVELS + iy
     elif theta is None:
-        theta = aimed.aim(p, params, goal_bonus, search)
+        theta = aimed.aim(p, params, goal_bonus, search, margin)
     return _plan_features(m, p, theta, params, advised)
 
 
@@ -104,8 +104,9 @@ def _plan_features(m, p, theta, params: EnvParams, advised=None) -> jax.Array:
     return jnp.concatenate(parts)
 
 
-@partial(jax.jit, static_argnames=("kind", "goal_bonus", "search"))
-def _one(obs, theta, params: EnvParams, kind: str, goal_bonus: float, search: str) -> jax.Array:
+@partial(jax.jit, static_argnames=("kind", "goal_bonus", "search", "margin"))
+def _one(obs, theta, params: EnvParams, kind: str, goal_bonus: float, search: str,
+         margin=None) -> jax.Array:
     """The `kind` features of one observation [8] (`theta`: its aim, or None to search it).
     One jitted function for every feature set and params: a program that computes features
     in several places (acting, storing, evaluating) traces them once and reuses the jaxpr."""
@@ -120,7 +121,7 @@ def _one(obs, theta, params: EnvParams, kind: str, goal_bonus: float, search: st
                                     params))
     if kind in ("aim", "advice"):
         parts.append(_aim(obs, params, goal_bonus, advice=kind == "advice", theta=theta,
-                          search=search))
+                          search=search, margin=margin))
     return jnp.concatenate(parts).astype(jnp.float32)
 
 
@@ -134,18 +135,22 @@ def feature_size(kind: str) -> int:
 
 
 def make_features(kind: str, params: EnvParams, goal_bonus: float = 0.0,
-                  aim_search: str = "grid"):
+                  aim_search: str = "grid", aim_margin=None):
     """`features(obs[..., 8], aim=None) -> [..., feature_size(kind)]` float32, for the named set.
     `goal_bonus` is the aim's (`gdqn_jax.env.aimed.aim`), so that the aim features show the
     aim of the teacher that guides (TrainConfig.aim_goal_bonus), and `aim_search` its search
-    (TrainConfig.aim_search). `aim` ([...], the aim and
+    (TrainConfig.aim_search) with its margin `aim_margin` (rad; None: aimed.AIM_MARGIN,
+    TrainConfig.aim_margin). `aim` ([...], the aim and
     advice sets only) is the contact-normal angle already searched for each observation's puck:
     the aim depends on the puck at rest alone, so a trainer searches it once per episode and
     passes it here rather than searching again at every step. None searches it."""
     if kind not in FEATURES:
         raise ValueError(f"features must be one of {', '.join(FEATURES)}, got {kind!r}")
     goal_bonus = float(goal_bonus)
-    one = lambda obs, theta: _one(obs, theta, params, kind, goal_bonus, aim_search)
+    aimed.check_margin(aim_margin)
+    # one float for every caller, so that programs passing None and the default share a trace
+    margin = float(aimed.AIM_MARGIN if aim_margin is None else aim_margin)
+    one = lambda obs, theta: _one(obs, theta, params, kind, goal_bonus, aim_search, margin)
 
     def features(obs, aim=None):
         obs = jnp.asarray(obs, jnp.float32)

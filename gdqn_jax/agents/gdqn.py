@@ -251,7 +251,7 @@ def make_q_network(config: TrainConfig, env_params: EnvParams):
         q_values = net.apply
     else:
         features = make_features(config.features, env_params, config.aim_goal_bonus,
-                                 config.aim_search)
+                                 config.aim_search, config.aim_margin)
 
         def q_values(params, obs):
             return net.apply(params, features(obs))
@@ -289,8 +289,9 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Gu
                      _start_anywhere)
     if config.teacher == "aimed":
         bonus, search = float(config.aim_goal_bonus), config.aim_search
+        margin = float(config.aim_margin)
         return Guide(lambda state, plan, aim=None: aimed.aimed_teacher_action(
-            state, env_params, bonus, aim, search), _start_anywhere)
+            state, env_params, bonus, aim, search, margin), _start_anywhere)
     table = shipped_oracle_plans(config.preset)
     horizon = int(env_params.max_steps_in_episode)
     actions = np.full((len(FIXED_NAMES), horizon), NO_OP, np.int32)
@@ -355,7 +356,7 @@ def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) 
         store, q_stored = (lambda obs, aim: obs), q_values
     else:
         features = make_features(config.features, env_params, config.aim_goal_bonus,
-                                 config.aim_search)
+                                 config.aim_search, config.aim_margin)
         if config.features in ("aim", "advice"):
             store = features
         else:
@@ -369,7 +370,7 @@ def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) 
     elif config.features in ("aim", "advice") or config.teacher == "aimed":
         def search_aim(env_state, params):
             return aimed.aim(env_state.puck_pos, env_params, config.aim_goal_bonus,
-                             config.aim_search)
+                             config.aim_search, float(config.aim_margin))
     return Components(
         config=config, env=env, env_params=env_params, net=net, q_values=q_values, store=store,
         q_stored=q_stored, search_aim=search_aim,
@@ -448,7 +449,8 @@ def init(c: Components, key, hp: HParams) -> TrainState:
                                       c.config.aim_goal_bonus)
         else:
             aim = learned_aim.fit_aim(fit_key, params["params"]["aim"], c.env_params,
-                                      c.config.aim_goal_bonus, c.config.aim_search)
+                                      c.config.aim_goal_bonus, c.config.aim_search,
+                                      c.config.aim_margin)
         params = {**params, "params": {**params["params"], "aim": aim}}
         if c.config.aim_refine:  # then the offset that the aim's flown returns ask for
             offset = learned_aim.fit_offset(jax.random.fold_in(net_key, 2),

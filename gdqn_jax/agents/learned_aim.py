@@ -120,11 +120,19 @@ def refined_controller(net_params, params: EnvParams) -> Callable[[jax.Array], j
     """obs [8] -> grid action: the aimed teacher's controller flying the run's refined aim
     (`fitted_aim` of an `aim_refine` run's network parameters, `Policy.params`), with no search
     and no impact model: the aim that the Q-network of that run sees, flown closed loop."""
+    return aim_controller(net_params, params, refined=True)
+
+
+def aim_controller(net_params, params: EnvParams, refined: bool = False
+                   ) -> Callable[[jax.Array], jax.Array]:
+    """obs [8] -> grid action: the aimed teacher's controller flying a features="learned_aim"
+    run's fitted aim (`Policy.params`; with `refined`, plus its offset network's), with no
+    search and no impact model."""
     w = net_params["params"]
 
     def act(obs):
         state = state_from_obs(obs)
-        theta = fitted_aim(w["aim"], state.puck_pos, params, w["aim_offset"])
+        theta = fitted_aim(w["aim"], state.puck_pos, params, w["aim_offset"] if refined else None)
         return aimed.aimed_teacher_action(state, params, 0.0, theta)
 
     return act
@@ -153,9 +161,11 @@ class AimedQNetwork(nn.Module):
         return QNetwork(self.hidden, self.num_actions, self.layer_norm, name="q")(x)
 
 
-def aim_labels(pucks: jax.Array, params: EnvParams, goal_bonus: float, search: str):
-    """The teacher's aim and its strike mode for each puck [N, 2]."""
-    theta = jax.vmap(lambda p: aimed.aim(p, params, goal_bonus, search))(pucks)
+def aim_labels(pucks: jax.Array, params: EnvParams, goal_bonus: float, search: str,
+               margin=None):
+    """The teacher's aim (its search's margin: `margin`, None for aimed.AIM_MARGIN) and its
+    strike mode for each puck [N, 2]."""
+    theta = jax.vmap(lambda p: aimed.aim(p, params, goal_bonus, search, margin))(pucks)
     mode = jax.vmap(lambda p, t: aimed.strike_mode(p, t, params))(pucks, theta)
     return theta, mode
 
@@ -276,14 +286,15 @@ def fit_offset(key: jax.Array, offset_params, aim_params, params: EnvParams,
 
 
 def fit_aim(key: jax.Array, aim_params, params: EnvParams, goal_bonus: float = 0.0,
-            search: str = "modes"):
+            search: str = "modes", margin=None):
     """`aim_params` (AimNet's) fitted to the teacher's aim on FIT_PUCKS pucks drawn uniformly
     from the spawn box: Adam on FIT_BATCH-puck minibatches for FIT_STEPS steps, the rate
     cosine-decayed from FIT_LR; the loss is the mode's cross-entropy plus ANGLE_WEIGHT times
-    the squared error of the labelled mode's angle."""
+    the squared error of the labelled mode's angle. `margin`: the teacher's search's
+    (`aimed.aim`; None for aimed.AIM_MARGIN)."""
     puck_key, batch_key = jax.random.split(key)
     pucks = spawn_pucks(puck_key, FIT_PUCKS, params)
-    theta, mode = aim_labels(pucks, params, goal_bonus, search)
+    theta, mode = aim_labels(pucks, params, goal_bonus, search, margin)
     x = _scaled(pucks, params)
     net = AimNet()
 

@@ -175,20 +175,23 @@ def _aim_score(puck_pos, theta, params: EnvParams, goal_bonus=0.0, precision=0.0
     return jnp.where(inside & (n[0] > 0.0), reward - params.time_penalty * steps, -_BIG)
 
 
-def _robust_scores(thetas, spacing, puck_pos, params: EnvParams, goal_bonus, precision=0.0):
-    """Each angle's worst score within +-AIM_MARGIN (`thetas` evenly spaced by `spacing`)."""
+def _robust_scores(thetas, spacing, puck_pos, params: EnvParams, goal_bonus, precision=0.0,
+                   margin=None):
+    """Each angle's worst score within +-margin rad (a Python float; None: AIM_MARGIN, read when
+    traced), `thetas` evenly spaced by `spacing`."""
     score = jax.vmap(_aim_score, in_axes=(None, 0, None, None, None))(puck_pos, thetas, params,
                                                                       goal_bonus, precision)
-    half = max(1, int(round(AIM_MARGIN / spacing)))
+    half = max(1, int(round((AIM_MARGIN if margin is None else margin) / spacing)))
     return jax.lax.reduce_window(score, jnp.inf, jax.lax.min, (2 * half + 1,), (1,),
                                  [(half, half)])
 
 
-def _robust_best(thetas, spacing, puck_pos, params: EnvParams, goal_bonus):
+def _robust_best(thetas, spacing, puck_pos, params: EnvParams, goal_bonus, margin=None):
     """The angle of `thetas` (evenly spaced by `spacing` rad) whose worst score within
-    +-AIM_MARGIN is the highest: a strike that still pays off with the normal turned a little."""
+    +-margin is the highest: a strike that still pays off with the normal turned a little."""
     thetas = jnp.asarray(thetas, jnp.float32)
-    return thetas[jnp.argmax(_robust_scores(thetas, spacing, puck_pos, params, goal_bonus))]
+    return thetas[jnp.argmax(_robust_scores(thetas, spacing, puck_pos, params, goal_bonus,
+                                            margin=margin))]
 
 
 def strike_mode(puck_pos, theta, params: EnvParams):
@@ -215,8 +218,15 @@ AIM_SEARCHES = ("grid", "modes")
 # that runs the teacher or the aim features in several places (acting, storing, evaluating),
 # and every program of a process, trace each once and reuse its jaxpr, rather than re-tracing
 # some thousand jnp operations per call site (XLA inlines the calls).
-@partial(jax.jit, static_argnames=("search",))
-def aim(puck_pos, params: EnvParams, goal_bonus=0.0, search="grid"):
+def check_margin(margin) -> None:
+    """ValueError naming the aim margin unless it is None (AIM_MARGIN) or a positive number."""
+    if margin is not None and (isinstance(margin, bool) or not isinstance(margin, (int, float))
+                               or not margin > 0.0):
+        raise ValueError(f"aim margin must be a positive number of radians, got {margin!r}")
+
+
+@partial(jax.jit, static_argnames=("search", "margin"))
+def aim(puck_pos, params: EnvParams, goal_bonus=0.0, search="grid", margin=None):
     """The chosen contact normal angle for a puck at rest at puck_pos (coarse then fine search).
     A positive `goal_bonus` prefers a goal to a harder near miss worth up to that much more.
 
@@ -226,20 +236,25 @@ def aim(puck_pos, params: EnvParams, goal_bonus=0.0, search="grid"):
     coarse grid's 1-degree steps decide "grid"'s choice by how each mode's best angle falls
     between them, so its choice flips from one puck position to the next; "modes" compares
     them at the fine search's 0.05 degrees, so the aim is a piecewise smooth function of the
-    puck, one a network can learn (docs/learning-study.md, round 6)."""
+    puck, one a network can learn (docs/learning-study.md, round 6).
+
+    `margin` (rad, a Python float; None: AIM_MARGIN): each candidate is scored by its worst
+    score within +-margin, a margin against the impact model's error. The controller flies its
+    aim more precisely than the default allows for (docs/learning-study.md, round 8)."""
     if search not in AIM_SEARCHES:
         raise ValueError(f"aim search must be one of {AIM_SEARCHES}, got {search!r}")
+    check_margin(margin)
     coarse = jnp.asarray(AIM_COARSE)
     if search == "grid":
-        best = _robust_best(coarse, AIM_COARSE_STEP, puck_pos, params, goal_bonus)
-        return _robust_best(best + AIM_FINE, AIM_FINE_STEP, puck_pos, params, goal_bonus)
-    worst = _robust_scores(coarse, AIM_COARSE_STEP, puck_pos, params, goal_bonus)
+        best = _robust_best(coarse, AIM_COARSE_STEP, puck_pos, params, goal_bonus, margin)
+        return _robust_best(best + AIM_FINE, AIM_FINE_STEP, puck_pos, params, goal_bonus, margin)
+    worst = _robust_scores(coarse, AIM_COARSE_STEP, puck_pos, params, goal_bonus, margin=margin)
     mode = strike_mode(puck_pos, coarse, params)
 
     def refine(k):  # a mode with no feasible coarse angle refines the -_BIG one and loses
         start = coarse[jnp.argmax(jnp.where(mode == k, worst, -jnp.inf))]
         fine = start + jnp.asarray(AIM_FINE)
-        score = _robust_scores(fine, AIM_FINE_STEP, puck_pos, params, goal_bonus)
+        score = _robust_scores(fine, AIM_FINE_STEP, puck_pos, params, goal_bonus, margin=margin)
         i = jnp.argmax(score)
         return fine[i], score[i]
 
@@ -280,14 +295,15 @@ def _axis_eval(x, v, c, start, sign, v_star, runup_t, lo, hi, params: EnvParams)
     return tau, armed, going, rest
 
 
-@partial(jax.jit, static_argnames=("search",))
-def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0, theta=None, search="grid"):
+@partial(jax.jit, static_argnames=("search", "margin"))
+def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0, theta=None, search="grid",
+                       margin=None):
     """(ix, iy): the grid level indices of the aimed teacher's action, and the plan's angle.
     `theta`, when given, is the aim already chosen for this puck (`aim(state.puck_pos, ...)`,
     fixed over an episode, so a caller can search it once at reset); None searches it here,
-    with `aim`'s `search`."""
+    with `aim`'s `search` and `margin`."""
     if theta is None:
-        theta = aim(state.puck_pos, params, goal_bonus, search)
+        theta = aim(state.puck_pos, params, goal_bonus, search, margin)
     n, c, sign, start, room, inside = _plan_axes(state.puck_pos, theta, params)
     lo, hi = _axis_box(params, 0.0)
     dt, vmax = params.dt, params.max_speed
@@ -350,10 +366,10 @@ def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0, theta=None, sea
 
 
 def aimed_teacher_action(state, params: EnvParams, goal_bonus=0.0, theta=None,
-                         search="grid") -> jnp.ndarray:
+                         search="grid", margin=None) -> jnp.ndarray:
     """The aimed teacher's grid action (int32 in [0, 25)) for an env state. With the default
     `goal_bonus` = 0 it aims for the env's reward; a positive one trades reward for goals.
-    `theta`: the episode's aim, if already searched (see `aimed_accel_levels`); `search`: how
-    to search it otherwise (`aim`)."""
-    ix, iy, _ = aimed_accel_levels(state, params, goal_bonus, theta, search)
+    `theta`: the episode's aim, if already searched (see `aimed_accel_levels`); `search` and
+    `margin`: how to search it otherwise (`aim`)."""
+    ix, iy, _ = aimed_accel_levels(state, params, goal_bonus, theta, search, margin)
     return (ix * GRID_LEVELS + iy).astype(jnp.int32)
