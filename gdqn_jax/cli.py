@@ -390,7 +390,10 @@ def cmd_play(args) -> int:
     except ValueError as err:
         raise UsageError(f"--layout {args.layout}: {err}") from None
     played = play(policy, xy)
-    who = ", the refined controller" if args.controller else ""
+    who = ""
+    if args.controller:
+        refined = "aim_offset" in policy.params.get("params", {})
+        who = ", the refined controller" if refined else ", its learned aim's controller"
     print(f"{policy.folder}: {policy.algo}{who}, point {policy.point}, seed {policy.seed}, "
           f"checkpoint at env step {policy.env_steps}")
     yes = lambda b: "yes" if b else "no"
@@ -475,8 +478,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a fixed layout or the puck's x,y (a negative x as --layout=-5,1)")
     pl.add_argument("--gif", default=None, metavar="FILE.gif", help="write the strike as a GIF")
     pl.add_argument("--controller", action="store_true",
-                    help="an aim_refine run: play the teacher's controller flying the run's "
-                         "refined aim instead of its Q-network")
+                    help="a features=learned_aim run: play the teacher's controller flying "
+                         "the run's learned aim (refined, in an aim_refine run) instead of its "
+                         "Q-network")
     x = sub.add_parser("export", help="write one seed's policy (networks and config, no replay "
                                       "buffer) to a small file that load_policy and play take")
     x.add_argument("dir")

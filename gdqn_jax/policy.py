@@ -241,19 +241,20 @@ def _goal_policy(act_fn):
 
 
 def controller_policy(policy: Policy) -> Policy:
-    """An `aim_refine` run's refined controller as a policy: the aimed teacher's controller
-    flying the run's learned, refined aim (`learned_aim.refined_controller`; no search, no
-    impact model). `act` and `grid_act` are its grid action; `q` stays the run's Q-network.
-    ValueError for a run without a refined aim."""
+    """A features="learned_aim" run's controller as a policy: the aimed teacher's controller
+    flying the run's learned aim, refined by its offset network in an `aim_refine` run
+    (`learned_aim.aim_controller`; no search, no impact model). `act` and `grid_act` are its
+    grid action; `q` stays the run's Q-network. ValueError for a run without a learned aim."""
     from gdqn_jax.agents import learned_aim
 
     nets = policy.params.get("params", {}) if isinstance(policy.params, dict) else {}
-    if "aim_offset" not in nets:
-        raise ValueError(f"{policy.folder}: not an aim_refine run (no refined aim to fly)")
-    env_params = policy.env_params
+    if "aim" not in nets:
+        raise ValueError(f"{policy.folder}: not a features=learned_aim run (no learned aim "
+                         "to fly)")
+    env_params, refined = policy.env_params, "aim_offset" in nets
 
     def act_fn(params, obs):  # obs [..., 8]
-        one = learned_aim.refined_controller(params, env_params)
+        one = learned_aim.aim_controller(params, env_params, refined)
         return jnp.vectorize(one, signature="(8)->()")(obs)
 
     act = lambda obs: act_fn(policy.params, obs)

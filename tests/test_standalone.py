@@ -93,6 +93,17 @@ def test_a_learned_aim_run_acts_without_the_aim_search_and_replays_its_evaluatio
         float(row["eval_validation_return"]), rel=1e-6)
     assert np.mean([r.goal for r in rets]) == float(row["eval_validation_goal_rate"])
     assert row["optimality_validation"] == ""  # a 40-step cap: no shipped oracle holds for it
+    # its aim network's controller (`play --controller`): the teacher's controller flying the
+    # fitted aim, as a rollout of that controller gives it, with no search either
+    from gdqn_jax.env.rollout import rollout
+    from gdqn_jax.policy import controller_policy
+
+    ctl = controller_policy(pol)
+    assert _search_shapes(ctl.act, obs) == set()
+    fly = learned_aim.aim_controller(pol.params, pol.env_params)
+    want = jax.jit(lambda xy: rollout(pol.env, pol.env_params, xy, fly))(
+        jnp.asarray(FIXED["left"], jnp.float32))
+    assert play(ctl, FIXED["left"]).ret == pytest.approx(float(want.ret), rel=1e-6)
 
 
 def test_the_validation_oracle_is_the_shipped_files_first_layouts():

@@ -265,22 +265,26 @@ def aim(puck_pos, params: EnvParams, goal_bonus=0.0, search="grid", margin=None)
 SKILL_PRECISION = 60.0  # return per unit of |y* - y_g| the skill teacher's aim gives up
 
 
-@partial(jax.jit, static_argnames=("precision",))
-def skill_aim(puck_pos, params: EnvParams, goal_bonus=0.0, precision=SKILL_PRECISION):
+@partial(jax.jit, static_argnames=("precision", "margin"))
+def skill_aim(puck_pos, params: EnvParams, goal_bonus=0.0, precision=SKILL_PRECISION,
+              margin=None):
     """The aim restricted to the strike mode of params.bank (`strike_mode`: 0 straight at the
     line, +1 off the +y wall, -1 off the -y wall): the coarse best angle of that mode, refined.
     The paper's reward pays a direct target's r_d whatever the puck's path, so `aim` often
     banks a direct shot; the goal-conditioned task's skills (env/goals.py) fly their own mode.
     The reward's accuracy term is flat within the window w of the target, so each unit of
-    |y* - y_g| also costs `precision`: of the strikes that pay alike, the one on the target."""
+    |y* - y_g| also costs `precision`: of the strikes that pay alike, the one on the target.
+    `margin`: as `aim`'s."""
+    check_margin(margin)
     coarse = jnp.asarray(AIM_COARSE)
-    worst = _robust_scores(coarse, AIM_COARSE_STEP, puck_pos, params, goal_bonus, precision)
+    worst = _robust_scores(coarse, AIM_COARSE_STEP, puck_pos, params, goal_bonus, precision,
+                           margin)
     want = bank_mode(params.bank)
     start = coarse[jnp.argmax(jnp.where(strike_mode(puck_pos, coarse, params) == want, worst,
                                         -jnp.inf))]
     fine = start + jnp.asarray(AIM_FINE)
     return fine[jnp.argmax(_robust_scores(fine, AIM_FINE_STEP, puck_pos, params, goal_bonus,
-                                          precision))]
+                                          precision, margin))]
 
 
 def _axis_eval(x, v, c, start, sign, v_star, runup_t, lo, hi, params: EnvParams):

@@ -149,14 +149,14 @@ def test_a_refine_run_flies_the_refined_aim_and_plays_its_network_and_its_contro
     assert "the refined controller" in said and f"return {flown.ret:.4f}," in said
 
 
-def test_the_controller_of_a_run_without_a_refined_aim_is_refused(tmp_path):
+def test_the_controller_of_a_run_without_a_learned_aim_is_refused(tmp_path):
     from gdqn_jax.policy import controller_policy
 
     class Fake:  # only what controller_policy reads
-        params = {"params": {"aim": {}, "q": {}}}
+        params = {"params": {"q": {}}}
         folder = tmp_path
 
-    with pytest.raises(ValueError, match="not an aim_refine run"):
+    with pytest.raises(ValueError, match="not a features=learned_aim run"):
         controller_policy(Fake())
 
 
