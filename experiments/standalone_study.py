@@ -119,6 +119,10 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("runs", nargs="*", help="run folders (every seed of each is scored)")
     p.add_argument("--out", required=True)
+    p.add_argument("--controllers-only", action="store_true",
+                   help="score only the learned-aim runs' controllers (their aim network is "
+                        "fitted when the run starts and then frozen, so a one-chunk run of a "
+                        "seed holds the full run's)")
     args = p.parse_args(argv)
     val = shipped_oracle("paper", "validation")
     if val is None:
@@ -163,6 +167,12 @@ def main(argv=None) -> int:
         own = teacher_policy(teacher_of(configs[run]["config"]))
         for seed in seeds:
             pol = gdqn_jax.load_policy(run, seed=seed)
+            if args.controllers_only:
+                ctl = learned_aim.aim_controller(pol.params, params,
+                                                 bool(configs[run]["config"].get("aim_refine")))
+                rows.append({"run": f"{run} (its aim network's controller)", "seed": seed,
+                             **score(play_sets(env, params, ctl, sets), teacher, oracles)})
+                continue
             played = play_sets(env, params, pol.grid_act, sets)
             steps, wall, curve = time_to(Path(run), seed)
             rows.append({"run": str(run), "seed": seed, **score(played, teacher, oracles),
