@@ -5,9 +5,9 @@ search keeps paying (docs/learning-study.md, round 8).
     python experiments/aim_margin.py layouts validation [--margins ...]   # then evaluation
 
 The search keeps the angle whose *worst* score within +-AIM_MARGIN rad (0.012, 0.69 degrees)
-is the best: a margin against the impact model's error. Each margin is a teacher of its own (the
-module constant is set before the search is traced: its unjitted body, so each value traces
-anew): the striker's teacher, per-mode search, goal bonus 100, its controller flying the aim.
+is the best: a margin against the impact model's error. Each margin is a teacher of its own
+(`aimed.aim(..., margin=M)`, TrainConfig.aim_margin): the striker's teacher, per-mode search,
+goal bonus 100, its controller flying the aim (`learned_aim.flown_episode`).
 
 `pucks KEY`: 4,096 pucks drawn from the spawn box (key KEY; never the layout sets), each
 margin's mean flown return over the teacher's at its own margin, and its goal rate: a margin
@@ -36,27 +36,10 @@ FIXED = ("left", "middle", "right")
 
 def fly(pucks, margin: float, params):
     """(returns, goals) [N] of the teacher searching with `margin` and flying its aim."""
-    kept = aimed.AIM_MARGIN
-    aimed.AIM_MARGIN = margin  # read when the search's body below is traced
-    try:
-        def one(puck):
-            theta = aimed.aim.__wrapped__(puck, params, BONUS, "modes")
+    def one(puck):
+        return la.flown_episode(puck, aimed.aim(puck, params, BONUS, "modes", margin), params)
 
-            def body(c):
-                state, _, ret, _ = c
-                ix, iy, _ = aimed.aimed_accel_levels.__wrapped__(state, params, 0.0, theta)
-                accel = aimed.grid_levels(params)[jnp.stack([ix, iy])]
-                state, r, term, trunc, info = la.transition(state, accel, params)
-                return state, term | trunc, ret + r, info["goal"]
-
-            init = (la.state_at(params, puck), jnp.bool_(False), jnp.float32(0),
-                    jnp.bool_(False))
-            _, _, ret, goal = jax.lax.while_loop(lambda c: ~c[1], body, init)
-            return ret, goal
-
-        ret, goal = jax.jit(lambda ps: jax.lax.map(one, ps, batch_size=16))(pucks)
-    finally:
-        aimed.AIM_MARGIN = kept
+    ret, goal = jax.jit(lambda ps: jax.lax.map(one, ps, batch_size=16))(pucks)
     return np.asarray(ret), np.asarray(goal)
 
 

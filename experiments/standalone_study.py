@@ -165,30 +165,24 @@ def main(argv=None) -> int:
     for run in args.runs:
         seeds = configs[run]["seeds"]
         own = teacher_policy(teacher_of(configs[run]["config"]))
+        refined = bool(configs[run]["config"].get("aim_refine"))
         for seed in seeds:
             pol = gdqn_jax.load_policy(run, seed=seed)
-            if args.controllers_only:
-                ctl = learned_aim.aim_controller(pol.params, params,
-                                                 bool(configs[run]["config"].get("aim_refine")))
-                rows.append({"run": f"{run} (its aim network's controller)", "seed": seed,
-                             **score(play_sets(env, params, ctl, sets), teacher, oracles)})
-                continue
-            played = play_sets(env, params, pol.grid_act, sets)
-            steps, wall, curve = time_to(Path(run), seed)
-            rows.append({"run": str(run), "seed": seed, **score(played, teacher, oracles),
-                         "agreement": agreement(env, params, pol.grid_act, own,
-                                                sets["validation"]),
-                         "steps_to_0.95": steps, "seconds_to_0.95": wall, "curve": curve})
-            if configs[run]["config"].get("aim_refine"):  # its teacher: the refined controller
-                ctl = learned_aim.refined_controller(pol.params, params)
-                rows[-1]["agreement"] = agreement(env, params, pol.grid_act, ctl,
-                                                  sets["validation"])
-                rows.append({"run": f"{run} (the refined controller)", "seed": seed,
-                             **score(play_sets(env, params, ctl, sets), teacher, oracles)})
-            elif configs[run]["config"].get("features") == "learned_aim":
-                # the fitted aim network flown by the teacher's controller (no Q-network)
-                ctl = learned_aim.aim_controller(pol.params, params)
-                rows.append({"run": f"{run} (its aim network's controller)", "seed": seed,
+            # a learned-aim run's fitted (refined) aim flown by the teacher's controller
+            ctl = (learned_aim.aim_controller(pol.params, params, refined)
+                   if configs[run]["config"].get("features") == "learned_aim" else None)
+            if not args.controllers_only:
+                played = play_sets(env, params, pol.grid_act, sets)
+                steps, wall, curve = time_to(Path(run), seed)
+                rows.append({"run": str(run), "seed": seed, **score(played, teacher, oracles),
+                             # its teacher: the refined controller, in an aim_refine run
+                             "agreement": agreement(env, params, pol.grid_act,
+                                                    ctl if refined else own,
+                                                    sets["validation"]),
+                             "steps_to_0.95": steps, "seconds_to_0.95": wall, "curve": curve})
+            if ctl is not None:
+                who = "the refined controller" if refined else "its aim network's controller"
+                rows.append({"run": f"{run} ({who})", "seed": seed,
                              **score(play_sets(env, params, ctl, sets), teacher, oracles)})
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1))

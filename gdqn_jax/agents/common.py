@@ -17,7 +17,7 @@ import jax.numpy as jnp
 
 from gdqn_jax.agents.features import FEATURES
 from gdqn_jax.env import EnvParams
-from gdqn_jax.env.aimed import AIM_MARGIN, AIM_SEARCHES
+from gdqn_jax.env.aimed import AIM_MARGIN, AIM_SEARCHES, margin_ok
 
 TEACHERS = ("paper", "aimed", "oracle")
 # DQfD's large-margin loss towards the teacher's action: "off"; "guided": on the teacher's own
@@ -228,8 +228,7 @@ class TrainConfig:
         number("aim_goal_bonus", "must be a non-negative number")
         need(self.aim_search in AIM_SEARCHES, "aim_search",
              f"choose one of {list(AIM_SEARCHES)}")
-        need(isinstance(self.aim_margin, int | float) and not isinstance(self.aim_margin, bool)
-             and self.aim_margin > 0, "aim_margin", "must be a positive number of radians")
+        need(margin_ok(self.aim_margin), "aim_margin", "must be a positive number of radians")
         need(self.aim_refine in (False, True, 0, 1), "aim_refine", "must be 0 or 1")
         need(not self.aim_refine or (self.features == "learned_aim" and self.teacher == "aimed"
                                      and not self.goals), "aim_refine",

@@ -174,8 +174,15 @@ def flown_return(puck: jax.Array, theta: jax.Array, params: EnvParams,
                  goal_bonus: float = 0.0) -> jax.Array:
     """The return of one episode from the layout `puck`, the mallet at home, flown by the aimed
     teacher's controller towards the contact normal `theta` (fixed over the episode): the
-    env's rewards summed until the episode ends (a while loop: it stops at the end), plus
-    `goal_bonus` if it ends in a goal (the teacher's search prefers goals by as much)."""
+    env's rewards summed until the episode ends, plus `goal_bonus` if it ends in a goal (the
+    teacher's search prefers goals by as much)."""
+    ret, goal = flown_episode(puck, theta, params)
+    return ret + jnp.where(goal, goal_bonus, 0.0)
+
+
+def flown_episode(puck: jax.Array, theta: jax.Array, params: EnvParams):
+    """(return, goal) of the episode `flown_return` flies: the env's rewards summed until the
+    episode ends (a while loop: it stops at the end), and whether it ends in a goal."""
 
     def cond(carry):
         return ~carry[1]
@@ -189,7 +196,7 @@ def flown_return(puck: jax.Array, theta: jax.Array, params: EnvParams,
 
     init = (state_at(params, puck), jnp.bool_(False), jnp.float32(0), jnp.bool_(False))
     _, _, ret, goal = jax.lax.while_loop(cond, body, init)
-    return ret + jnp.where(goal, goal_bonus, 0.0)
+    return ret, goal
 
 
 def flown_returns(pucks: jax.Array, theta: jax.Array, offsets: jax.Array,

@@ -214,17 +214,21 @@ def bank_mode(bank) -> jax.Array:
 AIM_SEARCHES = ("grid", "modes")
 
 
+def margin_ok(margin) -> bool:
+    """A search margin is a positive number of radians (a Python number, not a bool)."""
+    return isinstance(margin, int | float) and not isinstance(margin, bool) and margin > 0.0
+
+
+def check_margin(margin) -> None:
+    """ValueError naming the aim margin unless it is None (AIM_MARGIN) or `margin_ok`."""
+    if margin is not None and not margin_ok(margin):
+        raise ValueError(f"aim margin must be a positive number of radians, got {margin!r}")
+
+
 # The searches and the controller are jitted functions of (puck or state, params, ...): a program
 # that runs the teacher or the aim features in several places (acting, storing, evaluating),
 # and every program of a process, trace each once and reuse its jaxpr, rather than re-tracing
 # some thousand jnp operations per call site (XLA inlines the calls).
-def check_margin(margin) -> None:
-    """ValueError naming the aim margin unless it is None (AIM_MARGIN) or a positive number."""
-    if margin is not None and (isinstance(margin, bool) or not isinstance(margin, (int, float))
-                               or not margin > 0.0):
-        raise ValueError(f"aim margin must be a positive number of radians, got {margin!r}")
-
-
 @partial(jax.jit, static_argnames=("search", "margin"))
 def aim(puck_pos, params: EnvParams, goal_bonus=0.0, search="grid", margin=None):
     """The chosen contact normal angle for a puck at rest at puck_pos (coarse then fine search).
