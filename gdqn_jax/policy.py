@@ -51,6 +51,7 @@ class Policy:
     env_params: Any
     folder: Path  # the folder holding the checkpoint (a part of a sweep folder, or the run),
     # or the policy file it was loaded from
+    config: Any = None  # the run's TrainConfig
 
 
 def _run_folders(run_dir: Path) -> list[Path]:
@@ -196,6 +197,7 @@ def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None 
         env=env,
         env_params=env_params,
         folder=folder,
+        config=config,
     )
 
 
@@ -252,9 +254,10 @@ def controller_policy(policy: Policy) -> Policy:
         raise ValueError(f"{policy.folder}: not a features=learned_aim run (no learned aim "
                          "to fly)")
     env_params, refined = policy.env_params, "aim_offset" in nets
+    symmetric = bool(getattr(policy.config, "aim_symmetric", False))
 
     def act_fn(params, obs):  # obs [..., 8]
-        one = learned_aim.aim_controller(params, env_params, refined)
+        one = learned_aim.aim_controller(params, env_params, refined, symmetric)
         return jnp.vectorize(one, signature="(8)->()")(obs)
 
     act = lambda obs: act_fn(policy.params, obs)

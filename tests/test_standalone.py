@@ -64,9 +64,9 @@ def test_a_learned_aim_run_acts_without_the_aim_search_and_replays_its_evaluatio
     from gdqn_jax.agents import learned_aim
 
     # a small fit (the default: 16,384 pucks, 4,000 steps): the subject is the run folder
-    for name, value in (("FIT_PUCKS", 64), ("FIT_STEPS", 20), ("FIT_BATCH", 16)):
-        monkeypatch.setattr(learned_aim, name, value)
-    out = _train(tmp_path, "learned_aim", "aim_search=modes")
+    monkeypatch.setattr(learned_aim, "FIT_BATCH", 16)
+    out = _train(tmp_path, "learned_aim", "aim_search=modes", "aim_fit_pucks=64",
+                 "aim_fit_steps=20", "aim_width=16", "aim_symmetric=1")
     # the aim network did not move in training: the learner's equals the target's (a copy of
     # the learner's taken at the start, after the fit, or at the last target update)
     learner = runs.read_state(out)[0]["learner"]
@@ -100,7 +100,15 @@ def test_a_learned_aim_run_acts_without_the_aim_search_and_replays_its_evaluatio
 
     ctl = controller_policy(pol)
     assert _search_shapes(ctl.act, obs) == set()
-    fly = learned_aim.aim_controller(pol.params, pol.env_params)
+    # the run's aim network is the one its settings asked for: 16 wide, mirror-symmetric
+    aim_w = pol.params["params"]["aim"]
+    assert learned_aim.aim_hidden(aim_w) == (16, 16, 16)
+    pucks = jnp.float32([[-9.0, 2.5], [-4.0, -1.0]])
+    np.testing.assert_array_equal(
+        learned_aim.fitted_aim(aim_w, pucks * jnp.float32([1, -1]), pol.env_params,
+                               symmetric=True),
+        -learned_aim.fitted_aim(aim_w, pucks, pol.env_params, symmetric=True))
+    fly = learned_aim.aim_controller(pol.params, pol.env_params, symmetric=True)
     want = jax.jit(lambda xy: rollout(pol.env, pol.env_params, xy, fly))(
         jnp.asarray(FIXED["left"], jnp.float32))
     assert play(ctl, FIXED["left"]).ret == pytest.approx(float(want.ret), rel=1e-6)

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from gdqn_jax.agents.features import FEATURES
+from gdqn_jax.agents.learned_aim import AIM_HIDDEN, FIT_PUCKS, FIT_STEPS
 from gdqn_jax.env import EnvParams
 from gdqn_jax.env.aimed import AIM_MARGIN, AIM_SEARCHES, margin_ok
 
@@ -54,6 +55,14 @@ class NetworkConfig:
     layer_norm: bool
     features: str  # "raw", "geom", "line", "aim" or "advice" (gdqn_jax.agents.features)
     huber_delta: float  # > 0: a Huber TD loss with this delta (0: the paper's squared)
+    # features="learned_aim" only: the aim network (`learned_aim.AimNet`, three hidden layers
+    # of aim_width), its fit to the teacher's aim (`learned_aim.fit_aim`: aim_fit_pucks
+    # labelled pucks, aim_fit_steps Adam steps), and whether it is built equivariant under the
+    # table's mirror y -> -y (docs/learning-study.md, round 9)
+    aim_width: int
+    aim_fit_pucks: int
+    aim_fit_steps: int
+    aim_symmetric: bool
 
 
 @dataclasses.dataclass(frozen=True)
@@ -149,6 +158,10 @@ class TrainConfig:
     aim_search: str = "grid"
     aim_margin: float = AIM_MARGIN
     aim_refine: bool = False
+    aim_width: int = AIM_HIDDEN[0]
+    aim_fit_pucks: int = FIT_PUCKS
+    aim_fit_steps: int = FIT_STEPS
+    aim_symmetric: bool = False
     q_filter: bool = False
     jump_start: bool = False
     num_eval_layouts: int = 256
@@ -234,6 +247,14 @@ class TrainConfig:
                                      and not self.goals), "aim_refine",
              "refines the learned aim of the striking env: set features=learned_aim and "
              "teacher=aimed (and no goals)")
+        positive("aim_width", "aim_fit_pucks", "aim_fit_steps")
+        need(self.aim_symmetric in (False, True, 0, 1), "aim_symmetric", "must be 0 or 1")
+        for name, plain in (("aim_width", AIM_HIDDEN[0]), ("aim_fit_pucks", FIT_PUCKS),
+                            ("aim_fit_steps", FIT_STEPS), ("aim_symmetric", False)):
+            need(getattr(self, name) == plain or (self.features == "learned_aim"
+                                                  and not self.goals), name,
+                 "shapes the learned aim of the striking env: set features=learned_aim (and "
+                 "no goals)")
         need(self.q_filter in (False, True, 0, 1), "q_filter", "must be 0 or 1")
         need(self.demo_loss in ("margin", "ce"), "demo_loss",
              "choose 'margin' (DQfD's) or 'ce' (cross-entropy, the Q-values as logits)")

@@ -247,7 +247,9 @@ def make_q_network(config: TrainConfig, env_params: EnvParams):
         net = learned_aim.AimedQNetwork(
             features=make_features("learned_aim", env_params), env_params=env_params,
             hidden=tuple(config.hidden), num_actions=NUM_ACTIONS,
-            layer_norm=bool(config.layer_norm), refine=bool(config.aim_refine))
+            layer_norm=bool(config.layer_norm), refine=bool(config.aim_refine),
+            aim_hidden=(int(config.aim_width),) * len(learned_aim.AIM_HIDDEN),
+            aim_symmetric=bool(config.aim_symmetric))
         q_values = net.apply
     else:
         features = make_features(config.features, env_params, config.aim_goal_bonus,
@@ -366,7 +368,8 @@ def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) 
     if config.aim_refine:  # the teacher flies the fitted aim network's (refined) aim
         def search_aim(env_state, params):
             return learned_aim.fitted_aim(params["params"]["aim"], env_state.puck_pos,
-                                          env_params, params["params"]["aim_offset"])
+                                          env_params, params["params"]["aim_offset"],
+                                          bool(config.aim_symmetric))
     elif config.features in ("aim", "advice") or config.teacher == "aimed":
         def search_aim(env_state, params):
             return aimed.aim(env_state.puck_pos, env_params, config.aim_goal_bonus,
@@ -450,12 +453,13 @@ def init(c: Components, key, hp: HParams) -> TrainState:
         else:
             aim = learned_aim.fit_aim(fit_key, params["params"]["aim"], c.env_params,
                                       c.config.aim_goal_bonus, c.config.aim_search,
-                                      c.config.aim_margin)
+                                      c.config.aim_margin, int(c.config.aim_fit_pucks),
+                                      int(c.config.aim_fit_steps), bool(c.config.aim_symmetric))
         params = {**params, "params": {**params["params"], "aim": aim}}
         if c.config.aim_refine:  # then the offset that the aim's flown returns ask for
             offset = learned_aim.fit_offset(jax.random.fold_in(net_key, 2),
                                             params["params"]["aim_offset"], aim, c.env_params,
-                                            c.config.aim_goal_bonus)
+                                            c.config.aim_goal_bonus, bool(c.config.aim_symmetric))
             params = {**params, "params": {**params["params"], "aim_offset": offset}}
     opt_state = _set_opt_hparams(c.optimizer.init(params), hp)
     key, guide_key = jax.random.split(key)

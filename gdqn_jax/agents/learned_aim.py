@@ -83,17 +83,45 @@ def puck_input(obs: jax.Array, params: EnvParams) -> jax.Array:
     return _scaled(jnp.stack([obs[..., 4], obs[..., 6]], axis=-1), params)
 
 
+# The table's mirror y -> -y swaps the two bank modes and turns every angle over: the outputs'
+# order and signs under it (logits of direct, +y, -y; then their angles).
+MIRROR_ORDER = np.asarray([0, 2, 1, 3, 5, 4])
+MIRROR_SIGN = np.asarray([1, 1, 1, -1, -1, -1], np.float32)
+
+
 class AimNet(nn.Module):
-    """Scaled puck position [..., 2] -> (mode logits [..., 3], angles [..., 3] in rad)."""
+    """Scaled puck position [..., 2] -> (mode logits [..., 3], angles [..., 3] in rad).
+
+    `symmetric` makes it equivariant under the table's mirror (the spawn box, the home, the
+    goal and the physics are symmetric in y, and so is the teacher's aim): the mean of the
+    network's outputs at the puck and, mirrored back, at its mirror image. At y = 0 the two bank
+    modes then tie exactly and their angles are opposite; each bank angle learns from the
+    pucks of both halves, the mode border included (docs/learning-study.md, round 9)."""
 
     hidden: Sequence[int] = AIM_HIDDEN
+    symmetric: bool = False
 
     @nn.compact
     def __call__(self, x: jax.Array):
-        for size in self.hidden:
-            x = nn.relu(nn.Dense(size)(x))
-        out = nn.Dense(2 * NUM_MODES)(x)
+        layers = [nn.Dense(size) for size in self.hidden] + [nn.Dense(2 * NUM_MODES)]
+
+        def mlp(x):
+            for layer in layers[:-1]:
+                x = nn.relu(layer(x))
+            return layers[-1](x)
+
+        out = mlp(x)
+        if self.symmetric:
+            mirrored = mlp(x * jnp.asarray([1.0, -1.0], x.dtype))
+            out = 0.5 * (out + mirrored[..., MIRROR_ORDER] * MIRROR_SIGN)
         return out[..., :NUM_MODES], out[..., NUM_MODES:]
+
+
+def aim_hidden(aim_params) -> tuple[int, ...]:
+    """The hidden widths of an AimNet (or OffsetNet) from its parameters: its Dense layers'
+    output sizes, the last (the output) left out."""
+    dense = sorted(aim_params, key=lambda name: int(name.split("_")[-1]))
+    return tuple(int(aim_params[name]["kernel"].shape[1]) for name in dense[:-1])
 
 
 def _angle_of(angles: jax.Array, mode: jax.Array) -> jax.Array:
@@ -106,33 +134,37 @@ def aim_of(logits: jax.Array, angles: jax.Array) -> jax.Array:
 
 
 def fitted_aim(aim_params, puck_pos: jax.Array, params: EnvParams,
-               offset_params=None) -> jax.Array:
+               offset_params=None, symmetric: bool = False) -> jax.Array:
     """The fitted aim network's aim for a puck at rest at puck_pos [..., 2] (`aim_of`), plus
-    the refinement's offset where `offset_params` (OffsetNet's) are given."""
+    the refinement's offset where `offset_params` (OffsetNet's) are given. `symmetric`: the
+    network's (AimNet.symmetric, TrainConfig.aim_symmetric)."""
     x = _scaled(puck_pos, params)
-    theta = aim_of(*AimNet().apply({"params": aim_params}, x))
+    net = AimNet(aim_hidden(aim_params), symmetric)
+    theta = aim_of(*net.apply({"params": aim_params}, x))
     if offset_params is not None:
         theta = theta + OffsetNet().apply({"params": offset_params}, x)
     return theta
 
 
-def refined_controller(net_params, params: EnvParams) -> Callable[[jax.Array], jax.Array]:
+def refined_controller(net_params, params: EnvParams, symmetric: bool = False
+                       ) -> Callable[[jax.Array], jax.Array]:
     """obs [8] -> grid action: the aimed teacher's controller flying the run's refined aim
     (`fitted_aim` of an `aim_refine` run's network parameters, `Policy.params`), with no search
     and no impact model: the aim that the Q-network of that run sees, flown closed loop."""
-    return aim_controller(net_params, params, refined=True)
+    return aim_controller(net_params, params, refined=True, symmetric=symmetric)
 
 
-def aim_controller(net_params, params: EnvParams, refined: bool = False
-                   ) -> Callable[[jax.Array], jax.Array]:
+def aim_controller(net_params, params: EnvParams, refined: bool = False,
+                   symmetric: bool = False) -> Callable[[jax.Array], jax.Array]:
     """obs [8] -> grid action: the aimed teacher's controller flying a features="learned_aim"
     run's fitted aim (`Policy.params`; with `refined`, plus its offset network's), with no
-    search and no impact model."""
+    search and no impact model. `symmetric`: the run's aim_symmetric."""
     w = net_params["params"]
 
     def act(obs):
         state = state_from_obs(obs)
-        theta = fitted_aim(w["aim"], state.puck_pos, params, w["aim_offset"] if refined else None)
+        theta = fitted_aim(w["aim"], state.puck_pos, params, w["aim_offset"] if refined else None,
+                           symmetric)
         return aimed.aimed_teacher_action(state, params, 0.0, theta)
 
     return act
@@ -148,12 +180,14 @@ class AimedQNetwork(nn.Module):
     num_actions: int = 25
     layer_norm: bool = False
     refine: bool = False  # the aim plus a refinement offset (OffsetNet "aim_offset")
+    aim_hidden: Sequence[int] = AIM_HIDDEN  # the aim network's (AimNet)
+    aim_symmetric: bool = False
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         obs = jnp.asarray(obs, jnp.float32)
         x = puck_input(obs, self.env_params)
-        theta = aim_of(*AimNet(name="aim")(x))
+        theta = aim_of(*AimNet(self.aim_hidden, self.aim_symmetric, name="aim")(x))
         if self.refine:
             theta = theta + OffsetNet(name="aim_offset")(x)
         theta = jax.lax.stop_gradient(theta)
@@ -267,7 +301,7 @@ def adam_fit(key: jax.Array, weights, loss: Callable, steps: int, num: int):
 
 
 def fit_offset(key: jax.Array, offset_params, aim_params, params: EnvParams,
-               goal_bonus: float = 0.0):
+               goal_bonus: float = 0.0, symmetric: bool = False):
     """`offset_params` (OffsetNet's) fitted to maximise the flown returns of the fitted aim
     network's aim plus the offset: on REFINE_PUCKS pucks drawn from the spawn box, each
     puck's aim turned by each of REFINE_OFFSETS is flown by the aimed teacher's controller
@@ -277,11 +311,12 @@ def fit_offset(key: jax.Array, offset_params, aim_params, params: EnvParams,
     (`interpolated_return`) for REFINE_STEPS minibatch steps. The search scores a strike by
     the impact model at the speed its run-up allows and keeps a margin (aimed.AIM_MARGIN)
     against the model's error; the flown returns say which side of the margin pays, which a
-    smooth function of the puck can learn only in part (round 7)."""
+    smooth function of the puck can learn only in part (round 7). `symmetric`: the aim
+    network's (AimNet.symmetric)."""
     puck_key, batch_key = jax.random.split(key)
     pucks = spawn_pucks(puck_key, REFINE_PUCKS, params)
     x = _scaled(pucks, params)
-    base = jax.lax.stop_gradient(aim_of(*AimNet().apply({"params": aim_params}, x)))
+    base = jax.lax.stop_gradient(fitted_aim(aim_params, pucks, params, symmetric=symmetric))
     offsets = jnp.asarray(REFINE_OFFSETS)
     score = window_min(flown_returns(pucks, base, offsets, params, goal_bonus), REFINE_WINDOW)
     net = OffsetNet()
@@ -293,17 +328,20 @@ def fit_offset(key: jax.Array, offset_params, aim_params, params: EnvParams,
 
 
 def fit_aim(key: jax.Array, aim_params, params: EnvParams, goal_bonus: float = 0.0,
-            search: str = "modes", margin=None):
+            search: str = "modes", margin=None, num_pucks: int = FIT_PUCKS,
+            steps: int = FIT_STEPS, symmetric: bool = False):
     """`aim_params` (AimNet's) fitted to the teacher's aim on FIT_PUCKS pucks drawn uniformly
     from the spawn box: Adam on FIT_BATCH-puck minibatches for FIT_STEPS steps, the rate
     cosine-decayed from FIT_LR; the loss is the mode's cross-entropy plus ANGLE_WEIGHT times
     the squared error of the labelled mode's angle. `margin`: the teacher's search's
-    (`aimed.aim`; None for aimed.AIM_MARGIN)."""
+    (`aimed.aim`; None for aimed.AIM_MARGIN); `num_pucks` and `steps` in place of FIT_PUCKS
+    and FIT_STEPS; the network's widths are those of `aim_params` (`aim_hidden`), and
+    `symmetric` its AimNet.symmetric."""
     puck_key, batch_key = jax.random.split(key)
-    pucks = spawn_pucks(puck_key, FIT_PUCKS, params)
+    pucks = spawn_pucks(puck_key, num_pucks, params)
     theta, mode = aim_labels(pucks, params, goal_bonus, search, margin)
     x = _scaled(pucks, params)
-    net = AimNet()
+    net = AimNet(aim_hidden(aim_params), symmetric)
 
     def loss(w, i):
         logits, angles = net.apply({"params": w}, x[i])
@@ -311,4 +349,4 @@ def fit_aim(key: jax.Array, aim_params, params: EnvParams, goal_bonus: float = 0
         err = _angle_of(angles, mode[i]) - theta[i]
         return jnp.mean(ce + ANGLE_WEIGHT * err**2)
 
-    return adam_fit(batch_key, aim_params, loss, FIT_STEPS, FIT_PUCKS)
+    return adam_fit(batch_key, aim_params, loss, steps, num_pucks)

@@ -56,8 +56,6 @@ def test_the_q_networks_gradient_leaves_the_aim_network_alone():
 
 def test_a_small_fit_learns_the_teachers_aim(monkeypatch):
     # 512 pucks and 600 steps (the default: 16,384 and 4,000); scored on pucks of its own
-    monkeypatch.setattr(learned_aim, "FIT_PUCKS", 512)
-    monkeypatch.setattr(learned_aim, "FIT_STEPS", 600)
     monkeypatch.setattr(learned_aim, "FIT_BATCH", 128)
     net = learned_aim.AimNet()
     w0 = net.init(jax.random.key(0), jnp.zeros(2))["params"]
@@ -66,7 +64,8 @@ def test_a_small_fit_learns_the_teachers_aim(monkeypatch):
 
     @jax.jit  # one program: the fit and the labels of the pucks it is scored on
     def fit_and_label(w):
-        return (learned_aim.fit_aim(jax.random.key(1), w, PARAMS, 100.0, "modes"),
+        return (learned_aim.fit_aim(jax.random.key(1), w, PARAMS, 100.0, "modes",
+                                    num_pucks=512, steps=600),
                 learned_aim.aim_labels(pucks, PARAMS, 100.0, "modes"))
 
     w, (theta, mode) = fit_and_label(w0)
