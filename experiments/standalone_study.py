@@ -169,7 +169,8 @@ def main(argv=None) -> int:
         for seed in seeds:
             pol = gdqn_jax.load_policy(run, seed=seed)
             # a learned-aim run's fitted (refined) aim flown by the teacher's controller
-            ctl = (learned_aim.aim_controller(pol.params, params, refined)
+            ctl = (learned_aim.aim_controller(pol.params, params, refined,
+                                              bool(configs[run]["config"].get("aim_symmetric")))
                    if configs[run]["config"].get("features") == "learned_aim" else None)
             if not args.controllers_only:
                 played = play_sets(env, params, pol.grid_act, sets)
