@@ -4,7 +4,8 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 ARGS ?=
 
-.PHONY: help install train train-seeds train-advice train-paper train-skills train-skills-seeds
+.PHONY: help install train train-seeds train-beyond train-advice train-paper train-skills
+.PHONY: train-skills-seeds
 .PHONY: striker test test-slow lint bench demo clean sb3-her
 .PHONY: fig-ddqn fig-all ablations sweep figures summary reproduce plan
 
@@ -21,6 +22,8 @@ help:
 	@echo "make train      train the stand-alone striker (--hparams standalone, $(STEPS) env"
 	@echo "                steps, about 12 minutes on one core; creates .venv on first use)"
 	@echo "make train-seeds  the same recipe over seeds 0-4, one process per core (~30 minutes)"
+	@echo "make train-beyond  past the teacher: the precise narrow aim's controller (--hparams"
+	@echo "                beyond, one 80k-step chunk) scored on the layout sets (~7 minutes)"
 	@echo "make train-advice  the advice recipe (--hparams striker: the teacher's action as an"
 	@echo "                input, 400k env steps, about 3 minutes)"
 	@echo "make train-paper  the paper's GDQN with its defaults (300,000 env steps, 2 minutes)"
@@ -99,6 +102,17 @@ train-skills-seeds: $(STAMP)
 
 sb3-her: $(STAMP)
 	$(BIN)/python experiments/sb3_her.py
+
+# Past the teacher (docs/learning-study.md, round 9): the aim network is fitted when the run
+# starts and then frozen, so one chunk holds the policy; its controller (play --controller) is
+# then scored on the validation, evaluation and beyond sets with the teacher alone beside it.
+train-beyond: $(STAMP)
+	@if [ ! -f runs/train-beyond/checkpoint.msgpack ]; then \
+		$(BIN)/gdqn-jax train --hparams beyond --total-steps 80000 --set chunk_steps=80000 \
+			--out runs/train-beyond --no-gif $(ARGS); \
+	fi
+	$(BIN)/python experiments/standalone_study.py --controllers-only runs/train-beyond \
+		--out runs/train-beyond/controller.json
 
 # The advice recipe (rounds 3-5): the teacher's action is an input, so the policy consults the
 # teacher at run time. 0.95 of the oracle by 120-160k env steps on the validation curve, level

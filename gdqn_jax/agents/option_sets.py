@@ -2,7 +2,8 @@
 under one name, for `gdqn-jax train --hparams NAME` (or `--hparams FILE.json` of the same shape).
 `--set` flags apply on top of a set.
 
-The shipped sets are the JSON files of `gdqn_jax/configs/` (`paper`, `authors`, `striker`), each
+The shipped sets are the JSON files of `gdqn_jax/configs/` (`paper`, `authors`, `striker`,
+`standalone`, `beyond`, `skills`), each
 with a line on what it is under "about":
 
     {"about": "...", "hparams": {name: value}, "config": {name: value}, "env": {name: value}}

@@ -14,8 +14,18 @@ from gdqn_jax.agents.gdqn import make_hparams
 from gdqn_jax.env.params import make_params
 
 
-def test_the_five_sets_ship():
-    assert option_sets.shipped() == ["authors", "paper", "skills", "standalone", "striker"]
+def test_the_six_sets_ship():
+    assert option_sets.shipped() == ["authors", "beyond", "paper", "skills", "standalone",
+                                     "striker"]
+
+
+def test_the_beyond_set_is_the_standalone_recipe_with_the_precise_narrow_aim():
+    beyond, alone = option_sets.option_set("beyond"), option_sets.option_set("standalone")
+    assert beyond["hparams"] == alone["hparams"] and beyond["env"] == alone["env"]
+    extra = {k: v for k, v in beyond["config"].items() if k not in alone["config"]}
+    assert extra == {"aim_margin": 0.003, "aim_symmetric": 1, "aim_width": 128,
+                     "aim_fit_pucks": 65536, "aim_fit_steps": 16000}
+    assert {k: beyond["config"][k] for k in alone["config"]} == alone["config"]
 
 
 def test_the_skills_set_is_the_standalone_recipe_on_goals():
