@@ -1,5 +1,6 @@
 """The slow checks that GDQN learns (`make test-slow`): the middle layout alone, the left one
-guided by the oracle's plans, and the advice and stand-alone recipes on random layouts."""
+guided by the oracle's plans, the advice and stand-alone recipes on random layouts, and the beyond
+recipe's controller."""
 
 from __future__ import annotations
 
@@ -91,3 +92,42 @@ def test_the_standalone_recipe_learns_a_striker_that_needs_no_teacher(tmp_path):
     assert float(last["optimality_random"]) >= 0.9
     assert float(last["eval_oracle_set_goal_rate"]) >= 0.8
     assert all(float(last[f"eval_{name}_goal"]) == 1.0 for name in ("left", "middle", "right"))
+
+
+def test_the_beyond_recipe_flies_past_the_default_teacher(tmp_path):
+    """`make train-beyond`: the `beyond` option set's one chunk fits the precise, symmetric aim
+    network to the narrow teacher (aim_margin=0.003); the teacher's controller flying it, with
+    no search, goes past the default teacher. Seed 0 measured 0.9879 of the evaluation oracle
+    (the default teacher: 0.9773), goals from 98% of the layouts, each fixed layout above the
+    default teacher's return. 4 min 38 s on one core of the EPYC."""
+    import jax
+    import jax.numpy as jnp
+
+    import gdqn_jax
+    from gdqn_jax import cli
+    from gdqn_jax.agents import learned_aim
+    from gdqn_jax.env import aimed
+    from gdqn_jax.env.rollout import OnState, rollout
+    from gdqn_jax.oracle.results import entries, shipped_oracle
+    from gdqn_jax.policy import controller_policy
+
+    args = cli.build_parser().parse_args(["train", "--hparams", "beyond", "--total-steps",
+                                          "80000", "--set", "chunk_steps=80000"])
+    train_run(cli.spec_from_args(args), tmp_path, progress=False)
+    pol = gdqn_jax.load_policy(tmp_path)
+    env, params = pol.env, pol.env_params
+    ctl = controller_policy(pol).act
+    teacher = OnState(lambda s: aimed.aimed_teacher_action(s, params, 100.0))
+    fly = lambda act: jax.jit(jax.vmap(lambda xy: rollout(env, params, xy, act)))
+
+    oracle = entries(shipped_oracle("paper", "eval"))
+    xy = jnp.float32([e["puck_xy"] for e in oracle.values()])
+    best = np.float64([e["best_return"] for e in oracle.values()])
+    out = fly(ctl)(xy)
+    assert float(np.mean(out.ret)) / best.mean() >= 0.98  # the default teacher: 0.977
+    assert float(np.mean(out.goal)) >= 0.95
+    fixed = entries(shipped_oracle("paper", "fixed"))
+    fxy = jnp.float32([fixed[n]["puck_xy"] for n in ("left", "middle", "right")])
+    mine, base = fly(ctl)(fxy), fly(teacher)(fxy)
+    assert bool(np.all(mine.goal)) and bool(np.all(mine.ret >= base.ret))
+    assert learned_aim.aim_hidden(pol.params["params"]["aim"]) == (128, 128, 128)
