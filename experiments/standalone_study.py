@@ -33,12 +33,12 @@ import jax.numpy as jnp
 import numpy as np
 
 import gdqn_jax
-from gdqn_jax.agents import learned_aim
 from gdqn_jax.env import aimed
 from gdqn_jax.env.params import FIXED_NAMES, fixed_layouts
 from gdqn_jax.env.rollout import rollout
 from gdqn_jax.env.state import state_from_obs
 from gdqn_jax.oracle.results import eval_layouts, shipped_oracle, summary, validation_layouts
+from gdqn_jax.policy import controller_policy
 
 BEYOND_SEED = 2026  # neither the evaluation's (2024) nor the validation's (2025)
 TEACHER_BONUS = 100.0  # the striker's aimed teacher (aim_goal_bonus=100)
@@ -168,9 +168,9 @@ def main(argv=None) -> int:
         refined = bool(configs[run]["config"].get("aim_refine"))
         for seed in seeds:
             pol = gdqn_jax.load_policy(run, seed=seed)
-            # a learned-aim run's fitted (refined) aim flown by the teacher's controller
-            ctl = (learned_aim.aim_controller(pol.params, params, refined,
-                                              bool(configs[run]["config"].get("aim_symmetric")))
+            # a learned-aim run's fitted (refined) aim flown by the teacher's controller, as
+            # `play --controller` builds it from the run
+            ctl = (controller_policy(pol).grid_act
                    if configs[run]["config"].get("features") == "learned_aim" else None)
             if not args.controllers_only:
                 played = play_sets(env, params, pol.grid_act, sets)
