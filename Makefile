@@ -6,7 +6,7 @@ ARGS ?=
 
 .PHONY: help install train train-seeds train-beyond train-advice train-paper train-skills
 .PHONY: train-skills-seeds
-.PHONY: striker test test-slow lint bench demo clean sb3-her
+.PHONY: striker test test-integration test-slow lint bench demo clean sb3-her
 .PHONY: fig-ddqn fig-all ablations sweep figures summary reproduce plan
 
 # The paper's experiments (experiments/*.json, sweeps in experiments/sweeps/). Each target trains
@@ -32,6 +32,7 @@ help:
 	@echo "make train-skills-seeds  the same over seeds 0-4, one process per core"
 	@echo "make sb3-her    SB3's DQN + HerReplayBuffer on the goal env (needs .[bench])"
 	@echo "make test       the fast test suite"
+	@echo "make test-integration  whole runs end to end and other processes (CI runs both)"
 	@echo "make test-slow  the learning checks (minutes)"
 	@echo "make demo       the teacher striking from the three fixed layouts"
 	@echo "make bench      the speed benchmarks -> results/bench.json (SB3 peer: pip install -e .[bench])"
@@ -142,6 +143,12 @@ demo: $(STAMP)
 # file's module fixtures compile once.
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+
+# Whole runs through the command line, tests that start other processes, and the equalities of
+# two whole trainer programs (at -O1): the tier that costs most of the compile time, kept out of
+# the fast suite so that it stays near 150 s on 2 cores. CI runs it after `make test`.
+test-integration: $(STAMP)
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "integration and not slow"
 
 # The learning checks run long programs, not many small ones: under XLA's default emitters, the
 # ones a user's run gets (the fast suite's legacy emitters compile quicker but run the striker's

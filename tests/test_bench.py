@@ -173,6 +173,7 @@ def test_config_round_trips_through_json():
     assert quick.buffer_size == 200_000
 
 
+@pytest.mark.integration
 def test_a_tiny_run_reports_ratios_from_its_own_figures():
     report = bench.run_bench(TINY, parts=("ceiling", "trainer", "peers"), sb3=False,
                              log=lambda *_: None)
@@ -199,6 +200,7 @@ def test_a_tiny_run_reports_ratios_from_its_own_figures():
     assert report["machine"]["usable_cores"] >= 1
 
 
+@pytest.mark.integration
 def test_a_pinned_sweep_worker_reports_the_steps_it_ran():
     cores = bench.usable_cores()[:1]
     job = {"kind": "sweep", "cfg": TINY.to_json(), "seeds": [2], "devices": 1, "sync": False}
@@ -210,6 +212,7 @@ def test_a_pinned_sweep_worker_reports_the_steps_it_ran():
     assert r["env_steps_per_second"] == pytest.approx(2 * chunk / r["seconds"])
 
 
+@pytest.mark.integration
 def test_a_failing_worker_is_recorded_not_raised():
     job = {"kind": "no-such-kind", "cfg": TINY.to_json()}
     (r,) = bench.run_worker(job, TINY)

@@ -8,6 +8,11 @@ import os
 import subprocess
 import sys
 
+import pytest
+
+# a fresh interpreter of its own: the integration tier (pyproject.toml)
+pytestmark = pytest.mark.integration
+
 SCRIPT = """
 import importlib
 import jax, jax.numpy as jnp

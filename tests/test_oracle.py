@@ -100,6 +100,7 @@ def test_never_worse_than_the_teacher_and_better_where_the_teacher_is_poor(setup
     assert np.all(np.diff(res.history, axis=-1) >= 0)  # the best never decreases
 
 
+@pytest.mark.integration
 def test_same_key_same_plan_and_batching_does_not_change_a_plan(setup):
     planner, params, xy, res = setup["planner"], setup["params"], setup["xy"], setup["result"]
     again = jax.device_get(planner(jax.random.key(0), params, xy))
@@ -168,6 +169,7 @@ def test_random_layouts_are_named_and_drawn_from_the_spawn_box(setup, tmp_path):
         assert e["best_return"] >= e["teacher_return"]
 
 
+@pytest.mark.integration
 def test_continuous_plans_replay_exactly_and_beat_both_teachers(setup):
     env, params = setup["env"], setup["params"]
     config = oracle.OracleConfig(samples=64, elites=8, profile_iterations=3, iterations=3,

@@ -279,6 +279,7 @@ def test_a_checkpoint_of_an_older_format_loads_with_the_notice():
             float(row[f"eval_{name}_return"]), rel=1e-6)
 
 
+@pytest.mark.integration
 def test_an_advice_run_loads_and_replays_its_own_evaluation(tmp_path):
     """A run whose network takes features=advice (the aim features and the aimed teacher's
     action one-hot), trained here in a few hundred steps: the loaded policy computes the

@@ -66,6 +66,7 @@ def interrupted_then_resumed(tmp_path_factory):
     return results, found, calls, before
 
 
+@pytest.mark.integration
 def test_each_algorithm_runs_end_to_end(interrupted_then_resumed):
     results, *_ = interrupted_then_resumed
     for algo in ("ddqn", "ddpg"):
@@ -86,6 +87,7 @@ def test_each_algorithm_runs_end_to_end(interrupted_then_resumed):
     assert runs.read_csv(results / "tiny" / "ddqn" / "metrics.csv")[-1]["target_copies"] == "3"
 
 
+@pytest.mark.integration
 def test_an_interrupted_target_resumes(interrupted_then_resumed):
     results, found, calls, before = interrupted_then_resumed
     # the finished run is skipped; the interrupted one resumes at its checkpoint
@@ -106,6 +108,7 @@ def test_an_interrupted_target_resumes(interrupted_then_resumed):
     assert (results / "tiny" / "ddpg" / "metrics.csv").read_text() == after
 
 
+@pytest.mark.integration
 def test_a_folder_holding_another_run_is_refused(interrupted_then_resumed):
     results, *_ = interrupted_then_resumed
     other = json.loads(json.dumps(TWO_ALGOS))
@@ -118,6 +121,7 @@ def test_a_folder_holding_another_run_is_refused(interrupted_then_resumed):
         run_experiment(parse_experiment(other, "tiny"), results, progress=False)
 
 
+@pytest.mark.integration
 def test_summary_of_a_results_folder(interrupted_then_resumed):
     results, *_ = interrupted_then_resumed
     text = reproduce.summary_markdown(results)

@@ -59,6 +59,7 @@ def _train(tmp_path, features, *extra):
     return out
 
 
+@pytest.mark.integration
 def test_a_learned_aim_run_acts_without_the_aim_search_and_replays_its_evaluation(
         tmp_path, monkeypatch):
     from gdqn_jax.agents import learned_aim

@@ -96,6 +96,7 @@ def test_merge_refuses_an_incomplete_sweep(tmp_path):
         merge(tmp_path / "part-0-of-3")
 
 
+@pytest.mark.integration
 def test_two_processes_train_their_shares_and_merge(tmp_path):
     """One real two-process sweep (each process with two forced host devices). The merged
     metrics have every element at every evaluation in single-process order, with the counts a

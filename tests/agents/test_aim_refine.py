@@ -55,6 +55,7 @@ def test_a_refinement_offset_learns_the_side_that_pays(monkeypatch):
     np.testing.assert_allclose(got, [0.6, 0.6, -0.6, -0.6], atol=0.15)
 
 
+@pytest.mark.integration
 def test_the_flown_returns_are_the_rollouts_and_beat_the_searched_aim_where_its_margin_costs():
     # the refinement's grid, and one offset of 17 degrees that misses
     offsets = jnp.concatenate([jnp.asarray(learned_aim.REFINE_OFFSETS), jnp.float32([0.3])])
@@ -100,6 +101,7 @@ SETS = ["features=learned_aim", "teacher=aimed", "aim_search=modes", "aim_goal_b
         "hidden=16,16", "num_eval_layouts=2", "max_steps_in_episode=60"]
 
 
+@pytest.mark.integration
 def test_a_refine_run_flies_the_refined_aim_and_plays_its_network_and_its_controller(
         no_fits, tmp_path, capsys):
     from gdqn_jax import runs

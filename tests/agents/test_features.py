@@ -147,6 +147,7 @@ def test_aim_features_follow_the_aimed_teachers_goal_bonus():
 KEY = 1
 
 
+@pytest.mark.integration
 def test_advice_features_one_hot_the_teachers_action_and_the_guide_plays_it():
     # features="advice" are the aim features plus the aimed teacher's action one-hot; with
     # teacher="aimed" the trainer's guided steps read their action off them instead of a second

@@ -128,6 +128,7 @@ def test_ddqn_defaults_switch_the_guidance_off():
     assert float(hp.target_growth) == 1.0 and float(hp.target_first) == 1000.0
 
 
+@pytest.mark.integration
 @pytest.mark.same_bits
 def test_vmapped_seeds_equal_solo_runs(trainer):
     """Seed k of a batch (the runner's batched init) starts from the solo run's state bit for

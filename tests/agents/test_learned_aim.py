@@ -54,6 +54,7 @@ def test_the_q_networks_gradient_leaves_the_aim_network_alone():
     assert any(np.any(np.asarray(g) != 0) for g in jax.tree.leaves(grads["q"]))
 
 
+@pytest.mark.integration
 def test_a_small_fit_learns_the_teachers_aim(monkeypatch):
     # 512 pucks and 600 steps (the default: 16,384 and 4,000); scored on pucks of its own
     monkeypatch.setattr(learned_aim, "FIT_BATCH", 128)

@@ -87,6 +87,7 @@ def goal_run(tmp_path_factory):
     mp.undo()
 
 
+@pytest.mark.integration
 def test_labels_on_every_stored_step_are_the_skill_teachers_of_its_goal(goal_run):
     # imitation=every: each stored row is the goal env's observation, its label the skill
     # teacher's action for that state and goal, called here afresh (its own aim search)
@@ -108,6 +109,7 @@ def test_labels_on_every_stored_step_are_the_skill_teachers_of_its_goal(goal_run
                 np.testing.assert_array_equal(obs[t + k, 8:], obs[t + 2 + k, 8:])
 
 
+@pytest.mark.integration
 def test_a_relabelled_rows_reward_is_compute_rewards_with_its_new_goal(goal_run):
     # her_prob=1: every sampled strike is relabelled with the goal it achieved; its reward is
     # what the Gymnasium face's compute_reward gives for that goal, its observations carry it,
@@ -149,6 +151,7 @@ def test_bad_goal_settings_exit_2_naming_them(tmp_path, capsys):
         assert not out.exists()
 
 
+@pytest.mark.integration
 def test_a_goal_run_folder_loads_and_replays_its_per_skill_evaluation(goal_run):
     out = goal_run[0]
     row = runs.read_csv(out / "metrics.csv")[-1]
@@ -191,6 +194,7 @@ def test_a_goal_run_folder_loads_and_replays_its_per_skill_evaluation(goal_run):
         choose_skill(pol, obs, value="v")
 
 
+@pytest.mark.integration
 def test_the_fitted_chooser_learns_which_goal_pays_where(goal_run, monkeypatch):
     # the flights start from each puck's reset (the mallet at home), the state of a layout's
     # first observation

@@ -55,6 +55,7 @@ def _raw(x):
         jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x))
 
 
+@pytest.mark.integration
 @pytest.mark.same_bits
 @pytest.mark.parametrize("name", sorted(REFERENCE_RUNS))
 def test_one_table_is_the_frozen_one_table_program_bit_for_bit(name):
@@ -112,6 +113,7 @@ def _table_slice(ts: TrainState, k: int, one: TrainState) -> TrainState:
     return one.replace(learner=ts.learner, tables=jax.tree.map(pick, ts.tables), key=ts.key[k])
 
 
+@pytest.mark.integration
 @pytest.mark.same_bits
 def test_table_k_of_n_stores_what_a_one_table_run_stores(env_and_params):
     env, params = env_and_params
@@ -332,6 +334,7 @@ def test_large_margin_loss_by_hand():
     assert float(losses.large_margin_loss(q, jnp.int32(0), jnp.float32(0.0))) == 19.0
 
 
+@pytest.mark.integration
 @pytest.mark.same_bits
 def test_imitation_stores_the_guided_flag_and_only_it_changes_the_loss(env_and_params):
     env, params = env_and_params
