@@ -12,8 +12,14 @@ and 8,192; the default is skill_values.VALUE_PUCKS), and a softmax over the goal
 expected flown return (the choice itself, not the values). `--ensemble K` adds the mean of K
 mean-squared-error fits on the same pucks (their own init and minibatch keys); `--margins`
 scores each mean-squared-error fit's choice with the direct goal at the centre preferred by that
-much predicted return (a prior for the goal the direct-only striker plays). The flights are
-kept under RUN/values-study/ and read back by a later call.
+much predicted return (a prior for the goal the direct-only striker plays). `--symmetric` adds
+two mirror-symmetric fits (the table is symmetric in y, so a goal's value at the puck (x, y) is
+the mirrored goal's, (-y_g, -bank), at (x, -y) for a symmetric striker): the mean-squared-error
+fit on the pucks and their mirror images, the mirrored pucks given the mirrored goals' returns
+("augmented"), and a network whose prediction is the mean of its outputs at the puck and, with
+the goals swapped, at the mirrored puck ("equivariant", as the aim's `aim_symmetric`); it also
+flies the mirrored validation layouts to measure how far the striker itself is from symmetric.
+The flights are kept under RUN/values-study/ and read back by a later call.
 """
 
 from __future__ import annotations
@@ -51,6 +57,7 @@ def main(argv=None):
     ap.add_argument("--ensemble", type=int, default=0)
     ap.add_argument("--margins", type=float, nargs="*", default=[])
     ap.add_argument("--no-softmax", action="store_true")
+    ap.add_argument("--symmetric", action="store_true")
     args = ap.parse_args(argv)
     pol = gdqn_jax.load_policy(args.run)
     params = pol.env_params.env
@@ -81,8 +88,31 @@ def main(argv=None):
         return jax.jit(lambda key, w: adam_fit(key, w, loss, sv.VALUE_STEPS, n))(
             jax.random.key(2 + 10 * k), w)
 
+    flip = jnp.float32([1.0, -1.0])
+    g = np.asarray(goals)  # the mirrored goal of each goal: (-y_g, -bank)
+    perm = np.asarray([int(np.flatnonzero(np.isclose(g, [-a, -b]).all(1))[0]) for a, b in g])
+    xm, xvm = _scaled(pucks * flip, params), _scaled(val * flip, params)
+
+    def sym(w, z, zm):  # the equivariant prediction: the goals swapped at the mirrored puck
+        return 0.5 * (net.apply({"params": w}, z) + net.apply({"params": w}, zm)[..., perm])
+
+    if args.symmetric:
+        mirrored = _flown(cache / "flown-validation-mirrored.npy", lambda: fly(val * flip))
+        gap = np.abs(mirrored[:, perm] - flown_val)
+        print(f"  the striker's asymmetry on the validation layouts: mean |V(mirror) - V| "
+              f"{gap.mean():.1f}, over {np.mean(gap > 1.0):.2f} of the (layout, goal) pairs by "
+              f"more than 1; the rollout chooser on the mirrored layouts "
+              f"{mirrored.max(1).mean():.1f}")
+
     for n in args.pucks:
         mse = lambda w, i: jnp.mean((net.apply({"params": w}, x[i]) - flown[i]) ** 2)
+        if args.symmetric:
+            aug = lambda w, i: 0.5 * (
+                jnp.mean((net.apply({"params": w}, x[i]) - flown[i]) ** 2)
+                + jnp.mean((net.apply({"params": w}, xm[i]) - flown[i][:, perm]) ** 2))
+            score(net.apply({"params": fit(aug, n, 0)}, xv), f"mse, {n} pucks, augmented")
+            eqv = lambda w, i: jnp.mean((sym(w, x[i], xm[i]) - flown[i]) ** 2)
+            score(sym(fit(eqv, n, 0), xv, xvm), f"mse, {n} pucks, equivariant")
         preds = [net.apply({"params": fit(mse, n, 0)}, xv)]
         score(preds[0], f"mse, {n} pucks")
         if not args.no_softmax:
