@@ -18,7 +18,8 @@ the mirrored goal's, (-y_g, -bank), at (x, -y) for a symmetric striker): the mea
 fit on the pucks and their mirror images, the mirrored pucks given the mirrored goals' returns
 ("augmented"), and a network whose prediction is the mean of its outputs at the puck and, with
 the goals swapped, at the mirrored puck ("equivariant", as the aim's `aim_symmetric`); it also
-flies the mirrored validation layouts to measure how far the striker itself is from symmetric.
+flies the mirrored validation layouts to measure how far the striker itself is from symmetric,
+and prints how far its learned aim and its teacher's searched aim are.
 The flights are kept under RUN/values-study/ and read back by a later call.
 """
 
@@ -33,7 +34,10 @@ import numpy as np
 
 import gdqn_jax
 from gdqn_jax import skill_values as sv
+from gdqn_jax.agents import learned_aim, skills
 from gdqn_jax.agents.learned_aim import _scaled, adam_fit, spawn_pucks
+from gdqn_jax.env import aimed
+from gdqn_jax.env.goals import with_goal
 from gdqn_jax.oracle.results import entries, shipped_oracle
 from gdqn_jax.policy import candidate_goals
 
@@ -48,6 +52,30 @@ def _flown(path: Path, compute):
     np.save(tmp, out)
     tmp.replace(path)
     return out
+
+
+def _print_aim_asymmetry(pol, val, goals, flip):
+    """How far the run's learned aim, and the skill teacher's searched aim, are from mirror
+    symmetry on the validation layouts: |aim(puck, goal) + aim(mirrored puck, mirrored goal)|
+    over every (layout, candidate goal) pair (a mirror negates the aim's angle)."""
+    params = pol.env_params.env
+    aim_w = pol.params["params"]["aim"]
+
+    def learned(puck, goal):
+        obs = jnp.zeros(8).at[4].set(puck[0]).at[6].set(puck[1])
+        x = skills.aim_input(jnp.concatenate([obs, goal])[None], params)
+        out = learned_aim.AimNet().apply({"params": aim_w}, x)
+        return skills.learned_skill_aim(out, goal[None])[0]
+
+    def searched(puck, goal):
+        return aimed.skill_aim(puck, with_goal(params, goal), float(pol.config.aim_goal_bonus))
+
+    for name, f in (("learned aim", learned), ("skill teacher's aim", searched)):
+        grid = jax.jit(jax.vmap(jax.vmap(f, (None, 0)), (0, None)))
+        gap = np.rad2deg(np.abs(np.asarray(grid(val, goals))
+                                + np.asarray(grid(val * flip, -goals))))
+        print(f"  the {name}'s asymmetry: median {np.median(gap):.3f} deg, p90 "
+              f"{np.percentile(gap, 90):.3f}, max {gap.max():.3f}")
 
 
 def main(argv=None):
@@ -97,6 +125,7 @@ def main(argv=None):
         return 0.5 * (net.apply({"params": w}, z) + net.apply({"params": w}, zm)[..., perm])
 
     if args.symmetric:
+        _print_aim_asymmetry(pol, val, goals, flip)
         mirrored = _flown(cache / "flown-validation-mirrored.npy", lambda: fly(val * flip))
         gap = np.abs(mirrored[:, perm] - flown_val)
         print(f"  the striker's asymmetry on the validation layouts: mean |V(mirror) - V| "
