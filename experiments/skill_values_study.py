@@ -62,7 +62,7 @@ def _print_aim_asymmetry(pol, val, goals, flip):
     aim_w = pol.params["params"]["aim"]
 
     def learned(puck, goal):
-        obs = jnp.zeros(8).at[4].set(puck[0]).at[6].set(puck[1])
+        obs = sv.reset_observation(puck, params)
         x = skills.aim_input(jnp.concatenate([obs, goal])[None], params)
         out = learned_aim.AimNet().apply({"params": aim_w}, x)
         return skills.learned_skill_aim(out, goal[None])[0]
@@ -116,15 +116,16 @@ def main(argv=None):
         return jax.jit(lambda key, w: adam_fit(key, w, loss, sv.VALUE_STEPS, n))(
             jax.random.key(2 + 10 * k), w)
 
-    flip = jnp.float32([1.0, -1.0])
-    g = np.asarray(goals)  # the mirrored goal of each goal: (-y_g, -bank)
-    perm = np.asarray([int(np.flatnonzero(np.isclose(g, [-a, -b]).all(1))[0]) for a, b in g])
-    xm, xvm = _scaled(pucks * flip, params), _scaled(val * flip, params)
-
-    def sym(w, z, zm):  # the equivariant prediction: the goals swapped at the mirrored puck
-        return 0.5 * (net.apply({"params": w}, z) + net.apply({"params": w}, zm)[..., perm])
-
     if args.symmetric:
+        flip = jnp.float32([1.0, -1.0])
+        g = np.asarray(goals)  # the mirrored goal of each goal: (-y_g, -bank)
+        perm = np.asarray([int(np.flatnonzero(np.isclose(g, [-a, -b]).all(1))[0])
+                           for a, b in g])
+        xm, xvm = _scaled(pucks * flip, params), _scaled(val * flip, params)
+
+        def sym(w, z, zm):  # the equivariant prediction: the goals swapped at the mirrored puck
+            return 0.5 * (net.apply({"params": w}, z) + net.apply({"params": w}, zm)[..., perm])
+
         _print_aim_asymmetry(pol, val, goals, flip)
         mirrored = _flown(cache / "flown-validation-mirrored.npy", lambda: fly(val * flip))
         gap = np.abs(mirrored[:, perm] - flown_val)
