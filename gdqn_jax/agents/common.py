@@ -250,11 +250,13 @@ class TrainConfig:
         positive("aim_width", "aim_fit_pucks", "aim_fit_steps")
         need(self.aim_symmetric in (False, True, 0, 1), "aim_symmetric", "must be 0 or 1")
         for name, plain in (("aim_width", AIM_HIDDEN[0]), ("aim_fit_pucks", FIT_PUCKS),
-                            ("aim_fit_steps", FIT_STEPS), ("aim_symmetric", False)):
+                            ("aim_fit_steps", FIT_STEPS)):
             need(getattr(self, name) == plain or (self.features == "learned_aim"
                                                   and not self.goals), name,
                  "shapes the learned aim of the striking env: set features=learned_aim (and "
                  "no goals)")
+        need(not self.aim_symmetric or self.features == "learned_aim", "aim_symmetric",
+             "makes the learned aim mirror-symmetric: set features=learned_aim")
         need(self.q_filter in (False, True, 0, 1), "q_filter", "must be 0 or 1")
         need(self.demo_loss in ("margin", "ce"), "demo_loss",
              "choose 'margin' (DQfD's) or 'ce' (cross-entropy, the Q-values as logits)")

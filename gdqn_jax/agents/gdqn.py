@@ -449,7 +449,7 @@ def init(c: Components, key, hp: HParams) -> TrainState:
         fit_key = jax.random.fold_in(net_key, 1)
         if isinstance(c.env_params, GoalParams):
             aim = skills.fit_goal_aim(fit_key, params["params"]["aim"], c.env_params.env,
-                                      c.config.aim_goal_bonus)
+                                      c.config.aim_goal_bonus, bool(c.config.aim_symmetric))
         else:
             aim = learned_aim.fit_aim(fit_key, params["params"]["aim"], c.env_params,
                                       c.config.aim_goal_bonus, c.config.aim_search,

@@ -29,6 +29,12 @@ from gdqn_jax.env.params import OBS_SIZE, EnvParams
 
 GOAL_FEATURES = ("raw", "geom", "line", "learned_aim")  # the sets a goal run may use
 GOAL_INPUT_SIZE = 4
+# The table's mirror y -> -y on the aim network's input (`aim_input`: the scaled puck x, y, then
+# y_g over the band and the skill one-hot direct, +y, -y): y and y_g turn over and the two banks
+# trade places. With AimNet's output mirror (the bank modes swapped, the angles negated) the
+# goal-conditioned aim is then equivariant: aim(mirrored puck, mirrored goal) = -aim(puck, goal),
+# as the skill teacher's searched aim is.
+AIM_INPUT_MIRROR = ((0, 1, 2, 3, 5, 4), (1.0, -1.0, -1.0, 1.0, 1.0, 1.0))
 
 
 def skill_of(bank) -> jax.Array:
@@ -77,6 +83,13 @@ def aim_input(obs, params: EnvParams) -> jax.Array:
                             goal_input(obs[..., OBS_SIZE:], params)], -1)
 
 
+def goal_aim_net(symmetric: bool = False, name: str | None = None) -> learned_aim.AimNet:
+    """The goal-conditioned aim network: AimNet on `aim_input`, mirror-equivariant where
+    `symmetric` (TrainConfig.aim_symmetric)."""
+    return learned_aim.AimNet(symmetric=bool(symmetric), input_mirror=AIM_INPUT_MIRROR,
+                              name=name)
+
+
 def learned_skill_aim(net_out, goal) -> jax.Array:
     """The aim of the goal's skill from AimNet's (logits, angles [..., 3])."""
     _, angles = net_out
@@ -93,13 +106,14 @@ class GoalQNetwork(nn.Module):
     hidden: Sequence[int] = (256, 256)
     num_actions: int = 25
     layer_norm: bool = False
+    aim_symmetric: bool = False
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         obs = jnp.asarray(obs, jnp.float32)
         theta = None
         if self.learned:
-            out = learned_aim.AimNet(name="aim")(aim_input(obs, self.env_params))
+            out = goal_aim_net(self.aim_symmetric, name="aim")(aim_input(obs, self.env_params))
             theta = jax.lax.stop_gradient(learned_skill_aim(out, obs[..., OBS_SIZE:]))
         x = self.features(obs, theta)
         return QNetwork(self.hidden, self.num_actions, self.layer_norm, name="q")(x)
@@ -110,7 +124,8 @@ def make_goal_q_network(config, params: GoalParams):
     env_params = params.env
     net = GoalQNetwork(features=goal_features(config.features, env_params),
                        env_params=env_params, learned=config.features == "learned_aim",
-                       hidden=tuple(config.hidden), layer_norm=bool(config.layer_norm))
+                       hidden=tuple(config.hidden), layer_norm=bool(config.layer_norm),
+                       aim_symmetric=bool(config.aim_symmetric))
     return net, net.apply
 
 
@@ -123,11 +138,12 @@ def sample_pucks_and_goals(key, n: int, params: EnvParams):
     return pucks, gs
 
 
-def fit_goal_aim(key, aim_params, params: EnvParams, goal_bonus: float = 0.0):
+def fit_goal_aim(key, aim_params, params: EnvParams, goal_bonus: float = 0.0,
+                 symmetric: bool = False):
     """AimNet's weights fitted to the skill teacher's aim (`aimed.skill_aim` under each goal) on
     FIT_PUCKS pucks and goals (`sample_pucks_and_goals`), as `learned_aim.fit_aim` fits the
     striker's: the squared error of the goal skill's angle (the skill is the goal's, no mode
-    to learn)."""
+    to learn). `symmetric`: the network's (`goal_aim_net`)."""
     data_key, batch_key = jax.random.split(key)
     n = learned_aim.FIT_PUCKS
     pucks, gs = sample_pucks_and_goals(data_key, n, params)
@@ -135,7 +151,7 @@ def fit_goal_aim(key, aim_params, params: EnvParams, goal_bonus: float = 0.0):
     obs = jnp.zeros((n, OBS_SIZE), jnp.float32).at[:, 4].set(pucks[:, 0]).at[:, 6].set(
         pucks[:, 1])
     x = aim_input(jnp.concatenate([obs, gs], -1), params)
-    net = learned_aim.AimNet()
+    net = goal_aim_net(symmetric)
 
     def loss(w, i):
         err = learned_skill_aim(net.apply({"params": w}, x[i]), gs[i]) - theta[i]

@@ -116,3 +116,38 @@ def test_a_bad_aim_fit_setting_exits_2_naming_it_and_writes_nothing(tmp_path, ca
     assert not out.exists()
     with pytest.raises(ValueError, match=setting):
         TrainConfig(features=features, **{setting: python}).validate()
+
+
+def test_the_goal_conditioned_symmetric_aim_turns_over_with_the_puck_and_the_goal():
+    # the mirror takes (puck y, y_g, a bank off +y) to (-y, -y_g, a bank off -y): the aim of
+    # the goal's skill turns over exactly, the direct goal's as well
+    from gdqn_jax.agents import skills
+
+    env = PARAMS
+    net = skills.goal_aim_net(True)
+    w = net.init(jax.random.key(5), jnp.zeros((1, 6)))["params"]
+    pucks, gs = skills.sample_pucks_and_goals(jax.random.key(6), 24, env)
+    obs = jnp.zeros((24, 8)).at[:, 4].set(pucks[:, 0]).at[:, 6].set(pucks[:, 1])
+    obs = jnp.concatenate([obs, gs], -1)
+    mirror = jnp.float32([1, 1, 1, 1, 1, 1, -1, 1, -1, -1])  # puck y, y_g, the bank code
+    aim = jax.jit(lambda o: skills.learned_skill_aim(
+        net.apply({"params": w}, skills.aim_input(o, env)), o[:, 8:]))
+    np.testing.assert_array_equal(aim(obs * mirror), -aim(obs))
+    assert set(np.asarray(gs[:, 1]).tolist()) == {-1.0, 0.0, 1.0}  # every skill was tried
+    # the plain network of the same weights is not equivariant
+    plain = skills.goal_aim_net(False)
+    aim_plain = lambda o: skills.learned_skill_aim(  # noqa: E731
+        plain.apply({"params": w}, skills.aim_input(o, env)), o[:, 8:])
+    assert not np.allclose(aim_plain(obs * mirror), -aim_plain(obs))
+
+
+def test_a_goal_run_takes_the_symmetric_aim():
+    from gdqn_jax.agents.common import make_env
+    from gdqn_jax.agents.gdqn import make_q_network
+
+    config = TrainConfig(goals="uniform", features="learned_aim", teacher="aimed",
+                         aim_symmetric=True).validate()
+    net, _ = make_q_network(config, make_env(config)[1])
+    assert net.aim_symmetric
+    with pytest.raises(ValueError, match="aim_width"):  # the fit's shape stays the recipe's
+        TrainConfig(goals="uniform", features="learned_aim", aim_width=8).validate()
