@@ -34,7 +34,7 @@ import numpy as np
 
 import gdqn_jax
 from gdqn_jax import skill_values as sv
-from gdqn_jax.agents import learned_aim, skills
+from gdqn_jax.agents import skills
 from gdqn_jax.agents.learned_aim import _scaled, adam_fit, spawn_pucks
 from gdqn_jax.env import aimed
 from gdqn_jax.env.goals import with_goal
@@ -60,11 +60,12 @@ def _print_aim_asymmetry(pol, val, goals, flip):
     over every (layout, candidate goal) pair (a mirror negates the aim's angle)."""
     params = pol.env_params.env
     aim_w = pol.params["params"]["aim"]
+    net = skills.goal_aim_net(bool(getattr(pol.config, "aim_symmetric", False)))
 
     def learned(puck, goal):
         obs = sv.reset_observation(puck, params)
         x = skills.aim_input(jnp.concatenate([obs, goal])[None], params)
-        out = learned_aim.AimNet().apply({"params": aim_w}, x)
+        out = net.apply({"params": aim_w}, x)
         return skills.learned_skill_aim(out, goal[None])[0]
 
     def searched(puck, goal):
