@@ -114,6 +114,9 @@ class TaskConfig:
     # A goal run's hindsight relabelling (HER): the fraction of sampled windows that end in
     # their episode's strike whose goal is set to the goal that strike achieved (0: off)
     her_prob: float
+    # A goal run's mirror augmentation: the fraction of sampled rows turned over y -> -y (the
+    # observations, the goal, the action and the teacher's label; agents.skills.mirror_rows)
+    mirror_prob: float
 
 
 GROUPS = {"task": TaskConfig, "loop": LoopConfig, "replay": ReplayConfig, "network": NetworkConfig,
@@ -170,6 +173,7 @@ class TrainConfig:
     env_overrides: tuple[tuple[str, float], ...] = ()
     goals: str = ""
     her_prob: float = 0.0
+    mirror_prob: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "imitation", _imitation_name(self.imitation))
@@ -288,6 +292,10 @@ class TrainConfig:
              and 0.0 <= self.her_prob <= 1.0, "her_prob", "a fraction must lie in [0, 1]")
         need(not self.her_prob or bool(self.goals), "her_prob",
              "hindsight relabelling needs a goal-conditioned run (set goals too)")
+        need(isinstance(self.mirror_prob, int | float) and not isinstance(self.mirror_prob, bool)
+             and 0.0 <= self.mirror_prob <= 1.0, "mirror_prob", "a fraction must lie in [0, 1]")
+        need(not self.mirror_prob or bool(self.goals), "mirror_prob",
+             "the mirror augmentation needs a goal-conditioned run (set goals too)")
         if self.algo == "ddpg":  # continuous actions: no grid, no teacher, one table
             for name, plain in (("num_envs", 1), ("updates_per_step", 1), ("n_step", 1),
                                 ("teacher", "paper"), ("learning_starts_episodes", 0),

@@ -653,7 +653,17 @@ def sample_batch(c: Components, buf, key, discount):
     """A minibatch and its discount. With n-step targets: the window's first transition with
     its reward replaced by the n-step return, the bootstrap obs, and a discount that already
     holds gamma^m (1 - terminated); `terminated` is then False so loss_fn keeps that discount.
-    With hindsight relabelling (config.her_prob) the batch's `her` marks the rows relabelled."""
+    With hindsight relabelling (config.her_prob) the batch's `her` marks the rows relabelled;
+    with config.mirror_prob that fraction of its rows is turned over (`skills.mirror_rows`)."""
+    if c.config.mirror_prob > 0:  # (the key is split only then: other runs keep their bits)
+        key, mirror_key = jax.random.split(key)
+        batch, disc = _sample_batch(c, buf, key, discount)
+        chosen = jax.random.uniform(mirror_key, batch.reward.shape) < c.config.mirror_prob
+        return skills.mirror_rows(batch, chosen), disc
+    return _sample_batch(c, buf, key, discount)
+
+
+def _sample_batch(c: Components, buf, key, discount):
     n_step = c.config.n_step
     her = c.config.her_prob > 0
     if her:

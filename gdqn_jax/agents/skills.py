@@ -19,13 +19,14 @@ from collections.abc import Callable, Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from gdqn_jax.agents import learned_aim
 from gdqn_jax.agents.features import make_features
 from gdqn_jax.agents.networks import QNetwork
 from gdqn_jax.env import aimed, goals
 from gdqn_jax.env.goals import GoalParams, with_goal
-from gdqn_jax.env.params import OBS_SIZE, EnvParams
+from gdqn_jax.env.params import GRID_LEVELS, OBS_SIZE, EnvParams
 
 GOAL_FEATURES = ("raw", "geom", "line", "learned_aim")  # the sets a goal run may use
 GOAL_INPUT_SIZE = 4
@@ -35,6 +36,30 @@ GOAL_INPUT_SIZE = 4
 # goal-conditioned aim is then equivariant: aim(mirrored puck, mirrored goal) = -aim(puck, goal),
 # as the skill teacher's searched aim is.
 AIM_INPUT_MIRROR = ((0, 1, 2, 3, 5, 4), (1.0, -1.0, -1.0, 1.0, 1.0, 1.0))
+
+
+# The table's mirror y -> -y on a goal run's observation [m_x, m_vx, m_y, m_vy, p_x, p_vx, p_y,
+# p_vy, y_g, bank] (the env, its spawn box, its home and its reward are symmetric in y, and so is
+# the skill teacher's aim, to 0.05 degrees), and on the grid's actions: action k is
+# (level[k // 5], level[k % 5]) (env.actions.action_grid), so the mirror reverses k % 5.
+OBS_MIRROR = np.asarray([1, 1, -1, -1, 1, 1, -1, -1, -1, -1], np.float32)
+ACTION_MIRROR = np.asarray([5 * (k // GRID_LEVELS) + GRID_LEVELS - 1 - k % GRID_LEVELS
+                            for k in range(GRID_LEVELS * GRID_LEVELS)], np.int32)
+
+
+def mirror_rows(batch, chosen):
+    """The minibatch (replay.Transition of a goal run, rows [B]) with the rows where `chosen`
+    [B] turned over: the observation and the next one mirrored, the action and the teacher's
+    label mirrored on the grid; the reward, the discount and the flags stay (the mirror of a
+    transition earns what it earns). TrainConfig.mirror_prob's augmentation."""
+    pick = chosen[:, None]
+    obs = jnp.where(pick, batch.obs * OBS_MIRROR, batch.obs)
+    next_obs = jnp.where(pick, batch.next_obs * OBS_MIRROR, batch.next_obs)
+    perm = jnp.asarray(ACTION_MIRROR)
+    action = jnp.where(chosen, perm[batch.action], batch.action)
+    teacher = (None if batch.teacher is None
+               else jnp.where(chosen, perm[batch.teacher], batch.teacher))
+    return batch.replace(obs=obs, next_obs=next_obs, action=action, teacher=teacher)
 
 
 def skill_of(bank) -> jax.Array:

@@ -110,6 +110,27 @@ def test_labels_on_every_stored_step_are_the_skill_teachers_of_its_goal(goal_run
 
 
 @pytest.mark.integration
+def test_mirror_prob_turns_the_sampled_rows_over(goal_run):
+    # mirror_prob=1: the batch is the plain batch of the same draw (the key's first half), every
+    # row turned over by skills.mirror_rows; the relabelling still happens before the mirror
+    import dataclasses
+
+    from gdqn_jax.agents import gdqn
+
+    _, comps, ts = goal_run
+    mirrored = comps._replace(config=dataclasses.replace(comps.config, mirror_prob=1.0))
+    key = jax.random.key(9)
+    got, disc = jax.jit(lambda b, k: sample_batch(mirrored, b, k, 0.99))(ts.buffer, key)
+    plain, disc0 = jax.jit(lambda b, k: gdqn._sample_batch(comps, b, k, 0.99))(
+        ts.buffer, jax.random.split(key)[0])
+    want = skills.mirror_rows(plain, jnp.ones(plain.reward.shape, bool))
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(disc, disc0)
+    assert np.asarray(plain.her).any()  # relabelled rows are among those turned over
+
+
+@pytest.mark.integration
 def test_a_relabelled_rows_reward_is_compute_rewards_with_its_new_goal(goal_run):
     # her_prob=1: every sampled strike is relabelled with the goal it achieved; its reward is
     # what the Gymnasium face's compute_reward gives for that goal, its observations carry it,
