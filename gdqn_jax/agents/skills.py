@@ -43,7 +43,7 @@ AIM_INPUT_MIRROR = ((0, 1, 2, 3, 5, 4), (1.0, -1.0, -1.0, 1.0, 1.0, 1.0))
 # the skill teacher's aim, to 0.05 degrees), and on the grid's actions: action k is
 # (level[k // 5], level[k % 5]) (env.actions.action_grid), so the mirror reverses k % 5.
 OBS_MIRROR = np.asarray([1, 1, -1, -1, 1, 1, -1, -1, -1, -1], np.float32)
-ACTION_MIRROR = np.asarray([5 * (k // GRID_LEVELS) + GRID_LEVELS - 1 - k % GRID_LEVELS
+ACTION_MIRROR = np.asarray([GRID_LEVELS * (k // GRID_LEVELS) + GRID_LEVELS - 1 - k % GRID_LEVELS
                             for k in range(GRID_LEVELS * GRID_LEVELS)], np.int32)
 
 
