@@ -3,6 +3,7 @@ direct skill's ruler (docs/skills.md).
 
     python experiments/skill_precision.py \
         --straight gdqn_jax/oracle/data/paper_goals_straight_validation.json [--precision 0,20,60]
+        [--per-pair]
 
 For each precision, the skill teacher (goal bonus 100) flies the direct pairs of the oracle file,
 scored by the straight reward (no accuracy term after a side wall), as
@@ -44,6 +45,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--straight", required=True, help="a straight-shot oracle file")
     ap.add_argument("--precision", default="0,20,60")
+    ap.add_argument("--per-pair", action="store_true",
+                    help="also each precision's per-pair return over the oracle's: its "
+                         "quantiles and its correlation with the puck's |y| and x")
     args = ap.parse_args(argv)
     params = make_params("paper")
     data = json.loads(Path(args.straight).read_text())["layouts"]
@@ -63,6 +67,14 @@ def main(argv=None) -> int:
         m = goal_eval.group_metrics(out, jnp.asarray(straight), params.y_max)
         print(f"| {precision:g} | {ret.mean() / best:.3f} | {float(m['success']):.2f} | "
               f"{float(m['dy']):.2f} |")
+        if args.per_pair:
+            ratio = ret / np.asarray([e["best_return"] for e in data])
+            q = np.quantile(ratio, [0.0, 0.1, 0.5, 0.9, 1.0])
+            corr = [np.corrcoef(ratio, v)[0, 1] for v in (np.abs(np.asarray(xy[:, 1])),
+                                                         np.asarray(xy[:, 0]))]
+            print(f"|   | per pair: min {q[0]:.3f}, p10 {q[1]:.3f}, median {q[2]:.3f}, p90 "
+                  f"{q[3]:.3f}, max {q[4]:.3f}; correlation with |y| {corr[0]:.2f}, with x "
+                  f"{corr[1]:.2f} | | |")
     return 0
 
 
