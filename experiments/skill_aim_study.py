@@ -29,31 +29,19 @@ from gdqn_jax.env.params import OBS_SIZE, make_params
 from gdqn_jax.env.state import state_from_obs
 
 BONUS = 100.0  # the skills recipe's aim_goal_bonus
-MIRROR_GOAL = jnp.float32([-1.0, -1.0])  # y_g and the bank code turn over
+MIRROR_GOAL = skills.OBS_MIRROR[OBS_SIZE:]  # y_g and the bank code turn over
 
 
 def teacher(params, aim_w=None, symmetric=False):
     """policy(obs [10]): the skill teacher, flying the searched aim or the learned one."""
-    net = skills.goal_aim_net(symmetric)
-
     def act(obs):
-        gp = with_goal(params, obs[OBS_SIZE:])
+        goal = obs[OBS_SIZE:]
         state = state_from_obs(obs[:OBS_SIZE])
-        theta = None
-        if aim_w is not None:
-            out = net.apply({"params": aim_w}, skills.aim_input(obs[None], params))
-            theta = skills.learned_skill_aim(out, obs[None, OBS_SIZE:])[0]
-        return goals.skill_teacher_action(state, gp, BONUS, theta)
+        theta = None if aim_w is None else skills.fitted_goal_aim(
+            aim_w, state.puck_pos, goal, params, symmetric)
+        return goals.skill_teacher_action(state, with_goal(params, goal), BONUS, theta)
 
     return act
-
-
-def learned_aims(params, aim_w, symmetric, xy, goal):
-    net = skills.goal_aim_net(symmetric)
-    obs = jnp.zeros((xy.shape[0], OBS_SIZE), jnp.float32).at[:, 4].set(xy[:, 0]).at[:, 6].set(
-        xy[:, 1])
-    x = skills.aim_input(jnp.concatenate([obs, goal], -1), params)
-    return skills.learned_skill_aim(net.apply({"params": aim_w}, x), goal)
 
 
 def main(argv=None) -> int:
@@ -97,9 +85,9 @@ def main(argv=None) -> int:
             w = jax.jit(lambda key, w0, s=symmetric: skills.fit_goal_aim(
                 key, w0, params, BONUS, s))(jax.random.key(k), init["params"])
             row(f"learned, {variant}, key {k}", teacher(params, w, symmetric))
-            aim = learned_aims(params, w, symmetric, xy, goal)
-            mirrored = learned_aims(params, w, symmetric, xy * jnp.float32([1.0, -1.0]),
-                                    goal * MIRROR_GOAL)
+            aim = skills.fitted_goal_aim(w, xy, goal, params, symmetric)
+            mirrored = skills.fitted_goal_aim(w, xy * jnp.float32([1.0, -1.0]),
+                                              goal * MIRROR_GOAL, params, symmetric)
             err = np.degrees(np.abs(np.asarray(aim - theta)))
             asym = np.degrees(np.abs(np.asarray(aim + mirrored)))
             errors.append((variant, k, err, asym))

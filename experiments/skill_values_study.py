@@ -60,13 +60,10 @@ def _print_aim_asymmetry(pol, val, goals, flip):
     over every (layout, candidate goal) pair (a mirror negates the aim's angle)."""
     params = pol.env_params.env
     aim_w = pol.params["params"]["aim"]
-    net = skills.goal_aim_net(bool(getattr(pol.config, "aim_symmetric", False)))
+    symmetric = bool(getattr(pol.config, "aim_symmetric", False))
 
     def learned(puck, goal):
-        obs = sv.reset_observation(puck, params)
-        x = skills.aim_input(jnp.concatenate([obs, goal])[None], params)
-        out = net.apply({"params": aim_w}, x)
-        return skills.learned_skill_aim(out, goal[None])[0]
+        return skills.fitted_goal_aim(aim_w, puck, goal, params, symmetric)
 
     def searched(puck, goal):
         return aimed.skill_aim(puck, with_goal(params, goal), float(pol.config.aim_goal_bonus))

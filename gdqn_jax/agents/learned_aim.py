@@ -100,10 +100,9 @@ class AimNet(nn.Module):
 
     hidden: Sequence[int] = AIM_HIDDEN
     symmetric: bool = False
-    # The input's mirror where it is more than the scaled puck: (column order, signs) of the
-    # mirrored input (the goal-conditioned aim's, agents.skills.AIM_INPUT_MIRROR); None for the
-    # puck alone, whose y turns over.
-    input_mirror: tuple | None = None
+    # The input's mirror: (column order, signs) of the mirrored input. The scaled puck's y
+    # turns over; the goal-conditioned aim's is agents.skills.AIM_INPUT_MIRROR.
+    input_mirror: tuple = ((0, 1), (1.0, -1.0))
 
     @nn.compact
     def __call__(self, x: jax.Array):
@@ -116,11 +115,8 @@ class AimNet(nn.Module):
 
         out = mlp(x)
         if self.symmetric:
-            if self.input_mirror is None:
-                mirrored = mlp(x * jnp.asarray([1.0, -1.0], x.dtype))
-            else:
-                order, sign = self.input_mirror
-                mirrored = mlp(x[..., np.asarray(order)] * jnp.asarray(sign, x.dtype))
+            order, sign = self.input_mirror
+            mirrored = mlp(x[..., np.asarray(order)] * jnp.asarray(sign, x.dtype))
             out = 0.5 * (out + mirrored[..., MIRROR_ORDER] * MIRROR_SIGN)
         return out[..., :NUM_MODES], out[..., NUM_MODES:]
 

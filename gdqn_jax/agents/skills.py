@@ -108,6 +108,11 @@ def aim_input(obs, params: EnvParams) -> jax.Array:
                             goal_input(obs[..., OBS_SIZE:], params)], -1)
 
 
+def puck_goal_input(pucks, gs, params: EnvParams) -> jax.Array:
+    """`aim_input` of pucks [..., 2] at rest and goals [..., 2] (all the aim network reads)."""
+    return jnp.concatenate([learned_aim._scaled(pucks, params), goal_input(gs, params)], -1)
+
+
 def goal_aim_net(symmetric: bool = False, name: str | None = None) -> learned_aim.AimNet:
     """The goal-conditioned aim network: AimNet on `aim_input`, mirror-equivariant where
     `symmetric` (TrainConfig.aim_symmetric)."""
@@ -119,6 +124,14 @@ def learned_skill_aim(net_out, goal) -> jax.Array:
     """The aim of the goal's skill from AimNet's (logits, angles [..., 3])."""
     _, angles = net_out
     return jnp.take_along_axis(angles, skill_of(goal[..., 1])[..., None], axis=-1)[..., 0]
+
+
+def fitted_goal_aim(aim_params, pucks, gs, params: EnvParams, symmetric: bool = False):
+    """The fitted goal-conditioned aim (`fit_goal_aim`'s weights) at pucks [..., 2] towards
+    goals [..., 2]: the angle of each goal's skill (learned_aim.fitted_aim's, for a goal run)."""
+    out = goal_aim_net(symmetric).apply({"params": aim_params},
+                                        puck_goal_input(pucks, gs, params))
+    return learned_skill_aim(out, gs)
 
 
 class GoalQNetwork(nn.Module):
@@ -173,9 +186,7 @@ def fit_goal_aim(key, aim_params, params: EnvParams, goal_bonus: float = 0.0,
     n = learned_aim.FIT_PUCKS
     pucks, gs = sample_pucks_and_goals(data_key, n, params)
     theta = jax.vmap(lambda p, g: aimed.skill_aim(p, with_goal(params, g), goal_bonus))(pucks, gs)
-    obs = jnp.zeros((n, OBS_SIZE), jnp.float32).at[:, 4].set(pucks[:, 0]).at[:, 6].set(
-        pucks[:, 1])
-    x = aim_input(jnp.concatenate([obs, gs], -1), params)
+    x = puck_goal_input(pucks, gs, params)
     net = goal_aim_net(symmetric)
 
     def loss(w, i):
