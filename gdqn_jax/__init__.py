@@ -15,24 +15,30 @@ from gdqn_jax.env import (
     make_params,
     step_autoreset,
 )
+from gdqn_jax.env.tasks import TASKS, task_of_id, task_params
 
 __version__ = "0.1.0"
 
-ENV_NAMES = ("AirHockeyStrike-v0", "AirHockeyGoal-v0")
+# The striking tasks (gdqn_jax.env.tasks: stationary, moving puck, randomized world) and the
+# goal-conditioned task.
+ENV_NAMES = ("AirHockeyStrike-v0", "AirHockeyStrikeMoving-v0", "AirHockeyStrikeRandomized-v0",
+             "AirHockeyGoal-v0")
 
 
 def make(name: str = "AirHockeyStrike-v0", preset: str = "paper", goals: Any = None,
          **overrides: Any):
     """The pure-functional env and its validated params. ValueError on a bad name or value.
 
+    The AirHockeyStrike ids are the named tasks of gdqn_jax.env.tasks (`overrides` apply on top
+    of the task's draws).
     "AirHockeyGoal-v0" is the goal-conditioned task (gdqn_jax.env.goals): its params are
     GoalParams, and `goals` its goal distribution (a `parse_goals` spelling such as "uniform"
     or "skill:bank_plus", or a GoalDistribution; default "fixed", direct at the centre)."""
     bare = name.removeprefix("gdqn_jax/")
     if bare not in ENV_NAMES:
         raise ValueError(f"unknown env {name!r}; available: {list(ENV_NAMES)}")
-    params = make_params(preset, **overrides)
     if bare == "AirHockeyGoal-v0":
+        params = make_params(preset, **overrides)
         from gdqn_jax.env import goals as goals_lib
 
         dist = goals_lib.parse_goals("fixed" if goals is None else goals, params) if (
@@ -41,7 +47,7 @@ def make(name: str = "AirHockeyStrike-v0", preset: str = "paper", goals: Any = N
     if goals is not None:
         raise ValueError(f"goals= is for AirHockeyGoal-v0; {name!r} has one fixed goal "
                          f"(EnvParams.target_y and bank)")
-    return StrikeEnv(preset), params
+    return StrikeEnv(preset), task_params(task_of_id(bare), preset, **overrides)
 
 
 def as_gymnax(env):
@@ -75,6 +81,8 @@ _register()
 
 __all__ = [
     "ENV_NAMES",
+    "TASKS",
+    "task_params",
     "EnvParams",
     "EnvState",
     "StrikeEnv",

@@ -29,6 +29,8 @@ import msgpack
 import numpy as np
 from flax import serialization
 
+from gdqn_jax.env.params import MAX_DELAY, PRESETS
+
 CHECKPOINT = "checkpoint.msgpack"
 MAGIC = b"GDQNJAX1"
 
@@ -45,7 +47,10 @@ MAGIC = b"GDQNJAX1"
 #   5  GDQN's train state nests the learner (networks, optimiser, target schedule, updates) and
 #      the tables (env state, obs, OU noise, guided flag, return, plan, aim) as named pytrees,
 #      and holds the jump start's curriculum (None unless jump_start)
-CHECKPOINT_FORMAT = 5
+#   6  every env state holds its episode's world (env.state.World: gain, restitution, delay,
+#      noise, command queue); a format-5 state's episodes are in the nominal world of the run's
+#      params (its restitution is read from the run folder's config.json)
+CHECKPOINT_FORMAT = 6
 
 
 class RunFolderError(ValueError):
@@ -137,7 +142,7 @@ def pack_rows(data: dict) -> np.ndarray:
     return np.concatenate(words, axis=-1)
 
 
-def _format_1_to_2(state: dict) -> dict:
+def _format_1_to_2(state: dict, folder=None) -> dict:
     def fix(d):
         if not _is_field_buffer(d):
             return d
@@ -147,14 +152,14 @@ def _format_1_to_2(state: dict) -> dict:
     return _map_dicts(state, fix)
 
 
-def _format_2_to_3(state: dict) -> dict:
+def _format_2_to_3(state: dict, folder=None) -> dict:
     # Before format 3 every GDQN run was guided by the paper's teacher, which has no plan.
     if isinstance(state, dict) and "guided" in state and "plan" not in state:
         return {**state, "plan": None}
     return state
 
 
-def _format_3_to_4(state: dict) -> dict:
+def _format_3_to_4(state: dict, folder=None) -> dict:
     # A run with no aim (the paper's features and teacher) holds None there.
     if isinstance(state, dict) and "guided" in state and "aim" not in state:
         return {**state, "aim": None}
@@ -165,7 +170,7 @@ LEARNER_FIELDS = ("params", "target_params", "opt_state", "target", "updates")
 TABLE_FIELDS = ("env_state", "obs", "ou", "guided", "episode_return", "plan", "aim")
 
 
-def _format_4_to_5(state: dict) -> dict:
+def _format_4_to_5(state: dict, folder=None) -> dict:
     # The same leaves, regrouped: a GDQN state is told by its guided flag (DDPG's has none).
     if not (isinstance(state, dict) and "guided" in state and "learner" not in state):
         return state
@@ -174,8 +179,28 @@ def _format_4_to_5(state: dict) -> dict:
             "tables": {k: state[k] for k in TABLE_FIELDS}, **rest, "jump": None}
 
 
+_ENV_STATE_FIELDS = {"mallet_pos", "mallet_vel", "puck_pos", "puck_vel", "time"}
+
+
+def _format_5_to_6(state: dict, folder=None) -> dict:
+    # Each env state (leading axes those of its `time` leaf) in the nominal world.
+    restitution = _run_restitution(folder)
+    def fix(d):
+        if set(d) != _ENV_STATE_FIELDS:
+            return d
+        lead = np.shape(d["time"])
+        zeros = lambda *shape: np.zeros(lead + shape, np.float32)
+        world = {"gain": zeros() + 1.0, "restitution": zeros() + np.float32(restitution),
+                 "delay": np.zeros(lead, np.int32), "pos_noise": zeros(), "vel_noise": zeros(),
+                 "seed": np.zeros(lead, np.uint32), "queue": zeros(MAX_DELAY, 2)}
+        return {**d, "world": world}
+
+    return _map_dicts(state, fix)
+
+
+# Each takes the raw state dict and the run folder it was read from (None if unknown).
 MIGRATIONS = {1: _format_1_to_2, 2: _format_2_to_3, 3: _format_3_to_4,
-              4: _format_4_to_5}  # format n -> n + 1
+              4: _format_4_to_5, 5: _format_5_to_6}  # format n -> n + 1
 
 
 def state_format(record: dict, state: Any) -> int:
@@ -204,10 +229,22 @@ def format_refusal(path: Path, version: int) -> str | None:
     return None
 
 
-def migrate_state(state: Any, version: int) -> Any:
-    """A raw state dict of format `version` brought to CHECKPOINT_FORMAT."""
+def _run_restitution(folder: Path | str | None) -> float:
+    """The restitution of a run folder's env (config.json), for the format-6 migration; the
+    paper preset's where the folder records none."""
+    config = None if folder is None else Path(folder) / "config.json"
+    if config is not None and config.is_file():
+        value = json.loads(config.read_text()).get("env_params", {}).get("restitution")
+        if value is not None:
+            return float(value)
+    return float(PRESETS["paper"]["restitution"])
+
+
+def migrate_state(state: Any, version: int, folder: Path | str | None = None) -> Any:
+    """A raw state dict of format `version` brought to CHECKPOINT_FORMAT (`folder`: the run folder
+    it was read from, whose config some migrations read)."""
     for v in range(version, CHECKPOINT_FORMAT):
-        state = MIGRATIONS[v](state)
+        state = MIGRATIONS[v](state, folder)
     return state
 
 
@@ -259,7 +296,7 @@ def migrate_checkpoint(folder: Path | str) -> tuple[int, int]:
     why = format_refusal(path, version)
     if why:
         raise RunFolderError(why)
-    new_payload = serialization.msgpack_serialize(migrate_state(state, version))
+    new_payload = serialization.msgpack_serialize(migrate_state(state, version, folder))
     backup = path.with_name(f"checkpoint.format{version}.msgpack")
     atomic_write_bytes(backup, path.read_bytes())
     _write_record(path, new_payload, record["meta"])
@@ -302,7 +339,7 @@ def _current_state(folder: Path | str, migrate: bool, stacklevel: int = 3) -> tu
             raise RunFolderError(
                 f"{path}: checkpoint format {version}, but this gdqn_jax reads format "
                 f"{CHECKPOINT_FORMAT}: run `gdqn-jax migrate {folder}` to rewrite it")
-        state = migrate_state(state, version)
+        state = migrate_state(state, version, folder)
         warnings.warn(
             f"{path}: checkpoint format {version} migrated in memory to format "
             f"{CHECKPOINT_FORMAT}; `gdqn-jax migrate {folder}` rewrites the file",

@@ -27,6 +27,7 @@ from gdqn_jax.cli import main
 DATA = Path(__file__).parent / "data"
 FORMAT1 = DATA / "checkpoint_format1"
 FORMAT2 = DATA / "checkpoint_format2"
+CUR = runs.CHECKPOINT_FORMAT  # the format this version writes
 
 
 def _record(folder):
@@ -61,11 +62,11 @@ def _copy(src, dst):
 
 
 def test_a_new_checkpoint_records_the_current_format(tmp_path):
-    assert runs.CHECKPOINT_FORMAT == 5
+    assert runs.CHECKPOINT_FORMAT == 6
     runs.save_checkpoint(tmp_path, {"x": jnp.arange(3)}, {"env_steps": 5})
     record = _record(tmp_path)
-    assert record["format"] == 5
-    assert runs.checkpoint_format(tmp_path) == 5
+    assert record["format"] == CUR
+    assert runs.checkpoint_format(tmp_path) == CUR
     with _no_warning():
         restored, meta = runs.load_checkpoint(tmp_path, {"x": jnp.zeros(3, jnp.int32)})
     assert meta == {"env_steps": 5}
@@ -147,7 +148,7 @@ def template():
 def test_an_old_checkpoint_loads_with_a_notice_into_the_current_train_state(folder, template):
     version = runs.checkpoint_format(folder)
     with pytest.warns(runs.CheckpointMigrated,
-                      match=rf"checkpoint format {version} migrated in memory to format 5; "
+                      match=rf"checkpoint format {version} migrated in memory to format {CUR}; "
                             r"`gdqn-jax migrate .*` rewrites the file"):
         ts, meta = runs.load_checkpoint(folder, template)
     assert meta == {"env_steps": 200}
@@ -167,16 +168,16 @@ def test_an_old_checkpoint_loads_with_a_notice_into_the_current_train_state(fold
 
 def test_migrate_false_refuses_an_old_format_naming_both_and_the_command():
     with pytest.raises(runs.RunFolderError,
-                       match=r"checkpoint format 2, but this gdqn_jax reads format 5: run "
+                       match=rf"checkpoint format 2, but this gdqn_jax reads format {CUR}: run "
                              r"`gdqn-jax migrate .*checkpoint_format2` to rewrite it"):
         runs.load_checkpoint(FORMAT2, {}, migrate=False)
 
 
 def test_a_newer_format_is_refused_naming_both(tmp_path):
-    record = {**_record(FORMAT2), "format": 6}
+    record = {**_record(FORMAT2), "format": CUR + 1}
     _write_raw(tmp_path, record)
     with pytest.raises(runs.RunFolderError,
-                       match=r"checkpoint format 6, but this gdqn_jax reads format 5 .*written by "
+                       match=rf"checkpoint format {CUR + 1}, but this gdqn_jax reads format {CUR} .*written by "
                              r"a newer gdqn_jax"):
         runs.load_checkpoint(tmp_path, {})
 
@@ -186,14 +187,14 @@ def test_an_unknown_format_value_is_refused(tmp_path, value):
     _write_raw(tmp_path, {**_record(FORMAT2), "format": value})
     with pytest.raises(runs.RunFolderError,
                        match=rf"unknown checkpoint format {value!r}; this gdqn_jax reads "
-                             r"format 5"):
+                             rf"format {CUR}"):
         runs.load_checkpoint(tmp_path, {})
 
 
 def test_a_format_without_a_migration_is_refused(tmp_path, monkeypatch):
     monkeypatch.delitem(runs.MIGRATIONS, 1)
     with pytest.raises(runs.RunFolderError,
-                       match=r"checkpoint format 1, but this gdqn_jax reads format 5 and has no "
+                       match=rf"checkpoint format 1, but this gdqn_jax reads format {CUR} and has no "
                              r"migration from format 1: .*train into a new folder"):
         runs.load_checkpoint(FORMAT1, {})
 
@@ -201,18 +202,18 @@ def test_a_format_without_a_migration_is_refused(tmp_path, monkeypatch):
 def test_cli_migrate_rewrites_in_place_and_keeps_the_old_file(tmp_path, capsys, template):
     run = _copy(FORMAT1, tmp_path / "run")
     assert main(["migrate", str(run)]) == 0
-    assert "checkpoint.msgpack: format 1 -> 5" in capsys.readouterr().out
-    assert runs.checkpoint_format(run) == 5
+    assert f"checkpoint.msgpack: format 1 -> {CUR}" in capsys.readouterr().out
+    assert runs.checkpoint_format(run) == CUR
     assert (run / "checkpoint.format1.msgpack").read_bytes() == \
         (FORMAT1 / runs.CHECKPOINT).read_bytes()
     new = _record(run)
     assert json.loads(new["meta"]) == {"env_steps": 200}
-    _assert_same_tree(_raw_state(run), runs.migrate_state(_raw_state(FORMAT1), 1))
+    _assert_same_tree(_raw_state(run), runs.migrate_state(_raw_state(FORMAT1), 1, FORMAT1))
     with _no_warning():  # the rewritten file loads as it is, no migration
         ts, _ = runs.load_checkpoint(run, template, migrate=False)
     _assert_same_tree(jax.device_get(ts.params), _raw_state(FORMAT1)["params"])
     assert main(["migrate", str(run)]) == 0
-    assert "already format 5, nothing to do" in capsys.readouterr().out
+    assert f"already format {CUR}, nothing to do" in capsys.readouterr().out
 
 
 def test_cli_migrate_each_part_of_a_sweep_folder(tmp_path, capsys):
@@ -220,8 +221,8 @@ def test_cli_migrate_each_part_of_a_sweep_folder(tmp_path, capsys):
         _copy(FORMAT2, tmp_path / f"part-{i}-of-2")
     assert main(["migrate", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert out.count("format 2 -> 5") == 2
-    assert [runs.checkpoint_format(tmp_path / f"part-{i}-of-2") for i in range(2)] == [5, 5]
+    assert out.count(f"format 2 -> {CUR}") == 2
+    assert [runs.checkpoint_format(tmp_path / f"part-{i}-of-2") for i in range(2)] == [CUR, CUR]
 
 
 def test_cli_migrate_refuses_a_non_run_folder_and_a_newer_format(tmp_path, capsys):
@@ -229,10 +230,10 @@ def test_cli_migrate_refuses_a_non_run_folder_and_a_newer_format(tmp_path, capsy
     assert main(["migrate", str(tmp_path)]) == 2
     assert "not a run folder (no checkpoint.msgpack, no sweep parts)" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
-    _write_raw(tmp_path, {**_record(FORMAT2), "format": 7})
+    _write_raw(tmp_path, {**_record(FORMAT2), "format": CUR + 2})
     before = (tmp_path / runs.CHECKPOINT).read_bytes()
     assert main(["migrate", str(tmp_path)]) == 2
-    assert "checkpoint format 7, but this gdqn_jax reads format 5" in capsys.readouterr().err
+    assert f"checkpoint format {CUR + 2}, but this gdqn_jax reads format {CUR}" in capsys.readouterr().err
     assert (tmp_path / runs.CHECKPOINT).read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == [runs.CHECKPOINT, "notes.txt"]
 

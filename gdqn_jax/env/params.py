@@ -20,6 +20,9 @@ from flax import struct
 GRID_LEVELS = 5  # actions per axis; the grid is GRID_LEVELS**2 = 25 actions
 NUM_ACTIONS = GRID_LEVELS * GRID_LEVELS
 OBS_SIZE = 8
+# The longest command delay an episode can draw: the queue of chosen-but-not-yet-applied
+# commands in `EnvState` has this static length (a delay is traced, the queue's shape is not).
+MAX_DELAY = 3
 
 
 @struct.dataclass
@@ -60,6 +63,22 @@ class EnvParams:
     target_y: jnp.ndarray  # x_g of the paper: the aimed point on the goal line (a y-coordinate)
     bank: jnp.ndarray  # 0: direct; +1 / -1: bank off the wall at y = +y_max / -y_max; 2: straight
     backward_strike_zero: jnp.ndarray  # 1: a strike with puck v_x <= 0 pays nothing (authors' code)
+    # The task family (docs/tasks.md): what each episode draws at reset from its key, uniformly in
+    # [lo, hi]. The fields above are the nominal model (what a teacher plans with); these are the
+    # world. Every default range has zero width at the nominal value, so the defaults give the
+    # stationary, exactly modelled task bit for bit.
+    puck_speed_lo: jnp.ndarray  # the puck's initial speed; its heading is uniform on [0, 2 pi)
+    puck_speed_hi: jnp.ndarray
+    gain_lo: jnp.ndarray  # motor gain: the applied acceleration is gain * the clipped command
+    gain_hi: jnp.ndarray
+    restitution_lo: jnp.ndarray  # the world's mallet-puck e (`restitution` is the model's)
+    restitution_hi: jnp.ndarray
+    delay_lo: jnp.ndarray  # command delay in steps: the command applied at t was chosen at t - k
+    delay_hi: jnp.ndarray
+    pos_noise_lo: jnp.ndarray  # sd of the Gaussian noise on the observed puck position
+    pos_noise_hi: jnp.ndarray
+    vel_noise_lo: jnp.ndarray  # sd of the Gaussian noise on the observed puck velocity
+    vel_noise_hi: jnp.ndarray
 
     @property
     def mallet_box(self):
@@ -80,7 +99,16 @@ class EnvParams:
         return jnp.stack([self.home_x, self.home_y])
 
 
-_INT_FIELDS = {"max_steps_in_episode"}
+_INT_FIELDS = {"max_steps_in_episode", "delay_lo", "delay_hi"}
+
+# The task family's defaults, shared by both presets: nothing drawn, the nominal world.
+# restitution_lo / restitution_hi follow the preset's `restitution` (see `make_params`).
+_STATIONARY = dict(
+    puck_speed_lo=0.0, puck_speed_hi=0.0, gain_lo=1.0, gain_hi=1.0, delay_lo=0, delay_hi=0,
+    pos_noise_lo=0.0, pos_noise_hi=0.0, vel_noise_lo=0.0, vel_noise_hi=0.0,
+)
+# The pairs [lo, hi] of the task family, by the name a message gives them.
+RANGES = ("puck_speed", "gain", "restitution", "delay", "pos_noise", "vel_noise")
 
 PRESETS: dict[str, dict[str, float]] = {
     # The authors' problem in their units: the paper's values and their training code's.
@@ -93,6 +121,7 @@ PRESETS: dict[str, dict[str, float]] = {
         spawn_x_lo=-11.4, spawn_x_hi=-1.0, spawn_y_lo=-5.0, spawn_y_hi=5.0,
         strike_bonus=50.0, accuracy_scale=100.0, accuracy_window=1.0, accuracy_decay=2.0,
         time_penalty=0.5, target_y=0.0, bank=0, backward_strike_zero=0,
+        restitution_lo=0.99, restitution_hi=0.99, **_STATIONARY,
     ),
     # A real table (Air Hockey Challenge geometry) in metres and seconds. The limits and the reward
     # weights are ours, scaled so that each term keeps the weight it has in `paper`: the puck's
@@ -107,6 +136,7 @@ PRESETS: dict[str, dict[str, float]] = {
         spawn_x_lo=-0.55, spawn_x_hi=-0.03165, spawn_y_lo=-0.26, spawn_y_hi=0.26,
         strike_bonus=10.0, accuracy_scale=10.0, accuracy_window=0.093, accuracy_decay=20.0,
         time_penalty=0.05, target_y=0.0, bank=0, backward_strike_zero=0,
+        restitution_lo=0.8, restitution_hi=0.8, **_STATIONARY,
     ),
 }
 
@@ -173,6 +203,16 @@ def validate(params):
                                        v["home_y"] - v["spawn_y_hi"]))
     need(np.hypot(gap_x, gap_y) > v["puck_radius"] + v["mallet_radius"], "spawn_x_lo",
          "the spawn box reaches the mallet at home: a puck could start in contact")
+    # The task family's ranges.
+    for name in RANGES:
+        need(v[f"{name}_lo"] <= v[f"{name}_hi"], f"{name}_lo", f"must not exceed {name}_hi")
+    for name in ("puck_speed_lo", "pos_noise_lo", "vel_noise_lo"):
+        need(v[name] >= 0, name, "must be non-negative")
+    need(v["gain_lo"] > 0, "gain_lo", "the motor gain must be positive")
+    for name in ("restitution_lo", "restitution_hi"):
+        need((v[name] >= 0) & (v[name] <= 1), name, "restitution must lie in [0, 1]")
+    need(v["delay_lo"] >= 0, "delay_lo", "a command delay is a non-negative step count")
+    need(v["delay_hi"] <= MAX_DELAY, "delay_hi", f"the longest command delay is {MAX_DELAY} steps")
     return params
 
 
@@ -184,6 +224,11 @@ def make_params(preset: str = "paper", **overrides: Any) -> EnvParams:
     if unknown:
         raise ValueError(f"unknown EnvParams field(s) {unknown}; valid names: {list(FIELD_NAMES)}")
     values = {**PRESETS[preset], **overrides}
+    # A restitution given alone sets the world's too (no range drawn): the model is the world.
+    if "restitution" in overrides:
+        for name in ("restitution_lo", "restitution_hi"):
+            if name not in overrides:
+                values[name] = overrides["restitution"]
     exact = {}
     for name, value in values.items():
         if isinstance(value, (bool, np.bool_)) or value is None or np.ndim(value) != 0:

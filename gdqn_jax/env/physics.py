@@ -20,13 +20,16 @@ def _safe(x):
     return jnp.where(jnp.abs(x) > _TINY, x, 1.0)
 
 
-def integrate(pos, vel, accel, params: EnvParams):
+def integrate(pos, vel, accel, params: EnvParams, gain=None):
     """One step of the paper's second-order model, eq. (dynamics), exactly as its matrix writes it.
 
     x' = x + T v,  v' = v + T a, with |a| <= max_accel and |v'| <= max_speed per axis.
     During the step the mallet moves at its old velocity `vel`, which is what the impact sees.
+    A motor `gain` scales the clipped command (a weaker or stronger motor than the model's).
     """
     accel = jnp.clip(accel, -params.max_accel, params.max_accel)
+    if gain is not None:
+        accel = accel * gain
     new_pos = pos + params.dt * vel
     new_vel = jnp.clip(vel + params.dt * accel, -params.max_speed, params.max_speed)
     return new_pos, new_vel
@@ -49,6 +52,37 @@ def time_of_impact(rel_pos, rel_vel, contact_dist, horizon):
     tau = jnp.where(c <= 0.0, 0.0, c / _safe(denom))
     hit = approaching & (disc >= 0.0) & (tau <= horizon)
     return hit, jnp.where(hit, tau, horizon)
+
+
+def first_contact(m_pos, m_vel, p_pos, p_vel, contact_dist, horizon, params: EnvParams):
+    """The earliest mallet-puck contact in [0, horizon]: the mallet moving linearly, the puck in
+    free flight with its wall bounces.
+
+    Within one step each axis of the puck bounces at most once (a step moves it far less than the
+    table's width), so its path is at most three straight segments, cut at the two axes' wall
+    times; each segment is a `time_of_impact` from the bodies' places at its start. A puck at rest
+    has one segment, the whole step, and the same numbers as a lone `time_of_impact`.
+    Returns (hit, tau, puck position and velocity at tau); tau = horizon when there is no hit.
+    """
+    lo, hi = params.puck_box
+    v_safe = _safe(p_vel)
+    to_wall = jnp.where(p_vel > _TINY, (hi - p_pos) / v_safe,
+                        jnp.where(p_vel < -_TINY, (lo - p_pos) / v_safe, jnp.inf))
+    to_wall = jnp.maximum(to_wall, 0.0)
+    cuts = (0.0, jnp.minimum(jnp.min(to_wall), horizon), jnp.minimum(jnp.max(to_wall), horizon),
+            horizon)
+    hit, tau = jnp.bool_(False), horizon
+    for k in (2, 1, 0):  # the latest segment first, so that an earlier hit overrides it
+        start, end = cuts[k], cuts[k + 1]
+        p_start, v_start = fly(p_pos, p_vel, start, params)
+        hit_k, tau_k = time_of_impact(p_start - (m_pos + m_vel * start), v_start - m_vel,
+                                      contact_dist, end - start)
+        if k > 0:  # a segment of zero length (no bounce in this step) holds no contact
+            hit_k = hit_k & (end > start)
+        tau = jnp.where(hit_k, start + tau_k, tau)
+        hit = hit | hit_k
+    p_at, v_at = fly(p_pos, p_vel, tau, params)
+    return hit, tau, p_at, v_at
 
 
 def unit(normal):

@@ -10,7 +10,22 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from gdqn_jax.env.params import EnvParams
+from gdqn_jax.env.params import MAX_DELAY, EnvParams
+
+
+@struct.dataclass
+class World:
+    """What one episode's world is beyond the nominal model (`EnvParams`), drawn at reset: the
+    motor gain, the mallet-puck restitution, the command delay and the observation noise, and the
+    commands chosen but not yet applied. A teacher that plans with the params does not see it."""
+
+    gain: jnp.ndarray  # float32: the applied acceleration is gain * the clipped command
+    restitution: jnp.ndarray  # float32: the mallet-puck e of this episode
+    delay: jnp.ndarray  # int32 in [0, MAX_DELAY]: the command applied at t was chosen at t - delay
+    pos_noise: jnp.ndarray  # float32: sd of the noise on the observed puck position
+    vel_noise: jnp.ndarray  # float32: sd of the noise on the observed puck velocity
+    seed: jnp.ndarray  # uint32: the observation noise at step t is drawn from key(seed), t
+    queue: jnp.ndarray  # [MAX_DELAY, 2]: queue[i] is the command chosen i + 1 steps ago
 
 
 @struct.dataclass
@@ -20,25 +35,97 @@ class EnvState:
     puck_pos: jnp.ndarray  # [2]
     puck_vel: jnp.ndarray  # [2]
     time: jnp.ndarray  # int32 steps taken this episode
+    # The episode's world; None (a state built by hand) is the nominal world of the params.
+    world: World | None = None
+
+
+def nominal_world(params: EnvParams, seed=0) -> World:
+    """The world the params model: gain 1, the model's restitution, no delay, no noise."""
+    zero = jnp.zeros((), jnp.float32)
+    return World(
+        gain=jnp.ones((), jnp.float32),
+        restitution=jnp.asarray(params.restitution, jnp.float32),
+        delay=jnp.zeros((), jnp.int32),
+        pos_noise=zero,
+        vel_noise=zero,
+        seed=jnp.asarray(seed, jnp.uint32),
+        queue=jnp.zeros((MAX_DELAY, 2), jnp.float32),
+    )
+
+
+def _between(key, lo, hi):
+    """U[lo, hi]; exactly lo when the range has zero width (the defaults' bits)."""
+    return jnp.asarray(lo + jax.random.uniform(key, ()) * (hi - lo), jnp.float32)
+
+
+def sample_world(key, params: EnvParams) -> World:
+    """A world drawn from the params' ranges, each from its own key."""
+    k_gain, k_e, k_delay, k_pos, k_vel, k_seed = jax.random.split(key, 6)
+    delay = jax.random.randint(k_delay, (), params.delay_lo, params.delay_hi + 1, jnp.int32)
+    return World(
+        gain=_between(k_gain, params.gain_lo, params.gain_hi),
+        restitution=_between(k_e, params.restitution_lo, params.restitution_hi),
+        delay=delay,
+        pos_noise=_between(k_pos, params.pos_noise_lo, params.pos_noise_hi),
+        vel_noise=_between(k_vel, params.vel_noise_lo, params.vel_noise_hi),
+        seed=jax.random.bits(k_seed, (), jnp.uint32),
+        queue=jnp.zeros((MAX_DELAY, 2), jnp.float32),
+    )
+
+
+def sample_puck_velocity(key, params: EnvParams) -> jnp.ndarray:
+    """The puck's initial velocity: a speed U[puck_speed_lo, puck_speed_hi], a heading uniform
+    on [0, 2 pi). Exactly zero (not -0.0) when the speed is zero."""
+    k_speed, k_heading = jax.random.split(key)
+    speed = _between(k_speed, params.puck_speed_lo, params.puck_speed_hi)
+    heading = jax.random.uniform(k_heading, (), maxval=2.0 * jnp.pi)
+    vel = speed * jnp.stack([jnp.cos(heading), jnp.sin(heading)])
+    return jnp.where(speed > 0.0, vel, 0.0).astype(jnp.float32)
+
+
+def _noise(state: EnvState) -> jnp.ndarray:
+    """The observation noise of this step, [8] in the observation's order (mallet terms 0)."""
+    w = state.world
+    key = jax.random.fold_in(jax.random.key(w.seed), state.time)
+    n = jax.random.normal(key, (4,), jnp.float32)
+    p = w.pos_noise * n[:2]
+    v = w.vel_noise * n[2:]
+    zero = jnp.zeros((), jnp.float32)
+    return jnp.stack([zero, zero, zero, zero, p[0], v[0], p[1], v[1]])
 
 
 @jax.jit  # traced once per process, not at each of its many call sites
 def observation(state: EnvState) -> jnp.ndarray:
+    """What the agent sees: the paper's state vector, with the world's noise on the puck's terms
+    (none in the nominal world: the noise is sd 0 times a draw, which leaves every bit)."""
     m, mv, p, pv = state.mallet_pos, state.mallet_vel, state.puck_pos, state.puck_vel
-    return jnp.stack([m[0], mv[0], m[1], mv[1], p[0], pv[0], p[1], pv[1]]).astype(jnp.float32)
+    obs = jnp.stack([m[0], mv[0], m[1], mv[1], p[0], pv[0], p[1], pv[1]]).astype(jnp.float32)
+    if state.world is None:
+        return obs
+    return obs + _noise(state)
 
 
-def state_at(params: EnvParams, puck_xy) -> EnvState:
-    """The puck at rest at puck_xy, the mallet at home at rest."""
+@jax.jit
+def true_observation(state: EnvState) -> jnp.ndarray:
+    """The state vector without the observation noise (what an oracle or a recorder reads)."""
+    return observation(state.replace(world=None))
+
+
+def state_at(params: EnvParams, puck_xy, puck_vel=None, world: World | None = None) -> EnvState:
+    """The puck at puck_xy (at rest, or moving at puck_vel), the mallet at home at rest, in the
+    given world (default: the nominal one)."""
     puck_xy = jnp.asarray(puck_xy, jnp.float32)
     chex.assert_shape(puck_xy, (2,))
     zero = jnp.zeros(2, jnp.float32)
+    puck_vel = zero if puck_vel is None else jnp.asarray(puck_vel, jnp.float32)
+    chex.assert_shape(puck_vel, (2,))
     return EnvState(
         mallet_pos=params.home.astype(jnp.float32),
         mallet_vel=zero,
         puck_pos=puck_xy,
-        puck_vel=zero,
+        puck_vel=puck_vel,
         time=jnp.zeros((), jnp.int32),
+        world=nominal_world(params) if world is None else world,
     )
 
 
@@ -48,6 +135,14 @@ def sample_layout(key, params: EnvParams) -> jnp.ndarray:
     lo = jnp.stack([params.spawn_x_lo, params.spawn_y_lo])
     hi = jnp.stack([params.spawn_x_hi, params.spawn_y_hi])
     return lo + u * (hi - lo)
+
+
+def sample_state(key, params: EnvParams) -> EnvState:
+    """A random episode start: the layout from `key` itself (today's draw, so a stationary task's
+    layouts are unchanged), the puck's velocity and the world from keys folded out of it."""
+    return state_at(params, sample_layout(key, params),
+                    sample_puck_velocity(jax.random.fold_in(key, 1), params),
+                    sample_world(jax.random.fold_in(key, 2), params))
 
 
 def state_from_obs(obs):

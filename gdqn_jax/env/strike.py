@@ -18,7 +18,40 @@ import jax.numpy as jnp
 
 from gdqn_jax.env import actions, aimed, physics, rewards, teacher
 from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams, make_params
-from gdqn_jax.env.state import EnvState, observation, sample_layout, state_at  # noqa: F401
+from gdqn_jax.env.state import (  # noqa: F401
+    EnvState,
+    World,
+    nominal_world,
+    observation,
+    sample_layout,
+    sample_state,
+    state_at,
+)
+
+
+# Jitted so that every program of a process traces the step once and reuses its jaxpr (a trainer
+# steps its tables, evaluates, and records episodes; XLA inlines the call).
+def _command(state: EnvState, accel):
+    """The command applied this step and the world after it: with a delay of k steps, the one
+    chosen k steps ago (zero acceleration before the episode has chosen that many)."""
+    w = state.world
+    if w is None:
+        return accel, None, None
+    applied = jnp.where(w.delay == 0, accel, w.queue[jnp.maximum(w.delay - 1, 0)])
+    queue = jnp.concatenate([accel[None], w.queue[:-1]])
+    return applied, w.gain, w.replace(queue=queue)
+
+
+def _own_goal_time(pos, vel, horizon, params: EnvParams):
+    """When, within [0, horizon], a free puck enters the agent's own goal (its centre reaches
+    x_min + puck_radius cleanly inside the mouth); inf if it does not."""
+    lo, hi = params.puck_box
+    toward = vel[0] < -1e-12
+    t = jnp.where(toward, (lo[0] - pos[0]) / jnp.where(toward, vel[0], -1.0), jnp.inf)
+    y, _, _ = physics.fly_1d(pos[1], vel[1], jnp.where(t <= horizon, t, 0.0), lo[1], hi[1],
+                             params.wall_restitution)
+    inside = jnp.abs(y) <= params.goal_half_width - params.puck_radius
+    return jnp.where(toward & (t <= horizon) & inside, t, jnp.inf)
 
 
 # Jitted so that every program of a process traces the step once and reuses its jaxpr (a trainer
@@ -27,38 +60,52 @@ from gdqn_jax.env.state import EnvState, observation, sample_layout, state_at  #
 def transition(state: EnvState, accel, params: EnvParams):
     """One step under a continuous acceleration [2] (clipped to the limits).
 
-    Within the step both bodies move linearly; the strike is the earliest time of impact of the
-    two discs in [0, T], so a fast mallet can neither pass through the puck nor graze it unseen.
+    Within the step the mallet moves linearly and the puck flies with its wall bounces; the strike
+    is their earliest time of contact in [0, T] (`physics.first_contact`), so a fast mallet can
+    neither pass through the puck nor graze it unseen, and a moving puck is met where it is.
     A wall contact earlier in the step than the impact pre-empts the strike. A contact that
     imparts no impulse (closing speed <= 0 at contact: an exact tangent graze) is not a strike:
     it pays nothing, ends nothing, and the mallet goes on through its step.
+
+    The episode's world (`state.world`, docs/tasks.md) applies the command chosen `delay` steps
+    ago, scaled by the motor gain, and strikes with its own restitution. A moving puck that gets
+    out of the mallet's reach ends the episode unstruck: it crosses the centre line (its centre
+    past x = puck_radius, where no mallet can touch it), or enters the agent's own goal. Both
+    are terminal and pay only the time penalty, like a wall.
     Returns (state', reward, terminated, truncated, info).
     """
     dt = params.dt
+    accel, gain, world = _command(state, accel)
+    if world is not None:
+        params_world = params.replace(restitution=world.restitution)
+    else:
+        params_world = params
     m_pos, m_vel = state.mallet_pos, state.mallet_vel
-    new_m_pos, new_m_vel = physics.integrate(m_pos, m_vel, accel, params)
+    new_m_pos, new_m_vel = physics.integrate(m_pos, m_vel, accel, params, gain)
 
     lo, hi = params.mallet_box
     left_box, tau_wall = physics.wall_time(m_pos, m_vel, new_m_pos, lo, hi, dt)
     contact = params.puck_radius + params.mallet_radius
-    hit, tau_hit = physics.time_of_impact(
-        state.puck_pos - m_pos, state.puck_vel - m_vel, contact, dt
+    hit, tau_hit, puck_at, puck_vel_at = physics.first_contact(
+        m_pos, m_vel, state.puck_pos, state.puck_vel, contact, dt, params
     )
-    # The puck: straight until the impact (it is at rest in this task), then the impulse, then a
-    # free flight with wall bounces for the rest of the step. Without a strike it flies (with
-    # bounces) for the whole step.
-    puck_at = state.puck_pos + state.puck_vel * tau_hit
+    # The puck: in flight until the impact (at rest in the stationary task), then the impulse,
+    # then a free flight with wall bounces for the rest of the step. Without a strike it flies
+    # (with bounces) for the whole step.
     mallet_at = m_pos + m_vel * tau_hit
-    pushes = physics.closing_speed(m_vel, state.puck_vel, puck_at - mallet_at) > 0.0
-    strike = hit & pushes & (tau_hit <= tau_wall)
+    own_goal_at = _own_goal_time(state.puck_pos, state.puck_vel, dt, params)
+    pushes = physics.closing_speed(m_vel, puck_vel_at, puck_at - mallet_at) > 0.0
+    strike = hit & pushes & (tau_hit <= tau_wall) & (tau_hit <= own_goal_at)
     wall = left_box & ~strike
-    v_after = physics.impact(m_vel, state.puck_vel, puck_at - mallet_at, params)
+    v_after = physics.impact(m_vel, puck_vel_at, puck_at - mallet_at, params_world)
     puck_pos, puck_vel = physics.fly(
         jnp.where(strike, puck_at, state.puck_pos),
         jnp.where(strike, v_after, state.puck_vel),
         jnp.where(strike, dt - tau_hit, dt),
         params,
     )
+    own_goal = ~strike & ~wall & (own_goal_at <= dt)
+    escaped = ~strike & ~wall & ~own_goal & (puck_pos[0] > params.puck_radius)
 
     cross = physics.goal_crossing(puck_at, v_after, params)
     reward = rewards.step_reward(strike, v_after, puck_at, cross, params)
@@ -68,10 +115,11 @@ def transition(state: EnvState, accel, params: EnvParams):
     new_m_vel = jnp.where(clipped != new_m_pos, 0.0, new_m_vel)
 
     time = state.time + 1
-    terminated = strike | wall
+    terminated = strike | wall | own_goal | escaped
     truncated = (time >= params.max_steps_in_episode) & ~terminated
     new_state = EnvState(
-        mallet_pos=clipped, mallet_vel=new_m_vel, puck_pos=puck_pos, puck_vel=puck_vel, time=time
+        mallet_pos=clipped, mallet_vel=new_m_vel, puck_pos=puck_pos, puck_vel=puck_vel, time=time,
+        world=world,
     )
     info = {
         "strike": strike,
@@ -83,6 +131,9 @@ def transition(state: EnvState, accel, params: EnvParams):
         "first_wall": jnp.where(strike, cross.first_wall, 0.0),
         "cross_dist": jnp.where(strike, rewards.crossing_distance(cross, params), 2 * params.y_max),
         "puck_vel_after": jnp.where(strike, v_after, 0.0),
+        # a moving puck's unstruck ends (never in the stationary task)
+        "own_goal": own_goal,
+        "escaped": escaped,
     }
     return new_state, reward, terminated, truncated, info
 
@@ -106,13 +157,16 @@ class StrikeEnv:
         return make_params(self.preset)
 
     def reset(self, key, params: EnvParams):
-        """A random layout: the puck at rest in the spawn box, the mallet at home at rest."""
-        state = state_at(params, sample_layout(key, params))
+        """A random episode: the puck in the spawn box (at rest in the stationary task, else at
+        a drawn speed and heading), the mallet at home at rest, and a world drawn from the
+        params' ranges. All of it is a function of the key."""
+        state = sample_state(key, params)
         return observation(state), state
 
-    def reset_at(self, params: EnvParams, puck_xy):
-        """A given layout: the puck at rest at puck_xy, the mallet at home at rest."""
-        state = state_at(params, puck_xy)
+    def reset_at(self, params: EnvParams, puck_xy, puck_vel=None, world: World | None = None):
+        """A given episode: the puck at puck_xy (at rest unless puck_vel is given), the mallet at
+        home at rest, in the given world (default: the nominal one, what the params model)."""
+        state = state_at(params, puck_xy, puck_vel, world)
         return observation(state), state
 
     def step(self, key, state: EnvState, action, params: EnvParams):
@@ -159,8 +213,11 @@ def step_autoreset(env: StrikeEnv, key, state: EnvState, action, params: EnvPara
 
     Returns (obs, state, reward, terminated, truncated, info) where obs and state are the new
     episode's after an end, and info["final_obs"] is always the true next observation of this
-    transition, the one a replay buffer must store.
+    transition, the one a replay buffer must store. A state built by hand (no world) steps in the
+    nominal world, so that it merges with the reset's state.
     """
+    if isinstance(state, EnvState) and state.world is None:
+        state = state.replace(world=nominal_world(params))
     if accel is None:
         obs, new_state, reward, terminated, truncated, info = env.step(key, state, action, params)
     else:
