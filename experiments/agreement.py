@@ -25,6 +25,7 @@ from gdqn_jax.env.rollout import OnState, rollout
 from gdqn_jax.env.state import observation
 from gdqn_jax.oracle import layout_arrays, shipped_oracle
 from gdqn_jax.reproduce import records
+from gdqn_jax.teachers import aimed_teacher_action
 
 
 def rollouts(policy, teacher, env, params, layouts, teacher_acts: bool):
@@ -55,7 +56,7 @@ def main(argv=None):
         pol = gdqn_jax.load_policy(run, seed=args.seed)
         bonus = float(runs.read_json(pol.folder / "config.json")["config"].get("aim_goal_bonus", 0))
         env, params = pol.env, pol.env_params
-        teacher = OnState(lambda s, b=bonus, p=params, e=env: e.aimed_teacher_action(s, p, b))
+        teacher = OnState(lambda s, b=bonus, p=params: aimed_teacher_action(s, p, b))
         row = {"run": run, "goal_bonus": bonus}
         for who, teacher_acts in (("learner", False), ("teacher", True)):
             ret, same, live, goal, speed = rollouts(pol.act, teacher, env, params, layouts,

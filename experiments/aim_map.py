@@ -31,8 +31,8 @@ import numpy as np
 
 import gdqn_jax
 from gdqn_jax.agents import learned_aim
-from gdqn_jax.env import aimed
 from gdqn_jax.env.state import state_from_obs
+from gdqn_jax.teachers import aimed
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from standalone_study import TEACHER_BONUS, layout_sets, play_sets  # noqa: E402

@@ -26,8 +26,8 @@ import numpy as np
 
 import gdqn_jax
 from gdqn_jax.agents import learned_aim as la
-from gdqn_jax.env import aimed
 from gdqn_jax.oracle.results import entries, eval_layouts, shipped_oracle, validation_layouts
+from gdqn_jax.teachers import aimed
 
 BONUS = 100.0  # the striker's teacher: aim_goal_bonus=100, per-mode search
 MARGINS = "0.012,0.009,0.006,0.005,0.004,0.003,0.0025,0.002,0.0015"

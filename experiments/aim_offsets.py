@@ -33,8 +33,8 @@ import optax
 
 import gdqn_jax
 from gdqn_jax.agents import learned_aim as la
-from gdqn_jax.env import aimed
 from gdqn_jax.oracle.results import entries, shipped_oracle
+from gdqn_jax.teachers import aimed
 
 BONUS = 100.0  # the striker's teacher (aim_goal_bonus=100), per-mode search
 

@@ -24,15 +24,16 @@ import gdqn_jax
 from gdqn_jax.env.rollout import OnState, rollout
 from gdqn_jax.evaluate import FIXED_NAMES, make_eval_set
 from gdqn_jax.oracle import entries, shipped_oracle
+from gdqn_jax.teachers import aimed_teacher_action, teacher_action
 
 
 def teachers(env, params, goal_bonus: float):
     out = {
-        "naive": OnState(lambda s: env.teacher_action(s, params)),
-        "aimed": OnState(lambda s: env.aimed_teacher_action(s, params)),
+        "naive": OnState(lambda s: teacher_action(s, params)),
+        "aimed": OnState(lambda s: aimed_teacher_action(s, params)),
     }
     if goal_bonus:
-        out["aimed+goal"] = OnState(lambda s: env.aimed_teacher_action(s, params, goal_bonus))
+        out["aimed+goal"] = OnState(lambda s: aimed_teacher_action(s, params, goal_bonus))
     return out
 
 

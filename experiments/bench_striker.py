@@ -23,7 +23,7 @@ import gdqn_jax
 from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train
 from gdqn_jax.agents.option_sets import option_set
 from gdqn_jax.bench.common import best_seconds
-from gdqn_jax.env import aimed
+from gdqn_jax.teachers import aimed
 
 
 def main(argv=None) -> int:

@@ -24,7 +24,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
 
 import gdqn_jax  # noqa: E402
-from gdqn_jax.env.render import episode_frames, play_episode, puck_path, write_gif  # noqa: E402
+from gdqn_jax.teachers import teacher_action  # noqa: E402
+from gdqn_jax.wrappers.render import episode_frames, play_episode, puck_path, write_gif  # noqa: E402
 
 
 def parse_args(argv=None):
@@ -93,7 +94,7 @@ def summary_row(name, xy, ep):
 def main(argv=None) -> int:
     args = parse_args(argv)
     env, params = gdqn_jax.make("AirHockeyStrike-v0", preset=args.preset)
-    teacher = jax.jit(lambda state: env.teacher_action(state, params))
+    teacher = jax.jit(lambda state: teacher_action(state, params))
     layouts = gdqn_jax.fixed_layouts(args.preset)
     args.out.mkdir(parents=True, exist_ok=True)
 

@@ -22,10 +22,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdqn_jax import goal_eval
-from gdqn_jax.env import aimed
 from gdqn_jax.env.goals import with_goal
 from gdqn_jax.env.params import make_params
 from gdqn_jax.env.state import state_from_obs
+from gdqn_jax.teachers import aimed
 
 BONUS = 100.0
 DATA = Path(__file__).resolve().parents[1] / "gdqn_jax" / "oracle" / "data"

@@ -16,9 +16,10 @@ import argparse
 import numpy as np
 
 import gdqn_jax
-from gdqn_jax.env.render import play_episode
 from gdqn_jax.oracle import replay, shipped_oracle_plans
 from gdqn_jax.policy import load_policy, play
+from gdqn_jax.teachers import aimed_teacher_action, teacher_action
+from gdqn_jax.wrappers.render import play_episode
 
 GAMMAS = (1.0, 0.99, 0.999)
 
@@ -35,8 +36,8 @@ def main() -> None:
     ap.add_argument("--markdown", action="store_true")
     args = ap.parse_args()
     env, params = gdqn_jax.make()
-    teacher = lambda s: env.teacher_action(s, params)  # noqa: E731
-    aimed = lambda s: env.aimed_teacher_action(s, params)  # noqa: E731
+    teacher = lambda s: teacher_action(s, params)  # noqa: E731
+    aimed = lambda s: aimed_teacher_action(s, params)  # noqa: E731
     learned = {f"learned ({run}, seed {args.seed})": load_policy(run, seed=args.seed)
                for run in args.run}
     rows = []

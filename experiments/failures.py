@@ -21,6 +21,7 @@ import gdqn_jax
 from gdqn_jax.env.rollout import OnState, rollout
 from gdqn_jax.oracle import layout_arrays, shipped_oracle
 from gdqn_jax.reproduce import records
+from gdqn_jax.teachers import aimed_teacher_action
 
 KINDS = ("goal", "miss", "wall", "stall")
 
@@ -53,7 +54,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     env, params = gdqn_jax.make(preset="paper")
     layouts, best = layout_arrays(shipped_oracle("paper", "eval"))
-    teacher = OnState(lambda s: env.aimed_teacher_action(s, params))
+    teacher = OnState(lambda s: aimed_teacher_action(s, params))
     rows = [summary("aimed teacher", outcomes(teacher, env, params, layouts), best)]
     for run in args.runs:
         pol = gdqn_jax.load_policy(run, seed=args.seed)

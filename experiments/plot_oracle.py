@@ -10,9 +10,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from gdqn_jax.env import render
 from gdqn_jax.env.params import make_params
 from gdqn_jax.oracle import plot_profile, read_oracle, replay
+from gdqn_jax.wrappers import render
 
 
 def write_strike_gif(rep, params, path) -> Path:

@@ -145,9 +145,9 @@ def plot_profiles_and_gifs(exp: Experiment, out: Path, oracle: dict, gifs: bool,
     from profiles import plot_profiles, plot_single, plot_trajectory, profile
 
     from gdqn_jax import fixed_layouts
-    from gdqn_jax.env import render
     from gdqn_jax.oracle import replay
     from gdqn_jax.policy import load_policy, play
+    from gdqn_jax.wrappers import render
 
     written = []
     compared = {}

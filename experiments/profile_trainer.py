@@ -32,6 +32,7 @@ from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train
 from gdqn_jax.bench.ceiling import make_update, random_transitions
 from gdqn_jax.bench.common import BenchConfig, best_seconds
 from gdqn_jax.env import step_autoreset
+from gdqn_jax.teachers import teacher_action
 
 
 def main(argv=None) -> int:
@@ -59,7 +60,7 @@ def main(argv=None) -> int:
     def env_steps(state):
         def body(c, k):
             s = c
-            a = env.teacher_action(s, params)
+            a = teacher_action(s, params)
             _, s, _, _, _, _ = step_autoreset(env, k, s, a, params)
             return s, None
         return jax.lax.scan(body, state, jax.random.split(jax.random.key(2), n))[0]

@@ -130,7 +130,7 @@ def plot_trajectory(profiles: dict[str, Profile], params, path, *, title: str | 
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle, Rectangle
 
-    from gdqn_jax.env.render import puck_path
+    from gdqn_jax.wrappers.render import puck_path
 
     x_min, x_max, y_max = float(params.x_min), float(params.x_max), float(params.y_max)
     goal = float(params.goal_half_width)

@@ -35,6 +35,7 @@ from gdqn_jax.env.rollout import OnState, rollout
 from gdqn_jax.env.state import observation, sample_layout
 from gdqn_jax.evaluate import make_eval_set
 from gdqn_jax.oracle import shipped_best_returns
+from gdqn_jax.teachers import aimed_teacher_action
 
 
 def main(argv=None):
@@ -59,7 +60,7 @@ def main(argv=None):
     opt = optax.adam(args.lr)
     opt_state = opt.init(net_params)
     max_steps = int(params.max_steps_in_episode)
-    teacher = OnState(lambda s: env.aimed_teacher_action(s, params))
+    teacher = OnState(lambda s: aimed_teacher_action(s, params))
     q = lambda p, obs: net.apply(p, feats(obs))
 
     @jax.jit

@@ -35,8 +35,8 @@ import numpy as np
 
 import gdqn_jax
 from gdqn_jax.agents import learned_aim as la
-from gdqn_jax.env import aimed
 from gdqn_jax.oracle.results import entries, shipped_oracle
+from gdqn_jax.teachers import aimed
 
 SLACKS = (0.25, 0.0, 0.1, 0.5)  # the teacher's first
 BONUS = 100.0  # the striker's teacher: aim_goal_bonus=100, per-mode search

@@ -23,10 +23,10 @@ import numpy as np
 
 from gdqn_jax import goal_eval
 from gdqn_jax.agents import skills
-from gdqn_jax.env import aimed, goals
 from gdqn_jax.env.goals import with_goal
 from gdqn_jax.env.params import OBS_SIZE, make_params
 from gdqn_jax.env.state import state_from_obs
+from gdqn_jax.teachers import aimed, skill_teacher_action
 
 BONUS = 100.0  # the skills recipe's aim_goal_bonus
 MIRROR_GOAL = skills.OBS_MIRROR[OBS_SIZE:]  # y_g and the bank code turn over
@@ -39,7 +39,7 @@ def teacher(params, aim_w=None, symmetric=False):
         state = state_from_obs(obs[:OBS_SIZE])
         theta = None if aim_w is None else skills.fitted_goal_aim(
             aim_w, state.puck_pos, goal, params, symmetric)
-        return goals.skill_teacher_action(state, with_goal(params, goal), BONUS, theta)
+        return skill_teacher_action(state, with_goal(params, goal), BONUS, theta)
 
     return act
 

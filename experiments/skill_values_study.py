@@ -36,10 +36,10 @@ import gdqn_jax
 from gdqn_jax import skill_values as sv
 from gdqn_jax.agents import skills
 from gdqn_jax.agents.learned_aim import _scaled, adam_fit, spawn_pucks
-from gdqn_jax.env import aimed
 from gdqn_jax.env.goals import with_goal
 from gdqn_jax.oracle.results import entries, shipped_oracle
 from gdqn_jax.policy import candidate_goals
+from gdqn_jax.teachers import aimed
 
 
 def _flown(path: Path, compute):

@@ -28,12 +28,13 @@ import numpy as np
 
 import gdqn_jax
 from gdqn_jax import goal_eval
-from gdqn_jax.env.goals import SKILLS, skill_teacher_action, with_goal
+from gdqn_jax.env.goals import SKILLS, with_goal
 from gdqn_jax.env.rollout import record_plan
 from gdqn_jax.env.state import observation, state_at, state_from_obs
 from gdqn_jax.oracle.results import entries, eval_layouts, goal_pairs
 from gdqn_jax.policy import choose_skill, play
 from gdqn_jax.skill_values import fit_skill_values
+from gdqn_jax.teachers import skill_teacher_action
 
 BONUS = 100.0
 
@@ -198,7 +199,7 @@ def main(argv=None) -> int:
 
 
 def _bank_gif(pol, names, xy, goal, outcomes, path: Path) -> None:
-    from gdqn_jax.env.render import episode_frames, write_gif
+    from gdqn_jax.wrappers.render import episode_frames, write_gif
 
     ok = [i for i, n in enumerate(names) if n.endswith("/bank_plus")
           and bool(outcomes["success"][i])]

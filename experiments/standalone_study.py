@@ -33,12 +33,12 @@ import jax.numpy as jnp
 import numpy as np
 
 import gdqn_jax
-from gdqn_jax.env import aimed
 from gdqn_jax.env.params import FIXED_NAMES, fixed_layouts
 from gdqn_jax.env.rollout import rollout
 from gdqn_jax.env.state import state_from_obs
 from gdqn_jax.oracle.results import eval_layouts, shipped_oracle, summary, validation_layouts
 from gdqn_jax.policy import controller_policy
+from gdqn_jax.teachers import aimed
 
 BEYOND_SEED = 2026  # neither the evaluation's (2024) nor the validation's (2025)
 TEACHER_BONUS = 100.0  # the striker's aimed teacher (aim_goal_bonus=100)

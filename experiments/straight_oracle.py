@@ -18,11 +18,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gdqn_jax.env.goals import SkillTeacherEnv, with_goal
+from gdqn_jax.env.goals import with_goal
 from gdqn_jax.env.params import make_params
 from gdqn_jax.env.rewards import STRAIGHT
 from gdqn_jax.oracle.planner import OracleConfig, make_planner
 from gdqn_jax.oracle.results import goal_pairs, replay, write_json
+from gdqn_jax.teachers import SkillTeacherEnv
 
 
 def main(argv=None) -> int:

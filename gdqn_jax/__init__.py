@@ -5,6 +5,9 @@
 
 from __future__ import annotations
 
+import importlib.abc
+import importlib.util
+import sys
 from typing import Any
 
 from gdqn_jax.env import (
@@ -48,7 +51,7 @@ def as_gymnax(env):
     """The gymnax-compatible view (auto-resetting step, gymnax-like spaces) of a StrikeEnv or
     a GoalStrikeEnv."""
     from gdqn_jax.env.goals import GoalStrikeEnv
-    from gdqn_jax.env.gymnax_view import GoalGymnaxView, GymnaxView
+    from gdqn_jax.wrappers.gymnax_view import GoalGymnaxView, GymnaxView
 
     return GoalGymnaxView(env) if isinstance(env, GoalStrikeEnv) else GymnaxView(env)
 
@@ -63,15 +66,47 @@ def load_policy(run_dir, seed: int | None = None, point: int | None = None):
     return load(run_dir, seed=seed, point=point)
 
 
-def _register() -> None:
-    from gdqn_jax.env.gym import register_envs
-    from gdqn_jax.env.gym_goal import register_goal_env
+def register_envs() -> None:
+    """Register the Gymnasium ids (ENV_NAMES, under the gdqn_jax/ namespace); idempotent."""
+    from gdqn_jax.wrappers import registration
 
+    registration.register_envs()
+
+
+class _RegisterWithGymnasium(importlib.abc.MetaPathFinder):
+    """Registers the Gymnasium ids once Gymnasium itself is imported, so that importing the
+    package (or its env core) does not import Gymnasium: a finder that hands back Gymnasium's
+    own spec, its loader wrapped to register after the module runs."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "gymnasium":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(name)
+        if spec is not None and spec.loader is not None:
+            spec.loader = _RegisteringLoader(spec.loader)
+        return spec
+
+
+class _RegisteringLoader(importlib.abc.Loader):
+    def __init__(self, loader):
+        self._loader = loader
+
+    def create_module(self, spec):
+        return self._loader.create_module(spec)
+
+    def exec_module(self, module):
+        self._loader.exec_module(module)
+        register_envs()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._loader, name)
+
+
+if "gymnasium" in sys.modules:
     register_envs()
-    register_goal_env()
-
-
-_register()
+elif not any(isinstance(f, _RegisterWithGymnasium) for f in sys.meta_path):
+    sys.meta_path.insert(0, _RegisterWithGymnasium())
 
 __all__ = [
     "ENV_NAMES",
@@ -83,5 +118,6 @@ __all__ = [
     "load_policy",
     "make",
     "make_params",
+    "register_envs",
     "step_autoreset",
 ]

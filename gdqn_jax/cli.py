@@ -286,7 +286,7 @@ def _learned_gif(result, out: Path) -> None:
     import jax.numpy as jnp
 
     try:
-        from gdqn_jax.env import render
+        from gdqn_jax.wrappers import render
     except ImportError:
         return
     prog = result["program"]
@@ -400,7 +400,7 @@ def cmd_play(args) -> int:
     print(f"layout {name} ({xy[0]:g}, {xy[1]:g}): return {played.ret:.4f}, steps {played.steps}, "
           f"goal {yes(played.goal)} (strike {yes(played.strike)}, wall {yes(played.wall)})")
     if args.gif is not None:
-        from gdqn_jax.env import render
+        from gdqn_jax.wrappers import render
 
         frames = render.episode_frames(policy.env_params, played.episode)
         path = render.write_gif(frames, args.gif, fps=1.0 / float(policy.env_params.dt))

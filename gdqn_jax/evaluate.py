@@ -16,6 +16,7 @@ from gdqn_jax.env import EnvParams, StrikeEnv, fixed_layouts
 from gdqn_jax.env.params import FIXED_NAMES
 from gdqn_jax.env.rollout import OnState, Rollout, rollout
 from gdqn_jax.env.state import observation, sample_layout
+from gdqn_jax.teachers import teacher_for
 
 
 class EvalSet(NamedTuple):
@@ -38,7 +39,8 @@ def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: i
     layouts = jax.vmap(sample_layout, in_axes=(0, None))(keys, params)
     fixed = jnp.asarray([fixed_layouts(preset)[n] for n in FIXED_NAMES], jnp.float32)
 
-    teacher = OnState(lambda s: env.teacher_action(s, params))
+    guide = teacher_for(env)
+    teacher = OnState(lambda s: guide(s, params))
 
     def teacher_states(puck_xy):
         traj = rollout(env, params, puck_xy, teacher, 32, record=True).trajectory

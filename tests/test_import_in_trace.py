@@ -19,7 +19,7 @@ import jax, jax.numpy as jnp
 import gdqn_jax
 from gdqn_jax.agents.features import make_features
 from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train
-from gdqn_jax.env import aimed
+from gdqn_jax.teachers import aimed
 # The package imports the module with the env; run its body again inside a trace, as a user's
 # first import there would (a jnp constant built at import then becomes a tracer).
 jax.jit(lambda x: (importlib.reload(aimed), x)[1])(jnp.zeros(()))

@@ -78,3 +78,62 @@ def test_the_package_has_no_import_circle():
     assert "gdqn_jax.env.state" in edges["gdqn_jax.env.strike"]  # the graph is read
     cycle = find_cycle(edges)
     assert cycle is None, " -> ".join(cycle)
+
+
+def _reach(edges: dict[str, set[str]], start: str) -> set[str]:
+    seen, todo = set(), [start]
+    while todo:
+        for m in edges.get(todo.pop(), ()):
+            if m not in seen:
+                seen.add(m)
+                todo.append(m)
+    return seen
+
+
+def test_the_env_core_imports_no_teacher_wrapper_or_agent():
+    edges = graph()
+    core = {n for n in edges if n == "gdqn_jax.env" or n.startswith("gdqn_jax.env.")}
+    assert "gdqn_jax.env.goals" in core
+    upper = ("gdqn_jax.teachers", "gdqn_jax.wrappers", "gdqn_jax.agents")
+    for name in sorted(core):
+        above = sorted(m for m in _reach(edges, name) if m.startswith(upper))
+        assert not above, f"{name} reaches {above}"
+    # the teachers sit on the env core alone
+    for name in (n for n in edges if n.startswith("gdqn_jax.teachers")):
+        assert not [m for m in _reach(edges, name) if m.startswith(upper[1:])], name
+
+
+def _third_party(path: Path) -> set[str]:
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            found.add(node.module.split(".")[0])
+    return found
+
+
+def test_the_env_core_names_no_gymnasium_or_pil():
+    modules = _modules()
+    for name, path in modules.items():
+        if name == "gdqn_jax.env" or name.startswith("gdqn_jax.env."):
+            assert not _third_party(path) & {"gymnasium", "PIL"}, name
+
+
+def test_importing_the_env_imports_no_gymnasium_or_pil_and_registers_nothing():
+    import subprocess
+    import sys
+
+    code = ("import sys, gdqn_jax.env; "
+            "assert 'gymnasium' not in sys.modules and 'PIL' not in sys.modules, "
+            "sorted(m for m in sys.modules if m.split('.')[0] in ('gymnasium', 'PIL')); "
+            "assert not [m for m in sys.modules if m.startswith(('gdqn_jax.wrappers', "
+            "'gdqn_jax.teachers', 'gdqn_jax.agents'))]; "
+            "import gymnasium; "
+            "assert 'gdqn_jax/AirHockeyStrike-v0' in gymnasium.registry; "
+            "assert 'gdqn_jax/AirHockeyGoal-v0' in gymnasium.registry")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+    # and the other order: Gymnasium first, then the package
+    code = ("import gymnasium, gdqn_jax; "
+            "assert 'gdqn_jax/AirHockeyStrike-v0' in gymnasium.registry")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

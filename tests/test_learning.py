@@ -106,10 +106,10 @@ def test_the_beyond_recipe_flies_past_the_default_teacher(tmp_path):
     import gdqn_jax
     from gdqn_jax import cli
     from gdqn_jax.agents import learned_aim
-    from gdqn_jax.env import aimed
     from gdqn_jax.env.rollout import OnState, rollout
     from gdqn_jax.oracle.results import entries, shipped_oracle
     from gdqn_jax.policy import controller_policy
+    from gdqn_jax.teachers import aimed
 
     args = cli.build_parser().parse_args(["train", "--hparams", "beyond", "--total-steps",
                                           "80000", "--set", "chunk_steps=80000"])

@@ -14,9 +14,9 @@ import pytest
 import gdqn_jax
 from gdqn_jax import runs
 from gdqn_jax.cli import main
-from gdqn_jax.env import aimed
 from gdqn_jax.oracle.results import shipped_oracle, validation_layouts
 from gdqn_jax.policy import play
+from gdqn_jax.teachers import aimed
 
 try:
     from jax.extend.core import jaxprs_in_params

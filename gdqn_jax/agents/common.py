@@ -18,7 +18,7 @@ import jax.numpy as jnp
 from gdqn_jax.agents.features import FEATURES
 from gdqn_jax.agents.learned_aim import AIM_HIDDEN, FIT_PUCKS, FIT_STEPS
 from gdqn_jax.env import EnvParams
-from gdqn_jax.env.aimed import AIM_MARGIN, AIM_SEARCHES, margin_ok
+from gdqn_jax.teachers.aimed import AIM_MARGIN, AIM_SEARCHES, margin_ok
 
 TEACHERS = ("paper", "aimed", "oracle")
 # DQfD's large-margin loss towards the teacher's action: "off"; "guided": on the teacher's own
@@ -77,7 +77,7 @@ class GuidanceConfig:
     # The aimed teacher and the aim features prefer a goal to a harder near miss worth up to this
     # much more return (0: the env's reward alone; 100: a goal from every layout it can score).
     aim_goal_bonus: float
-    # How the aimed teacher and the aim features search the aim (`gdqn_jax.env.aimed.aim`):
+    # How the aimed teacher and the aim features search the aim (`gdqn_jax.teachers.aimed.aim`):
     # "grid" (coarse, then fine around the best) or "modes" (fine around each strike mode's
     # best, so that the aim is a piecewise smooth function of the puck).
     aim_search: str

@@ -22,7 +22,7 @@ rotations itself for every layout. The feature sets, each a pure function of one
   which the Q-network computes from the puck and hands in (`aim`, required). At run time:
   the observation and a small network, no search, no impact model, no teacher.
 - ``aim``: geom, plus the aimed teacher's chosen contact normal for this puck
-  (`gdqn_jax.env.aimed.aim`: a function of the puck and the params alone) and the contact point
+  (`gdqn_jax.teachers.aimed.aim`: a function of the puck and the params alone) and the contact point
   and run-up start it implies, relative to the mallet. This hands the network the aim of a
   hand-made planner; the control (approach, run-up, timing) is still its to learn.
 - ``advice``: aim, plus the aimed teacher's grid action in this state, one-hot over the 25
@@ -39,8 +39,9 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from gdqn_jax.env import aimed, rewards
+from gdqn_jax.env import rewards
 from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS, EnvParams
+from gdqn_jax.teachers import aimed
 
 FEATURES = ("raw", "geom", "line", "learned_aim", "aim", "advice")
 AIMED = ("learned_aim", "aim", "advice")  # the sets that take an aim
@@ -137,7 +138,7 @@ def feature_size(kind: str) -> int:
 def make_features(kind: str, params: EnvParams, goal_bonus: float = 0.0,
                   aim_search: str = "grid", aim_margin=None):
     """`features(obs[..., 8], aim=None) -> [..., feature_size(kind)]` float32, for the named set.
-    `goal_bonus` is the aim's (`gdqn_jax.env.aimed.aim`), so that the aim features show the
+    `goal_bonus` is the aim's (`gdqn_jax.teachers.aimed.aim`), so that the aim features show the
     aim of the teacher that guides (TrainConfig.aim_goal_bonus), and `aim_search` its search
     (TrainConfig.aim_search) with its margin `aim_margin` (rad; None: aimed.AIM_MARGIN,
     TrainConfig.aim_margin). `aim` ([...], the aim and

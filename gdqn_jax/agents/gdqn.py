@@ -60,12 +60,13 @@ from gdqn_jax.agents.common import (  # noqa: F401  (re-exported: their home was
 from gdqn_jax.agents.features import make_features, obs_scale
 from gdqn_jax.agents.hyper import build_hparams, checker
 from gdqn_jax.agents.networks import QNetwork
-from gdqn_jax.env import EnvParams, StrikeEnv, aimed, step_autoreset
+from gdqn_jax.env import EnvParams, StrikeEnv, step_autoreset
 from gdqn_jax.env import goals as goals_lib
 from gdqn_jax.env.goals import GoalParams
 from gdqn_jax.env.params import FIXED_NAMES, NUM_ACTIONS
 from gdqn_jax.oracle.planner import NO_OP
 from gdqn_jax.oracle.results import shipped_oracle_plans
+from gdqn_jax.teachers import aimed, teacher_for
 
 
 @struct.dataclass
@@ -283,11 +284,12 @@ def _start_anywhere(key, obs, env_state, guided):
 
 def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Guide:
     """"paper": the Section 4.5 teacher (head for the puck at top speed). "aimed": the aimed
-    teacher of `gdqn_jax.env.aimed` (comes round onto the puck-goal line at full diagonal
+    teacher of `gdqn_jax.teachers.aimed` (comes round onto the puck-goal line at full diagonal
     speed). "oracle": the shipped oracle plans of the preset's fixed layouts, replayed open
     loop; a guided episode then starts on one of those layouts (`plan` is its index)."""
     if config.teacher == "paper":
-        return Guide(lambda state, plan, aim=None: env.teacher_action(state, env_params),
+        teacher = teacher_for(env)
+        return Guide(lambda state, plan, aim=None: teacher(state, env_params),
                      _start_anywhere)
     if config.teacher == "aimed":
         bonus, search = float(config.aim_goal_bonus), config.aim_search

@@ -1,6 +1,6 @@
 """A learned aim: the aimed teacher's choice of strike, fitted once into a small network.
 
-The aimed teacher's aim (`gdqn_jax.env.aimed.aim`) is a function of the puck at rest alone, and
+The aimed teacher's aim (`gdqn_jax.teachers.aimed.aim`) is a function of the puck at rest alone, and
 with the per-mode search (`aim_search="modes"`) a piecewise smooth one: one of three strike
 modes (straight at the goal, off the +y wall, off the -y wall) and, within each, a smooth angle.
 `AimNet` holds that map as 3 mode logits and 3 angles (one per mode) of the puck's position;
@@ -31,10 +31,10 @@ import numpy as np
 import optax
 
 from gdqn_jax.agents.networks import QNetwork
-from gdqn_jax.env import aimed
 from gdqn_jax.env.params import EnvParams
 from gdqn_jax.env.state import state_at, state_from_obs
 from gdqn_jax.env.strike import transition
+from gdqn_jax.teachers import aimed
 
 NUM_MODES = 3  # aimed.strike_mode: direct, off +y, off -y
 AIM_HIDDEN = (64, 64, 64)

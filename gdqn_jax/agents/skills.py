@@ -24,9 +24,10 @@ import numpy as np
 from gdqn_jax.agents import learned_aim
 from gdqn_jax.agents.features import make_features
 from gdqn_jax.agents.networks import QNetwork
-from gdqn_jax.env import aimed, goals
+from gdqn_jax.env import goals
 from gdqn_jax.env.goals import GoalParams, with_goal
 from gdqn_jax.env.params import GRID_LEVELS, OBS_SIZE, EnvParams
+from gdqn_jax.teachers import aimed, skill
 
 GOAL_FEATURES = ("raw", "geom", "line", "learned_aim")  # the sets a goal run may use
 GOAL_INPUT_SIZE = 4
@@ -208,6 +209,6 @@ def guide_action(config, env, params: GoalParams) -> Callable:
     goal ("aimed"), or the paper's teacher, which heads for the puck whatever the goal."""
     if config.teacher == "aimed":
         bonus = float(config.aim_goal_bonus)
-        return lambda state, plan, aim=None: goals.skill_teacher_action(
+        return lambda state, plan, aim=None: skill.skill_teacher_action(
             state.env, with_goal(params.env, state.goal), bonus, aim)
-    return lambda state, plan, aim=None: env.paper_teacher_action(state, params)
+    return lambda state, plan, aim=None: skill.goal_paper_teacher_action(state, params)

@@ -10,7 +10,7 @@ import numpy as np
 import gdqn_jax
 from gdqn_jax.bench.common import BenchConfig, _clock, _rate, _since, compile_aot, timed_calls
 from gdqn_jax.env import step_autoreset
-from gdqn_jax.env.gym import ENV_ID
+from gdqn_jax.wrappers.gym import ENV_ID
 
 
 def env_steps_for(cfg: BenchConfig, batch: int) -> int:

@@ -25,7 +25,7 @@ from gdqn_jax.bench.common import (
 )
 from gdqn_jax.bench.workers import run_worker
 from gdqn_jax.env import step_autoreset
-from gdqn_jax.env.gym import ENV_ID
+from gdqn_jax.wrappers.gym import ENV_ID
 
 
 def bench_python_loop(cfg: BenchConfig, face: str = "gym") -> dict:

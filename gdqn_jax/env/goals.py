@@ -31,10 +31,10 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from gdqn_jax.env import actions, aimed, physics, rewards, teacher
+from gdqn_jax.env import actions, physics, rewards
 from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams, make_params
 from gdqn_jax.env.state import EnvState, observation, sample_layout, state_at
-from gdqn_jax.env.strike import StrikeEnv, transition
+from gdqn_jax.env.strike import transition
 
 SKILLS = ("direct", "bank_plus", "bank_minus")  # EnvParams.bank 0, +1, -1
 SKILL_BANK = (0.0, 1.0, -1.0)
@@ -220,27 +220,6 @@ def skill_success(info, goal) -> jnp.ndarray:
     return info["goal"] & (info["first_wall"] == goal[1])
 
 
-def skill_teacher_action(state: EnvState, params: EnvParams, goal_bonus=0.0, theta=None):
-    """The aimed teacher flying the skill of params' goal (`with_goal`): its aim
-    (`aimed.skill_aim`) is the best strike of that skill under that goal's reward; `goal_bonus`
-    > 0 prefers a goal to a near miss. `theta`: the episode's aim if already searched."""
-    if theta is None:
-        theta = aimed.skill_aim(state.puck_pos, params, goal_bonus)
-    return aimed.aimed_teacher_action(state, params, goal_bonus, theta=theta)
-
-
-class SkillTeacherEnv(StrikeEnv):
-    """The striking env whose `teacher_action` is the skill teacher of the goal its params carry:
-    what the oracle's planner seeds its search with, for a (layout, goal) pair."""
-
-    def __init__(self, preset: str = "paper", goal_bonus: float = 100.0):
-        super().__init__(preset)
-        self.goal_bonus = float(goal_bonus)
-
-    def teacher_action(self, state: EnvState, params: EnvParams) -> jnp.ndarray:
-        return skill_teacher_action(state, params, self.goal_bonus)
-
-
 class GoalStrikeEnv:
     """The goal-conditioned striking env, gymnax style: pure functions of one table, with
     params = GoalParams. Its observation is the paper's 8 numbers and the goal [y_g, bank]."""
@@ -295,17 +274,6 @@ class GoalStrikeEnv:
             "strike_pos": state.env.puck_pos,
         }
         return goal_observation(new_state), new_state, reward, terminated, truncated, info
-
-    def teacher_action(self, state: GoalState, params: GoalParams,
-                       goal_bonus: float = 0.0, theta=None) -> jnp.ndarray:
-        """The skill teacher (`skill_teacher_action`) aiming at the episode's goal."""
-        return skill_teacher_action(state.env, with_goal(params.env, state.goal), goal_bonus,
-                                    theta)
-
-    def paper_teacher_action(self, state: GoalState, params: GoalParams) -> jnp.ndarray:
-        """The paper's teacher (Section 4.5): it heads for the puck whatever the goal."""
-        return teacher.teacher_grid_action(state.env.mallet_pos, state.env.mallet_vel,
-                                           state.env.puck_pos, params.env)
 
     def action_grid(self, params: GoalParams) -> jnp.ndarray:
         return actions.action_grid(params.env)

@@ -8,7 +8,7 @@ states, the oracle's search and the teacher's plans are all this scan. (A while_
 at the end would be no faster under vmap: it runs until the batch's last episode ends, and an
 episode whose mallet stops short of the puck runs to the cap.)
 
-    teacher = lambda obs: env.teacher_action(state_from_obs(obs), params)
+    teacher = lambda obs: teacher_action(state_from_obs(obs), params)  # gdqn_jax.teachers
     out = jax.jit(jax.vmap(lambda xy: rollout(env, params, xy, teacher)))(layouts)  # out.ret [L]
     ep = record_episode(params, (-5.0, -4.0), teacher)   # host: states, actions, rewards
 

@@ -16,7 +16,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from gdqn_jax.env import actions, aimed, physics, rewards, teacher
+from gdqn_jax.env import actions, physics, rewards
 from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams, make_params
 from gdqn_jax.env.state import EnvState, observation, sample_layout, state_at  # noqa: F401
 
@@ -136,15 +136,6 @@ class StrikeEnv:
 
     def project(self, accel, params: EnvParams) -> jnp.ndarray:
         return actions.project(accel, params)
-
-    def teacher_action(self, state: EnvState, params: EnvParams) -> jnp.ndarray:
-        return teacher.teacher_grid_action(
-            state.mallet_pos, state.mallet_vel, state.puck_pos, params
-        )
-
-    def aimed_teacher_action(self, state: EnvState, params: EnvParams,
-                             goal_bonus: float = 0.0) -> jnp.ndarray:
-        return aimed.aimed_teacher_action(state, params, goal_bonus)
 
     def observation(self, state: EnvState) -> jnp.ndarray:
         return observation(state)

@@ -37,10 +37,10 @@ import jax.numpy as jnp
 from flax import struct
 
 from gdqn_jax.env import actions as actions_lib
-from gdqn_jax.env import teacher as teacher_lib
 from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS, EnvParams
 from gdqn_jax.env.rollout import NO_OP, OnState, Rollout, live_actions, rollout, rollout_plan
 from gdqn_jax.env.strike import StrikeEnv
+from gdqn_jax.teachers import paper, teacher_for
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,10 +147,11 @@ def teacher_plan(env: StrikeEnv, params: EnvParams, puck_xy, max_steps: int,
     (the zero action after the episode ends). The env is deterministic, so replaying the plan
     reproduces the teacher's episode. continuous: the unprojected accelerations [H, 2]."""
     if continuous:
-        policy = OnState(lambda s: teacher_lib.teacher_accel(s.mallet_pos, s.mallet_vel,
-                                                              s.puck_pos, params))
+        policy = OnState(lambda s: paper.teacher_accel(s.mallet_pos, s.mallet_vel,
+                                                        s.puck_pos, params))
     else:
-        policy = OnState(lambda s: env.teacher_action(s, params))
+        teacher = teacher_for(env)
+        policy = OnState(lambda s: teacher(s, params))
     out = rollout(env, params, puck_xy, policy, max_steps, continuous, record=True)
     return live_actions(out, 0.0 if continuous else NO_OP)
 

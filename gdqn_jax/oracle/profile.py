@@ -149,7 +149,7 @@ def _puck_path(params, pos, vel) -> np.ndarray:
     from `physics.fly`."""
     pos, vel = np.asarray(pos, np.float32), np.asarray(vel, np.float32)
     try:
-        from gdqn_jax.env.render import puck_path
+        from gdqn_jax.wrappers.render import puck_path
     except ImportError:
         import jax
 

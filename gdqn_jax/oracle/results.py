@@ -38,6 +38,7 @@ from gdqn_jax.env.rollout import Episode, record_plan
 from gdqn_jax.env.strike import StrikeEnv, sample_layout
 from gdqn_jax.oracle.bound import strike_upper_bound
 from gdqn_jax.oracle.planner import OracleConfig, make_planner
+from gdqn_jax.teachers import SkillTeacherEnv
 
 FORMAT_VERSION = 1
 PRESETS = ("paper", "si")
@@ -155,7 +156,7 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
 
     goals: None, or a mapping name -> goal [y_g, bank] (env/goals.py) for every layout: each is
     planned under `with_goal(params, goal)` (one layout per call, the same executable for all)
-    from the skill teacher's plan (`goals.SkillTeacherEnv`), and its entry gains "target" (the
+    from the skill teacher's plan (`teachers.SkillTeacherEnv`), and its entry gains "target" (the
     goal [y_g, bank]), "skill", "cross_y", "first_wall" and "skill_goal" (a goal scored with
     the goal's skill; "goal" stays whether the plan scores at all)."""
     config = OracleConfig() if config is None else config
@@ -171,7 +172,7 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
             raise ValueError(f"goals: no goal for layout(s) {missing[:3]}")
         goal_of = {n: goals_lib.check_goal(goals[n], params) for n in names}
         layouts_per_call = 1
-    env = StrikeEnv(preset) if goals is None else goals_lib.SkillTeacherEnv(preset)
+    env = StrikeEnv(preset) if goals is None else SkillTeacherEnv(preset)
     planner = make_planner(env, params, config)
     xy = np.asarray([layouts[n] for n in names], np.float32)
     batch = min(layouts_per_call, len(names))

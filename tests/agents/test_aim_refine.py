@@ -11,11 +11,11 @@ import pytest
 
 from gdqn_jax import cli
 from gdqn_jax.agents import learned_aim
-from gdqn_jax.env import aimed
 from gdqn_jax.env.params import make_params
 from gdqn_jax.env.rollout import OnState, rollout
 from gdqn_jax.env.state import state_from_obs
 from gdqn_jax.env.strike import StrikeEnv
+from gdqn_jax.teachers import aimed
 
 ENV, PARAMS = StrikeEnv(), make_params("paper")
 # A validation layout (val_002) on which the searched aim's margin costs its strike most.

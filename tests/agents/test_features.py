@@ -14,7 +14,8 @@ import pytest
 from gdqn_jax import cli
 from gdqn_jax.agents.features import FEATURES, feature_size, make_features, obs_scale
 from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_q_network, make_train
-from gdqn_jax.env import StrikeEnv, aimed, make_params
+from gdqn_jax.env import StrikeEnv, make_params
+from gdqn_jax.teachers import aimed
 
 PARAMS = make_params("paper")
 # mallet at home (-17, 0) moving (3, -4); the puck at rest on the left layout (-5, -4)

@@ -12,7 +12,8 @@ import pytest
 
 from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train
 from gdqn_jax.env import StrikeEnv, make_params
-from gdqn_jax.env.aimed import state_from_obs
+from gdqn_jax.teachers import teacher_action
+from gdqn_jax.teachers.aimed import state_from_obs
 
 ENV, PARAMS = StrikeEnv(), make_params("paper")
 CFG = TrainConfig(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8, hidden=(8,),
@@ -25,7 +26,7 @@ def test_every_step_stores_the_teachers_action_in_its_state():
     ts, _ = jax.jit(trainer.run_chunk)(trainer.init(jax.random.key(1), hp), hp)
     data = ts.buffer.data
     obs, teacher, action = (np.asarray(x[:60]) for x in (data.obs, data.teacher, data.action))
-    expect = np.asarray(jax.vmap(lambda o: ENV.teacher_action(state_from_obs(o), PARAMS))(obs))
+    expect = np.asarray(jax.vmap(lambda o: teacher_action(state_from_obs(o), PARAMS))(obs))
     np.testing.assert_array_equal(teacher, expect)
     assert (teacher != action).any()  # labels of states the teacher did not act in
 
@@ -68,7 +69,7 @@ def test_the_striker_option_set_resolves_to_the_studys_recipe():
 
 def test_the_aimed_teachers_goal_bonus_reaches_the_guide():
     from gdqn_jax.agents.gdqn import make_guide
-    from gdqn_jax.env import aimed
+    from gdqn_jax.teachers import aimed
 
     # the puck at (-8, -2), where a goal bonus turns the aim (tests/agents/test_features.py)
     _, start = ENV.reset_at(PARAMS, jnp.asarray([-8.0, -2.0]))

@@ -11,7 +11,7 @@ import pytest
 import gdqn_jax
 from gdqn_jax.agents import learned_aim
 from gdqn_jax.agents.features import feature_size, make_features
-from gdqn_jax.env import aimed
+from gdqn_jax.teachers import aimed
 
 PARAMS = gdqn_jax.make()[1]
 

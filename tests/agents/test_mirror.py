@@ -13,6 +13,7 @@ from gdqn_jax.agents import replay, skills
 from gdqn_jax.agents.common import TrainConfig
 from gdqn_jax.env import actions, goals
 from gdqn_jax.env.state import state_from_obs
+from gdqn_jax.teachers import skill_teacher_action
 
 ENV = goals.GoalStrikeEnv()
 GP = ENV.default_params
@@ -27,7 +28,7 @@ def test_the_action_mirror_turns_the_lateral_acceleration_over():
 
 
 def _teacher(o):
-    return goals.skill_teacher_action(state_from_obs(o[:8]), goals.with_goal(P, o[8:]), 100.0)
+    return skill_teacher_action(state_from_obs(o[:8]), goals.with_goal(P, o[8:]), 100.0)
 
 
 XY = (-6.0, 1.3)

@@ -19,12 +19,13 @@ from gdqn_jax.agents.features import make_features
 from gdqn_jax.agents.gdqn import make_components, sample_batch
 from gdqn_jax.cli import main
 from gdqn_jax.env import goals
-from gdqn_jax.env.gym_goal import AirHockeyGoalGym
 from gdqn_jax.env.params import make_params
 from gdqn_jax.env.rollout import record_plan
 from gdqn_jax.env.state import state_from_obs
 from gdqn_jax.oracle.results import goal_pairs
 from gdqn_jax.policy import candidate_goals, choose_skill, load_policy, play, skill_return
+from gdqn_jax.teachers import skill_teacher_action
+from gdqn_jax.wrappers.gym_goal import AirHockeyGoalGym
 
 P = make_params("paper")
 
@@ -96,7 +97,7 @@ def test_labels_on_every_stored_step_are_the_skill_teachers_of_its_goal(goal_run
     obs, label, guided, done = (np.asarray(x) for x in (
         data.obs, data.teacher, data.guided, data.terminated))
     assert obs.shape == (240, 10)
-    fresh = jax.jit(jax.vmap(lambda o: goals.skill_teacher_action(
+    fresh = jax.jit(jax.vmap(lambda o: skill_teacher_action(
         state_from_obs(o[:8]), goals.with_goal(P, o[8:]), 100.0)))(obs)
     np.testing.assert_array_equal(label, np.asarray(fresh))
     assert guided.any() and (~guided).any() and done.any()

@@ -33,8 +33,8 @@ from gdqn_jax import cli, runner, runs, sweep
 from gdqn_jax.agents import replay
 from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train, obs_scale
 from gdqn_jax.env.actions import action_grid, project
-from gdqn_jax.env.teacher import teacher_grid_action
 from gdqn_jax.evaluate import FIXED_NAMES, make_eval_set, make_evaluate
+from gdqn_jax.teachers.paper import teacher_grid_action
 
 CAP = 3  # the episode cap of these tests: from home no strike or wall is possible in 3 steps
 HOME = (-17.0, 0.0)

@@ -11,7 +11,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import gdqn_jax
-from gdqn_jax.env import teacher
+from gdqn_jax.teachers import paper as teacher
 
 ENV, PAPER = gdqn_jax.make(preset="paper")
 _, SI = gdqn_jax.make(preset="si")

@@ -14,8 +14,8 @@ import gdqn_jax
 from gdqn_jax import cli
 from gdqn_jax.agents.common import TrainConfig
 from gdqn_jax.agents.features import make_features
-from gdqn_jax.env import aimed
 from gdqn_jax.env.state import state_at
+from gdqn_jax.teachers import aimed
 
 ENV, P = gdqn_jax.make()
 # pucks where the default and the narrow margin choose different aims (and one more)

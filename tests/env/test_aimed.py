@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import gdqn_jax
-from gdqn_jax.env import aimed
 from gdqn_jax.env.strike import EnvState, observation, state_at
 from gdqn_jax.evaluate import greedy_rollout
+from gdqn_jax.teachers import aimed
 
 ENV, PAPER = gdqn_jax.make(preset="paper")
 LAYOUTS = {"left": (-5.0, -4.0), "middle": (-5.0, 0.0), "right": (-5.0, 4.0)}
@@ -100,7 +100,7 @@ def test_state_from_obs_round_trip():
     one = ACTION(jax.tree.map(lambda a: a[0], states), PAPER)
     assert one.dtype == jnp.int32 and 0 <= int(one) < 25
     assert int(one) == int(ACTION(jax.tree.map(lambda a: a[0], back), PAPER))
-    shape = jax.eval_shape(ENV.aimed_teacher_action, jax.tree.map(lambda a: a[0], states), PAPER)
+    shape = jax.eval_shape(aimed.aimed_teacher_action, jax.tree.map(lambda a: a[0], states), PAPER)
     assert shape.shape == () and shape.dtype == jnp.int32
 
 

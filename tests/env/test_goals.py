@@ -1,4 +1,4 @@
-"""The goal-conditioned task (env/goals.py) and its Gymnasium face (env/gym_goal.py)."""
+"""The goal-conditioned task (env/goals.py) and its Gymnasium face (wrappers/gym_goal.py)."""
 
 from __future__ import annotations
 
@@ -13,9 +13,10 @@ import pytest
 import gdqn_jax
 from gdqn_jax.env import goals
 from gdqn_jax.env.goals import GoalStrikeEnv, goal_distribution, parse_goals, with_goal
-from gdqn_jax.env.gym_goal import AirHockeyGoalGym
 from gdqn_jax.env.params import make_params
 from gdqn_jax.env.strike import StrikeEnv
+from gdqn_jax.teachers import goal_teacher_action
+from gdqn_jax.wrappers.gym_goal import AirHockeyGoalGym
 
 P = make_params("paper")
 ENV = GoalStrikeEnv()
@@ -92,7 +93,7 @@ def test_the_goal_survives_reset_step_and_autoreset_and_the_observation_carries_
 
         def body(c, k):
             obs, state = c
-            a = ENV.teacher_action(state, gp, 100.0)
+            a = goal_teacher_action(state, gp, 100.0)
             obs2, state2, r, done, info = view.step(k, state, a, gp)
             return (obs2, state2), (obs[8:], state.goal, info["final_obs"][8:], obs2[8:],
                                     state2.goal, done)

@@ -13,11 +13,12 @@ from gymnasium.utils.env_checker import check_env
 from PIL import Image
 
 import gdqn_jax
-from gdqn_jax.env import render
-from gdqn_jax.env.gym import ENV_ID, AirHockeyStrikeGym
-from gdqn_jax.env.gym_vector import AirHockeyStrikeVectorGym
-from gdqn_jax.env.gymnax_view import Box, Discrete
-from gdqn_jax.env.teacher import teacher_grid_action
+from gdqn_jax.teachers import teacher_action
+from gdqn_jax.teachers.paper import teacher_grid_action
+from gdqn_jax.wrappers import render
+from gdqn_jax.wrappers.gym import ENV_ID, AirHockeyStrikeGym
+from gdqn_jax.wrappers.gym_vector import AirHockeyStrikeVectorGym
+from gdqn_jax.wrappers.gymnax_view import Box, Discrete
 
 LAYOUTS = gdqn_jax.fixed_layouts("paper")
 
@@ -54,7 +55,7 @@ def test_check_env_passes_without_warnings(preset):
 def test_registered_make_runs_under_the_passive_checker_without_warnings():
     assert ENV_ID in gymnasium.registry
     assert gymnasium.registry[ENV_ID].max_episode_steps is None  # the env truncates itself
-    gdqn_jax.env.gym.register_envs()  # idempotent
+    gdqn_jax.wrappers.gym.register_envs()  # idempotent
     with warnings.catch_warnings(record=True) as record:
         warnings.simplefilter("always")
         env = gymnasium.make(ENV_ID, render_mode="rgb_array", max_steps_in_episode=5)
@@ -163,7 +164,7 @@ def _teacher_episode(env, layout):
 def test_teacher_through_gym_matches_pure_env_and_the_drawn_path_ends_at_the_crossing():
     env = AirHockeyStrikeGym()
     pure, params = gdqn_jax.make()
-    teacher = jax.jit(lambda s: pure.teacher_action(s, params))
+    teacher = jax.jit(lambda s: teacher_action(s, params))
     # Both faces step through the same jitted env step (render.step_jit), so the pure side is
     # also checked against what does not share it: the hand-derived middle strike (531.51 on
     # step 29, tests/env/test_strike.py) and a scan-compiled greedy rollout of the teacher.
@@ -217,7 +218,7 @@ def test_render_shape_dtype_and_content():
 
 def test_episode_gif_is_written_atomically_and_readable(tmp_path):
     env, params = gdqn_jax.make()
-    teacher = jax.jit(lambda s: env.teacher_action(s, params))
+    teacher = jax.jit(lambda s: teacher_action(s, params))
     frames = render.rollout_frames(env, params, LAYOUTS["middle"], teacher, size=200)
     out = render.episode_gif(env, params, LAYOUTS["middle"], teacher, tmp_path / "ep.gif",
                              size=200)

@@ -15,10 +15,11 @@ from gdqn_jax.env.rollout import (
     record_plan,
     rollout,
 )
+from gdqn_jax.teachers import teacher_action
 
 ENV, PARAMS = gdqn_jax.make()
 LAYOUTS = gdqn_jax.fixed_layouts("paper")
-TEACHER = OnState(lambda s: ENV.teacher_action(s, PARAMS))
+TEACHER = OnState(lambda s: teacher_action(s, PARAMS))
 
 
 @pytest.fixture(scope="module")

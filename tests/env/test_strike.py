@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 import gdqn_jax
 from gdqn_jax import EnvState, step_autoreset
+from gdqn_jax.teachers import teacher_action
 
 ENV, PAPER = gdqn_jax.make(preset="paper")
 _, SI = gdqn_jax.make(preset="si")
@@ -46,7 +47,7 @@ def _teacher_rollout(params, state, steps=150):
 
     def body(carry, _):
         state, done, ret = carry
-        action = ENV.teacher_action(state, params)
+        action = teacher_action(state, params)
         _, nxt, reward, terminated, truncated, info = ENV.step(KEY, state, action, params)
         live = ~done
         state = jax.tree.map(lambda n, o: jnp.where(live, n, o), nxt, state)
@@ -306,7 +307,7 @@ def test_jit_equals_no_jit():
     state = _state((-8.8, -2.0), (8.0, -3.0), (-5.0, -4.0))
     jitted, eager = state, state
     for t in range(12):  # noqa: B007
-        action = int(ENV.teacher_action(jitted, PAPER))
+        action = int(teacher_action(jitted, PAPER))
         out_j = STEP(KEY, jitted, action, PAPER)
         with jax.disable_jit():
             out_e = ENV.step(KEY, eager, action, PAPER)
@@ -427,7 +428,7 @@ def _mixed_rollout(params, key, teacher_mask, acts, autoreset):
 
     def body(state, inp):
         k, use_teacher, action = inp
-        action = jnp.where(use_teacher, ENV.teacher_action(state, params), action)
+        action = jnp.where(use_teacher, teacher_action(state, params), action)
         if autoreset:
             _, nxt, *_, info = step_autoreset(ENV, k, state, action, params)
         else:

@@ -26,6 +26,7 @@ from gdqn_jax.agents.features import obs_scale
 from gdqn_jax.agents.networks import QNetwork
 from gdqn_jax.env import step_autoreset
 from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE
+from gdqn_jax.teachers import teacher_action
 
 
 @struct.dataclass
@@ -113,7 +114,7 @@ def make_reference(config, env, env_params):
                                            hp.epsilon_warmup)
         explore = exploration.epsilon_greedy(eps_key, q, epsilon)
         behaviour = jnp.where(explore == greedy, noisy, explore)
-        teacher = env.teacher_action(ts.env_state, env_params)
+        teacher = teacher_action(ts.env_state, env_params)
         return jnp.where(ts.guided, teacher, behaviour).astype(jnp.int32), ou, epsilon
 
     def loss_fn(params, target_params, batch, discount):

@@ -4,7 +4,7 @@ The drawing is host code (PIL). The trainer, `gdqn-jax play` and the Gymnasium f
 with `render_frame`, and the episodes drawn are the recorded rollouts of `env.rollout`, so a
 frame of a rollout looks the same wherever it was played.
 
-    frames = rollout_frames(env, params, (-5.0, 0.0), lambda s: env.teacher_action(s, params))
+    frames = rollout_frames(env, params, (-5.0, 0.0), lambda s: teacher_action(s, params))
     write_gif(frames, "runs/demo/middle.gif", fps=20)
 """
 
@@ -23,6 +23,7 @@ from gdqn_jax.env import physics
 from gdqn_jax.env.params import EnvParams
 from gdqn_jax.env.rollout import Episode, OnState, record_episode
 from gdqn_jax.env.strike import EnvState, StrikeEnv
+from gdqn_jax.teachers.paper import teacher_action
 
 DEFAULT_WIDTH = 480
 _SUPERSAMPLE = 2  # draw at 2x and downsample: cheap anti-aliasing for the discs and lines
@@ -50,7 +51,7 @@ _ENV = StrikeEnv()
 step_jit = jax.jit(lambda state, action, params: _ENV.step(None, state, action, params))
 reset_jit = jax.jit(lambda key_seed, params: _ENV.reset(jax.random.key(key_seed), params))
 reset_at_jit = jax.jit(lambda params, puck_xy: _ENV.reset_at(params, puck_xy))
-teacher_jit = jax.jit(_ENV.teacher_action)
+teacher_jit = jax.jit(teacher_action)
 _fly_many = jax.jit(jax.vmap(physics.fly, in_axes=(None, None, 0, None)))
 _crossing = jax.jit(physics.goal_crossing)
 

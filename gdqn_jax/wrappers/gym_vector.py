@@ -23,9 +23,9 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from gdqn_jax.env.gym import RESET_OPTIONS, check_puck_xy, draw_key_seed, observation_space
 from gdqn_jax.env.params import NUM_ACTIONS
 from gdqn_jax.env.strike import StrikeEnv
+from gdqn_jax.wrappers.gym import RESET_OPTIONS, check_puck_xy, draw_key_seed, observation_space
 
 _ENV = StrikeEnv()
 
@@ -85,7 +85,7 @@ class AirHockeyStrikeVectorGym(VectorEnv):
             raise ValueError(f"num_envs = {num_envs!r}: must be a positive int")
         if render_mode is not None:
             raise ValueError(f"render_mode = {render_mode!r}: the vector env does not render; "
-                             "draw frames with gdqn_jax.env.render.render_frame")
+                             "draw frames with gdqn_jax.wrappers.render.render_frame")
         self.env, self.params = make("AirHockeyStrike-v0", preset=preset, **overrides)
         self.preset = preset
         self.num_envs = int(num_envs)

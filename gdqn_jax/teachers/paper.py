@@ -6,6 +6,7 @@ import jax.numpy as jnp
 
 from gdqn_jax.env.actions import project
 from gdqn_jax.env.params import EnvParams
+from gdqn_jax.env.state import EnvState
 
 
 def _unit(v):
@@ -24,3 +25,8 @@ def teacher_accel(mallet_pos, mallet_vel, puck_pos, params: EnvParams) -> jnp.nd
 def teacher_grid_action(mallet_pos, mallet_vel, puck_pos, params: EnvParams) -> jnp.ndarray:
     """The teacher's acceleration projected onto the grid, P_A{pi(s)} (int32)."""
     return project(teacher_accel(mallet_pos, mallet_vel, puck_pos, params), params)
+
+
+def teacher_action(state: EnvState, params: EnvParams) -> jnp.ndarray:
+    """The paper's teacher at a state of the striking env: `teacher_grid_action` (int32)."""
+    return teacher_grid_action(state.mallet_pos, state.mallet_vel, state.puck_pos, params)

@@ -39,7 +39,9 @@ from gdqn_jax.env.goals import (
     validate_goals,
     with_goal,
 )
-from gdqn_jax.env.gym import (
+from gdqn_jax.env.params import NUM_ACTIONS, make_params
+from gdqn_jax.teachers.skill import goal_teacher_action
+from gdqn_jax.wrappers.gym import (
     check_action,
     check_can_step,
     check_options,
@@ -47,10 +49,9 @@ from gdqn_jax.env.gym import (
     draw_key_seed,
     observation_space,
 )
-from gdqn_jax.env.params import NUM_ACTIONS, make_params
-from gdqn_jax.env.render import puck_path, render_frame
+from gdqn_jax.wrappers.registration import GOAL_ENV_ID, register_goal_env  # noqa: F401
+from gdqn_jax.wrappers.render import puck_path, render_frame
 
-GOAL_ENV_ID = "gdqn_jax/AirHockeyGoal-v0"
 GOAL_RESET_OPTIONS = ("puck_xy", "goal")
 REWARD_INFO = {"strike": 1, "crosses": 1, "puck_vel_after": 2, "strike_pos": 2}  # key: width
 _BATCH = 256  # compute_reward pads to whole blocks of this: one program, the same bits anywhere
@@ -59,7 +60,7 @@ _ENV = GoalStrikeEnv()
 _step = jax.jit(lambda state, action, params: _ENV.step(None, state, action, params))
 _reset = jax.jit(lambda key_seed, params: _ENV.reset(jax.random.key(key_seed), params))
 _reset_at = jax.jit(_ENV.reset_at)
-_teacher = jax.jit(_ENV.teacher_action)
+_teacher = jax.jit(goal_teacher_action)
 _rewards = jax.jit(jax.vmap(goal_reward, in_axes=(0, 0, 0, 0, 0, 0, None)))
 
 
@@ -236,10 +237,3 @@ class AirHockeyGoalGym(gymnasium.Env):
 
     def __repr__(self) -> str:
         return f"AirHockeyGoalGym(preset={self.preset!r})"
-
-
-def register_goal_env() -> None:
-    """Register `gdqn_jax/AirHockeyGoal-v0` (idempotent; the env truncates itself)."""
-    if GOAL_ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=GOAL_ENV_ID, entry_point="gdqn_jax.env.gym_goal:AirHockeyGoalGym",
-                           max_episode_steps=None)

@@ -6,7 +6,7 @@
     obs, reward, terminated, truncated, info = env.step(12)
 
 The env truncates itself at `max_steps_in_episode` (no TimeLimit wrapper is registered). The
-vector env over the JAX batch is `gdqn_jax.env.gym_vector.AirHockeyStrikeVectorGym`, also
+vector env over the JAX batch is `gdqn_jax.wrappers.gym_vector.AirHockeyStrikeVectorGym`, also
 reachable as `gymnasium.make_vec("gdqn_jax/AirHockeyStrike-v0", num_envs=N)`.
 """
 
@@ -20,9 +20,10 @@ import jax
 import numpy as np
 from gymnasium import spaces
 
-from gdqn_jax.env.gymnax_view import observation_bounds
 from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams
-from gdqn_jax.env.render import (
+from gdqn_jax.wrappers.gymnax_view import observation_bounds
+from gdqn_jax.wrappers.registration import ENV_ID, register_envs  # noqa: F401
+from gdqn_jax.wrappers.render import (
     puck_path,
     render_frame,
     reset_at_jit,
@@ -31,7 +32,6 @@ from gdqn_jax.env.render import (
     teacher_jit,
 )
 
-ENV_ID = "gdqn_jax/AirHockeyStrike-v0"
 RESET_OPTIONS = ("puck_xy",)
 
 
@@ -216,16 +216,3 @@ class AirHockeyStrikeGym(gymnasium.Env):
 
     def __repr__(self) -> str:
         return f"AirHockeyStrikeGym(preset={self.preset!r}, render_mode={self.render_mode!r})"
-
-
-def register_envs() -> None:
-    """Register `gdqn_jax/AirHockeyStrike-v0` with Gymnasium (idempotent). No TimeLimit: the env
-    truncates itself at its own `max_steps_in_episode`."""
-    if ENV_ID in gymnasium.registry:
-        return
-    gymnasium.register(
-        id=ENV_ID,
-        entry_point="gdqn_jax.env.gym:AirHockeyStrikeGym",
-        vector_entry_point="gdqn_jax.env.gym_vector:AirHockeyStrikeVectorGym",
-        max_episode_steps=None,
-    )
