@@ -89,12 +89,10 @@ def _choose(name: str, value: int | None, available: list[int], run_dir: Path) -
 def locate(run_dir: Path | str, seed: int | None = None, point: int | None = None):
     """(folder, spec, batch index, point, seed) of one element of a run; RunFolderError for a
     folder that is not a run, ValueError naming a seed or point the run does not hold."""
-    from gdqn_jax.runner import RunSpec
-
     run_dir = Path(run_dir)
     owners = []
     for folder in _run_folders(run_dir):
-        spec = RunSpec.from_json(runs.read_json(folder / "config.json"))
+        spec = runs.RunSpec.from_json(runs.read_json(folder / "config.json"))
         owners += [(folder, spec, b, p, s) for b, (p, s) in enumerate(spec.batch)]
     point = _choose("point", point, sorted({o[3] for o in owners}), run_dir)
     seed = _choose("seed", seed, sorted({o[4] for o in owners if o[3] == point}), run_dir)
@@ -134,14 +132,13 @@ def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None 
     `run_dir` may also be a policy file that `gdqn-jax export` wrote (its seed and point, if
     given, must be the file's)."""
     from gdqn_jax.agents.common import make_env
-    from gdqn_jax.agents.registry import algo_module
+    from gdqn_jax.agents.registry import algo_module, make_train
     from gdqn_jax.export import read_policy_file
-    from gdqn_jax.runner import RunSpec
 
     if Path(run_dir).is_file():  # a policy file (read_policy_file refuses any other)
         folder = Path(run_dir)
         record = read_policy_file(folder)
-        spec = RunSpec.from_json(record["run_config"])
+        spec = runs.RunSpec.from_json(record["run_config"])
         point = _choose("point", point, [record["point"]], folder)
         seed = _choose("seed", seed, [record["seed"]], folder)
         raw, index, env_steps, source = record["params"], None, record["env_steps"], folder
@@ -152,7 +149,7 @@ def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None 
     config = spec.config
     env, env_params = make_env(config)
     algo = algo_module(config.algo)
-    trainer = algo.make_train(config, env, env_params)
+    trainer = make_train(config, env, env_params)
     hp = algo.make_hparams(config.algo, **spec.points[point])
     template = jax.eval_shape(trainer.init, jax.random.key(0), hp).params
     if raw is None:

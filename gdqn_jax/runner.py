@@ -24,9 +24,10 @@ import gdqn_jax
 from gdqn_jax import runs
 from gdqn_jax.agents import gdqn
 from gdqn_jax.agents.common import make_env
-from gdqn_jax.agents.registry import algo_module
+from gdqn_jax.agents.registry import algo_module, make_train
 from gdqn_jax.env.strike import StrikeEnv
 from gdqn_jax.evaluate import FIXED_NAMES, make_eval_set, make_evaluate
+from gdqn_jax.runs import RunSpec  # its home was this module; still importable from here
 
 METRIC_COLUMNS = [
     "point", "seed", "env_steps", "episodes", "updates", "train_return", "train_goal_rate",
@@ -75,68 +76,11 @@ def stack_points(points: list):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *points)
 
 
-@dataclasses.dataclass
-class RunSpec:
-    """What a run folder is: enough to rebuild the program and resume it exactly."""
-
-    config: gdqn.TrainConfig
-    points: list[dict[str, float]]  # one dict of hyper-parameters per sweep point
-    seeds: list[int]
-    # A multi-process sweep: this process owns every part_count-th element from part_index.
-    part_index: int = 0
-    part_count: int = 1
-    # The oracle's best returns on the fixed layouts ({name: return}); metrics.csv then gains
-    # optimality = policy's return / oracle's, per layout and averaged. None: see default_oracle.
-    oracle: dict[str, float] | None = None
-    option_set: str | None = None  # the --hparams set the run was built from (a record only)
-    # The oracle on the first `count` random evaluation layouts: {"count", "best_return" (their
-    # mean), "goal_rate"}; metrics.csv then gains optimality_random. None: see default_oracle.
-    oracle_random: dict[str, float] | None = None
-    # The validation oracle on the run's validation layouts ({"count", "best_return",
-    # "goal_rate"}); metrics.csv then gains optimality_validation. See default_oracle_validation.
-    oracle_validation: dict[str, float] | None = None
-
-    @property
-    def full_batch(self) -> list[tuple[int, int]]:
-        """(point index, seed) of every element of the sweep, points outermost."""
-        return [(p, s) for p in range(len(self.points)) for s in self.seeds]
-
-    @property
-    def batch(self) -> list[tuple[int, int]]:
-        """The elements this process trains."""
-        return self.full_batch[self.part_index::self.part_count]
-
-    def to_json(self) -> dict:
-        cfg = dataclasses.asdict(self.config)
-        cfg["hidden"] = list(cfg["hidden"])
-        cfg["env_overrides"] = [list(kv) for kv in cfg["env_overrides"]]
-        return {"config": cfg, "points": self.points, "seeds": self.seeds,
-                "part_index": self.part_index, "part_count": self.part_count,
-                "oracle": self.oracle, "option_set": self.option_set,
-                "oracle_random": self.oracle_random,
-                **({"oracle_validation": self.oracle_validation}
-                   if self.oracle_validation else {})}
-
-    @staticmethod
-    def from_json(obj: dict) -> RunSpec:
-        try:
-            cfg = dict(obj["config"])
-            cfg["hidden"] = tuple(cfg["hidden"])
-            cfg["env_overrides"] = tuple(tuple(kv) for kv in cfg["env_overrides"])
-            return RunSpec(gdqn.TrainConfig(**cfg), list(obj["points"]), list(obj["seeds"]),
-                           int(obj.get("part_index", 0)), int(obj.get("part_count", 1)),
-                           obj.get("oracle"), obj.get("option_set"),
-                           obj.get("oracle_random"), obj.get("oracle_validation"))
-        except (KeyError, TypeError) as err:
-            raise runs.RunFolderError(f"config.json is not a gdqn_jax run spec ({err})") from None
-
-
 def build(spec: RunSpec):
     """The env, the trainer and the batched, compiled functions of a run."""
     config = spec.config
     env, env_params = make_env(config)
-    algo = algo_module(config.algo)
-    trainer = algo.make_train(config, env, env_params)
+    trainer = make_train(config, env, env_params)
     eval_set = _eval_set(config.preset, tuple(tuple(kv) for kv in config.env_overrides),
                          config.num_eval_layouts, config.eval_seed, config.num_validation_layouts)
     oracle_count = int(spec.oracle_random["count"]) if spec.oracle_random else 0
@@ -145,7 +89,7 @@ def build(spec: RunSpec):
     else:
         evaluate = make_evaluate(env, env_params, eval_set, trainer.policy, trainer.value,
                                  trainer.continuous, oracle_count)
-    hp_points = [algo.make_hparams(config.algo, **p) for p in spec.points]
+    hp_points = [algo_module(config.algo).make_hparams(config.algo, **p) for p in spec.points]
     batch = spec.batch
     if not batch:
         raise ValueError(f"process {spec.part_index} of {spec.part_count} owns no sweep element")

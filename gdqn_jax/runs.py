@@ -14,11 +14,10 @@ unknown format is refused, naming both formats.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import io
 import json
-import os
-import tempfile
 import warnings
 from pathlib import Path
 from typing import Any
@@ -28,6 +27,9 @@ import jax.numpy as jnp
 import msgpack
 import numpy as np
 from flax import serialization
+
+from gdqn_jax.agents.common import TrainConfig
+from gdqn_jax.files import atomic_write_bytes, atomic_write_text  # noqa: F401  (re-exported)
 
 CHECKPOINT = "checkpoint.msgpack"
 MAGIC = b"GDQNJAX1"
@@ -54,27 +56,6 @@ class RunFolderError(ValueError):
 
 class CheckpointMigrated(UserWarning):
     """A checkpoint of an older format was migrated in memory as it was read."""
-
-
-def atomic_write_bytes(path: Path | str, data: bytes) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes it private; results are for sharing
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_text(path: Path | str, text: str) -> None:
-    atomic_write_bytes(path, text.encode())
 
 
 def _is_key(x) -> bool:
@@ -380,3 +361,59 @@ def read_csv(path: Path | str) -> list[dict[str, str]]:
         return []
     with path.open(newline="") as f:
         return list(csv.DictReader(f))
+
+
+@dataclasses.dataclass
+class RunSpec:
+    """What a run folder is: enough to rebuild the program and resume it exactly."""
+
+    config: TrainConfig
+    points: list[dict[str, float]]  # one dict of hyper-parameters per sweep point
+    seeds: list[int]
+    # A multi-process sweep: this process owns every part_count-th element from part_index.
+    part_index: int = 0
+    part_count: int = 1
+    # The oracle's best returns on the fixed layouts ({name: return}); metrics.csv then gains
+    # optimality = policy's return / oracle's, per layout and averaged. None: see default_oracle.
+    oracle: dict[str, float] | None = None
+    option_set: str | None = None  # the --hparams set the run was built from (a record only)
+    # The oracle on the first `count` random evaluation layouts: {"count", "best_return" (their
+    # mean), "goal_rate"}; metrics.csv then gains optimality_random. None: see default_oracle.
+    oracle_random: dict[str, float] | None = None
+    # The validation oracle on the run's validation layouts ({"count", "best_return",
+    # "goal_rate"}); metrics.csv then gains optimality_validation. See default_oracle_validation.
+    oracle_validation: dict[str, float] | None = None
+
+    @property
+    def full_batch(self) -> list[tuple[int, int]]:
+        """(point index, seed) of every element of the sweep, points outermost."""
+        return [(p, s) for p in range(len(self.points)) for s in self.seeds]
+
+    @property
+    def batch(self) -> list[tuple[int, int]]:
+        """The elements this process trains."""
+        return self.full_batch[self.part_index::self.part_count]
+
+    def to_json(self) -> dict:
+        cfg = dataclasses.asdict(self.config)
+        cfg["hidden"] = list(cfg["hidden"])
+        cfg["env_overrides"] = [list(kv) for kv in cfg["env_overrides"]]
+        return {"config": cfg, "points": self.points, "seeds": self.seeds,
+                "part_index": self.part_index, "part_count": self.part_count,
+                "oracle": self.oracle, "option_set": self.option_set,
+                "oracle_random": self.oracle_random,
+                **({"oracle_validation": self.oracle_validation}
+                   if self.oracle_validation else {})}
+
+    @staticmethod
+    def from_json(obj: dict) -> RunSpec:
+        try:
+            cfg = dict(obj["config"])
+            cfg["hidden"] = tuple(cfg["hidden"])
+            cfg["env_overrides"] = tuple(tuple(kv) for kv in cfg["env_overrides"])
+            return RunSpec(TrainConfig(**cfg), list(obj["points"]), list(obj["seeds"]),
+                           int(obj.get("part_index", 0)), int(obj.get("part_count", 1)),
+                           obj.get("oracle"), obj.get("option_set"),
+                           obj.get("oracle_random"), obj.get("oracle_validation"))
+        except (KeyError, TypeError) as err:
+            raise RunFolderError(f"config.json is not a gdqn_jax run spec ({err})") from None

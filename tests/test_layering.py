@@ -137,3 +137,12 @@ def test_importing_the_env_imports_no_gymnasium_or_pil_and_registers_nothing():
     code = ("import gymnasium, gdqn_jax; "
             "assert 'gdqn_jax/AirHockeyStrike-v0' in gymnasium.registry")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_loading_a_policy_reaches_no_training_loop_and_the_drawing_no_run_folder():
+    edges = graph()
+    assert "gdqn_jax.runner" not in _reach(edges, "gdqn_jax.policy")
+    for name in ("gdqn_jax.wrappers.render", "gdqn_jax.oracle.results"):
+        assert "gdqn_jax.runs" not in _reach(edges, name), name
+    # the trainer is handed the oracle's plans (agents.registry.make_train), it reads no file
+    assert not [m for m in _reach(edges, "gdqn_jax.agents.gdqn") if m.startswith("gdqn_jax.oracle")]

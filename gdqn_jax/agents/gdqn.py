@@ -64,8 +64,7 @@ from gdqn_jax.env import EnvParams, StrikeEnv, step_autoreset
 from gdqn_jax.env import goals as goals_lib
 from gdqn_jax.env.goals import GoalParams
 from gdqn_jax.env.params import FIXED_NAMES, NUM_ACTIONS
-from gdqn_jax.oracle.planner import NO_OP
-from gdqn_jax.oracle.results import shipped_oracle_plans
+from gdqn_jax.env.rollout import NO_OP
 from gdqn_jax.teachers import aimed, teacher_for
 
 
@@ -282,11 +281,14 @@ def _start_anywhere(key, obs, env_state, guided):
     return obs, env_state, None
 
 
-def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Guide:
+def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
+               oracle_plans=None) -> Guide:
     """"paper": the Section 4.5 teacher (head for the puck at top speed). "aimed": the aimed
     teacher of `gdqn_jax.teachers.aimed` (comes round onto the puck-goal line at full diagonal
     speed). "oracle": the shipped oracle plans of the preset's fixed layouts, replayed open
-    loop; a guided episode then starts on one of those layouts (`plan` is its index)."""
+    loop; a guided episode then starts on one of those layouts (`plan` is its index). The plans
+    are passed in (`oracle_plans`: {fixed layout: {"actions", "puck_xy"}}, as
+    `oracle.shipped_oracle_plans(preset)` reads them; `registry.make_train` passes them)."""
     if config.teacher == "paper":
         teacher = teacher_for(env)
         return Guide(lambda state, plan, aim=None: teacher(state, env_params),
@@ -296,7 +298,10 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Gu
         margin = float(config.aim_margin)
         return Guide(lambda state, plan, aim=None: aimed.aimed_teacher_action(
             state, env_params, bonus, aim, search, margin), _start_anywhere)
-    table = shipped_oracle_plans(config.preset)
+    if oracle_plans is None:
+        raise ValueError("teacher='oracle': the guide needs the oracle's plans (oracle_plans="
+                         "gdqn_jax.oracle.shipped_oracle_plans(preset))")
+    table = oracle_plans
     horizon = int(env_params.max_steps_in_episode)
     actions = np.full((len(FIXED_NAMES), horizon), NO_OP, np.int32)
     for i, name in enumerate(FIXED_NAMES):
@@ -343,7 +348,8 @@ class Components(NamedTuple):
     advice_is_guide: bool
 
 
-def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Components:
+def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
+                    oracle_plans=None) -> Components:
     config = config.validate()
     net, q_values = make_q_network(config, env_params)
     if isinstance(env_params, GoalParams):  # the goal-conditioned task (agents/skills.py)
@@ -381,7 +387,7 @@ def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) 
         q_stored=q_stored, search_aim=search_aim,
         buffer=replay.make_replay(config.buffer_size, config.batch_size),
         optimizer=make_optimizer(), grid=env.action_grid(env_params),
-        guide=make_guide(config, env, env_params),
+        guide=make_guide(config, env, env_params, oracle_plans),
         advice_is_guide=config.features == "advice" and config.teacher == "aimed",
     )
 
@@ -780,9 +786,11 @@ def run_chunk(c: Components, ts: TrainState, hp: HParams):
     return ts, metrics
 
 
-def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Trainer:
-    """The trainer of `config`: its pieces bound to the run's static components."""
-    c = make_components(config, env, env_params)
+def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
+               oracle_plans=None) -> Trainer:
+    """The trainer of `config`: its pieces bound to the run's static components (`oracle_plans`:
+    teacher='oracle''s plans, see `make_guide`)."""
+    c = make_components(config, env, env_params, oracle_plans)
 
     def greedy_action(params, obs):
         return jnp.argmax(c.q_values(params, obs)).astype(jnp.int32)

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import gdqn_jax
-from gdqn_jax.agents.registry import algo_module
+from gdqn_jax.agents.registry import algo_module, make_train
 from gdqn_jax.bench.common import (
     THREADINGS,
     BenchConfig,
@@ -51,7 +51,7 @@ def make_batched(cfg: BenchConfig, seeds: int, chunk_steps: int, devices: int = 
     tc = train_config(cfg, chunk_steps, num_envs=num_envs, buffer_size=buffer_size)
     env, env_params = gdqn_jax.make(preset=cfg.preset)
     algo = algo_module(tc.algo)
-    trainer = algo.make_train(tc, env, env_params)
+    trainer = make_train(tc, env, env_params)
     hp_one = algo.make_hparams(tc.algo)
     hp = jax.tree.map(lambda x: jnp.stack([x] * seeds), hp_one)
     keys = jnp.stack([jax.random.key(s) for s in range(seeds)])

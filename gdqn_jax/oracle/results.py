@@ -36,6 +36,7 @@ from gdqn_jax.env import goals as goals_lib
 from gdqn_jax.env.params import fixed_layouts, make_params
 from gdqn_jax.env.rollout import Episode, record_plan
 from gdqn_jax.env.strike import StrikeEnv, sample_layout
+from gdqn_jax.files import atomic_write_text
 from gdqn_jax.oracle.bound import strike_upper_bound
 from gdqn_jax.oracle.planner import OracleConfig, make_planner
 from gdqn_jax.teachers import SkillTeacherEnv
@@ -273,8 +274,6 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
 
 def write_json(data: dict, path) -> Path:
     """Write `data` as JSON atomically: a temp file in the same folder, then os.replace."""
-    from gdqn_jax.runs import atomic_write_text
-
     path = Path(path)
     atomic_write_text(path, json.dumps(data, indent=1) + "\n")
     return path

@@ -23,6 +23,7 @@ from gdqn_jax.env import physics
 from gdqn_jax.env.params import EnvParams
 from gdqn_jax.env.rollout import Episode, OnState, record_episode
 from gdqn_jax.env.strike import EnvState, StrikeEnv
+from gdqn_jax.files import atomic_write_bytes
 from gdqn_jax.teachers.paper import teacher_action
 
 DEFAULT_WIDTH = 480
@@ -216,8 +217,6 @@ def write_gif(frames: Sequence[np.ndarray], path, fps: float = 20, hold_last: fl
     images = [Image.fromarray(np.asarray(f, np.uint8)) for f in frames]
     ms = max(10, int(round(1000.0 / fps)))  # GIF delays are in hundredths of a second
     durations = [ms] * (len(images) - 1) + [max(ms, int(round(1000.0 * hold_last)))]
-    from gdqn_jax.runs import atomic_write_bytes
-
     buf = io.BytesIO()
     images[0].save(buf, format="GIF", save_all=True, append_images=images[1:],
                    duration=durations, loop=0, disposal=1)

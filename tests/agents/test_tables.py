@@ -314,7 +314,7 @@ def test_oracle_guided_episodes_replay_the_shipped_plans(env_and_params):
     best = sorted(e["best_return"] for e in shipped_oracle_plans("paper").values())
     cfg = dataclasses.replace(SMALL, teacher="oracle", chunk_steps=600, total_steps=600,
                               buffer_size=600)
-    trainer = make_train(cfg, env, params)
+    trainer = make_train(cfg, env, params, oracle_plans=shipped_oracle_plans("paper"))
     hp = make_hparams("gdqn", eps_p=1.0)
     ts, m = jax.jit(trainer.run_chunk)(trainer.init(jax.random.key(3), hp), hp)
     assert int(m.episodes) >= 9  # 600 steps of 54-59-step episodes
