@@ -98,7 +98,7 @@ def arrival_phases(pucks, theta, params):
     start reaches the contact point, and the run-up room per axis (over 10)."""
 
     def one(p, t):
-        n, c, sign, start, room, inside = aimed._plan_axes(p, t, params)
+        n, c, sign, start, room, inside = aimed.plan_axes(p, t, params)
         lo, hi = aimed._axis_box(params, 0.0)
         back = jnp.where(sign > 0, lo, -hi)
         tau = jax.vmap(aimed.run_up, in_axes=(0, None, 0, 0, None))(
@@ -152,7 +152,7 @@ def pucks(args, params):
         pick = best_by_window(ra, w)
         ratio = ra[np.arange(len(ra)), pick].mean() / ra[:, centre].mean()
         print(f"exact per puck, window {w}: {ratio:.4f}")
-    xa, xb = la._scaled(pa, params), la._scaled(pb, params)
+    xa, xb = la.scaled_pucks(pa, params), la.scaled_pucks(pb, params)
     for w in ((1, 2, 3) if "a" in args.parts else ()):  # (a) regression onto the refined aims
         target = jnp.asarray(ta + grid[best_by_window(ra, w)])
         mode = jax.vmap(lambda q, t: aimed.strike_mode(q, t, params))(pa, target)

@@ -110,7 +110,7 @@ def fit(args, params):
     a, b = (np.load(args.dir / f"slack-pucks-{k}.npz") for k in (7, 8))
     ra, rb = (np.stack([d[f"ret{s}"] for s in SLACKS]) for d in (a, b))  # [S, N, K]
     ga, gb = (np.stack([d[f"goal{s}"] for s in SLACKS]) for d in (a, b))
-    xa, xb = (la._scaled(jnp.asarray(d["pucks"]), params) for d in (a, b))
+    xa, xb = (la.scaled_pucks(jnp.asarray(d["pucks"]), params) for d in (a, b))
     n, offsets = len(xa), jnp.asarray(la.REFINE_OFFSETS)
     rows, teacher = np.arange(n), rb[0, :, 12].mean()
     net = la.OffsetNet()

@@ -35,7 +35,7 @@ import numpy as np
 import gdqn_jax
 from gdqn_jax import skill_values as sv
 from gdqn_jax.agents import skills
-from gdqn_jax.agents.learned_aim import _scaled, adam_fit, spawn_pucks
+from gdqn_jax.agents.learned_aim import adam_fit, scaled_pucks, spawn_pucks
 from gdqn_jax.env.goals import with_goal
 from gdqn_jax.oracle.results import entries, shipped_oracle
 from gdqn_jax.policy import candidate_goals
@@ -101,7 +101,7 @@ def main(argv=None):
     pucks = spawn_pucks(jax.random.key(0), n_max, params)
     flown = jnp.asarray(_flown(cache / f"flown-pucks-{n_max}.npy", lambda: fly(pucks)))
     flown = flown / sv.VALUE_SCALE  # the first N of these for each N (spawn_pucks' one draw)
-    x, xv = _scaled(pucks, params), _scaled(val, params)
+    x, xv = scaled_pucks(pucks, params), scaled_pucks(val, params)
     net = sv.SkillValueNet(int(goals.shape[0]))
 
     def score(pred, label):
@@ -119,7 +119,7 @@ def main(argv=None):
         g = np.asarray(goals)  # the mirrored goal of each goal: (-y_g, -bank)
         perm = np.asarray([int(np.flatnonzero(np.isclose(g, [-a, -b]).all(1))[0])
                            for a, b in g])
-        xm, xvm = _scaled(pucks * flip, params), _scaled(val * flip, params)
+        xm, xvm = scaled_pucks(pucks * flip, params), scaled_pucks(val * flip, params)
 
         def sym(w, z, zm):  # the equivariant prediction: the goals swapped at the mirrored puck
             return 0.5 * (net.apply({"params": w}, z) + net.apply({"params": w}, zm)[..., perm])

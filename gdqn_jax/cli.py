@@ -311,7 +311,7 @@ def cmd_eval(args) -> int:
     import jax
 
     from gdqn_jax import runs
-    from gdqn_jax.runner import RunSpec, _rows, build, final_table
+    from gdqn_jax.runner import RunSpec, build, final_table, metric_rows
 
     folder = Path(args.dir)
     if not (folder / "config.json").is_file():
@@ -320,7 +320,7 @@ def cmd_eval(args) -> int:
     prog = build(spec)
     template = prog["init"](prog["keys"], prog["hparams"])
     ts, meta = runs.load_checkpoint(folder, template)
-    rows = _rows(spec, ts, None, prog["evaluate"](ts.params))
+    rows = metric_rows(spec, ts, None, prog["evaluate"](ts.params))
     jax.block_until_ready(ts)
     print(f"checkpoint at env step {meta['env_steps']}")
     print(final_table(rows, spec))

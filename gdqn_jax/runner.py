@@ -220,7 +220,7 @@ def batch_sharding(batch_size: int):
     return NamedSharding(Mesh(np.asarray(devices), ("batch",)), PartitionSpec("batch"))
 
 
-def _rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
+def metric_rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
     host = jax.device_get
     ev = {k: np.asarray(v) for k, v in host(evals).items()}
     cm = None if chunk_metrics is None else {k: np.asarray(v) for k, v in
@@ -287,7 +287,7 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
         done_steps = meta["env_steps"]
     else:
         ts = template
-        rows = _rows(spec, ts, None, prog["evaluate"](ts.params))
+        rows = metric_rows(spec, ts, None, prog["evaluate"](ts.params))
         timings, done_steps = [], 0
         runs.write_json(out / "config.json", {**spec.to_json(), "versions": package_versions(),
                                              "env_params": _env_params_json(prog["env_params"]),
@@ -315,7 +315,7 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
                 f"checkpoint (step {done_steps}) is kept in {out}"
             )
         evals = prog["evaluate"](new_ts.params)
-        new_rows = _rows(spec, new_ts, cm, evals)
+        new_rows = metric_rows(spec, new_ts, cm, evals)
         t2 = time.perf_counter()
         ts = new_ts
         done_steps += config.chunk_steps

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from gdqn_jax.agents.learned_aim import AIM_HIDDEN, _scaled, adam_fit, puck_input, spawn_pucks
+from gdqn_jax.agents.learned_aim import AIM_HIDDEN, adam_fit, puck_input, scaled_pucks, spawn_pucks
 
 VALUE_PUCKS = 8192  # pucks flown towards every candidate goal (2048: 3 less on validation)
 VALUE_STEPS = 4000  # Adam steps of the regression (learned_aim.adam_fit's minibatches and rate)
@@ -100,7 +100,7 @@ def fit_skill_values(policy, key: jax.Array, goals=None, num_pucks: int = VALUE_
     puck_key, init_key, batch_key = jax.random.split(key, 3)
     pucks = spawn_pucks(puck_key, num_pucks, params)
     target = jax.jit(lambda p, g: flown_skill_returns(policy, p, g))(pucks, goals) / VALUE_SCALE
-    x = _scaled(pucks, params)
+    x = scaled_pucks(pucks, params)
     net = SkillValueNet(int(goals.shape[0]))
 
     def loss(w, i):

@@ -146,3 +146,40 @@ def test_loading_a_policy_reaches_no_training_loop_and_the_drawing_no_run_folder
         assert "gdqn_jax.runs" not in _reach(edges, name), name
     # the trainer is handed the oracle's plans (agents.registry.make_train), it reads no file
     assert not [m for m in _reach(edges, "gdqn_jax.agents.gdqn") if m.startswith("gdqn_jax.oracle")]
+
+
+def _private_crossings() -> list[str]:
+    """`from gdqn_jax.m import _name` and `m._name` (m a package module bound by an import) in
+    one package module naming another's private name."""
+    modules = _modules()
+    out = []
+    for name, path in modules.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        tree = ast.parse(path.read_text())
+        bound = {}  # a local name -> the package module it is
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1]
+                                    + ([base] if base else []))
+                if not base.startswith("gdqn_jax"):
+                    continue
+                for alias in node.names:
+                    if f"{base}.{alias.name}" in modules:
+                        bound[alias.asname or alias.name] = f"{base}.{alias.name}"
+                    elif alias.name.startswith("_") and not alias.name.startswith("__"):
+                        out.append(f"{name}: from {base} import {alias.name}")
+            elif isinstance(node, ast.Import):
+                bound |= {a.asname or a.name: a.name for a in node.names
+                          if a.name.startswith("gdqn_jax")}
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and node.attr.startswith("_")
+                    and not node.attr.startswith("__") and isinstance(node.value, ast.Name)
+                    and bound.get(node.value.id, name) != name):
+                out.append(f"{name}: {bound[node.value.id]}.{node.attr}")
+    return out
+
+
+def test_no_private_name_crosses_a_module():
+    assert _private_crossings() == []

@@ -98,7 +98,7 @@ def _plan_features(m, p, theta, params: EnvParams, advised=None) -> jax.Array:
     """The contact normal of angle theta, the contact point and the run-up start relative to
     the mallet, the strike's y sign, and the advised grid action one-hot where given."""
     pos = params.x_max
-    n, c, sign, start, _, _ = aimed._plan_axes(p, theta, params)
+    n, c, sign, start, _, _ = aimed.plan_axes(p, theta, params)
     parts = [n, (c - m) / pos, (start - m) / pos, sign[1:]]
     if advised is not None:
         parts.append(jax.nn.one_hot(advised, NUM_ACTIONS, dtype=jnp.float32))

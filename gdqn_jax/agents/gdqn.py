@@ -416,7 +416,7 @@ def jump_update(js: JumpStart, step, tolerance) -> JumpStart:
                      total=jnp.float32(0), count=jnp.int32(0))
 
 
-def _set_opt_hparams(opt_state, hp: HParams):
+def set_opt_hparams(opt_state, hp: HParams):
     """Write the traced RMSProp settings into the inject_hyperparams state."""
     hyper = dict(opt_state.hyperparams)
     hyper["learning_rate"] = jnp.asarray(hp.learning_rate, jnp.float32)
@@ -469,7 +469,7 @@ def init(c: Components, key, hp: HParams) -> TrainState:
                                             params["params"]["aim_offset"], aim, c.env_params,
                                             c.config.aim_goal_bonus, bool(c.config.aim_symmetric))
             params = {**params, "params": {**params["params"], "aim_offset": offset}}
-    opt_state = _set_opt_hparams(c.optimizer.init(params), hp)
+    opt_state = set_opt_hparams(c.optimizer.init(params), hp)
     key, guide_key = jax.random.split(key)
     if num_envs == 1:
         tab = init_table(c, env_key, guide_key, hp, params)

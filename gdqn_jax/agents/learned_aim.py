@@ -72,7 +72,7 @@ def spawn_pucks(key: jax.Array, n: int, params: EnvParams) -> jax.Array:
     return jax.random.uniform(key, (n, 2), minval=lo, maxval=hi)
 
 
-def _scaled(pucks: jax.Array, params: EnvParams) -> jax.Array:
+def scaled_pucks(pucks: jax.Array, params: EnvParams) -> jax.Array:
     lo, hi = _spawn_box(params)
     return (pucks - (lo + hi) / 2) / ((hi - lo) / 2)
 
@@ -80,7 +80,7 @@ def _scaled(pucks: jax.Array, params: EnvParams) -> jax.Array:
 def puck_input(obs: jax.Array, params: EnvParams) -> jax.Array:
     """The puck's position [..., 2] of observations [..., 8], scaled to [-1, 1] over the spawn
     box."""
-    return _scaled(jnp.stack([obs[..., 4], obs[..., 6]], axis=-1), params)
+    return scaled_pucks(jnp.stack([obs[..., 4], obs[..., 6]], axis=-1), params)
 
 
 # The table's mirror y -> -y swaps the two bank modes and turns every angle over: the outputs'
@@ -142,7 +142,7 @@ def fitted_aim(aim_params, puck_pos: jax.Array, params: EnvParams,
     """The fitted aim network's aim for a puck at rest at puck_pos [..., 2] (`aim_of`), plus
     the refinement's offset where `offset_params` (OffsetNet's) are given. `symmetric`: the
     network's (AimNet.symmetric, TrainConfig.aim_symmetric)."""
-    x = _scaled(puck_pos, params)
+    x = scaled_pucks(puck_pos, params)
     net = AimNet(aim_hidden(aim_params), symmetric)
     theta = aim_of(*net.apply({"params": aim_params}, x))
     if offset_params is not None:
@@ -319,7 +319,7 @@ def fit_offset(key: jax.Array, offset_params, aim_params, params: EnvParams,
     network's (AimNet.symmetric)."""
     puck_key, batch_key = jax.random.split(key)
     pucks = spawn_pucks(puck_key, REFINE_PUCKS, params)
-    x = _scaled(pucks, params)
+    x = scaled_pucks(pucks, params)
     base = jax.lax.stop_gradient(fitted_aim(aim_params, pucks, params, symmetric=symmetric))
     offsets = jnp.asarray(REFINE_OFFSETS)
     score = window_min(flown_returns(pucks, base, offsets, params, goal_bonus), REFINE_WINDOW)
@@ -344,7 +344,7 @@ def fit_aim(key: jax.Array, aim_params, params: EnvParams, goal_bonus: float = 0
     puck_key, batch_key = jax.random.split(key)
     pucks = spawn_pucks(puck_key, num_pucks, params)
     theta, mode = aim_labels(pucks, params, goal_bonus, search, margin)
-    x = _scaled(pucks, params)
+    x = scaled_pucks(pucks, params)
     net = AimNet(aim_hidden(aim_params), symmetric)
 
     def loss(w, i):

@@ -111,7 +111,7 @@ def aim_input(obs, params: EnvParams) -> jax.Array:
 
 def puck_goal_input(pucks, gs, params: EnvParams) -> jax.Array:
     """`aim_input` of pucks [..., 2] at rest and goals [..., 2] (all the aim network reads)."""
-    return jnp.concatenate([learned_aim._scaled(pucks, params), goal_input(gs, params)], -1)
+    return jnp.concatenate([learned_aim.scaled_pucks(pucks, params), goal_input(gs, params)], -1)
 
 
 def goal_aim_net(symmetric: bool = False, name: str | None = None) -> learned_aim.AimNet:

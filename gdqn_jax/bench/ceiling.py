@@ -10,7 +10,7 @@ import optax
 
 import gdqn_jax
 from gdqn_jax.agents import gdqn, losses, replay
-from gdqn_jax.bench.common import BenchConfig, _rate, compile_aot, timed_calls, train_config
+from gdqn_jax.bench.common import BenchConfig, compile_aot, rate_of, timed_calls, train_config
 
 
 def random_transitions(key, n: int, num_actions: int = 25) -> replay.Transition:
@@ -35,7 +35,7 @@ def make_update(cfg: BenchConfig):
 
     def init(key):
         params = net.init(key, jnp.zeros(8, jnp.float32))
-        opt_state = gdqn._set_opt_hparams(optimizer.init(params), hp)
+        opt_state = gdqn.set_opt_hparams(optimizer.init(params), hp)
         # a copy, not the same buffers: callers donate the online parameters
         return params, jax.tree.map(jnp.copy, params), opt_state
 
@@ -79,4 +79,4 @@ def bench_ceiling(cfg: BenchConfig) -> dict:
     return {"updates": n, "batch_size": cfg.batch_size, "hidden": list(cfg.hidden),
             "buffer_size": cfg.buffer_size, "compile_seconds": compile_s, "seconds": wall,
             "cpu_seconds": cpu, "all_seconds": walls,
-            "updates_per_second": _rate(n, wall), "updates_per_cpu_second": _rate(n, cpu)}
+            "updates_per_second": rate_of(n, wall), "updates_per_cpu_second": rate_of(n, cpu)}

@@ -184,12 +184,12 @@ def machine() -> dict:
     }
 
 
-def _clock():
+def clock_now():
     return time.perf_counter(), time.process_time()
 
 
-def _since(start) -> tuple[float, float]:
-    wall, cpu = _clock()
+def elapsed_since(start) -> tuple[float, float]:
+    wall, cpu = clock_now()
     return wall - start[0], cpu - start[1]
 
 
@@ -209,9 +209,9 @@ def timed_calls(call, state, repeats: int):
     state = jax.block_until_ready(call(state))
     walls, cpus = [], []
     for _ in range(repeats):
-        start = _clock()
+        start = clock_now()
         state = jax.block_until_ready(call(state))
-        wall, cpu = _since(start)
+        wall, cpu = elapsed_since(start)
         walls.append(wall)
         cpus.append(cpu)
     best = int(np.argmin(walls))
@@ -230,16 +230,16 @@ def best_seconds(fn, *args, repeats: int = 3) -> float:
     return min(walls)
 
 
-def _rate(n: float, seconds: float) -> float | None:
+def rate_of(n: float, seconds: float) -> float | None:
     return n / seconds if seconds and seconds > 0 else None
 
 
-def _ok(r) -> bool:
+def is_ok(r) -> bool:
     return isinstance(r, dict) and r.get("status", "ok") == "ok" and bool(
         r.get("env_steps_per_second"))
 
 
-def _fmt_rate(r, key: str = "env_steps_per_second", unit: str = "env steps/s") -> str:
+def fmt_rate(r, key: str = "env_steps_per_second", unit: str = "env steps/s") -> str:
     """One figure for the log: the rate, or the failure and the tail of its error."""
     if isinstance(r, dict) and r.get("status", "ok") == "ok" and r.get(key):
         extra = f" (compile {r['compile_seconds']:.1f} s)" if "compile_seconds" in r else ""

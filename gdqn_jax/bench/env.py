@@ -8,7 +8,14 @@ import jax.numpy as jnp
 import numpy as np
 
 import gdqn_jax
-from gdqn_jax.bench.common import BenchConfig, _clock, _rate, _since, compile_aot, timed_calls
+from gdqn_jax.bench.common import (
+    BenchConfig,
+    clock_now,
+    compile_aot,
+    elapsed_since,
+    rate_of,
+    timed_calls,
+)
 from gdqn_jax.env import step_autoreset
 from gdqn_jax.wrappers.gym import ENV_ID
 
@@ -45,7 +52,7 @@ def bench_env_vmapped(cfg: BenchConfig, batch: int) -> dict:
     _, wall, cpu, walls = timed_calls(compiled, carry, cfg.repeats)
     return {"layouts": batch, "steps": steps, "compile_seconds": compile_s, "seconds": wall,
             "cpu_seconds": cpu, "all_seconds": walls,
-            "env_steps_per_second": _rate(batch * steps, wall)}
+            "env_steps_per_second": rate_of(batch * steps, wall)}
 
 
 def bench_gym(cfg: BenchConfig) -> dict:
@@ -63,12 +70,12 @@ def bench_gym(cfg: BenchConfig) -> dict:
                 env.reset()
 
     run(200)  # compiles the jitted step and reset
-    start = _clock()
+    start = clock_now()
     run(cfg.gym_steps)
-    wall, cpu = _since(start)
+    wall, cpu = elapsed_since(start)
     env.close()
     return {"steps": cfg.gym_steps, "seconds": wall, "cpu_seconds": cpu,
-            "env_steps_per_second": _rate(cfg.gym_steps, wall)}
+            "env_steps_per_second": rate_of(cfg.gym_steps, wall)}
 
 
 def bench_env(cfg: BenchConfig, log=print) -> dict:

@@ -17,10 +17,10 @@ from gdqn_jax.bench.ceiling import make_update
 from gdqn_jax.bench.common import (
     INSTALL_HINT,
     BenchConfig,
-    _clock,
-    _ok,
-    _rate,
-    _since,
+    clock_now,
+    elapsed_since,
+    is_ok,
+    rate_of,
     usable_cores,
 )
 from gdqn_jax.bench.workers import run_worker
@@ -101,15 +101,15 @@ def bench_python_loop(cfg: BenchConfig, face: str = "gym") -> dict:
                     target = jax.tree.map(jnp.copy, params)
         jax.block_until_ready(params)
 
-    start = _clock()
+    start = clock_now()
     run(max(cfg.peer_warmup, cfg.peer_learning_starts + 10))  # compiles, fills learning_starts
-    warm_s, _ = _since(start)
-    start = _clock()
+    warm_s, _ = elapsed_since(start)
+    start = clock_now()
     run(cfg.peer_steps)
-    wall, cpu = _since(start)
+    wall, cpu = elapsed_since(start)
     return {"status": "ok", "face": face, "steps": cfg.peer_steps, "warmup_seconds": warm_s,
             "seconds": wall, "cpu_seconds": cpu,
-            "env_steps_per_second": _rate(cfg.peer_steps, wall)}
+            "env_steps_per_second": rate_of(cfg.peer_steps, wall)}
 
 
 def sb3_available() -> bool:
@@ -144,16 +144,16 @@ def run_sb3(cfg: BenchConfig, threads: int) -> dict:
 
         def _on_step(self) -> bool:
             if self.num_timesteps in (warmup, warmup + cfg.peer_steps):
-                marks[self.num_timesteps] = _clock()
+                marks[self.num_timesteps] = clock_now()
             return True
 
-    start = _clock()
+    start = clock_now()
     model.learn(total_timesteps=warmup + cfg.peer_steps, callback=Clock())
     warm_s = marks[warmup][0] - start[0]
     wall = marks[warmup + cfg.peer_steps][0] - marks[warmup][0]
     cpu = marks[warmup + cfg.peer_steps][1] - marks[warmup][1]
     return {"status": "ok", "steps": cfg.peer_steps, "warmup_seconds": warm_s, "seconds": wall,
-            "cpu_seconds": cpu, "env_steps_per_second": _rate(cfg.peer_steps, wall),
+            "cpu_seconds": cpu, "env_steps_per_second": rate_of(cfg.peer_steps, wall),
             "torch_threads": torch.get_num_threads(), "torch": torch.__version__,
             "stable_baselines3": stable_baselines3.__version__,
             "optimizer": "RMSprop", "net_arch": list(cfg.hidden)}
@@ -169,7 +169,7 @@ def bench_sb3(cfg: BenchConfig, available: bool | None = None) -> dict:
     threads = sorted({len(usable_cores()), 1}, reverse=True)
     runs = run_worker({"kind": "sb3", "cfg": cfg.to_json(), "threads": threads}, cfg,
                       expect=len(threads))
-    ok = [r for r in runs if _ok(r)]
+    ok = [r for r in runs if is_ok(r)]
     if not ok:
         return runs[0]
     best = max(ok, key=lambda r: r["env_steps_per_second"])

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from gdqn_jax.bench.common import TARGETS, _ok
+from gdqn_jax.bench.common import TARGETS, is_ok
 from gdqn_jax.bench.trainer import tables_row
 
 
@@ -21,7 +21,7 @@ def _div(a, b):
 
 
 def _sps(r) -> float | None:
-    return r["env_steps_per_second"] if _ok(r) else None
+    return r["env_steps_per_second"] if is_ok(r) else None
 
 
 def compute_ratios(figures: dict) -> dict[str, float | None]:
@@ -29,13 +29,13 @@ def compute_ratios(figures: dict) -> dict[str, float | None]:
     missing."""
     trainer = _sps(figures.get("trainer"))
     vmapped = [r["env_steps_per_second"] for r in _get(figures, "env", "vmapped") or []
-               if _ok(r)]
+               if is_ok(r)]
     best = _get(figures, "sweep", "best")
     sb3 = _sps(_get(figures, "peers", "sb3"))
     tables = figures.get("tables")
     tables32 = _sps(tables_row(tables, 32))
     default = [r["env_steps_per_second"] for r in _get(figures, "sweep", "default") or []
-               if _ok(r) and r.get("seeds", 0) >= 2]
+               if is_ok(r) and r.get("seeds", 0) >= 2]
     return {
         # the trainer and the ceiling measured in the same (default-threading) process
         "train_over_ceiling": _div(trainer, _get(figures, "ceiling", "updates_per_second")),

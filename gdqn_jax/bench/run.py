@@ -15,7 +15,7 @@ from gdqn_jax.bench.common import (
     QUICK,
     TARGETS,
     BenchConfig,
-    _fmt_rate,
+    fmt_rate,
     load_average,
     machine,
     package_versions,
@@ -23,9 +23,9 @@ from gdqn_jax.bench.common import (
 from gdqn_jax.bench.env import bench_env
 from gdqn_jax.bench.peers import bench_peers, run_sb3
 from gdqn_jax.bench.report import compute_ratios, summary, targets_met
-from gdqn_jax.bench.sweep import _worker_spin, _worker_sweep, bench_sweep
-from gdqn_jax.bench.trainer import _fmt_tables, _worker_single, run_single
-from gdqn_jax.bench.workers import _RESULT
+from gdqn_jax.bench.sweep import bench_sweep, worker_spin, worker_sweep
+from gdqn_jax.bench.trainer import fmt_tables, run_single, worker_single
+from gdqn_jax.bench.workers import RESULT_PREFIX
 
 
 def check_parts(parts) -> tuple[str, ...]:
@@ -51,18 +51,18 @@ def _one_seed(cfg: BenchConfig, parts, figures: dict, log) -> None:
     figures.update(res)
     log(f"  threading: {res[kinds[0]].get('threading_applied', '?')}")
     if "ceiling" in res:
-        log(f"  bare update: {_fmt_rate(res['ceiling'], 'updates_per_second', 'updates/s')}")
+        log(f"  bare update: {fmt_rate(res['ceiling'], 'updates_per_second', 'updates/s')}")
     if "trainer" in res:
-        log(f"  trainer: {_fmt_rate(res['trainer'])}")
+        log(f"  trainer: {fmt_rate(res['trainer'])}")
     if "trainer_vmap" in res:  # not in the ratios: what a vmap of a batch of one would cost
         log(f"  trainer, jit(vmap(run_chunk)) over a batch of one: "
-            f"{_fmt_rate(res['trainer_vmap'])}")
+            f"{fmt_rate(res['trainer_vmap'])}")
     if "tables" in res:
         t = res["tables"]
         if t.get("status", "ok") != "ok":
-            log(f"  tables: {_fmt_tables(t)}")
+            log(f"  tables: {fmt_tables(t)}")
         for r in t.get("rows", []):
-            log(f"  {r['num_envs']} tables: {_fmt_tables(r)}")
+            log(f"  {r['num_envs']} tables: {fmt_tables(r)}")
     for threading, key, wanted in (("pinned", "pinned", cfg.pinned),
                                    ("xla", "xla_threads", cfg.extras)):
         if not (pair and wanted):
@@ -72,9 +72,9 @@ def _one_seed(cfg: BenchConfig, parts, figures: dict, log) -> None:
         figures[key] = res
         log(f"  threading: {res[pair[0]].get('threading_applied', 'XLA threads')}")
         if "ceiling" in res:
-            log(f"  bare update: {_fmt_rate(res['ceiling'], 'updates_per_second', 'updates/s')}")
+            log(f"  bare update: {fmt_rate(res['ceiling'], 'updates_per_second', 'updates/s')}")
         if "trainer" in res:
-            log(f"  trainer: {_fmt_rate(res['trainer'])}")
+            log(f"  trainer: {fmt_rate(res['trainer'])}")
 
 
 def run_bench(cfg: BenchConfig, parts=PARTS, sb3: bool | None = None, log=print) -> dict:
@@ -108,20 +108,20 @@ def run_bench(cfg: BenchConfig, parts=PARTS, sb3: bool | None = None, log=print)
 
 def _worker_main(job: dict) -> int:
     cfg = BenchConfig.from_json(job["cfg"])
-    emit = lambda r: print(_RESULT + json.dumps(r), flush=True)
+    emit = lambda r: print(RESULT_PREFIX + json.dumps(r), flush=True)
     note = {"threading": job.get("threading"),
             "threading_applied": job.get("threading_applied", "unchanged")}
     if job["kind"] == "sb3":
         for threads in job["threads"]:
             emit(run_sb3(cfg, int(threads)))
     elif job["kind"] == "single":
-        _worker_single(cfg, job["kinds"], emit, note)
+        worker_single(cfg, job["kinds"], emit, note)
     elif job["kind"] == "sweep":
-        _worker_sweep(cfg, job["seeds"], int(job["devices"]), bool(job["sync"]), emit,
+        worker_sweep(cfg, job["seeds"], int(job["devices"]), bool(job["sync"]), emit,
                       bool(job.get("runner_layout", False)),
                       note if job.get("threading") else None)
     elif job["kind"] == "spin":
-        _worker_spin(cfg, int(job["iterations"]), emit)
+        worker_spin(cfg, int(job["iterations"]), emit)
     else:
         raise ValueError(f"unknown worker kind {job['kind']!r}")
     return 0

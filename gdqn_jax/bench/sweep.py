@@ -12,16 +12,24 @@ from typing import Any
 import jax
 import numpy as np
 
-from gdqn_jax.bench.common import BenchConfig, _clock, _ok, _rate, _since, compile_aot, usable_cores
+from gdqn_jax.bench.common import (
+    BenchConfig,
+    clock_now,
+    compile_aot,
+    elapsed_since,
+    is_ok,
+    rate_of,
+    usable_cores,
+)
 from gdqn_jax.bench.trainer import bench_trainer, make_batched
-from gdqn_jax.bench.workers import _READY, run_pinned_processes, run_worker
+from gdqn_jax.bench.workers import READY_LINE, run_pinned_processes, run_worker
 
 
 def sweep_chunk(cfg: BenchConfig, seeds: int) -> int:
     return max(cfg.sweep_min_chunk, cfg.sweep_seed_steps // seeds)
 
 
-def _worker_sweep(cfg: BenchConfig, seeds_list, devices: int, sync: bool, emit,
+def worker_sweep(cfg: BenchConfig, seeds_list, devices: int, sync: bool, emit,
                   runner_layout: bool = False, note: dict | None = None) -> None:
     """Run the trainer for each seed count in turn and emit one result each. With `sync`, wait
     for a line on stdin before each timed call, so pinned processes time each call together.
@@ -34,12 +42,12 @@ def _worker_sweep(cfg: BenchConfig, seeds_list, devices: int, sync: bool, emit,
         walls, cpus, windows = [], [], []
         for _ in range(cfg.repeats):
             if sync:
-                print(_READY, flush=True)
+                print(READY_LINE, flush=True)
                 sys.stdin.readline()
             t_start = time.time()
-            start = _clock()
+            start = clock_now()
             ts = jax.block_until_ready(compiled(ts, hp)[0])
-            wall, cpu = _since(start)
+            wall, cpu = elapsed_since(start)
             windows.append([t_start, time.time()])
             walls.append(wall)
             cpus.append(cpu)
@@ -47,15 +55,15 @@ def _worker_sweep(cfg: BenchConfig, seeds_list, devices: int, sync: bool, emit,
         emit({"seeds": seeds, "devices": devices, "chunk_steps": chunk,
               "compile_seconds": compile_s, "seconds": walls[best], "all_seconds": walls,
               "cpu_seconds": cpus[best], "windows": windows, "call_steps": seeds * chunk,
-              "env_steps_per_second": _rate(seeds * chunk, walls[best]),
+              "env_steps_per_second": rate_of(seeds * chunk, walls[best]),
               "host_devices": len(jax.devices()), **(note or {})})
 
 
-def _worker_spin(cfg: BenchConfig, iterations: int, emit) -> None:
+def worker_spin(cfg: BenchConfig, iterations: int, emit) -> None:
     """A fixed pure-Python loop (no threads, no jax), timed like the sweep workers' calls."""
     walls, windows = [], []
     for _ in range(cfg.repeats):
-        print(_READY, flush=True)
+        print(READY_LINE, flush=True)
         sys.stdin.readline()
         t_start, start = time.time(), time.perf_counter()
         x = 0
@@ -64,7 +72,7 @@ def _worker_spin(cfg: BenchConfig, iterations: int, emit) -> None:
         walls.append(time.perf_counter() - start)
         windows.append([t_start, time.time()])
     emit({"windows": windows, "call_steps": iterations, "all_seconds": walls,
-          "env_steps_per_second": _rate(iterations, min(walls))})
+          "env_steps_per_second": rate_of(iterations, min(walls))})
 
 
 def bench_capacity(cfg: BenchConfig, cores: list[int], iterations: int = 15_000_000) -> dict:
@@ -74,7 +82,7 @@ def bench_capacity(cfg: BenchConfig, cores: list[int], iterations: int = 15_000_
     job = {"kind": "spin", "cfg": cfg.to_json(), "iterations": iterations}
     alone = run_pinned_processes(cfg, cores[:1], job, [1])[0]
     together = run_pinned_processes(cfg, cores, job, [1])[0]
-    if not (_ok(alone) and _ok(together)):
+    if not (is_ok(alone) and is_ok(together)):
         return {"status": "failed", "error": alone.get("error") or together.get("error")}
     return {"status": "ok", "cores": cores, "iterations": iterations,
             "one_core_rate": alone["env_steps_per_second"],
@@ -108,7 +116,7 @@ def bench_sweep(cfg: BenchConfig, log=print) -> dict:
         for r in out["processes"]:
             _log_sweep(log, f"{n} pinned processes x {r.get('seeds_per_process', '?')} seeds", r)
         out["capacity"] = bench_capacity(cfg, cores)
-        if _ok({**out["capacity"], "env_steps_per_second": out["capacity"].get("speedup")}):
+        if is_ok({**out["capacity"], "env_steps_per_second": out["capacity"].get("speedup")}):
             log(f"  this run's share of the {n} cores: {out['capacity']['speedup']:.2f} cores "
                 "(a fixed loop on all of them at once over one alone)")
     # the default path: what `--num-seeds S` gets with no flags (gdqn_jax.threads' layout for a
@@ -137,18 +145,18 @@ def best_sweep_layout(sweep: dict) -> dict | None:
     """The multi-seed layout (2 or more seeds) with the highest total env steps/s."""
     cands = []
     for r in sweep.get("vmap", []):
-        if _ok(r) and r["seeds"] >= 2:
+        if is_ok(r) and r["seeds"] >= 2:
             cands.append((f"vmap {r['seeds']} seeds", r))
     for r in sweep.get("sharded", []):
-        if _ok(r) and r["seeds"] >= 2:
+        if is_ok(r) and r["seeds"] >= 2:
             cands.append((f"shard_map {r['devices']} devices x {r['seeds'] // r['devices']} "
                           "seeds", r))
     for r in sweep.get("processes", []):
-        if _ok(r) and r["seeds"] >= 2:
+        if is_ok(r) and r["seeds"] >= 2:
             cands.append((f"{r['processes']} pinned processes x {r['seeds_per_process']} seeds",
                           r))
     for r in sweep.get("default", []):
-        if _ok(r) and r["seeds"] >= 2:
+        if is_ok(r) and r["seeds"] >= 2:
             cands.append((f"default threading x {r['seeds']} seeds", r))
     if not cands:
         return None

@@ -23,8 +23,8 @@ from gdqn_jax.agents.registry import algo_module, make_train
 from gdqn_jax.bench.common import (
     THREADINGS,
     BenchConfig,
-    _rate,
     compile_aot,
+    rate_of,
     timed_calls,
     train_config,
     usable_cores,
@@ -109,8 +109,8 @@ def bench_trainer(cfg: BenchConfig, seeds: int = 1, chunk_steps: int | None = No
     return {"seeds": seeds, "devices": devices, "vmapped": vmapped, "chunk_steps": chunk,
             "compile_seconds": compile_s, "seconds": wall, "cpu_seconds": cpu,
             "all_seconds": walls, "env_steps_after": _first(ts.env_steps),
-            "env_steps_per_second": _rate(seeds * chunk, wall),
-            "env_steps_per_cpu_second": _rate(seeds * chunk, cpu)}
+            "env_steps_per_second": rate_of(seeds * chunk, wall),
+            "env_steps_per_cpu_second": rate_of(seeds * chunk, cpu)}
 
 
 # ------------------------------------------------------------------------------ tables
@@ -141,10 +141,10 @@ def bench_tables_one(cfg: BenchConfig, num_envs: int) -> dict:
             "chunk_steps": chunk, "buffer_size": buf, "compile_seconds": compile_s,
             "seconds": wall, "cpu_seconds": cpu, "all_seconds": walls,
             "env_steps_after": _first(ts.env_steps), "updates_after": _first(ts.updates),
-            "env_steps_per_second": _rate(chunk, wall),
+            "env_steps_per_second": rate_of(chunk, wall),
             # past learning_starts, so every scan step of a timed call is one update
-            "updates_per_second": _rate(scan, wall),
-            "env_steps_per_cpu_second": _rate(chunk, cpu)}
+            "updates_per_second": rate_of(scan, wall),
+            "env_steps_per_cpu_second": rate_of(chunk, cpu)}
 
 
 def bench_tables(cfg: BenchConfig, log=None) -> dict:
@@ -152,11 +152,11 @@ def bench_tables(cfg: BenchConfig, log=None) -> dict:
     for n in cfg.tables_envs:
         rows.append(bench_tables_one(cfg, n))
         if log is not None:
-            log(f"  {n} tables: {_fmt_tables(rows[-1])}")
+            log(f"  {n} tables: {fmt_tables(rows[-1])}")
     return {"seeds": 1, "updates_per_step": 1, "rows": rows}
 
 
-def _fmt_tables(r) -> str:
+def fmt_tables(r) -> str:
     if r.get("status", "ok") != "ok":
         return f"{r.get('status')}: {str(r.get('error', ''))[-300:]}"
     return (f"{r['env_steps_per_second']:,.0f} env steps/s, {r['updates_per_second']:,.0f} "
@@ -174,7 +174,7 @@ def tables_row(tables: dict | None, num_envs: int) -> dict | None:
 # --------------------------------------------------------------------- one-seed workers
 
 
-def _worker_single(cfg: BenchConfig, kinds, emit, note: dict) -> None:
+def worker_single(cfg: BenchConfig, kinds, emit, note: dict) -> None:
     """The one-seed measurements `kinds` in turn in this process, each emitted with the
     process's threading."""
     import os

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from gdqn_jax.bench.common import BenchConfig, _rate
+from gdqn_jax.bench.common import BenchConfig, rate_of
 
-_RESULT = "BENCH_RESULT "
-_READY = "BENCH_READY"
+RESULT_PREFIX = "BENCH_RESULT "
+READY_LINE = "BENCH_READY"
 
 # Runs before jax is imported: the layout, then the worker. threading "default" applies what the
 # CLI applies (gdqn_jax.threads.configure for a batch of job["batch"]); the note of what was
@@ -109,7 +109,7 @@ def run_worker(job: dict, cfg: BenchConfig, cores: list[int] | None = None, devi
     deadline = time.time() + cfg.worker_timeout
     results = []
     for _ in range(expect):
-        line = w.read_until(_RESULT, deadline)
+        line = w.read_until(RESULT_PREFIX, deadline)
         if line is None:
             break
         results.append(json.loads(line))
@@ -134,12 +134,12 @@ def run_pinned_processes(cfg: BenchConfig, cores: list[int], job: dict, rounds) 
         for k in rounds:
             ready = True
             for _ in range(cfg.repeats):
-                if not all(w.read_until(_READY, deadline) is not None for w in workers):
+                if not all(w.read_until(READY_LINE, deadline) is not None for w in workers):
                     ready = False
                     break
                 for w in workers:
                     w.send("go")
-            rs = [w.read_until(_RESULT, deadline) for w in workers] if ready else [None]
+            rs = [w.read_until(RESULT_PREFIX, deadline) for w in workers] if ready else [None]
             if any(r is None for r in rs):
                 out.append(failed(k))
                 break
@@ -160,7 +160,7 @@ def combine_processes(seeds_per_process: int, results: list[dict]) -> dict:
         start = min(r["windows"][i][0] for r in results)
         end = max(r["windows"][i][1] for r in results)
         calls.append((sum(r["call_steps"] for r in results), end - start))
-    rates = [_rate(n, span) for n, span in calls]
+    rates = [rate_of(n, span) for n, span in calls]
     best = int(np.argmax(rates))
     return {"status": "ok", "processes": len(results), "seeds_per_process": seeds_per_process,
             "seeds": seeds_per_process * len(results), "span_seconds": calls[best][1],

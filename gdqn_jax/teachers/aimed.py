@@ -137,7 +137,7 @@ def _axis_box(params: EnvParams, fraction=1.0):
     return lo + margin, hi - margin
 
 
-def _plan_axes(puck_pos, theta, params: EnvParams):
+def plan_axes(puck_pos, theta, params: EnvParams):
     """Contact point, strike signs, run-up starts and (continuous) strike speeds of a normal."""
     n = jnp.stack([jnp.cos(theta), jnp.sin(theta)])
     c = puck_pos - (params.puck_radius + params.mallet_radius) * n
@@ -153,7 +153,7 @@ def _aim_score(puck_pos, theta, params: EnvParams, goal_bonus=0.0, precision=0.0
     """Reward of the strike along normal angle theta at the speed its run-up room allows, minus
     the time penalty of the estimated steps from home; -_BIG if infeasible. `goal_bonus` is
     added where it is a goal (0: the env's reward alone)."""
-    n, c, sign, start, room, inside = _plan_axes(puck_pos, theta, params)
+    n, c, sign, start, room, inside = plan_axes(puck_pos, theta, params)
     amax, vmax = params.max_accel, params.max_speed
     speed = jnp.minimum(vmax, jnp.sqrt(2.0 * amax * room))
     v_after = physics.impact(sign * speed, jnp.zeros(2), n, params)
@@ -312,7 +312,7 @@ def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0, theta=None, sea
     with `aim`'s `search` and `margin`."""
     if theta is None:
         theta = aim(state.puck_pos, params, goal_bonus, search, margin)
-    n, c, sign, start, room, inside = _plan_axes(state.puck_pos, theta, params)
+    n, c, sign, start, room, inside = plan_axes(state.puck_pos, theta, params)
     lo, hi = _axis_box(params, 0.0)
     dt, vmax = params.dt, params.max_speed
     levels = grid_levels(params)

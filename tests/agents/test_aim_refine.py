@@ -50,7 +50,7 @@ def test_a_refinement_offset_learns_the_side_that_pays(monkeypatch):
     off_w = learned_aim.OffsetNet().init(jax.random.key(1), jnp.zeros(2))["params"]
     fitted = jax.jit(lambda w: learned_aim.fit_offset(jax.random.key(2), w, aim_w, PARAMS))(off_w)
     pucks = jnp.float32([[-6.0, 3.0], [-9.0, 1.5], [-4.0, -2.0], [-8.0, -3.5]])
-    x = learned_aim._scaled(pucks, PARAMS)
+    x = learned_aim.scaled_pucks(pucks, PARAMS)
     got = np.rad2deg(np.asarray(learned_aim.OffsetNet().apply({"params": fitted}, x)))
     np.testing.assert_allclose(got, [0.6, 0.6, -0.6, -0.6], atol=0.15)
 
