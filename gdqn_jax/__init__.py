@@ -18,6 +18,7 @@ from gdqn_jax.env import (
     make_params,
     step_autoreset,
 )
+from gdqn_jax.env import goals as goals_lib
 
 __version__ = "0.1.0"
 
@@ -36,8 +37,6 @@ def make(name: str = "AirHockeyStrike-v0", preset: str = "paper", goals: Any = N
         raise ValueError(f"unknown env {name!r}; available: {list(ENV_NAMES)}")
     params = make_params(preset, **overrides)
     if bare == "AirHockeyGoal-v0":
-        from gdqn_jax.env import goals as goals_lib
-
         dist = goals_lib.parse_goals("fixed" if goals is None else goals, params) if (
             goals is None or isinstance(goals, str)) else goals_lib.validate_goals(goals, params)
         return goals_lib.GoalStrikeEnv(preset), goals_lib.GoalParams(env=params, goals=dist)
@@ -50,10 +49,9 @@ def make(name: str = "AirHockeyStrike-v0", preset: str = "paper", goals: Any = N
 def as_gymnax(env):
     """The gymnax-compatible view (auto-resetting step, gymnax-like spaces) of a StrikeEnv or
     a GoalStrikeEnv."""
-    from gdqn_jax.env.goals import GoalStrikeEnv
     from gdqn_jax.wrappers.gymnax_view import GoalGymnaxView, GymnaxView
 
-    return GoalGymnaxView(env) if isinstance(env, GoalStrikeEnv) else GymnaxView(env)
+    return GoalGymnaxView(env) if isinstance(env, goals_lib.GoalStrikeEnv) else GymnaxView(env)
 
 
 def load_policy(run_dir, seed: int | None = None, point: int | None = None):

@@ -18,7 +18,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gdqn_jax.agents.gdqn import Guide, make_guide
 from gdqn_jax.env.params import FIXED_NAMES
+from gdqn_jax.env.state import state_from_obs
+from gdqn_jax.env.strike import StrikeEnv
+from gdqn_jax.evaluate import greedy_rollout
+from gdqn_jax.teachers import aimed, skill_teacher_action, teacher_action
 from gdqn_jax.teachers.aimed import AIM_MARGIN
 
 
@@ -52,15 +57,7 @@ _CACHE: dict[tuple, dict[str, float]] = {}
 
 def _rollout_scores(config, env, env_params, eval_set) -> dict[str, float]:
     """The guide the trainer builds for `config` (`gdqn.make_guide`), played alone."""
-    from gdqn_jax.agents.gdqn import Guide, make_guide
-    from gdqn_jax.env.state import state_from_obs
-    from gdqn_jax.evaluate import greedy_rollout
-    from gdqn_jax.teachers import aimed
-
     if config.goals:  # a goal run's teacher at the striking env's goal: direct at the centre
-        from gdqn_jax.env.strike import StrikeEnv
-        from gdqn_jax.teachers import skill_teacher_action, teacher_action
-
         env, env_params = StrikeEnv(config.preset), env_params.env
         bonus = float(config.aim_goal_bonus)
         guide = Guide(lambda state, plan, aim=None: skill_teacher_action(

@@ -21,6 +21,34 @@ import itertools
 import sys
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
+
+import gdqn_jax
+from gdqn_jax import plots, runs, sweep, threads, tracking
+from gdqn_jax.agents.common import check_point
+from gdqn_jax.agents.gdqn import TrainConfig
+from gdqn_jax.agents.option_sets import option_set
+from gdqn_jax.agents.registry import algo_module
+from gdqn_jax.baselines import reference_lines
+from gdqn_jax.env import fixed_layouts
+from gdqn_jax.env.params import FIELD_NAMES
+from gdqn_jax.env.strike import StrikeEnv
+from gdqn_jax.oracle import load_oracle
+from gdqn_jax.oracle import main as oracle_main
+from gdqn_jax.policy import check_layout, controller_policy, export_policy, load_policy, play
+from gdqn_jax.runner import (
+    NonFiniteLoss,
+    RunSpec,
+    build,
+    default_oracle,
+    default_oracle_random,
+    default_oracle_validation,
+    final_table,
+    metric_rows,
+    train_run,
+)
+
 EXIT_USAGE = 2
 
 
@@ -51,10 +79,6 @@ def _number(name: str, text: str) -> float:
 def split_sets(sets: dict[str, str], algo: str = "gdqn"):
     """Sort --set names into traced hyper-parameters (comma lists make a grid), env params and
     static config fields. Unknown names are an error."""
-    from gdqn_jax.agents.gdqn import TrainConfig
-    from gdqn_jax.agents.registry import algo_module
-    from gdqn_jax.env.params import FIELD_NAMES
-
     HPARAM_NAMES = algo_module(algo).HPARAM_NAMES  # noqa: N806
 
     fixed_by_flags = {"algo", "preset", "total_steps", "env_overrides"}
@@ -94,8 +118,6 @@ def split_sets(sets: dict[str, str], algo: str = "gdqn"):
 
 def apply_option_set(name: str, algo: str, points, env, cfg):
     """The option set `name` under the --set values (which win where both give a name)."""
-    from gdqn_jax.agents.option_sets import option_set
-
     try:
         base = option_set(name, algo)
     except ValueError as err:
@@ -112,15 +134,10 @@ def apply_option_set(name: str, algo: str, points, env, cfg):
 
 def _threads(spec) -> None:
     """Lay the run out on this process's cores before JAX's backend starts (gdqn_jax.threads)."""
-    from gdqn_jax import threads
-
     print(f"threading: {threads.configure(len(spec.batch))}", file=sys.stderr)
 
 
 def cmd_train(args) -> int:
-    from gdqn_jax import runs
-    from gdqn_jax.runner import RunSpec
-
     backends = _log_backends(args)
     if args.resume:
         folder = Path(args.resume)
@@ -147,8 +164,6 @@ def _log_backends(args) -> tuple[str, ...]:
     """The --log backends, checked (known, installed) before anything is written."""
     if not args.log:
         return ()
-    from gdqn_jax import tracking
-
     return tracking.parse_backends(args.log)
 
 
@@ -156,12 +171,8 @@ def _train(spec, out: Path, resume: bool, progress: bool, backends: tuple[str, .
            group: Path):
     """train_run, with the run logs of `backends` (gdqn_jax.tracking) fed every evaluation's
     rows and closed however the run ends."""
-    from gdqn_jax.runner import train_run
-
     if not backends:
         return train_run(spec, out, resume=resume, progress=progress)
-    from gdqn_jax import tracking
-
     logs = tracking.RunLogs(backends, out, tracking.group_name(group))
     try:
         if resume:  # a tracker that cannot start fails now, not after the first chunk
@@ -177,13 +188,6 @@ def _train(spec, out: Path, resume: bool, progress: bool, backends: tuple[str, .
 
 def spec_from_args(args, part_index: int = 0, part_count: int = 1):
     """A validated RunSpec from the train flags (ValueError naming what is wrong)."""
-    import gdqn_jax
-    from gdqn_jax import threads
-    from gdqn_jax.agents.common import check_point
-    from gdqn_jax.agents.gdqn import TrainConfig
-    from gdqn_jax.agents.registry import algo_module
-    from gdqn_jax.runner import RunSpec
-
     points, env, cfg = split_sets(_parse_sets(args.set), args.algo)
     if getattr(args, "hparams", None):
         points, env, cfg = apply_option_set(args.hparams, args.algo, points, env, cfg)
@@ -204,11 +208,7 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
         make_hparams(config.algo, **p)
         check_point(config, p)
     seeds = list(range(args.seed, args.seed + args.num_seeds))
-    from gdqn_jax.runner import default_oracle
-
     if getattr(args, "oracle", None):
-        from gdqn_jax.oracle import load_oracle
-
         try:
             table = load_oracle(args.oracle)
             oracle = {n: float(table[n]) for n in ("left", "middle", "right")}
@@ -216,8 +216,6 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
             raise UsageError(f"--oracle {args.oracle}: no fixed-layout oracle ({err})") from None
     else:
         oracle = default_oracle(config)
-    from gdqn_jax.runner import default_oracle_random, default_oracle_validation
-
     spec = RunSpec(config, points, seeds, part_index, part_count, oracle,
                    getattr(args, "hparams", None), default_oracle_random(config),
                    default_oracle_validation(config))
@@ -229,9 +227,6 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
 
 def cmd_sweep(args) -> int:
     """A sweep, possibly one process of several; resumes a part that has a checkpoint."""
-    from gdqn_jax import runs, sweep
-    from gdqn_jax.runner import RunSpec
-
     backends = _log_backends(args)
     if args.merge:
         rows = sweep.merge(args.merge)
@@ -261,19 +256,15 @@ def cmd_sweep(args) -> int:
 
 def finish(spec, out: Path, result, gif: bool = True, plot: bool = True) -> None:
     """The run folder's figure, the GIF of the learned strike and the printed table."""
-    from gdqn_jax import runs
-    from gdqn_jax.runner import final_table
-
     rows = runs.read_csv(out / "metrics.csv")
     if plot:
-        from gdqn_jax.baselines import reference_lines
-        from gdqn_jax.plots import option_set_name, plot_curves, point_labels, run_title
-
         config = spec.config
-        labels = point_labels(spec.points, option_set_name(spec.option_set) or config.algo)
+        labels = plots.point_labels(spec.points,
+                                    plots.option_set_name(spec.option_set) or config.algo)
         oracle, teacher = reference_lines(spec, result["program"])
-        plot_curves(rows, out / "curves.png", labels=labels, oracle=oracle, teacher=teacher,
-                    title=run_title(config.algo, config.preset, spec.option_set))
+        plots.plot_curves(rows, out / "curves.png", labels=labels, oracle=oracle,
+                          teacher=teacher,
+                          title=plots.run_title(config.algo, config.preset, spec.option_set))
     if gif:
         _learned_gif(result, out)
     print(final_table(rows, spec))
@@ -282,9 +273,6 @@ def finish(spec, out: Path, result, gif: bool = True, plot: bool = True) -> None
 
 def _learned_gif(result, out: Path) -> None:
     """The first batch element's greedy strike from the left layout, as a GIF."""
-    import jax
-    import jax.numpy as jnp
-
     try:
         from gdqn_jax.wrappers import render
     except ImportError:
@@ -296,8 +284,6 @@ def _learned_gif(result, out: Path) -> None:
     left = prog["eval_set"].fixed_layouts[0]
     greedy = jax.jit(lambda obs: trainer.policy(params, obs))
     if hasattr(env_params, "goals"):  # a goal run strikes at the centre, straight (y_g = 0)
-        from gdqn_jax.env.strike import StrikeEnv
-
         env, env_params = StrikeEnv(env.preset), env_params.env
         greedy = jax.jit(lambda obs: trainer.policy(params, jnp.concatenate([obs, jnp.zeros(2)])))
     if trainer.continuous:  # a continuous policy is drawn through the nearest grid action
@@ -308,11 +294,6 @@ def _learned_gif(result, out: Path) -> None:
 
 
 def cmd_eval(args) -> int:
-    import jax
-
-    from gdqn_jax import runs
-    from gdqn_jax.runner import RunSpec, build, final_table, metric_rows
-
     folder = Path(args.dir)
     if not (folder / "config.json").is_file():
         raise UsageError(f"{folder}: not a run folder (no config.json)")
@@ -330,8 +311,6 @@ def cmd_eval(args) -> int:
 def cmd_migrate(args) -> int:
     """Rewrite the checkpoint of a run folder (or of each part of a sweep folder) in the current
     format, keeping the old file beside it."""
-    from gdqn_jax import runs
-
     folder = Path(args.dir)
     folders = [folder] if (folder / runs.CHECKPOINT).is_file() else sorted(
         p.parent for p in folder.glob(f"part-*-of-*/{runs.CHECKPOINT}"))
@@ -369,16 +348,11 @@ def parse_layout(text: str) -> tuple[str, tuple[float, float] | None]:
 def cmd_play(args) -> int:
     """The greedy policy of one seed of a run from a layout: its return, steps and goal, and
     with --gif the strike drawn. Everything is checked before anything is written."""
-    from gdqn_jax.env import fixed_layouts
-    from gdqn_jax.policy import check_layout, load_policy, play
-
     name, xy = parse_layout(args.layout)
     if args.gif is not None and not args.gif.lower().endswith(".gif"):
         raise UsageError(f"--gif {args.gif!r}: the file name must end in .gif")
     policy = load_policy(args.dir, seed=args.seed, point=args.point)
     if args.controller:
-        from gdqn_jax.policy import controller_policy
-
         try:
             policy = controller_policy(policy)
         except ValueError as err:
@@ -410,8 +384,6 @@ def cmd_play(args) -> int:
 
 def cmd_export(args) -> int:
     """One element's policy of a run folder as a small file (gdqn_jax.export)."""
-    from gdqn_jax.policy import export_policy
-
     path, policy = export_policy(args.dir, args.out, seed=args.seed, point=args.point)
     print(f"wrote {path} ({path.stat().st_size:,} bytes): {policy.algo}, point {policy.point}, "
           f"seed {policy.seed}, env step {policy.env_steps}; play it with gdqn-jax play {path}")
@@ -419,9 +391,7 @@ def cmd_export(args) -> int:
 
 
 def cmd_oracle(argv) -> int:
-    from gdqn_jax import oracle
-
-    return oracle.main(argv)
+    return oracle_main(argv)
 
 
 def cmd_bench(argv) -> int:
@@ -509,8 +479,6 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_USAGE
     parser = build_parser()
     args = parser.parse_args(argv)
-    from gdqn_jax.runner import NonFiniteLoss
-
     commands = {"train": cmd_train, "eval": cmd_eval, "sweep": cmd_sweep,
                 "migrate": cmd_migrate, "play": cmd_play, "export": cmd_export}
     try:

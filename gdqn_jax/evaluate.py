@@ -16,6 +16,7 @@ from gdqn_jax.env import EnvParams, StrikeEnv, fixed_layouts
 from gdqn_jax.env.params import FIXED_NAMES
 from gdqn_jax.env.rollout import OnState, Rollout, rollout
 from gdqn_jax.env.state import observation, sample_layout
+from gdqn_jax.oracle.results import validation_layouts
 from gdqn_jax.teachers import teacher_for
 
 
@@ -54,8 +55,6 @@ def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: i
     keep = ~np.asarray(done).reshape(-1)
     val = None
     if num_validation:
-        from gdqn_jax.oracle.results import validation_layouts
-
         val = jnp.asarray(list(validation_layouts(params, num_validation).values()), jnp.float32)
     return EvalSet(random_layouts=layouts, fixed_layouts=fixed, q_states=jnp.asarray(obs[keep]),
                    validation_layouts=val)

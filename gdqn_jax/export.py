@@ -18,6 +18,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import jax
 import msgpack
 import numpy as np
 from flax import serialization
@@ -45,8 +46,6 @@ def policy_bytes(run_config: dict, point: int, seed: int, env_steps: int, params
 
 
 def _host(tree: Any) -> Any:
-    import jax
-
     return jax.tree.map(np.asarray, tree)
 
 

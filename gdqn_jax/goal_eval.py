@@ -21,6 +21,7 @@ from gdqn_jax.env.goals import SKILLS, skill_success, with_goal
 from gdqn_jax.env.params import EnvParams
 from gdqn_jax.env.rollout import rollout
 from gdqn_jax.env.strike import StrikeEnv
+from gdqn_jax.oracle.results import entries, goal_pairs, shipped_oracle
 
 GOAL_SPLITS = ("eval", "validation")
 NUM_PER_SKILL = 64  # the pairs of each skill in each shipped set
@@ -43,16 +44,12 @@ class GoalEvalSet(NamedTuple):
 def shipped_goal_oracle(preset: str, split: str):
     """The shipped goal oracle's content for a split (oracle/data/PRESET_goals_SPLIT.json), or
     None."""
-    from gdqn_jax.oracle.results import shipped_oracle
-
     return shipped_oracle(preset, f"goals_{split}")
 
 
 def make_goal_eval_set(params: EnvParams, preset: str, plain: bool) -> GoalEvalSet:
     """The pairs of both splits (`oracle.results.goal_pairs`, NUM_PER_SKILL layouts per skill),
     marked by the shipped oracle where `plain` (an unmodified preset) and a file is shipped."""
-    from gdqn_jax.oracle.results import entries, goal_pairs
-
     xy, goal, scored, groups = [], [], [], []
     for split in GOAL_SPLITS:
         layouts, goals = goal_pairs(params, split, NUM_PER_SKILL)
@@ -74,8 +71,6 @@ def goal_oracle_means(params: EnvParams, preset: str, plain: bool
                       ) -> dict[tuple[str, str], float]:
     """(split, skill) -> the shipped oracle's mean best return over the pairs the evaluation
     plays (the first NUM_PER_SKILL of each skill); {} where no file applies."""
-    from gdqn_jax.oracle.results import entries, goal_pairs
-
     if not plain:
         return {}
     out = {}

@@ -26,6 +26,14 @@ import numpy as np
 from flax import serialization
 
 from gdqn_jax import runs
+from gdqn_jax.agents import learned_aim
+from gdqn_jax.agents.common import make_env
+from gdqn_jax.agents.registry import algo_module, make_train
+from gdqn_jax.env.goals import SKILL_BANK, check_goal, scoring_band, with_goal
+from gdqn_jax.env.rollout import record_episode
+from gdqn_jax.env.state import state_from_obs
+from gdqn_jax.env.strike import StrikeEnv
+from gdqn_jax.export import default_path, policy_bytes, read_policy_file
 
 _PARTS = "part-*-of-*"
 
@@ -131,10 +139,6 @@ def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None 
     is read as `gdqn-jax train --resume` reads it (with a CheckpointMigrated warning).
     `run_dir` may also be a policy file that `gdqn-jax export` wrote (its seed and point, if
     given, must be the file's)."""
-    from gdqn_jax.agents.common import make_env
-    from gdqn_jax.agents.registry import algo_module, make_train
-    from gdqn_jax.export import read_policy_file
-
     if Path(run_dir).is_file():  # a policy file (read_policy_file refuses any other)
         folder = Path(run_dir)
         record = read_policy_file(folder)
@@ -244,8 +248,6 @@ def controller_policy(policy: Policy) -> Policy:
     flying the run's learned aim, refined by its offset network in an `aim_refine` run
     (`learned_aim.aim_controller`; no search, no impact model). `act` and `grid_act` are its
     grid action; `q` stays the run's Q-network. ValueError for a run without a learned aim."""
-    from gdqn_jax.agents import learned_aim
-
     nets = policy.params.get("params", {}) if isinstance(policy.params, dict) else {}
     if "aim" not in nets:
         raise ValueError(f"{policy.folder}: not a features=learned_aim run (no learned aim "
@@ -266,14 +268,10 @@ def play(policy: Policy, puck_xy, max_steps: int | None = None, goal=None) -> Pl
     network parameters as its argument, ended by the episode's end or after `max_steps`.
     A goal run's policy plays towards `goal` ([y_g, bank] or (skill, y_g); default: direct at
     the centre), under that goal's reward."""
-    from gdqn_jax.env.rollout import record_episode
-
     goal_run = hasattr(policy.env_params, "goals")
     env_params = policy.env_params.env if goal_run else policy.env_params
     xy = check_layout(puck_xy, env_params)
     if goal_run:
-        from gdqn_jax.env.goals import check_goal, with_goal
-
         g = jnp.asarray(check_goal((0.0, 0.0) if goal is None else goal, env_params))
         ep = record_episode(with_goal(env_params, g), xy, _goal_policy(policy.act_fn),
                             args=(policy.params, g), max_steps=max_steps)
@@ -291,8 +289,6 @@ def export_policy(run_dir: Path | str, out: Path | str | None = None, seed: int 
     """Write one element's policy of a run folder (or sweep folder) to `out` (default: beside
     the run's files). Returns (path, the Policy as load_policy gives it). ValueError (or
     RunFolderError) naming what is wrong, before anything is written."""
-    from gdqn_jax.export import default_path, policy_bytes
-
     if out is not None and Path(out).is_dir():
         raise ValueError(f"--out {out}: a folder; give the file to write")
     policy = load_policy(run_dir, seed=seed, point=point)
@@ -305,8 +301,6 @@ def export_policy(run_dir: Path | str, out: Path | str | None = None, seed: int 
 
 def candidate_goals(env_params, num_targets: int = 5) -> jax.Array:
     """[3 num_targets, 2] goals: each skill at num_targets targets evenly over the scoring band."""
-    from gdqn_jax.env.goals import SKILL_BANK, scoring_band
-
     if not isinstance(num_targets, int) or num_targets < 1:
         raise ValueError(f"num_targets = {num_targets!r}: must be an integer >= 1")
     band = scoring_band(env_params)
@@ -322,10 +316,6 @@ def skill_return(policy: Policy, obs, goal, reward_goal=None) -> jax.Array:
     obs [8] (the env is deterministic: the greedy policy's value there), simulated over the
     episode cap and scored against `reward_goal` (default: the striking env's own, direct at
     y_g = 0). Pure and jittable."""
-    from gdqn_jax.env.goals import with_goal
-    from gdqn_jax.env.state import state_from_obs
-    from gdqn_jax.env.strike import StrikeEnv
-
     params = policy.env_params.env
     goal = jnp.asarray(goal, jnp.float32)
     scored = with_goal(params, jnp.zeros(2) if reward_goal is None else reward_goal)

@@ -26,6 +26,7 @@ import dataclasses
 import itertools
 import json
 import math
+import os
 import platform
 import time
 from pathlib import Path
@@ -36,6 +37,17 @@ import msgpack
 import numpy as np
 
 from gdqn_jax import runs
+from gdqn_jax.agents.common import check_point
+from gdqn_jax.agents.gdqn import TrainConfig
+from gdqn_jax.agents.registry import algo_module
+from gdqn_jax.runner import (
+    RunSpec,
+    default_oracle,
+    default_oracle_random,
+    default_oracle_validation,
+    final_table,
+    train_run,
+)
 
 EXPERIMENTS_DIR = Path(__file__).resolve().parent.parent / "experiments"
 EXPERIMENT_FILE = "experiment.json"  # the resolved definition, written into the results folder
@@ -68,14 +80,6 @@ class Run:
     config: dict[str, Any]  # TrainConfig fields (total_steps included)
 
     def spec(self):
-        from gdqn_jax.agents.gdqn import TrainConfig
-        from gdqn_jax.runner import (
-            RunSpec,
-            default_oracle,
-            default_oracle_random,
-            default_oracle_validation,
-        )
-
         cfg = dict(self.config)
         if "hidden" in cfg:
             cfg["hidden"] = tuple(cfg["hidden"])
@@ -196,9 +200,6 @@ def parse_experiment(obj: dict, name: str, quick: bool = False) -> Experiment:
     exp = Experiment(name=results_name(name), title=obj.get("title", name), runs=runs, kind=kind,
                      quick=quick, figures=figures)
     for run in exp.runs:  # validate everything on the host before anything trains
-        from gdqn_jax.agents.common import check_point
-        from gdqn_jax.agents.registry import algo_module
-
         spec = run.spec()
         for p in spec.points:
             algo_module(run.algo).make_hparams(run.algo, **p)
@@ -246,8 +247,6 @@ def run_state(run: Run, folder: Path) -> tuple[str, int]:
     steps = checkpoint_steps(folder)
     if steps is None:
         return "new", 0
-    from gdqn_jax.runner import RunSpec
-
     stored = RunSpec.from_json(runs.read_json(folder / "config.json")).to_json()
     wanted = run.spec().to_json()
     if _comparable(stored) != _comparable(wanted):
@@ -265,8 +264,6 @@ def run_experiment(exp: Experiment, results: Path | str, *, progress: bool = Tru
     """Train every run of `exp` under results/<exp.name>/, resuming interrupted runs.
 
     Returns {run dir: 'new' | 'resume' | 'done'} (what was found before training)."""
-    from gdqn_jax.runner import final_table, train_run
-
     out = Path(results) / exp.name
     # check every folder first: a mismatch is an error before anything trains
     states = {run.dir: run_state(run, out / run.dir) for run in exp.runs}
@@ -453,8 +450,6 @@ def records(cols: list[str], rows: list[dict], as_markdown: bool = False) -> str
 def find_runs(results: Path | str) -> list[tuple[str, str, Path, list[str]]]:
     """(experiment name, run dir, folder, labels) of every run under results (via experiment.json;
     a bare run folder without one gets labels from its points)."""
-    from gdqn_jax.runner import RunSpec
-
     results = Path(results)
     found = []
     for exp_file in sorted(results.glob(f"*/{EXPERIMENT_FILE}")):
@@ -473,8 +468,6 @@ def find_runs(results: Path | str) -> list[tuple[str, str, Path, list[str]]]:
 
 def run_table(folder: Path, labels: list[str], prefix: str = "") -> tuple[list[dict], list]:
     """(summaries, markdown rows) of one run folder."""
-    from gdqn_jax.runner import RunSpec
-
     rows = runs.read_csv(folder / "metrics.csv")
     spec = RunSpec.from_json(runs.read_json(folder / "config.json"))
     wall = folder_wall_seconds(folder)
@@ -486,8 +479,6 @@ def run_table(folder: Path, labels: list[str], prefix: str = "") -> tuple[list[d
 def sweep_table(folder: Path, labels: list[str]) -> tuple[str, list[dict]]:
     """A sweep's table (markdown) and CSV rows: one per point, its hyper-parameters as columns,
     sorted by the final random-layout return (best first)."""
-    from gdqn_jax.runner import RunSpec
-
     spec = RunSpec.from_json(runs.read_json(folder / "config.json"))
     entries, body = run_table(folder, labels)
     names = sorted({k for p in spec.points for k in p})
@@ -511,8 +502,6 @@ def write_sweep_summary(folder: Path | str, labels: list[str]) -> Path:
 def machine_line(folder: Path) -> str:
     cfg = runs.read_json(folder / "config.json")
     v = cfg.get("versions", {})
-    import os
-
     return (f"{platform.machine()} {platform.system()}, {os.cpu_count()} CPU cores, "
             f"python {v.get('python', '?')}, jax {v.get('jax', '?')}")
 

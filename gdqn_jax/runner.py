@@ -19,14 +19,19 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from tqdm.auto import tqdm
 
 import gdqn_jax
-from gdqn_jax import runs
+from gdqn_jax import goal_eval, runs
 from gdqn_jax.agents import gdqn
 from gdqn_jax.agents.common import make_env
 from gdqn_jax.agents.registry import algo_module, make_train
+from gdqn_jax.env.params import make_params
 from gdqn_jax.env.strike import StrikeEnv
 from gdqn_jax.evaluate import FIXED_NAMES, make_eval_set, make_evaluate
+from gdqn_jax.goal_eval import goal_columns, goal_oracle_means
+from gdqn_jax.oracle.results import shipped_best_returns, shipped_oracle, summary
 from gdqn_jax.runs import RunSpec  # its home was this module; still importable from here
 
 METRIC_COLUMNS = [
@@ -52,8 +57,6 @@ def metric_columns(config) -> list[str]:
     """The columns of a run's metrics.csv: METRIC_COLUMNS, then the validation curve's where
     the run plays the validation layouts (older runs' files keep their columns), then a goal
     run's per-skill ones (`goal_eval.goal_columns`)."""
-    from gdqn_jax.goal_eval import goal_columns
-
     return (METRIC_COLUMNS + (VALIDATION_COLUMNS if config.num_validation_layouts else [])
             + (goal_columns() if getattr(config, "goals", "") else []))
 
@@ -130,8 +133,6 @@ def build(spec: RunSpec):
 def _goal_run_evaluate(config, params, eval_set, trainer, oracle_count: int):
     """A goal run's evaluation: the striking env's columns at the fixed goal (direct, y_g = 0),
     and the per-skill columns over the goal sets (`goal_eval`)."""
-    from gdqn_jax import goal_eval
-
     centre = jnp.zeros(2, jnp.float32)
 
     def with_centre(obs):
@@ -173,8 +174,6 @@ def default_oracle(config: gdqn.TrainConfig) -> dict[str, float] | None:
     cap = overrides.pop("max_steps_in_episode", None)
     if overrides or (cap is not None and cap < 150):
         return None
-    from gdqn_jax.oracle.results import shipped_best_returns
-
     table = shipped_best_returns(config.preset, "fixed")
     return {n: table[n] for n in FIXED_NAMES} if all(n in table for n in FIXED_NAMES) else None
 
@@ -187,8 +186,6 @@ def default_oracle_random(config: gdqn.TrainConfig) -> dict[str, float] | None:
     if default_oracle(config) is None or (config.num_eval_layouts, config.eval_seed) != (
             plain.num_eval_layouts, plain.eval_seed):
         return None
-    from gdqn_jax.oracle.results import shipped_oracle, summary
-
     data = shipped_oracle(config.preset, "eval")
     return None if data is None else summary(data)
 
@@ -200,8 +197,6 @@ def default_oracle_validation(config: gdqn.TrainConfig) -> dict[str, float] | No
     count = config.num_validation_layouts
     if not count or default_oracle(config) is None:
         return None
-    from gdqn_jax.oracle.results import shipped_oracle, summary
-
     data = shipped_oracle(config.preset, "validation")
     if data is None or len(data["layouts"]) < count:
         return None
@@ -215,8 +210,6 @@ def batch_sharding(batch_size: int):
     devices = jax.local_devices()
     if len(devices) < 2 or batch_size % len(devices):
         return None
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
     return NamedSharding(Mesh(np.asarray(devices), ("batch",)), PartitionSpec("batch"))
 
 
@@ -230,9 +223,6 @@ def metric_rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
     updates = np.asarray(host(ts.updates))
     goal_means = {}
     if getattr(spec.config, "goals", ""):
-        from gdqn_jax.env.params import make_params
-        from gdqn_jax.goal_eval import goal_oracle_means
-
         goal_means = goal_oracle_means(make_params(spec.config.preset), spec.config.preset,
                                        not spec.config.env_overrides)
     rows = []
@@ -346,8 +336,6 @@ def _postfix(rows, timing) -> dict[str, str]:
 
 
 def _progress(total, initial, enabled):
-    from tqdm.auto import tqdm
-
     return tqdm(total=total, initial=initial, unit="step", disable=not enabled,
                 desc="train", dynamic_ncols=True)
 

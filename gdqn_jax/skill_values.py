@@ -24,6 +24,9 @@ import jax.numpy as jnp
 from flax import struct
 
 from gdqn_jax.agents.learned_aim import AIM_HIDDEN, adam_fit, puck_input, scaled_pucks, spawn_pucks
+from gdqn_jax.env.state import state_at
+from gdqn_jax.env.strike import StrikeEnv
+from gdqn_jax.policy import candidate_goals, skill_return
 
 VALUE_PUCKS = 8192  # pucks flown towards every candidate goal (2048: 3 less on validation)
 VALUE_STEPS = 4000  # Adam steps of the regression (learned_aim.adam_fit's minibatches and rate)
@@ -61,17 +64,12 @@ class SkillValues:
 
 def reset_observation(puck: jax.Array, params) -> jax.Array:
     """The observation [8] of a reset with the puck at `puck` (the mallet at home)."""
-    from gdqn_jax.env.state import state_at
-    from gdqn_jax.env.strike import StrikeEnv
-
     return StrikeEnv().observation(state_at(params, puck))
 
 
 def flown_skill_returns(policy, pucks: jax.Array, goals: jax.Array) -> jax.Array:
     """[N, G]: the greedy episode's return from each puck's reset [N, 2] towards each goal
     [G, 2], scored by the striking env's reward (`policy.skill_return`)."""
-    from gdqn_jax.policy import skill_return
-
     params = policy.env_params.env
 
     def one(puck):
@@ -87,8 +85,6 @@ def fit_skill_values(policy, key: jax.Array, goals=None, num_pucks: int = VALUE_
     each flown towards every candidate goal (default `policy.candidate_goals`), and a
     SkillValueNet fitted to the returns by mean squared error (`steps` Adam steps). ValueError
     naming what is wrong: a run without goals, a count below 1."""
-    from gdqn_jax.policy import candidate_goals
-
     if not hasattr(policy.env_params, "goals"):
         raise ValueError("fit_skill_values: this run was not trained with goals "
                          "(TrainConfig.goals)")

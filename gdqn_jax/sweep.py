@@ -15,6 +15,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import jax
+
 from gdqn_jax import runs
 from gdqn_jax.runner import RunSpec, metric_columns
 
@@ -38,8 +40,6 @@ def distributed_init(coordinator: str | None, num_processes: int, process_id: in
         raise ValueError("--coordinator host:port is required with --num-processes > 1")
     if not 0 <= process_id < num_processes:
         raise ValueError(f"--process-id {process_id}: must lie in [0, {num_processes})")
-    import jax
-
     jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes,
                                process_id=process_id,
                                shutdown_timeout_seconds=SHUTDOWN_TIMEOUT_S)

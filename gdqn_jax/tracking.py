@@ -32,6 +32,7 @@ from typing import Any
 from urllib.parse import urlparse
 
 from gdqn_jax import runs
+from gdqn_jax.runner import METRIC_COLUMNS, VALIDATION_COLUMNS, RunSpec
 
 INSTALL = "pip install -e '.[log]'"
 # backend -> (the module it imports, the package that provides it)
@@ -230,8 +231,6 @@ class RunLogs:
     def open(self) -> None:
         if self._logs is not None:
             return
-        from gdqn_jax.runner import RunSpec
-
         run_config = runs.read_json(self.out / "config.json")
         batch = RunSpec.from_json(run_config).batch
         self._logs = []
@@ -241,8 +240,6 @@ class RunLogs:
             self._logs.append(log)
 
     def __call__(self, rows: list[dict]) -> None:
-        from gdqn_jax.runner import METRIC_COLUMNS, VALIDATION_COLUMNS
-
         self.open()
         for row in rows:
             step, values = row_values(row, METRIC_COLUMNS + VALIDATION_COLUMNS)

@@ -183,3 +183,22 @@ def _private_crossings() -> list[str]:
 
 def test_no_private_name_crosses_a_module():
     assert _private_crossings() == []
+
+
+def function_level_imports() -> list[str]:
+    """Every import statement inside a function body of the package, as `path:line`."""
+    out = []
+    for path in sorted(ROOT.rglob("*.py")):
+        for fn in ast.walk(ast.parse(path.read_text())):
+            if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                out += [f"{path.relative_to(ROOT.parent)}:{node.lineno}" for node in ast.walk(fn)
+                        if isinstance(node, (ast.Import, ast.ImportFrom))]
+    return sorted(set(out))
+
+
+def test_at_most_40_function_level_imports():
+    """A function-level import keeps an optional dependency optional (matplotlib, PIL, the
+    Gymnasium registration, SB3, wandb, TensorBoard) or keeps the package top level light."""
+    found = function_level_imports()
+    assert found, "the counter counts"
+    assert len(found) <= 40, f"{len(found)} function-level imports:\n" + "\n".join(found)

@@ -40,7 +40,7 @@ import jax
 import jax.numpy as jnp
 
 from gdqn_jax.env import rewards
-from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS, EnvParams
+from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS, OBS_SIZE, EnvParams, make_params
 from gdqn_jax.teachers import aimed
 
 FEATURES = ("raw", "geom", "line", "learned_aim", "aim", "advice")
@@ -128,8 +128,6 @@ def _one(obs, theta, params: EnvParams, kind: str, goal_bonus: float, search: st
 
 def feature_size(kind: str) -> int:
     """The width of the named feature set (read off its function's output shape)."""
-    from gdqn_jax.env.params import OBS_SIZE, make_params
-
     example = jax.ShapeDtypeStruct((OBS_SIZE,), jnp.float32)
     aim = jax.ShapeDtypeStruct((), jnp.float32) if kind == "learned_aim" else None
     return jax.eval_shape(make_features(kind, make_params("paper")), example, aim).shape[-1]

@@ -18,6 +18,10 @@ import json
 from pathlib import Path
 from typing import Any
 
+from gdqn_jax.agents.common import TrainConfig
+from gdqn_jax.agents.registry import algo_module
+from gdqn_jax.env.params import FIELD_NAMES
+
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 KEYS = ("hparams", "config", "env")
 # Fixed by their own flags (--algo, --preset, --total-steps), not by a set.
@@ -30,10 +34,6 @@ def shipped() -> list[str]:
 
 
 def _names(section: str, algo: str) -> set[str]:
-    from gdqn_jax.agents.common import TrainConfig
-    from gdqn_jax.agents.registry import algo_module
-    from gdqn_jax.env.params import FIELD_NAMES
-
     if section == "hparams":
         return set(algo_module(algo).HPARAM_NAMES)
     if section == "config":

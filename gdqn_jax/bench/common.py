@@ -14,6 +14,7 @@ import numpy as np
 
 import gdqn_jax
 from gdqn_jax.agents import gdqn
+from gdqn_jax.runner import package_versions as core_versions
 
 PARTS = ("env", "ceiling", "trainer", "tables", "peers", "sweep")
 TARGETS = {  # the speed each ratio should reach on a 2-core CPU
@@ -162,8 +163,6 @@ def load_average() -> list[float] | None:
 
 
 def package_versions() -> dict[str, str]:
-    from gdqn_jax.runner import package_versions as core_versions
-
     out = core_versions()
     for name in PACKAGES:
         if name not in out:

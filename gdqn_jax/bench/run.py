@@ -26,6 +26,7 @@ from gdqn_jax.bench.report import compute_ratios, summary, targets_met
 from gdqn_jax.bench.sweep import bench_sweep, worker_spin, worker_sweep
 from gdqn_jax.bench.trainer import fmt_tables, run_single, worker_single
 from gdqn_jax.bench.workers import RESULT_PREFIX
+from gdqn_jax.runs import write_json
 
 
 def check_parts(parts) -> tuple[str, ...]:
@@ -189,8 +190,6 @@ def main(argv: list[str] | None = None) -> int:
     if report["figures"].get("peers", {}).get("sb3", {}).get("status") == "not installed":
         print(f"SB3 DQN was not measured: {INSTALL_HINT}")
     if args.out:
-        from gdqn_jax.runs import write_json
-
         write_json(args.out, report)
         print(f"wrote {args.out}")
     return 0

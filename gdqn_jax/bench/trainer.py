@@ -14,12 +14,17 @@ compares like with like."""
 
 from __future__ import annotations
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import NamedSharding
+from jax.sharding import PartitionSpec as P
 
 import gdqn_jax
 from gdqn_jax.agents.registry import algo_module, make_train
+from gdqn_jax.bench.ceiling import bench_ceiling
 from gdqn_jax.bench.common import (
     THREADINGS,
     BenchConfig,
@@ -30,6 +35,7 @@ from gdqn_jax.bench.common import (
     usable_cores,
 )
 from gdqn_jax.bench.workers import run_worker
+from gdqn_jax.runner import batch_sharding
 
 SINGLE_KINDS = ("ceiling", "trainer", "trainer_vmap", "tables")
 
@@ -65,9 +71,6 @@ def make_batched(cfg: BenchConfig, seeds: int, chunk_steps: int, devices: int = 
     run_chunk = jax.vmap(trainer.run_chunk)
     init = jax.vmap(trainer.init)
     if devices > 1:
-        from jax.sharding import NamedSharding
-        from jax.sharding import PartitionSpec as P
-
         if seeds % devices:
             raise ValueError(f"seeds = {seeds} is not a multiple of devices = {devices}")
         mesh = jax.make_mesh((devices,), ("batch",), devices=jax.devices()[:devices])
@@ -81,8 +84,6 @@ def make_batched(cfg: BenchConfig, seeds: int, chunk_steps: int, devices: int = 
         sharding = NamedSharding(mesh, P("batch"))
         hp, keys = jax.device_put((hp, keys), sharding)
     elif runner_layout:
-        from gdqn_jax.runner import batch_sharding
-
         sharding = batch_sharding(seeds)
         if sharding is not None:
             hp, keys = jax.device_put((hp, keys), sharding)
@@ -177,12 +178,8 @@ def tables_row(tables: dict | None, num_envs: int) -> dict | None:
 def worker_single(cfg: BenchConfig, kinds, emit, note: dict) -> None:
     """The one-seed measurements `kinds` in turn in this process, each emitted with the
     process's threading."""
-    import os
-
     for kind in kinds:
         if kind == "ceiling":
-            from gdqn_jax.bench.ceiling import bench_ceiling
-
             r = bench_ceiling(cfg)
         elif kind == "trainer":
             r = bench_trainer(cfg)

@@ -11,9 +11,11 @@ import os
 import tempfile
 from pathlib import Path
 
+import jax
 import numpy as np
 
 from gdqn_jax.env import actions as actions_lib
+from gdqn_jax.env import physics
 
 
 def _stack_states(states_seq):
@@ -151,10 +153,6 @@ def _puck_path(params, pos, vel) -> np.ndarray:
     try:
         from gdqn_jax.wrappers.render import puck_path
     except ImportError:
-        import jax
-
-        from gdqn_jax.env import physics
-
         cross = physics.goal_crossing(pos, vel, params)
         t_end = float(cross.time) if bool(cross.crosses) else 2.0
         times = np.linspace(0.0, t_end, 200, dtype=np.float32)

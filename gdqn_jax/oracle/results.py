@@ -26,6 +26,7 @@ import math
 import sys
 import time
 from collections.abc import Mapping, Sequence
+from importlib import resources
 from pathlib import Path
 
 import jax
@@ -301,8 +302,6 @@ def shipped_oracle(preset: str, kind: str) -> dict | None:
     three test layouts; "eval": the first random evaluation layouts; "validation": the first
     validation layouts), read and checked by
     `read_oracle`; None if the package ships none."""
-    from importlib import resources
-
     path = resources.files("gdqn_jax.oracle") / "data" / f"{preset}_{kind}.json"
     if not path.is_file():
         return None

@@ -20,6 +20,7 @@ import jax
 import numpy as np
 from gymnasium import spaces
 
+from gdqn_jax import make
 from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams
 from gdqn_jax.wrappers.gymnax_view import observation_bounds
 from gdqn_jax.wrappers.registration import ENV_ID, register_envs  # noqa: F401
@@ -135,8 +136,6 @@ class AirHockeyStrikeGym(gymnasium.Env):
 
     def __init__(self, preset: str = "paper", render_mode: str | None = None,
                  render_width: int = 480, **overrides: Any):
-        from gdqn_jax import make  # deferred: gdqn_jax imports this module while initialising
-
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode = {render_mode!r}; available: {self.metadata['render_modes']} or None"

@@ -23,6 +23,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from gdqn_jax import make
 from gdqn_jax.env.params import NUM_ACTIONS
 from gdqn_jax.env.strike import StrikeEnv
 from gdqn_jax.wrappers.gym import RESET_OPTIONS, check_puck_xy, draw_key_seed, observation_space
@@ -79,8 +80,6 @@ class AirHockeyStrikeVectorGym(VectorEnv):
 
     def __init__(self, num_envs: int, preset: str = "paper", render_mode: str | None = None,
                  **overrides: Any):
-        from gdqn_jax import make  # deferred: gdqn_jax imports the gym module while initialising
-
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs = {num_envs!r}: must be a positive int")
         if render_mode is not None:
