@@ -19,14 +19,20 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from tqdm.auto import tqdm
 
 import gdqn_jax
-from gdqn_jax import runs
+from gdqn_jax import goal_eval, runs
 from gdqn_jax.agents import gdqn
 from gdqn_jax.agents.common import make_env
-from gdqn_jax.agents.registry import algo_module
+from gdqn_jax.agents.registry import algo_module, make_train
+from gdqn_jax.env.params import make_params
 from gdqn_jax.env.strike import StrikeEnv
 from gdqn_jax.evaluate import FIXED_NAMES, make_eval_set, make_evaluate
+from gdqn_jax.goal_eval import goal_columns, goal_oracle_means
+from gdqn_jax.oracle.results import shipped_best_returns, shipped_oracle, summary
+from gdqn_jax.runs import RunSpec  # its home was this module; still importable from here
 
 METRIC_COLUMNS = [
     "point", "seed", "env_steps", "episodes", "updates", "train_return", "train_goal_rate",
@@ -51,8 +57,6 @@ def metric_columns(config) -> list[str]:
     """The columns of a run's metrics.csv: METRIC_COLUMNS, then the validation curve's where
     the run plays the validation layouts (older runs' files keep their columns), then a goal
     run's per-skill ones (`goal_eval.goal_columns`)."""
-    from gdqn_jax.goal_eval import goal_columns
-
     return (METRIC_COLUMNS + (VALIDATION_COLUMNS if config.num_validation_layouts else [])
             + (goal_columns() if getattr(config, "goals", "") else []))
 
@@ -75,68 +79,11 @@ def stack_points(points: list):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *points)
 
 
-@dataclasses.dataclass
-class RunSpec:
-    """What a run folder is: enough to rebuild the program and resume it exactly."""
-
-    config: gdqn.TrainConfig
-    points: list[dict[str, float]]  # one dict of hyper-parameters per sweep point
-    seeds: list[int]
-    # A multi-process sweep: this process owns every part_count-th element from part_index.
-    part_index: int = 0
-    part_count: int = 1
-    # The oracle's best returns on the fixed layouts ({name: return}); metrics.csv then gains
-    # optimality = policy's return / oracle's, per layout and averaged. None: see default_oracle.
-    oracle: dict[str, float] | None = None
-    option_set: str | None = None  # the --hparams set the run was built from (a record only)
-    # The oracle on the first `count` random evaluation layouts: {"count", "best_return" (their
-    # mean), "goal_rate"}; metrics.csv then gains optimality_random. None: see default_oracle.
-    oracle_random: dict[str, float] | None = None
-    # The validation oracle on the run's validation layouts ({"count", "best_return",
-    # "goal_rate"}); metrics.csv then gains optimality_validation. See default_oracle_validation.
-    oracle_validation: dict[str, float] | None = None
-
-    @property
-    def full_batch(self) -> list[tuple[int, int]]:
-        """(point index, seed) of every element of the sweep, points outermost."""
-        return [(p, s) for p in range(len(self.points)) for s in self.seeds]
-
-    @property
-    def batch(self) -> list[tuple[int, int]]:
-        """The elements this process trains."""
-        return self.full_batch[self.part_index::self.part_count]
-
-    def to_json(self) -> dict:
-        cfg = dataclasses.asdict(self.config)
-        cfg["hidden"] = list(cfg["hidden"])
-        cfg["env_overrides"] = [list(kv) for kv in cfg["env_overrides"]]
-        return {"config": cfg, "points": self.points, "seeds": self.seeds,
-                "part_index": self.part_index, "part_count": self.part_count,
-                "oracle": self.oracle, "option_set": self.option_set,
-                "oracle_random": self.oracle_random,
-                **({"oracle_validation": self.oracle_validation}
-                   if self.oracle_validation else {})}
-
-    @staticmethod
-    def from_json(obj: dict) -> RunSpec:
-        try:
-            cfg = dict(obj["config"])
-            cfg["hidden"] = tuple(cfg["hidden"])
-            cfg["env_overrides"] = tuple(tuple(kv) for kv in cfg["env_overrides"])
-            return RunSpec(gdqn.TrainConfig(**cfg), list(obj["points"]), list(obj["seeds"]),
-                           int(obj.get("part_index", 0)), int(obj.get("part_count", 1)),
-                           obj.get("oracle"), obj.get("option_set"),
-                           obj.get("oracle_random"), obj.get("oracle_validation"))
-        except (KeyError, TypeError) as err:
-            raise runs.RunFolderError(f"config.json is not a gdqn_jax run spec ({err})") from None
-
-
 def build(spec: RunSpec):
     """The env, the trainer and the batched, compiled functions of a run."""
     config = spec.config
     env, env_params = make_env(config)
-    algo = algo_module(config.algo)
-    trainer = algo.make_train(config, env, env_params)
+    trainer = make_train(config, env, env_params)
     eval_set = _eval_set(config.preset, tuple(tuple(kv) for kv in config.env_overrides),
                          config.num_eval_layouts, config.eval_seed, config.num_validation_layouts)
     oracle_count = int(spec.oracle_random["count"]) if spec.oracle_random else 0
@@ -145,7 +92,7 @@ def build(spec: RunSpec):
     else:
         evaluate = make_evaluate(env, env_params, eval_set, trainer.policy, trainer.value,
                                  trainer.continuous, oracle_count)
-    hp_points = [algo.make_hparams(config.algo, **p) for p in spec.points]
+    hp_points = [algo_module(config.algo).make_hparams(config.algo, **p) for p in spec.points]
     batch = spec.batch
     if not batch:
         raise ValueError(f"process {spec.part_index} of {spec.part_count} owns no sweep element")
@@ -186,8 +133,6 @@ def build(spec: RunSpec):
 def _goal_run_evaluate(config, params, eval_set, trainer, oracle_count: int):
     """A goal run's evaluation: the striking env's columns at the fixed goal (direct, y_g = 0),
     and the per-skill columns over the goal sets (`goal_eval`)."""
-    from gdqn_jax import goal_eval
-
     centre = jnp.zeros(2, jnp.float32)
 
     def with_centre(obs):
@@ -229,8 +174,6 @@ def default_oracle(config: gdqn.TrainConfig) -> dict[str, float] | None:
     cap = overrides.pop("max_steps_in_episode", None)
     if overrides or (cap is not None and cap < 150):
         return None
-    from gdqn_jax.oracle.results import shipped_best_returns
-
     table = shipped_best_returns(config.preset, "fixed")
     return {n: table[n] for n in FIXED_NAMES} if all(n in table for n in FIXED_NAMES) else None
 
@@ -243,8 +186,6 @@ def default_oracle_random(config: gdqn.TrainConfig) -> dict[str, float] | None:
     if default_oracle(config) is None or (config.num_eval_layouts, config.eval_seed) != (
             plain.num_eval_layouts, plain.eval_seed):
         return None
-    from gdqn_jax.oracle.results import shipped_oracle, summary
-
     data = shipped_oracle(config.preset, "eval")
     return None if data is None else summary(data)
 
@@ -256,8 +197,6 @@ def default_oracle_validation(config: gdqn.TrainConfig) -> dict[str, float] | No
     count = config.num_validation_layouts
     if not count or default_oracle(config) is None:
         return None
-    from gdqn_jax.oracle.results import shipped_oracle, summary
-
     data = shipped_oracle(config.preset, "validation")
     if data is None or len(data["layouts"]) < count:
         return None
@@ -271,12 +210,10 @@ def batch_sharding(batch_size: int):
     devices = jax.local_devices()
     if len(devices) < 2 or batch_size % len(devices):
         return None
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
     return NamedSharding(Mesh(np.asarray(devices), ("batch",)), PartitionSpec("batch"))
 
 
-def _rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
+def metric_rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
     host = jax.device_get
     ev = {k: np.asarray(v) for k, v in host(evals).items()}
     cm = None if chunk_metrics is None else {k: np.asarray(v) for k, v in
@@ -286,9 +223,6 @@ def _rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
     updates = np.asarray(host(ts.updates))
     goal_means = {}
     if getattr(spec.config, "goals", ""):
-        from gdqn_jax.env.params import make_params
-        from gdqn_jax.goal_eval import goal_oracle_means
-
         goal_means = goal_oracle_means(make_params(spec.config.preset), spec.config.preset,
                                        not spec.config.env_overrides)
     rows = []
@@ -343,7 +277,7 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
         done_steps = meta["env_steps"]
     else:
         ts = template
-        rows = _rows(spec, ts, None, prog["evaluate"](ts.params))
+        rows = metric_rows(spec, ts, None, prog["evaluate"](ts.params))
         timings, done_steps = [], 0
         runs.write_json(out / "config.json", {**spec.to_json(), "versions": package_versions(),
                                              "env_params": _env_params_json(prog["env_params"]),
@@ -371,7 +305,7 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
                 f"checkpoint (step {done_steps}) is kept in {out}"
             )
         evals = prog["evaluate"](new_ts.params)
-        new_rows = _rows(spec, new_ts, cm, evals)
+        new_rows = metric_rows(spec, new_ts, cm, evals)
         t2 = time.perf_counter()
         ts = new_ts
         done_steps += config.chunk_steps
@@ -402,8 +336,6 @@ def _postfix(rows, timing) -> dict[str, str]:
 
 
 def _progress(total, initial, enabled):
-    from tqdm.auto import tqdm
-
     return tqdm(total=total, initial=initial, unit="step", disable=not enabled,
                 desc="train", dynamic_ncols=True)
 

@@ -78,3 +78,127 @@ def test_the_package_has_no_import_circle():
     assert "gdqn_jax.env.state" in edges["gdqn_jax.env.strike"]  # the graph is read
     cycle = find_cycle(edges)
     assert cycle is None, " -> ".join(cycle)
+
+
+def _reach(edges: dict[str, set[str]], start: str) -> set[str]:
+    seen, todo = set(), [start]
+    while todo:
+        for m in edges.get(todo.pop(), ()):
+            if m not in seen:
+                seen.add(m)
+                todo.append(m)
+    return seen
+
+
+def test_the_env_core_imports_no_teacher_wrapper_or_agent():
+    edges = graph()
+    core = {n for n in edges if n == "gdqn_jax.env" or n.startswith("gdqn_jax.env.")}
+    assert "gdqn_jax.env.goals" in core
+    upper = ("gdqn_jax.teachers", "gdqn_jax.wrappers", "gdqn_jax.agents")
+    for name in sorted(core):
+        above = sorted(m for m in _reach(edges, name) if m.startswith(upper))
+        assert not above, f"{name} reaches {above}"
+    # the teachers sit on the env core alone
+    for name in (n for n in edges if n.startswith("gdqn_jax.teachers")):
+        assert not [m for m in _reach(edges, name) if m.startswith(upper[1:])], name
+
+
+def _third_party(path: Path) -> set[str]:
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            found.add(node.module.split(".")[0])
+    return found
+
+
+def test_the_env_core_names_no_gymnasium_or_pil():
+    modules = _modules()
+    for name, path in modules.items():
+        if name == "gdqn_jax.env" or name.startswith("gdqn_jax.env."):
+            assert not _third_party(path) & {"gymnasium", "PIL"}, name
+
+
+def test_importing_the_env_imports_no_gymnasium_or_pil_and_registers_nothing():
+    import subprocess
+    import sys
+
+    code = ("import sys, gdqn_jax.env; "
+            "assert 'gymnasium' not in sys.modules and 'PIL' not in sys.modules, "
+            "sorted(m for m in sys.modules if m.split('.')[0] in ('gymnasium', 'PIL')); "
+            "assert not [m for m in sys.modules if m.startswith(('gdqn_jax.wrappers', "
+            "'gdqn_jax.teachers', 'gdqn_jax.agents'))]; "
+            "import gymnasium; "
+            "assert 'gdqn_jax/AirHockeyStrike-v0' in gymnasium.registry; "
+            "assert 'gdqn_jax/AirHockeyGoal-v0' in gymnasium.registry")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+    # and the other order: Gymnasium first, then the package
+    code = ("import gymnasium, gdqn_jax; "
+            "assert 'gdqn_jax/AirHockeyStrike-v0' in gymnasium.registry")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_loading_a_policy_reaches_no_training_loop_and_the_drawing_no_run_folder():
+    edges = graph()
+    assert "gdqn_jax.runner" not in _reach(edges, "gdqn_jax.policy")
+    for name in ("gdqn_jax.wrappers.render", "gdqn_jax.oracle.results"):
+        assert "gdqn_jax.runs" not in _reach(edges, name), name
+    # the trainer is handed the oracle's plans (agents.registry.make_train), it reads no file
+    assert not [m for m in _reach(edges, "gdqn_jax.agents.gdqn") if m.startswith("gdqn_jax.oracle")]
+
+
+def _private_crossings() -> list[str]:
+    """`from gdqn_jax.m import _name` and `m._name` (m a package module bound by an import) in
+    one package module naming another's private name."""
+    modules = _modules()
+    out = []
+    for name, path in modules.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        tree = ast.parse(path.read_text())
+        bound = {}  # a local name -> the package module it is
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1]
+                                    + ([base] if base else []))
+                if not base.startswith("gdqn_jax"):
+                    continue
+                for alias in node.names:
+                    if f"{base}.{alias.name}" in modules:
+                        bound[alias.asname or alias.name] = f"{base}.{alias.name}"
+                    elif alias.name.startswith("_") and not alias.name.startswith("__"):
+                        out.append(f"{name}: from {base} import {alias.name}")
+            elif isinstance(node, ast.Import):
+                bound |= {a.asname or a.name: a.name for a in node.names
+                          if a.name.startswith("gdqn_jax")}
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and node.attr.startswith("_")
+                    and not node.attr.startswith("__") and isinstance(node.value, ast.Name)
+                    and bound.get(node.value.id, name) != name):
+                out.append(f"{name}: {bound[node.value.id]}.{node.attr}")
+    return out
+
+
+def test_no_private_name_crosses_a_module():
+    assert _private_crossings() == []
+
+
+def function_level_imports() -> list[str]:
+    """Every import statement inside a function body of the package, as `path:line`."""
+    out = []
+    for path in sorted(ROOT.rglob("*.py")):
+        for fn in ast.walk(ast.parse(path.read_text())):
+            if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                out += [f"{path.relative_to(ROOT.parent)}:{node.lineno}" for node in ast.walk(fn)
+                        if isinstance(node, (ast.Import, ast.ImportFrom))]
+    return sorted(set(out))
+
+
+def test_at_most_40_function_level_imports():
+    """A function-level import keeps an optional dependency optional (matplotlib, PIL, the
+    Gymnasium registration, SB3, wandb, TensorBoard) or keeps the package top level light."""
+    found = function_level_imports()
+    assert found, "the counter counts"
+    assert len(found) <= 40, f"{len(found)} function-level imports:\n" + "\n".join(found)

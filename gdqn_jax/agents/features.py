@@ -22,7 +22,7 @@ rotations itself for every layout. The feature sets, each a pure function of one
   which the Q-network computes from the puck and hands in (`aim`, required). At run time:
   the observation and a small network, no search, no impact model, no teacher.
 - ``aim``: geom, plus the aimed teacher's chosen contact normal for this puck
-  (`gdqn_jax.env.aimed.aim`: a function of the puck and the params alone) and the contact point
+  (`gdqn_jax.teachers.aimed.aim`: a function of the puck and the params alone) and the contact point
   and run-up start it implies, relative to the mallet. This hands the network the aim of a
   hand-made planner; the control (approach, run-up, timing) is still its to learn.
 - ``advice``: aim, plus the aimed teacher's grid action in this state, one-hot over the 25
@@ -39,8 +39,9 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from gdqn_jax.env import aimed, rewards
-from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS, EnvParams
+from gdqn_jax.env import rewards
+from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS, OBS_SIZE, EnvParams, make_params
+from gdqn_jax.teachers import aimed
 
 FEATURES = ("raw", "geom", "line", "learned_aim", "aim", "advice")
 AIMED = ("learned_aim", "aim", "advice")  # the sets that take an aim
@@ -97,7 +98,7 @@ def _plan_features(m, p, theta, params: EnvParams, advised=None) -> jax.Array:
     """The contact normal of angle theta, the contact point and the run-up start relative to
     the mallet, the strike's y sign, and the advised grid action one-hot where given."""
     pos = params.x_max
-    n, c, sign, start, _, _ = aimed._plan_axes(p, theta, params)
+    n, c, sign, start, _, _ = aimed.plan_axes(p, theta, params)
     parts = [n, (c - m) / pos, (start - m) / pos, sign[1:]]
     if advised is not None:
         parts.append(jax.nn.one_hot(advised, NUM_ACTIONS, dtype=jnp.float32))
@@ -127,8 +128,6 @@ def _one(obs, theta, params: EnvParams, kind: str, goal_bonus: float, search: st
 
 def feature_size(kind: str) -> int:
     """The width of the named feature set (read off its function's output shape)."""
-    from gdqn_jax.env.params import OBS_SIZE, make_params
-
     example = jax.ShapeDtypeStruct((OBS_SIZE,), jnp.float32)
     aim = jax.ShapeDtypeStruct((), jnp.float32) if kind == "learned_aim" else None
     return jax.eval_shape(make_features(kind, make_params("paper")), example, aim).shape[-1]
@@ -137,7 +136,7 @@ def feature_size(kind: str) -> int:
 def make_features(kind: str, params: EnvParams, goal_bonus: float = 0.0,
                   aim_search: str = "grid", aim_margin=None):
     """`features(obs[..., 8], aim=None) -> [..., feature_size(kind)]` float32, for the named set.
-    `goal_bonus` is the aim's (`gdqn_jax.env.aimed.aim`), so that the aim features show the
+    `goal_bonus` is the aim's (`gdqn_jax.teachers.aimed.aim`), so that the aim features show the
     aim of the teacher that guides (TrainConfig.aim_goal_bonus), and `aim_search` its search
     (TrainConfig.aim_search) with its margin `aim_margin` (rad; None: aimed.AIM_MARGIN,
     TrainConfig.aim_margin). `aim` ([...], the aim and

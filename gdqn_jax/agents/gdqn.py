@@ -60,12 +60,12 @@ from gdqn_jax.agents.common import (  # noqa: F401  (re-exported: their home was
 from gdqn_jax.agents.features import make_features, obs_scale
 from gdqn_jax.agents.hyper import build_hparams, checker
 from gdqn_jax.agents.networks import QNetwork
-from gdqn_jax.env import EnvParams, StrikeEnv, aimed, step_autoreset
+from gdqn_jax.env import EnvParams, StrikeEnv, step_autoreset
 from gdqn_jax.env import goals as goals_lib
 from gdqn_jax.env.goals import GoalParams
 from gdqn_jax.env.params import FIXED_NAMES, NUM_ACTIONS
-from gdqn_jax.oracle.planner import NO_OP
-from gdqn_jax.oracle.results import shipped_oracle_plans
+from gdqn_jax.env.rollout import NO_OP
+from gdqn_jax.teachers import aimed, teacher_for
 
 
 @struct.dataclass
@@ -281,20 +281,27 @@ def _start_anywhere(key, obs, env_state, guided):
     return obs, env_state, None
 
 
-def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Guide:
+def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
+               oracle_plans=None) -> Guide:
     """"paper": the Section 4.5 teacher (head for the puck at top speed). "aimed": the aimed
-    teacher of `gdqn_jax.env.aimed` (comes round onto the puck-goal line at full diagonal
+    teacher of `gdqn_jax.teachers.aimed` (comes round onto the puck-goal line at full diagonal
     speed). "oracle": the shipped oracle plans of the preset's fixed layouts, replayed open
-    loop; a guided episode then starts on one of those layouts (`plan` is its index)."""
+    loop; a guided episode then starts on one of those layouts (`plan` is its index). The plans
+    are passed in (`oracle_plans`: {fixed layout: {"actions", "puck_xy"}}, as
+    `oracle.shipped_oracle_plans(preset)` reads them; `registry.make_train` passes them)."""
     if config.teacher == "paper":
-        return Guide(lambda state, plan, aim=None: env.teacher_action(state, env_params),
+        teacher = teacher_for(env)
+        return Guide(lambda state, plan, aim=None: teacher(state, env_params),
                      _start_anywhere)
     if config.teacher == "aimed":
         bonus, search = float(config.aim_goal_bonus), config.aim_search
         margin = float(config.aim_margin)
         return Guide(lambda state, plan, aim=None: aimed.aimed_teacher_action(
             state, env_params, bonus, aim, search, margin), _start_anywhere)
-    table = shipped_oracle_plans(config.preset)
+    if oracle_plans is None:
+        raise ValueError("teacher='oracle': the guide needs the oracle's plans (oracle_plans="
+                         "gdqn_jax.oracle.shipped_oracle_plans(preset))")
+    table = oracle_plans
     horizon = int(env_params.max_steps_in_episode)
     actions = np.full((len(FIXED_NAMES), horizon), NO_OP, np.int32)
     for i, name in enumerate(FIXED_NAMES):
@@ -341,7 +348,8 @@ class Components(NamedTuple):
     advice_is_guide: bool
 
 
-def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Components:
+def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
+                    oracle_plans=None) -> Components:
     config = config.validate()
     net, q_values = make_q_network(config, env_params)
     if isinstance(env_params, GoalParams):  # the goal-conditioned task (agents/skills.py)
@@ -379,7 +387,7 @@ def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) 
         q_stored=q_stored, search_aim=search_aim,
         buffer=replay.make_replay(config.buffer_size, config.batch_size),
         optimizer=make_optimizer(), grid=env.action_grid(env_params),
-        guide=make_guide(config, env, env_params),
+        guide=make_guide(config, env, env_params, oracle_plans),
         advice_is_guide=config.features == "advice" and config.teacher == "aimed",
     )
 
@@ -408,7 +416,7 @@ def jump_update(js: JumpStart, step, tolerance) -> JumpStart:
                      total=jnp.float32(0), count=jnp.int32(0))
 
 
-def _set_opt_hparams(opt_state, hp: HParams):
+def set_opt_hparams(opt_state, hp: HParams):
     """Write the traced RMSProp settings into the inject_hyperparams state."""
     hyper = dict(opt_state.hyperparams)
     hyper["learning_rate"] = jnp.asarray(hp.learning_rate, jnp.float32)
@@ -461,7 +469,7 @@ def init(c: Components, key, hp: HParams) -> TrainState:
                                             params["params"]["aim_offset"], aim, c.env_params,
                                             c.config.aim_goal_bonus, bool(c.config.aim_symmetric))
             params = {**params, "params": {**params["params"], "aim_offset": offset}}
-    opt_state = _set_opt_hparams(c.optimizer.init(params), hp)
+    opt_state = set_opt_hparams(c.optimizer.init(params), hp)
     key, guide_key = jax.random.split(key)
     if num_envs == 1:
         tab = init_table(c, env_key, guide_key, hp, params)
@@ -778,9 +786,11 @@ def run_chunk(c: Components, ts: TrainState, hp: HParams):
     return ts, metrics
 
 
-def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Trainer:
-    """The trainer of `config`: its pieces bound to the run's static components."""
-    c = make_components(config, env, env_params)
+def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
+               oracle_plans=None) -> Trainer:
+    """The trainer of `config`: its pieces bound to the run's static components (`oracle_plans`:
+    teacher='oracle''s plans, see `make_guide`)."""
+    c = make_components(config, env, env_params, oracle_plans)
 
     def greedy_action(params, obs):
         return jnp.argmax(c.q_values(params, obs)).astype(jnp.int32)

@@ -14,6 +14,7 @@ import numpy as np
 
 import gdqn_jax
 from gdqn_jax.agents import gdqn
+from gdqn_jax.runner import package_versions as core_versions
 
 PARTS = ("env", "ceiling", "trainer", "tables", "peers", "sweep")
 TARGETS = {  # the speed each ratio should reach on a 2-core CPU
@@ -162,8 +163,6 @@ def load_average() -> list[float] | None:
 
 
 def package_versions() -> dict[str, str]:
-    from gdqn_jax.runner import package_versions as core_versions
-
     out = core_versions()
     for name in PACKAGES:
         if name not in out:
@@ -184,12 +183,12 @@ def machine() -> dict:
     }
 
 
-def _clock():
+def clock_now():
     return time.perf_counter(), time.process_time()
 
 
-def _since(start) -> tuple[float, float]:
-    wall, cpu = _clock()
+def elapsed_since(start) -> tuple[float, float]:
+    wall, cpu = clock_now()
     return wall - start[0], cpu - start[1]
 
 
@@ -209,9 +208,9 @@ def timed_calls(call, state, repeats: int):
     state = jax.block_until_ready(call(state))
     walls, cpus = [], []
     for _ in range(repeats):
-        start = _clock()
+        start = clock_now()
         state = jax.block_until_ready(call(state))
-        wall, cpu = _since(start)
+        wall, cpu = elapsed_since(start)
         walls.append(wall)
         cpus.append(cpu)
     best = int(np.argmin(walls))
@@ -230,16 +229,16 @@ def best_seconds(fn, *args, repeats: int = 3) -> float:
     return min(walls)
 
 
-def _rate(n: float, seconds: float) -> float | None:
+def rate_of(n: float, seconds: float) -> float | None:
     return n / seconds if seconds and seconds > 0 else None
 
 
-def _ok(r) -> bool:
+def is_ok(r) -> bool:
     return isinstance(r, dict) and r.get("status", "ok") == "ok" and bool(
         r.get("env_steps_per_second"))
 
 
-def _fmt_rate(r, key: str = "env_steps_per_second", unit: str = "env steps/s") -> str:
+def fmt_rate(r, key: str = "env_steps_per_second", unit: str = "env steps/s") -> str:
     """One figure for the log: the rate, or the failure and the tail of its error."""
     if isinstance(r, dict) and r.get("status", "ok") == "ok" and r.get(key):
         extra = f" (compile {r['compile_seconds']:.1f} s)" if "compile_seconds" in r else ""

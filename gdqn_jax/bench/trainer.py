@@ -14,22 +14,28 @@ compares like with like."""
 
 from __future__ import annotations
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import NamedSharding
+from jax.sharding import PartitionSpec as P
 
 import gdqn_jax
-from gdqn_jax.agents.registry import algo_module
+from gdqn_jax.agents.registry import algo_module, make_train
+from gdqn_jax.bench.ceiling import bench_ceiling
 from gdqn_jax.bench.common import (
     THREADINGS,
     BenchConfig,
-    _rate,
     compile_aot,
+    rate_of,
     timed_calls,
     train_config,
     usable_cores,
 )
 from gdqn_jax.bench.workers import run_worker
+from gdqn_jax.runner import batch_sharding
 
 SINGLE_KINDS = ("ceiling", "trainer", "trainer_vmap", "tables")
 
@@ -51,7 +57,7 @@ def make_batched(cfg: BenchConfig, seeds: int, chunk_steps: int, devices: int = 
     tc = train_config(cfg, chunk_steps, num_envs=num_envs, buffer_size=buffer_size)
     env, env_params = gdqn_jax.make(preset=cfg.preset)
     algo = algo_module(tc.algo)
-    trainer = algo.make_train(tc, env, env_params)
+    trainer = make_train(tc, env, env_params)
     hp_one = algo.make_hparams(tc.algo)
     hp = jax.tree.map(lambda x: jnp.stack([x] * seeds), hp_one)
     keys = jnp.stack([jax.random.key(s) for s in range(seeds)])
@@ -65,9 +71,6 @@ def make_batched(cfg: BenchConfig, seeds: int, chunk_steps: int, devices: int = 
     run_chunk = jax.vmap(trainer.run_chunk)
     init = jax.vmap(trainer.init)
     if devices > 1:
-        from jax.sharding import NamedSharding
-        from jax.sharding import PartitionSpec as P
-
         if seeds % devices:
             raise ValueError(f"seeds = {seeds} is not a multiple of devices = {devices}")
         mesh = jax.make_mesh((devices,), ("batch",), devices=jax.devices()[:devices])
@@ -81,8 +84,6 @@ def make_batched(cfg: BenchConfig, seeds: int, chunk_steps: int, devices: int = 
         sharding = NamedSharding(mesh, P("batch"))
         hp, keys = jax.device_put((hp, keys), sharding)
     elif runner_layout:
-        from gdqn_jax.runner import batch_sharding
-
         sharding = batch_sharding(seeds)
         if sharding is not None:
             hp, keys = jax.device_put((hp, keys), sharding)
@@ -109,8 +110,8 @@ def bench_trainer(cfg: BenchConfig, seeds: int = 1, chunk_steps: int | None = No
     return {"seeds": seeds, "devices": devices, "vmapped": vmapped, "chunk_steps": chunk,
             "compile_seconds": compile_s, "seconds": wall, "cpu_seconds": cpu,
             "all_seconds": walls, "env_steps_after": _first(ts.env_steps),
-            "env_steps_per_second": _rate(seeds * chunk, wall),
-            "env_steps_per_cpu_second": _rate(seeds * chunk, cpu)}
+            "env_steps_per_second": rate_of(seeds * chunk, wall),
+            "env_steps_per_cpu_second": rate_of(seeds * chunk, cpu)}
 
 
 # ------------------------------------------------------------------------------ tables
@@ -141,10 +142,10 @@ def bench_tables_one(cfg: BenchConfig, num_envs: int) -> dict:
             "chunk_steps": chunk, "buffer_size": buf, "compile_seconds": compile_s,
             "seconds": wall, "cpu_seconds": cpu, "all_seconds": walls,
             "env_steps_after": _first(ts.env_steps), "updates_after": _first(ts.updates),
-            "env_steps_per_second": _rate(chunk, wall),
+            "env_steps_per_second": rate_of(chunk, wall),
             # past learning_starts, so every scan step of a timed call is one update
-            "updates_per_second": _rate(scan, wall),
-            "env_steps_per_cpu_second": _rate(chunk, cpu)}
+            "updates_per_second": rate_of(scan, wall),
+            "env_steps_per_cpu_second": rate_of(chunk, cpu)}
 
 
 def bench_tables(cfg: BenchConfig, log=None) -> dict:
@@ -152,11 +153,11 @@ def bench_tables(cfg: BenchConfig, log=None) -> dict:
     for n in cfg.tables_envs:
         rows.append(bench_tables_one(cfg, n))
         if log is not None:
-            log(f"  {n} tables: {_fmt_tables(rows[-1])}")
+            log(f"  {n} tables: {fmt_tables(rows[-1])}")
     return {"seeds": 1, "updates_per_step": 1, "rows": rows}
 
 
-def _fmt_tables(r) -> str:
+def fmt_tables(r) -> str:
     if r.get("status", "ok") != "ok":
         return f"{r.get('status')}: {str(r.get('error', ''))[-300:]}"
     return (f"{r['env_steps_per_second']:,.0f} env steps/s, {r['updates_per_second']:,.0f} "
@@ -174,15 +175,11 @@ def tables_row(tables: dict | None, num_envs: int) -> dict | None:
 # --------------------------------------------------------------------- one-seed workers
 
 
-def _worker_single(cfg: BenchConfig, kinds, emit, note: dict) -> None:
+def worker_single(cfg: BenchConfig, kinds, emit, note: dict) -> None:
     """The one-seed measurements `kinds` in turn in this process, each emitted with the
     process's threading."""
-    import os
-
     for kind in kinds:
         if kind == "ceiling":
-            from gdqn_jax.bench.ceiling import bench_ceiling
-
             r = bench_ceiling(cfg)
         elif kind == "trainer":
             r = bench_trainer(cfg)

@@ -26,6 +26,7 @@ import math
 import sys
 import time
 from collections.abc import Mapping, Sequence
+from importlib import resources
 from pathlib import Path
 
 import jax
@@ -36,8 +37,10 @@ from gdqn_jax.env import goals as goals_lib
 from gdqn_jax.env.params import fixed_layouts, make_params
 from gdqn_jax.env.rollout import Episode, record_plan
 from gdqn_jax.env.strike import StrikeEnv, sample_layout
+from gdqn_jax.files import atomic_write_text
 from gdqn_jax.oracle.bound import strike_upper_bound
 from gdqn_jax.oracle.planner import OracleConfig, make_planner
+from gdqn_jax.teachers import SkillTeacherEnv
 
 FORMAT_VERSION = 1
 PRESETS = ("paper", "si")
@@ -155,7 +158,7 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
 
     goals: None, or a mapping name -> goal [y_g, bank] (env/goals.py) for every layout: each is
     planned under `with_goal(params, goal)` (one layout per call, the same executable for all)
-    from the skill teacher's plan (`goals.SkillTeacherEnv`), and its entry gains "target" (the
+    from the skill teacher's plan (`teachers.SkillTeacherEnv`), and its entry gains "target" (the
     goal [y_g, bank]), "skill", "cross_y", "first_wall" and "skill_goal" (a goal scored with
     the goal's skill; "goal" stays whether the plan scores at all)."""
     config = OracleConfig() if config is None else config
@@ -171,7 +174,7 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
             raise ValueError(f"goals: no goal for layout(s) {missing[:3]}")
         goal_of = {n: goals_lib.check_goal(goals[n], params) for n in names}
         layouts_per_call = 1
-    env = StrikeEnv(preset) if goals is None else goals_lib.SkillTeacherEnv(preset)
+    env = StrikeEnv(preset) if goals is None else SkillTeacherEnv(preset)
     planner = make_planner(env, params, config)
     xy = np.asarray([layouts[n] for n in names], np.float32)
     batch = min(layouts_per_call, len(names))
@@ -272,8 +275,6 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
 
 def write_json(data: dict, path) -> Path:
     """Write `data` as JSON atomically: a temp file in the same folder, then os.replace."""
-    from gdqn_jax.runs import atomic_write_text
-
     path = Path(path)
     atomic_write_text(path, json.dumps(data, indent=1) + "\n")
     return path
@@ -301,8 +302,6 @@ def shipped_oracle(preset: str, kind: str) -> dict | None:
     three test layouts; "eval": the first random evaluation layouts; "validation": the first
     validation layouts), read and checked by
     `read_oracle`; None if the package ships none."""
-    from importlib import resources
-
     path = resources.files("gdqn_jax.oracle") / "data" / f"{preset}_{kind}.json"
     if not path.is_file():
         return None

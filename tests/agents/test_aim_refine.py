@@ -11,11 +11,11 @@ import pytest
 
 from gdqn_jax import cli
 from gdqn_jax.agents import learned_aim
-from gdqn_jax.env import aimed
 from gdqn_jax.env.params import make_params
 from gdqn_jax.env.rollout import OnState, rollout
 from gdqn_jax.env.state import state_from_obs
 from gdqn_jax.env.strike import StrikeEnv
+from gdqn_jax.teachers import aimed
 
 ENV, PARAMS = StrikeEnv(), make_params("paper")
 # A validation layout (val_002) on which the searched aim's margin costs its strike most.
@@ -50,7 +50,7 @@ def test_a_refinement_offset_learns_the_side_that_pays(monkeypatch):
     off_w = learned_aim.OffsetNet().init(jax.random.key(1), jnp.zeros(2))["params"]
     fitted = jax.jit(lambda w: learned_aim.fit_offset(jax.random.key(2), w, aim_w, PARAMS))(off_w)
     pucks = jnp.float32([[-6.0, 3.0], [-9.0, 1.5], [-4.0, -2.0], [-8.0, -3.5]])
-    x = learned_aim._scaled(pucks, PARAMS)
+    x = learned_aim.scaled_pucks(pucks, PARAMS)
     got = np.rad2deg(np.asarray(learned_aim.OffsetNet().apply({"params": fitted}, x)))
     np.testing.assert_allclose(got, [0.6, 0.6, -0.6, -0.6], atol=0.15)
 

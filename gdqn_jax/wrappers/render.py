@@ -4,7 +4,7 @@ The drawing is host code (PIL). The trainer, `gdqn-jax play` and the Gymnasium f
 with `render_frame`, and the episodes drawn are the recorded rollouts of `env.rollout`, so a
 frame of a rollout looks the same wherever it was played.
 
-    frames = rollout_frames(env, params, (-5.0, 0.0), lambda s: env.teacher_action(s, params))
+    frames = rollout_frames(env, params, (-5.0, 0.0), lambda s: teacher_action(s, params))
     write_gif(frames, "runs/demo/middle.gif", fps=20)
 """
 
@@ -23,6 +23,8 @@ from gdqn_jax.env import physics
 from gdqn_jax.env.params import EnvParams
 from gdqn_jax.env.rollout import Episode, OnState, record_episode
 from gdqn_jax.env.strike import EnvState, StrikeEnv
+from gdqn_jax.files import atomic_write_bytes
+from gdqn_jax.teachers.paper import teacher_action
 
 DEFAULT_WIDTH = 480
 _SUPERSAMPLE = 2  # draw at 2x and downsample: cheap anti-aliasing for the discs and lines
@@ -50,7 +52,7 @@ _ENV = StrikeEnv()
 step_jit = jax.jit(lambda state, action, params: _ENV.step(None, state, action, params))
 reset_jit = jax.jit(lambda key_seed, params: _ENV.reset(jax.random.key(key_seed), params))
 reset_at_jit = jax.jit(lambda params, puck_xy: _ENV.reset_at(params, puck_xy))
-teacher_jit = jax.jit(_ENV.teacher_action)
+teacher_jit = jax.jit(teacher_action)
 _fly_many = jax.jit(jax.vmap(physics.fly, in_axes=(None, None, 0, None)))
 _crossing = jax.jit(physics.goal_crossing)
 
@@ -215,8 +217,6 @@ def write_gif(frames: Sequence[np.ndarray], path, fps: float = 20, hold_last: fl
     images = [Image.fromarray(np.asarray(f, np.uint8)) for f in frames]
     ms = max(10, int(round(1000.0 / fps)))  # GIF delays are in hundredths of a second
     durations = [ms] * (len(images) - 1) + [max(ms, int(round(1000.0 * hold_last)))]
-    from gdqn_jax.runs import atomic_write_bytes
-
     buf = io.BytesIO()
     images[0].save(buf, format="GIF", save_all=True, append_images=images[1:],
                    duration=durations, loop=0, disposal=1)
