@@ -49,7 +49,8 @@ def make(name: str = "AirHockeyStrike-v0", preset: str = "paper", goals: Any = N
     if goals is not None:
         raise ValueError(f"goals= is for AirHockeyGoal-v0; {name!r} has one fixed goal "
                          f"(EnvParams.target_y and bank)")
-    return StrikeEnv(preset), task_params(task_of_id(bare), preset, **overrides)
+    task = task_of_id(bare)
+    return StrikeEnv(preset, task), task_params(task, preset, **overrides)
 
 
 def as_gymnax(env):

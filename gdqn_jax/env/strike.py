@@ -17,7 +17,8 @@ import jax
 import jax.numpy as jnp
 
 from gdqn_jax.env import actions, physics, rewards
-from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams, make_params
+from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams
+from gdqn_jax.env.tasks import task_overrides, task_params
 from gdqn_jax.env.state import (  # noqa: F401
     EnvState,
     World,
@@ -149,12 +150,15 @@ class StrikeEnv:
     num_actions = NUM_ACTIONS
     obs_size = OBS_SIZE
 
-    def __init__(self, preset: str = "paper"):
+    def __init__(self, preset: str = "paper", task: str = "strike"):
+        task_overrides(task, preset)  # ValueError naming an unknown task or preset
         self.preset = preset
+        self.task = task
 
     @property
     def default_params(self) -> EnvParams:
-        return make_params(self.preset)
+        """The params of this env's task on its preset (`env.tasks`)."""
+        return task_params(self.task, self.preset)
 
     def reset(self, key, params: EnvParams):
         """A random episode: the puck in the spawn box (at rest in the stationary task, else at
@@ -195,7 +199,9 @@ class StrikeEnv:
         return observation(state)
 
     def __repr__(self) -> str:
-        return f"StrikeEnv(preset={self.preset!r})"
+        if self.task == "strike":
+            return f"StrikeEnv(preset={self.preset!r})"
+        return f"StrikeEnv(preset={self.preset!r}, task={self.task!r})"
 
 
 def step_autoreset(env: StrikeEnv, key, state: EnvState, action, params: EnvParams,

@@ -22,6 +22,7 @@ from gymnasium import spaces
 
 from gdqn_jax import make
 from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams
+from gdqn_jax.env.tasks import TASK_IDS, TASKS
 from gdqn_jax.wrappers.gymnax_view import observation_bounds
 from gdqn_jax.wrappers.registration import ENV_ID, register_envs  # noqa: F401
 from gdqn_jax.wrappers.render import (
@@ -33,7 +34,14 @@ from gdqn_jax.wrappers.render import (
     teacher_jit,
 )
 
-RESET_OPTIONS = ("puck_xy",)
+RESET_OPTIONS = ("puck_xy", "puck_vel")
+
+
+def check_task(task) -> str:
+    """A task's name; ValueError naming an unknown one."""
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r}; choose one of {sorted(TASKS)}")
+    return task
 
 
 def draw_key_seed(rng: np.random.Generator) -> np.uint32:
@@ -85,6 +93,18 @@ def check_puck_xy(puck_xy, params: EnvParams) -> np.ndarray:
     return xy.astype(np.float32)
 
 
+def check_puck_vel(puck_vel) -> np.ndarray:
+    """A puck's initial velocity as float32 [2]; ValueError unless two finite numbers."""
+    try:
+        v = np.asarray(puck_vel, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"options['puck_vel'] = {puck_vel!r}: expected two numbers") from None
+    if v.shape != (2,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"options['puck_vel'] = {puck_vel!r}: expected two finite numbers "
+                         f"(vx, vy), got shape {v.shape}")
+    return v.astype(np.float32)
+
+
 def check_can_step(state, done: bool) -> None:
     """ResetNeeded before the first reset, and after an episode's end."""
     if state is None:
@@ -115,6 +135,8 @@ def step_info(info: dict) -> dict[str, Any]:
         "cross_y": float(info["cross_y"]),
         "cross_dist": float(info["cross_dist"]),
         "puck_vel_after": np.asarray(info["puck_vel_after"], np.float32),
+        "own_goal": bool(info["own_goal"]),
+        "escaped": bool(info["escaped"]),
     }
 
 
@@ -124,24 +146,30 @@ class AirHockeyStrikeGym(gymnasium.Env):
 
     Args:
         preset: "paper" (the authors' units) or "si" (metres, seconds).
+        task: "strike" (the puck at rest, the world the model), "moving" or "randomized"
+            (gdqn_jax.env.tasks; each has its own id, e.g. AirHockeyStrikeMoving-v0).
         render_mode: None or "rgb_array" (`render()` returns [H, W, 3] uint8 frames).
         render_width: the frames' width in pixels.
         **overrides: EnvParams fields, e.g. restitution=0.9; ValueError on a bad name or value.
 
-    reset(seed, options): options may hold {"puck_xy": (x, y)}, a fixed layout in the spawn box.
-    info of a step: strike, wall, goal (bool), cross_y, cross_dist (float), puck_vel_after.
+    reset(seed, options): options may hold {"puck_xy": (x, y)}, a fixed layout in the spawn box,
+    and with it {"puck_vel": (vx, vy)}, the puck's initial velocity (at rest by default); a
+    fixed layout is played in the nominal world.
+    info of a step: strike, wall, goal, own_goal, escaped (bool), cross_y, cross_dist (float),
+    puck_vel_after.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 
     def __init__(self, preset: str = "paper", render_mode: str | None = None,
-                 render_width: int = 480, **overrides: Any):
+                 render_width: int = 480, task: str = "strike", **overrides: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode = {render_mode!r}; available: {self.metadata['render_modes']} or None"
             )
-        self.env, self.params = make("AirHockeyStrike-v0", preset=preset, **overrides)
+        self.env, self.params = make(TASK_IDS[check_task(task)], preset=preset, **overrides)
         self.preset = preset
+        self.task = task
         self.render_mode = render_mode
         self.render_width = int(render_width)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / float(self.params.dt))}
@@ -163,8 +191,12 @@ class AirHockeyStrikeGym(gymnasium.Env):
         options = check_options(options)
         # Always draw the key seed, so that a fixed layout does not shift the later random ones.
         key_seed = draw_key_seed(self.np_random)
+        if "puck_vel" in options and "puck_xy" not in options:
+            raise ValueError("options['puck_vel'] needs options['puck_xy'] (a fixed layout)")
         if "puck_xy" in options:
-            obs, state = reset_at_jit(self.params, check_puck_xy(options["puck_xy"], self.params))
+            vel = check_puck_vel(options.get("puck_vel", (0.0, 0.0)))
+            obs, state = reset_at_jit(self.params, check_puck_xy(options["puck_xy"], self.params),
+                                      vel)
         else:
             obs, state = reset_jit(key_seed, self.params)
         self._state = state
@@ -190,7 +222,7 @@ class AirHockeyStrikeGym(gymnasium.Env):
         obs = np.asarray(obs, np.float32)
         self._trail.append(obs[[0, 2]].astype(np.float64))
         if info["strike"]:
-            # The puck rests until the impact in this task, so it is struck where it lay.
+            # Struck where it lay (a moving puck: within the step's travel of it).
             self._strike = (puck_before, info["puck_vel_after"].astype(np.float64))
         return obs, float(reward), terminated, truncated, info
 
@@ -214,4 +246,6 @@ class AirHockeyStrikeGym(gymnasium.Env):
         return int(teacher_jit(self._state, self.params))
 
     def __repr__(self) -> str:
-        return f"AirHockeyStrikeGym(preset={self.preset!r}, render_mode={self.render_mode!r})"
+        task = "" if self.task == "strike" else f", task={self.task!r}"
+        return (f"AirHockeyStrikeGym(preset={self.preset!r}{task}, "
+                f"render_mode={self.render_mode!r})")

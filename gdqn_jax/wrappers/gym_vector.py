@@ -26,7 +26,10 @@ from gymnasium.vector.utils import batch_space
 from gdqn_jax import make
 from gdqn_jax.env.params import NUM_ACTIONS
 from gdqn_jax.env.strike import StrikeEnv
-from gdqn_jax.wrappers.gym import RESET_OPTIONS, check_puck_xy, draw_key_seed, observation_space
+from gdqn_jax.env.tasks import TASK_IDS
+from gdqn_jax.wrappers.gym import check_puck_xy, check_task, draw_key_seed, observation_space
+
+RESET_OPTIONS = ("puck_xy",)
 
 _ENV = StrikeEnv()
 
@@ -79,14 +82,15 @@ class AirHockeyStrikeVectorGym(VectorEnv):
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
     def __init__(self, num_envs: int, preset: str = "paper", render_mode: str | None = None,
-                 **overrides: Any):
+                 task: str = "strike", **overrides: Any):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs = {num_envs!r}: must be a positive int")
         if render_mode is not None:
             raise ValueError(f"render_mode = {render_mode!r}: the vector env does not render; "
                              "draw frames with gdqn_jax.wrappers.render.render_frame")
-        self.env, self.params = make("AirHockeyStrike-v0", preset=preset, **overrides)
+        self.env, self.params = make(TASK_IDS[check_task(task)], preset=preset, **overrides)
         self.preset = preset
+        self.task = task
         self.num_envs = int(num_envs)
         self.render_mode = None
         self.single_action_space = spaces.Discrete(NUM_ACTIONS)
@@ -185,7 +189,7 @@ class AirHockeyStrikeVectorGym(VectorEnv):
         # (an env that was reset this step has no step info, as in SyncVectorEnv).
         stepped = ~autoreset
         infos: dict[str, Any] = {}
-        for name in ("strike", "wall", "goal"):
+        for name in ("strike", "wall", "goal", "own_goal", "escaped"):
             infos[name] = np.asarray(info[name], bool)
             infos[f"_{name}"] = stepped.copy()
         for name in ("cross_y", "cross_dist"):

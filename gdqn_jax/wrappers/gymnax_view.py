@@ -22,6 +22,7 @@ import jax.numpy as jnp
 from gdqn_jax.env.goals import GOAL_OBS_SIZE, GoalParams, GoalStrikeEnv
 from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams
 from gdqn_jax.env.strike import EnvState, StrikeEnv, step_autoreset
+from gdqn_jax.env.tasks import TASK_IDS
 
 
 def observation_bounds(params: EnvParams):
@@ -29,14 +30,21 @@ def observation_bounds(params: EnvParams):
 
     Positions: the table. Velocities: the mallet's +-max_speed; the puck's +-(1 + e) sqrt(2)
     max_speed (1% margin), the fastest a puck at rest leaves a mallet at top speed on both axes
-    (the walls only slow it down). Works on concrete and on traced params.
+    (the walls only slow it down), e the largest of the model's and the world's. A moving puck
+    adds (2 + e) times its top initial speed (the impulse law with relative velocity), and the
+    observation noise 6 of its largest sd (a draw past that: about 2 in 10^9). Works on concrete
+    and on traced params.
     """
     v_mallet = params.max_speed
-    v_puck = (1.0 + params.restitution) * jnp.sqrt(2.0) * params.max_speed * 1.01
+    e = jnp.maximum(params.restitution, params.restitution_hi)
+    v_puck = ((1.0 + e) * jnp.sqrt(2.0) * params.max_speed
+              + (2.0 + e) * params.puck_speed_hi) * 1.01 + 6.0 * params.vel_noise_hi
+    pos = 6.0 * params.pos_noise_hi
     high = jnp.stack([params.x_max, v_mallet, params.y_max, v_mallet,
-                      params.x_max, v_puck, params.y_max, v_puck]).astype(jnp.float32)
+                      params.x_max + pos, v_puck, params.y_max + pos, v_puck]).astype(jnp.float32)
     low = jnp.stack([params.x_min, -v_mallet, -params.y_max, -v_mallet,
-                     params.x_min, -v_puck, -params.y_max, -v_puck]).astype(jnp.float32)
+                     params.x_min - pos, -v_puck, -params.y_max - pos, -v_puck]
+                    ).astype(jnp.float32)
     return low, high
 
 
@@ -99,12 +107,13 @@ class GymnaxView:
 
     @property
     def default_params(self) -> EnvParams:
-        """The preset's EnvParams; `max_steps_in_episode` is the time limit, as in gymnax."""
+        """The task's EnvParams on the env's preset; `max_steps_in_episode` is the time limit, as
+        in gymnax."""
         return self._default_params
 
     @property
     def name(self) -> str:
-        return "AirHockeyStrike-v0"
+        return TASK_IDS[self._env.task]
 
     @property
     def num_actions(self) -> int:
