@@ -34,6 +34,7 @@ from gdqn_jax.baselines import reference_lines
 from gdqn_jax.env import fixed_layouts
 from gdqn_jax.env.params import FIELD_NAMES
 from gdqn_jax.env.strike import StrikeEnv
+from gdqn_jax.env.tasks import TASKS, task_overrides
 from gdqn_jax.oracle import load_oracle
 from gdqn_jax.oracle import main as oracle_main
 from gdqn_jax.policy import check_layout, controller_policy, export_policy, load_policy, play
@@ -191,6 +192,8 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
     points, env, cfg = split_sets(_parse_sets(args.set), args.algo)
     if getattr(args, "hparams", None):
         points, env, cfg = apply_option_set(args.hparams, args.algo, points, env, cfg)
+    if getattr(args, "task", None):
+        env = {**task_overrides(args.task, args.preset), **env}
     make_hparams = algo_module(args.algo).make_hparams
     if args.num_seeds < 1:
         raise UsageError(f"--num-seeds {args.num_seeds}: must be at least 1")
@@ -403,6 +406,9 @@ def cmd_bench(argv) -> int:
 def _train_flags(t) -> None:
     t.add_argument("--algo", choices=["gdqn", "ddqn", "ddpg"], default="gdqn")
     t.add_argument("--preset", choices=["paper", "si"], default="paper")
+    t.add_argument("--task", choices=sorted(TASKS), default=None,
+                   help="a named task (gdqn_jax.env.tasks): strike (the default, the puck at "
+                        "rest), moving, randomized; its env values go under --set's")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--num-seeds", type=int, default=1)
     t.add_argument("--total-steps", type=int, default=None)
