@@ -59,9 +59,9 @@ class Rollout(NamedTuple):
 
 
 def _unroll(env: StrikeEnv, params: EnvParams, puck_xy, act, xs, length, continuous: bool,
-            record: bool, limit) -> Rollout:
+            record: bool, limit, puck_vel=None, world=None) -> Rollout:
     """The one loop: `act(obs, x)` per step, x the scan's input (None, or a plan's action)."""
-    state = state_at(params, puck_xy)
+    state = state_at(params, puck_xy, puck_vel, world)
     env_step = env.step_accel if continuous else env.step
 
     def body(carry, x):
@@ -87,24 +87,27 @@ def _unroll(env: StrikeEnv, params: EnvParams, puck_xy, act, xs, length, continu
 
 
 def rollout(env: StrikeEnv, params: EnvParams, puck_xy, policy: Callable, max_steps=None,
-            continuous: bool = False, *, record: bool = False, limit=None) -> Rollout:
+            continuous: bool = False, *, record: bool = False, limit=None, puck_vel=None,
+            world=None) -> Rollout:
     """One episode of `policy(obs)` from the layout puck_xy, over `max_steps` steps (static;
     default: the params' episode cap, read on the host, so pass it when the params are traced).
 
     The policy returns a grid action, or with `continuous` an acceleration [2] (the env clips
     it to the limits). `limit` (traced, optional) ends the episode after that many steps.
-    With `record` the result holds the `Trajectory`."""
+    With `record` the result holds the `Trajectory`. `puck_vel` and `world`: the episode's
+    initial puck velocity and its world (`env.state.World`; default: at rest, nominal)."""
     horizon = int(params.max_steps_in_episode) if max_steps is None else int(max_steps)
     return _unroll(env, params, puck_xy, lambda obs, _: policy(obs), None, horizon, continuous,
-                   record, limit)
+                   record, limit, puck_vel, world)
 
 
 def rollout_plan(env: StrikeEnv, params: EnvParams, puck_xy, plan, continuous: bool = False,
-                 *, record: bool = False, limit=None) -> Rollout:
+                 *, record: bool = False, limit=None, puck_vel=None, world=None) -> Rollout:
     """One episode of an open-loop plan ([H] grid actions, or [H, 2] accelerations) from the
     layout puck_xy: the horizon is the plan's length, and a plan longer than its episode scores
-    the episode only."""
-    return _unroll(env, params, puck_xy, lambda obs, a: a, plan, None, continuous, record, limit)
+    the episode only. `puck_vel`, `world`: as in `rollout`."""
+    return _unroll(env, params, puck_xy, lambda obs, a: a, plan, None, continuous, record, limit,
+                   puck_vel, world)
 
 
 def live_actions(out: Rollout, fill) -> jax.Array:

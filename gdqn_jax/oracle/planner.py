@@ -40,7 +40,7 @@ from gdqn_jax.env import actions as actions_lib
 from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS, EnvParams
 from gdqn_jax.env.rollout import NO_OP, OnState, Rollout, live_actions, rollout, rollout_plan
 from gdqn_jax.env.strike import StrikeEnv
-from gdqn_jax.teachers import paper, teacher_for
+from gdqn_jax.teachers import intercept, paper, teacher_for
 
 
 @dataclasses.dataclass(frozen=True)
@@ -142,18 +142,30 @@ episode = rollout_plan
 
 
 def teacher_plan(env: StrikeEnv, params: EnvParams, puck_xy, max_steps: int,
-                 continuous: bool = False) -> jnp.ndarray:
+                 continuous: bool = False, puck_vel=None, world=None,
+                 teacher=None) -> jnp.ndarray:
     """The teacher's closed-loop actions from reset_at, as an open-loop plan of length max_steps
     (the zero action after the episode ends). The env is deterministic, so replaying the plan
-    reproduces the teacher's episode. continuous: the unprojected accelerations [H, 2]."""
+    reproduces the teacher's episode. continuous: the unprojected accelerations [H, 2].
+    `puck_vel`, `world`: the episode's (a moving puck, a drawn world); `teacher`: a grid
+    teacher (state, params) -> action in place of the env's default one."""
     if continuous:
         policy = OnState(lambda s: paper.teacher_accel(s.mallet_pos, s.mallet_vel,
                                                         s.puck_pos, params))
     else:
-        teacher = teacher_for(env)
+        teacher = teacher_for(env) if teacher is None else teacher
         policy = OnState(lambda s: teacher(s, params))
-    out = rollout(env, params, puck_xy, policy, max_steps, continuous, record=True)
+    out = rollout(env, params, puck_xy, policy, max_steps, continuous, record=True,
+                  puck_vel=puck_vel, world=world)
     return live_actions(out, 0.0 if continuous else NO_OP)
+
+
+# The intercepting teacher's goal bonus as a fixed candidate of a moving puck's search.
+INTERCEPT_GOAL_BONUS = 100.0
+
+
+def _intercept_teacher(state, params):
+    return intercept.intercept_teacher_action(state, params, INTERCEPT_GOAL_BONUS)
 
 
 def _expand(decisions, config: OracleConfig, max_steps: int, fill):
@@ -299,10 +311,12 @@ def _rounds(config: OracleConfig):
 
 
 def _search(key, stratum, env: StrikeEnv, params: EnvParams, puck_xy, config: OracleConfig,
-            max_steps: int):
+            max_steps: int, puck_vel=None, world=None):
     """One search from one layout: the rounds of the three stages, each drawing `samples` plans,
     scoring them with the fixed candidates (the teachers) and the best so far, and refitting its
-    sampler to the top `elites`. One rollout function serves every round (one compile)."""
+    sampler to the top `elites`. One rollout function serves every round (one compile).
+    `puck_vel` and `world`: the episode's moving puck and drawn world (the oracle knows them);
+    with a moving puck the intercepting teacher's plan is a fixed candidate too."""
     continuous = config.continuous
     decisions = config.planned_steps(max_steps)
     n = config.samples
@@ -310,14 +324,20 @@ def _search(key, stratum, env: StrikeEnv, params: EnvParams, puck_xy, config: Or
     fill = 0.0 if continuous else NO_OP
     alpha = config.smoothing
     n_levels = len(_PROFILE_LEVELS)
-    evaluate = jax.vmap(lambda plan: rollout_plan(env, params, puck_xy, plan, continuous))
+    episode = dict(puck_vel=puck_vel, world=world)
+    evaluate = jax.vmap(lambda plan: rollout_plan(env, params, puck_xy, plan, continuous,
+                                                  **episode))
 
-    grid_teacher = teacher_plan(env, params, puck_xy, max_steps)
+    grid_teacher = teacher_plan(env, params, puck_xy, max_steps, **episode)
     if continuous:
         # The unprojected teacher, and the paper's teacher (projected onto the grid) as a second
         # fixed candidate: the continuous search is never worse than either.
         fixed = jnp.stack([env.action_grid(params)[grid_teacher],
-                           teacher_plan(env, params, puck_xy, max_steps, continuous=True)])
+                           teacher_plan(env, params, puck_xy, max_steps, continuous=True,
+                                        **episode)])
+    elif puck_vel is not None:
+        fixed = jnp.stack([grid_teacher, teacher_plan(env, params, puck_xy, max_steps, **episode,
+                                                      teacher=_intercept_teacher)])
     else:
         fixed = grid_teacher[None]
 
@@ -445,11 +465,12 @@ def _search(key, stratum, env: StrikeEnv, params: EnvParams, puck_xy, config: Or
 
 
 def _plan_one(key, params: EnvParams, puck_xy, env: StrikeEnv, config: OracleConfig,
-              max_steps: int) -> OraclePlan:
+              max_steps: int, puck_vel=None, world=None) -> OraclePlan:
     chex.assert_shape(puck_xy, (2,))
     keys = jax.random.split(key, config.restarts)
     finals, histories = jax.vmap(
-        lambda k, stratum: _search(k, stratum, env, params, puck_xy, config, max_steps)
+        lambda k, stratum: _search(k, stratum, env, params, puck_xy, config, max_steps,
+                                   puck_vel, world)
     )(keys, jnp.arange(config.restarts) % STRATA)
     best = jnp.argmax(finals.best.ret)
     return OraclePlan(
@@ -471,12 +492,14 @@ class Planner:
         self.config = config
         self.max_steps = max_steps
 
-        def one(key, params, puck_xy):
-            return _plan_one(key, params, puck_xy, env, config, max_steps)
+        def one(key, params, puck_xy, puck_vel=None, world=None):
+            return _plan_one(key, params, puck_xy, env, config, max_steps, puck_vel, world)
 
         self._jitted = {
             False: jax.jit(jax.vmap(one, in_axes=(None, None, 0))),
             True: jax.jit(jax.vmap(one, in_axes=(0, None, 0))),
+            # episodes: a moving puck and a drawn world per layout (always per-layout keys)
+            "episodes": jax.jit(jax.vmap(one, in_axes=(0, None, 0, 0, 0))),
         }
         self._compiled: dict = {}
 
@@ -488,6 +511,22 @@ class Planner:
             xy = jax.ShapeDtypeStruct((batch, 2), jnp.float32)
             self._compiled[tag] = self._jitted[per_layout_keys].lower(key, params, xy).compile()
         return self._compiled[tag]
+
+    def plan_episodes(self, keys, params: EnvParams, puck_xy, puck_vel, world) -> OraclePlan:
+        """The search for a batch of episodes of the task family: layouts [L, 2], the puck's
+        initial velocities [L, 2] and their worlds (an `env.state.World` with leading axis L),
+        one key per episode [L]. The oracle knows each episode's world."""
+        puck_xy = jnp.asarray(puck_xy, jnp.float32)
+        puck_vel = jnp.asarray(puck_vel, jnp.float32)
+        chex.assert_shape(puck_vel, puck_xy.shape)
+        chex.assert_shape(keys, (puck_xy.shape[0],))
+        if int(params.max_steps_in_episode) != self.max_steps:
+            raise ValueError(
+                f"params.max_steps_in_episode = {int(params.max_steps_in_episode)}: the planner "
+                f"was built for {self.max_steps}; make a new one"
+            )
+        params = jax.tree.map(jnp.asarray, params)
+        return self._jitted["episodes"](keys, params, puck_xy, puck_vel, world)
 
     def __call__(self, key, params: EnvParams, puck_xy) -> OraclePlan:
         puck_xy = jnp.asarray(puck_xy, jnp.float32)

@@ -303,6 +303,33 @@ def _axis_eval(x, v, c, start, sign, v_star, runup_t, lo, hi, params: EnvParams)
     return tau, armed, going, rest
 
 
+def _targets(puck_pos, theta, params: EnvParams):
+    """What each axis flies to for the normal theta: the contact point c, the strike signs, the
+    run-up starts, the strike speeds v* and run-up times of a run-up from rest at each start (on
+    the discrete dynamics), and the mallet box the axes keep to."""
+    _, c, sign, start, _, _ = plan_axes(puck_pos, theta, params)
+    lo, hi = _axis_box(params, 0.0)
+    back = jnp.where(sign > 0, lo, -hi)
+    runup_t, _, _, v_star = jax.vmap(run_up, in_axes=(0, None, 0, 0, None))(
+        sign * start, 0.0, sign * c, back - 1.0, params
+    )
+    return c, sign, start, v_star, runup_t, lo, hi
+
+
+def time_to_go(state, params: EnvParams, theta) -> jnp.ndarray:
+    """The aimed plan's time until the strike along theta, from the mallet's state: the larger
+    of the two axes' times to go (the critical axis's), as the controller reckons them."""
+    c, sign, start, v_star, runup_t, lo, hi = _targets(state.puck_pos, theta, params)
+
+    def axis(i):
+        tau, armed, going, rest = _axis_eval(state.mallet_pos[i], state.mallet_vel[i], c[i],
+                                             start[i], sign[i], v_star[i], runup_t[i], lo[i],
+                                             hi[i], params)
+        return jnp.where(armed | going, tau, rest)
+
+    return jnp.maximum(axis(0), axis(1))
+
+
 @partial(jax.jit, static_argnames=("search", "margin"))
 def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0, theta=None, search="grid",
                        margin=None):
@@ -312,16 +339,10 @@ def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0, theta=None, sea
     with `aim`'s `search` and `margin`."""
     if theta is None:
         theta = aim(state.puck_pos, params, goal_bonus, search, margin)
-    n, c, sign, start, room, inside = plan_axes(state.puck_pos, theta, params)
-    lo, hi = _axis_box(params, 0.0)
+    c, sign, start, v_star, runup_t, lo, hi = _targets(state.puck_pos, theta, params)
+    back = jnp.where(sign > 0, lo, -hi)
     dt, vmax = params.dt, params.max_speed
     levels = grid_levels(params)
-
-    # The run-up from rest at each start, on the discrete dynamics.
-    back = jnp.where(sign > 0, lo, -hi)
-    runup_t, _, _, v_star = jax.vmap(run_up, in_axes=(0, None, 0, 0, None))(
-        sign * start, 0.0, sign * c, back - 1.0, params
-    )
     pos, vel = state.mallet_pos, state.mallet_vel
 
     def axis(i):

@@ -1,0 +1,215 @@
+"""The oracle of the task family: the best open-loop plan for each episode of a moving-puck or
+randomized task, searched with the episode's true world, and its shipped files.
+
+An episode is a layout, the puck's initial velocity and a drawn world (gain, restitution,
+delay, noise: `env.state.World`). They are drawn as the trainer's evaluation layouts are, from
+`EVAL_SEED` and `VALIDATION_SEED` (the same keys, so a task's episodes start from the stationary
+sets' layouts): `task_episodes(task, preset, split, num)`. The oracle knows the world, so an
+open-loop plan is as good as any policy there (the observation noise does not touch the env's
+state); it is the ruler of every figure of the task family (docs/tasks.md).
+
+    python -m gdqn_jax.oracle.episodes --task moving --split validation --num 64 \\
+        --out gdqn_jax/oracle/data/paper_moving_validation.json
+
+A file's episodes carry their draw, so `check_draws` can recompute them and `replay` can score
+each plan again: the tests do both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gdqn_jax.env.params import MAX_DELAY
+from gdqn_jax.env.rollout import rollout_plan
+from gdqn_jax.env.state import World, sample_state
+from gdqn_jax.env.strike import StrikeEnv
+from gdqn_jax.env.tasks import TASKS, task_params
+from gdqn_jax.files import atomic_write_text
+from gdqn_jax.oracle.planner import OracleConfig, make_planner
+
+FORMAT = 1
+EVAL_SEED = 2024  # the trainer's evaluation layouts (evaluate.make_eval_set's default)
+VALIDATION_SEED = 2025  # the validation layouts (oracle.results.VALIDATION_SEED)
+SPLIT_SEEDS = {"eval": EVAL_SEED, "validation": VALIDATION_SEED}
+DRAWS = 256  # each split's keys: split(key(seed), DRAWS), the first `num` of them
+PLANNER_SEED = 11
+# The search of the shipped task files: a third of the default's restarts and two thirds of
+# its rounds (2/9 of its env steps per episode), so that four files of 64 plan in under an
+# hour on one core. The per-episode gap to the default search is measured in docs/tasks.md.
+TASK_SEARCH = OracleConfig(restarts=3, profile_iterations=20, polish=40)
+WORLD_FIELDS = ("gain", "restitution", "delay", "pos_noise", "vel_noise", "seed")
+
+
+def data_path(preset: str, task: str, split: str) -> Path:
+    return Path(__file__).resolve().parent / "data" / f"{preset}_{task}_{split}.json"
+
+
+def task_episodes(task: str, preset: str, split: str, num: int):
+    """The first `num` episodes of a split: (names, starts), starts an EnvState batch [num] (the
+    layout, the puck's velocity and the world of each, at time 0)."""
+    if split not in SPLIT_SEEDS:
+        raise ValueError(f"split {split!r}: choose one of {sorted(SPLIT_SEEDS)}")
+    if not isinstance(num, int) or not 1 <= num <= DRAWS:
+        raise ValueError(f"num = {num!r}: must be an integer in [1, {DRAWS}]")
+    params = task_params(task, preset)
+    keys = jax.random.split(jax.random.key(SPLIT_SEEDS[split]), DRAWS)[:num]
+    starts = jax.vmap(sample_state, in_axes=(0, None))(keys, params)
+    prefix = "eval" if split == "eval" else "val"
+    return [f"{prefix}_{i:03d}" for i in range(num)], starts
+
+
+def world_of(entry: dict) -> World:
+    """The World of one file entry (its queue empty, as at reset)."""
+    w = entry["world"]
+    return World(
+        gain=jnp.float32(w["gain"]), restitution=jnp.float32(w["restitution"]),
+        delay=jnp.int32(w["delay"]), pos_noise=jnp.float32(w["pos_noise"]),
+        vel_noise=jnp.float32(w["vel_noise"]), seed=jnp.uint32(w["seed"]),
+        queue=jnp.zeros((MAX_DELAY, 2), jnp.float32),
+    )
+
+
+def _entry(name, start, plan_i) -> dict:
+    w = start.world
+    return {
+        "name": name,
+        "puck_xy": [float(x) for x in np.asarray(start.puck_pos)],
+        "puck_vel": [float(x) for x in np.asarray(start.puck_vel)],
+        "world": {"gain": float(w.gain), "restitution": float(w.restitution),
+                  "delay": int(w.delay), "pos_noise": float(w.pos_noise),
+                  "vel_noise": float(w.vel_noise), "seed": int(w.seed)},
+        "best_return": float(plan_i["best_return"]),
+        "actions": [int(a) for a in np.asarray(plan_i["actions"])[: int(plan_i["steps"])]],
+        "steps": int(plan_i["steps"]),
+        "goal": bool(plan_i["goal"]),
+        "strike": bool(plan_i["strike"]),
+        "teacher_return": float(plan_i["teacher_return"]),
+    }
+
+
+def plan_task_episodes(task: str, preset: str, split: str, num: int,
+                       config: OracleConfig = TASK_SEARCH, per_call: int = 8,
+                       progress: bool = True) -> dict:
+    """The oracle file of a split's first `num` episodes (a dict, as written to JSON)."""
+    params = task_params(task, preset)
+    env = StrikeEnv(preset, task)
+    names, starts = task_episodes(task, preset, split, num)
+    planner = make_planner(env, params, config)
+    keys = jax.random.split(jax.random.key(PLANNER_SEED), num)
+    entries, t0 = [], time.time()
+    for lo in range(0, num, per_call):
+        hi = min(lo + per_call, num)
+        part = jax.tree.map(lambda x: x[lo:hi], starts)
+        out = planner.plan_episodes(keys[lo:hi], params, part.puck_pos, part.puck_vel,
+                                    part.world)
+        out = jax.device_get(out)
+        for i in range(hi - lo):
+            plan_i = {k: getattr(out, k)[i] for k in ("best_return", "actions", "steps", "goal",
+                                                      "strike", "teacher_return")}
+            entries.append(_entry(names[lo + i], jax.tree.map(lambda x: x[i], part), plan_i))
+        if progress:
+            print(f"{task} {split}: {hi}/{num} episodes planned, {time.time() - t0:.0f} s",
+                  file=sys.stderr, flush=True)
+    returns = np.array([e["best_return"] for e in entries])
+    return {
+        "format": FORMAT, "preset": preset, "task": task, "split": split,
+        "settings": {**{f: getattr(config, f) for f in ("samples", "elites", "smoothing",
+                                                        "profile_iterations", "iterations",
+                                                        "polish", "restarts", "teacher_mix")},
+                     "planner_seed": PLANNER_SEED, "split_seed": SPLIT_SEEDS[split],
+                     "jax": jax.__version__},
+        "summary": {"mean_return": float(returns.mean()),
+                    "goal_rate": float(np.mean([e["goal"] for e in entries])),
+                    "teacher_mean_return": float(np.mean([e["teacher_return"]
+                                                          for e in entries]))},
+        "timing": {"plan_s": round(time.time() - t0, 1)},
+        "episodes": entries,
+    }
+
+
+def read_episodes(path) -> dict:
+    """A task oracle file, checked for its format and fields (ValueError naming what is wrong)."""
+    data = json.loads(Path(path).read_text())
+    if data.get("format") != FORMAT or "episodes" not in data:
+        raise ValueError(f"{path}: not a task oracle file (format {FORMAT} with episodes)")
+    for e in data["episodes"]:
+        missing = {"name", "puck_xy", "puck_vel", "world", "best_return", "actions"} - set(e)
+        if missing:
+            raise ValueError(f"{path}: episode {e.get('name')!r} lacks {sorted(missing)}")
+    return data
+
+
+def shipped_episodes(preset: str, task: str, split: str) -> dict | None:
+    path = data_path(preset, task, split)
+    return read_episodes(path) if path.is_file() else None
+
+
+def episode_arrays(data: dict):
+    """(puck_xy [L, 2], puck_vel [L, 2], world: World [L]) of a file's episodes."""
+    eps = data["episodes"]
+    worlds = [world_of(e) for e in eps]
+    world = jax.tree.map(lambda *xs: jnp.stack(xs), *worlds)
+    return (jnp.asarray([e["puck_xy"] for e in eps], jnp.float32),
+            jnp.asarray([e["puck_vel"] for e in eps], jnp.float32), world)
+
+
+def replay(data: dict) -> np.ndarray:
+    """Each episode's plan replayed in its world: the returns (float32), to compare with the
+    file's best_return."""
+    params = task_params(data["task"], data["preset"])
+    env = StrikeEnv(data["preset"], data["task"])
+    horizon = int(params.max_steps_in_episode)
+    xy, vel, world = episode_arrays(data)
+    plans = np.full((len(data["episodes"]), horizon), 12, np.int32)
+    for i, e in enumerate(data["episodes"]):
+        plans[i, : len(e["actions"])] = e["actions"]
+    run = jax.jit(jax.vmap(lambda x, v, w, p: rollout_plan(env, params, x, p, puck_vel=v,
+                                                           world=w).ret))
+    return np.asarray(run(xy, vel, world, jnp.asarray(plans)))
+
+
+def check_draws(data: dict) -> list[str]:
+    """The names of a file's episodes whose layout, velocity or world is not the split's draw."""
+    names, starts = task_episodes(data["task"], data["preset"], data["split"],
+                                  len(data["episodes"]))
+    bad = []
+    for i, e in enumerate(data["episodes"]):
+        s = jax.tree.map(lambda x: np.asarray(x[i]), starts)
+        want = _entry(names[i], s, {"best_return": 0, "actions": [], "steps": 0, "goal": False,
+                                    "strike": False, "teacher_return": 0})
+        if any(want[k] != e[k] for k in ("name", "puck_xy", "puck_vel", "world")):
+            bad.append(e["name"])
+    return bad
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m gdqn_jax.oracle.episodes",
+                                description="plan a task's validation or evaluation episodes")
+    p.add_argument("--task", required=True, choices=sorted(set(TASKS) - {"strike"}))
+    p.add_argument("--preset", default="paper", choices=["paper", "si"])
+    p.add_argument("--split", required=True, choices=sorted(SPLIT_SEEDS))
+    p.add_argument("--num", type=int, default=64)
+    p.add_argument("--out", default=None, help="default: the shipped file's path")
+    args = p.parse_args(argv)
+    if not 1 <= args.num <= DRAWS:
+        p.error(f"--num {args.num}: must lie in [1, {DRAWS}]")
+    data = plan_task_episodes(args.task, args.preset, args.split, args.num)
+    out = Path(args.out) if args.out else data_path(args.preset, args.task, args.split)
+    atomic_write_text(out, json.dumps(data, indent=1) + "\n")
+    s = data["summary"]
+    print(f"{out}: {args.num} episodes, oracle mean return {s['mean_return']:.1f} "
+          f"(goals {s['goal_rate']:.2f}), teacher {s['teacher_mean_return']:.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
