@@ -9,8 +9,8 @@ ARGS ?=
 .PHONY: striker test test-integration test-slow lint bench demo clean sb3-her
 .PHONY: fig-ddqn fig-all ablations sweep figures summary reproduce plan
 
-# The paper's experiments (experiments/*.json, sweeps in experiments/sweeps/). Each target trains
-# (resuming whatever an interrupted run left) and then draws from the results folder alone.
+# The paper's experiments (gdqn_jax/configs/experiments/*.json, sweeps in its sweeps/). Each
+# target trains (resuming whatever an interrupted run left) and then draws from the results folder alone.
 # QUICK=1 shrinks every run to a smoke check and writes under results/quick.
 QUICK ?=
 SWEEP ?= core
@@ -42,7 +42,7 @@ help:
 	@echo "                the learning study's fixes one at a time (ablations-striker)"
 	@echo "                and the ways to lean on the teacher less, with and without its"
 	@echo "                advice as an input (ablations-standalone)"
-	@echo "make sweep SWEEP=core   a named grid from experiments/sweeps/, with its table"
+	@echo "make sweep SWEEP=core   a named grid from gdqn_jax/configs/experiments/sweeps/, with its table"
 	@echo "make reproduce  all of the above, the figures and results/summary.md"
 	@echo "                (QUICK=1: a smoke run of everything in minutes, under results/quick)"
 

@@ -6,8 +6,8 @@
     python experiments/reproduce.py all [--quick]            # every run, figure and the summary
     python experiments/reproduce.py plan [--quick]           # what each target trains
 
-Each experiment is experiments/<name>.json (sweeps: experiments/sweeps/<NAME>.json, named
-sweep-NAME). A run is one vmapped program (points x seeds) writing one run folder under
+Each experiment is gdqn_jax/configs/experiments/<name>.json (sweeps: its sweeps/<NAME>.json,
+named sweep-NAME). A run is one vmapped program (points x seeds) writing one run folder under
 RESULTS/<name>/; re-running an interrupted target resumes each run from its checkpoint and skips
 finished ones. --quick shrinks every run to a smoke check and defaults RESULTS to results/quick.
 """

@@ -1,8 +1,9 @@
 """The paper's experiments as named, resumable batches, and the tables made from their results.
 
-An experiment (a JSON file under experiments/, or a sweep grid under experiments/sweeps/) is a
-list of runs, one per algorithm; each run is ONE vmapped program over its points (hyper-parameter
-sets) x seeds and writes one run folder (config.json, metrics.csv, timings.csv, checkpoint):
+An experiment (a JSON file under gdqn_jax/configs/experiments/, shipped in the wheel, or a sweep
+grid under its sweeps/) is a list of runs, one per algorithm; each run is ONE vmapped program
+over its points (hyper-parameter sets) x seeds and writes one run folder (config.json,
+metrics.csv, timings.csv, checkpoint):
 
     {"title": "...", "config": {"total_steps": 200000, "chunk_steps": 5000},
      "runs": [{"dir": ".", "algo": "ddqn", "seeds": 5,
@@ -49,7 +50,8 @@ from gdqn_jax.runner import (
     train_run,
 )
 
-EXPERIMENTS_DIR = Path(__file__).resolve().parent.parent / "experiments"
+# shipped in the wheel (package data), beside the option sets
+EXPERIMENTS_DIR = Path(__file__).resolve().parent / "configs" / "experiments"
 EXPERIMENT_FILE = "experiment.json"  # the resolved definition, written into the results folder
 WALL_FILE = "wall.csv"  # the driver's wall-clock time per session of a run folder
 # The sizes of a QUICK=1 smoke run: every program compiles and runs a few chunks.
@@ -115,7 +117,8 @@ class Experiment:
 
 
 def experiment_path(name: str, root: Path | str = EXPERIMENTS_DIR) -> Path:
-    """`fig-ddqn` -> experiments/fig-ddqn.json; `sweep-NAME` or `sweep:NAME` -> sweeps/NAME.json."""
+    """`fig-ddqn` -> configs/experiments/fig-ddqn.json; `sweep-NAME` or `sweep:NAME` ->
+    configs/experiments/sweeps/NAME.json."""
     root = Path(root)
     for prefix in ("sweep-", "sweep:"):
         if name.startswith(prefix):

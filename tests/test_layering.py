@@ -202,3 +202,19 @@ def test_at_most_40_function_level_imports():
     found = function_level_imports()
     assert found, "the counter counts"
     assert len(found) <= 40, f"{len(found)} function-level imports:\n" + "\n".join(found)
+
+
+def test_the_experiment_specs_ship_in_the_package():
+    """`reproduce` reads its experiments from the package, and pyproject ships every one."""
+    import tomllib
+
+    from gdqn_jax.reproduce import EXPERIMENTS_DIR, load_experiment
+
+    assert EXPERIMENTS_DIR.resolve().is_relative_to(ROOT.resolve())
+    specs = sorted(EXPERIMENTS_DIR.rglob("*.json"))
+    assert {p.stem for p in specs} >= {"fig-ddqn", "fig-all", "ablations", "core"}
+    pyproject = tomllib.loads((ROOT.parent / "pyproject.toml").read_text())
+    globs = pyproject["tool"]["setuptools"]["package-data"]["gdqn_jax"]
+    for path in specs:
+        assert any(path.relative_to(ROOT).match(g) for g in globs), path
+    assert load_experiment("sweep-core").kind == "sweep"
