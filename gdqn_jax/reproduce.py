@@ -37,7 +37,7 @@ import chex
 import msgpack
 import numpy as np
 
-from gdqn_jax import runs
+from gdqn_jax import runner, runs
 from gdqn_jax.agents.common import check_point
 from gdqn_jax.agents.gdqn import TrainConfig
 from gdqn_jax.agents.registry import algo_module
@@ -47,7 +47,6 @@ from gdqn_jax.runner import (
     default_oracle_random,
     default_oracle_validation,
     final_table,
-    train_run,
 )
 
 # shipped in the wheel (package data), beside the option sets
@@ -295,8 +294,8 @@ def run_experiment(exp: Experiment, results: Path | str, *, progress: bool = Tru
         chex.clear_trace_counter()
         started, t0 = time.strftime("%Y-%m-%dT%H:%M:%S"), time.perf_counter()
         try:
-            result = train_run(spec, folder, resume=state == "resume", progress=progress,
-                               log=log)
+            result = runner.train_run(spec, folder, resume=state == "resume",
+                                      progress=progress, log=log)
         finally:
             # every session, an interrupted one too (build, compilation and checkpoints
             # included), so a resumed run's wall time is the sum of its sessions
