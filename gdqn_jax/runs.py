@@ -29,8 +29,8 @@ import numpy as np
 from flax import serialization
 
 from gdqn_jax.agents.common import TrainConfig
-from gdqn_jax.files import atomic_write_bytes, atomic_write_text  # noqa: F401  (re-exported)
 from gdqn_jax.env.params import MAX_DELAY, PRESETS
+from gdqn_jax.files import atomic_write_bytes, atomic_write_text  # noqa: F401  (re-exported)
 
 CHECKPOINT = "checkpoint.msgpack"
 MAGIC = b"GDQNJAX1"

@@ -18,7 +18,6 @@ import jax.numpy as jnp
 
 from gdqn_jax.env import actions, physics, rewards
 from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams
-from gdqn_jax.env.tasks import task_overrides, task_params
 from gdqn_jax.env.state import (  # noqa: F401
     EnvState,
     World,
@@ -28,6 +27,7 @@ from gdqn_jax.env.state import (  # noqa: F401
     sample_state,
     state_at,
 )
+from gdqn_jax.env.tasks import task_overrides, task_params
 
 
 # Jitted so that every program of a process traces the step once and reuses its jaxpr (a trainer
