@@ -4,12 +4,13 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 ARGS ?=
 
-.PHONY: help install train train-seeds train-beyond train-advice train-paper train-skills
+.PHONY: help install train train-seeds train-narrow-aim train-beyond train-advice train-paper
+.PHONY: train-skills
 .PHONY: train-skills-seeds
 .PHONY: striker test test-integration test-slow lint bench demo clean sb3-her
 .PHONY: fig-ddqn fig-all ablations sweep figures summary reproduce plan
 
-# The paper's experiments (experiments/*.json, sweeps in experiments/sweeps/). Each target trains
+# The paper's experiments (named JSON definitions and sweep grids; `make plan` lists them). Each target trains
 # (resuming whatever an interrupted run left) and then draws from the results folder alone.
 # QUICK=1 shrinks every run to a smoke check and writes under results/quick.
 QUICK ?=
@@ -19,16 +20,18 @@ RESULTS ?= $(if $(QUICK_FLAG),results/quick,results)
 REPRO = $(BIN)/python experiments/reproduce.py --results $(RESULTS) $(QUICK_FLAG)
 
 help:
-	@echo "make train      train the stand-alone striker (--hparams standalone, $(STEPS) env"
-	@echo "                steps, about 12 minutes on one core; creates .venv on first use)"
+	@echo "The recipes (gdqn-jax train --hparams NAME). None of the strikers above 0.9 of the oracle"
+	@echo "learns from reward: each copies or consults a teacher."
+	@echo "make train      the DAgger copy of the aimed teacher (--hparams dagger: imitation, no TD"
+	@echo "                term; $(STEPS) env steps, about 12 minutes on one core; creates .venv)"
 	@echo "make train-seeds  the same recipe over seeds 0-4, one process per core (~30 minutes)"
-	@echo "make train-beyond  past the teacher: the precise narrow aim's controller (--hparams"
-	@echo "                beyond, one 80k-step chunk) scored on the layout sets (~7 minutes)"
-	@echo "make train-advice  the advice recipe (--hparams striker: the teacher's action as an"
-	@echo "                input, 400k env steps, about 3 minutes)"
 	@echo "make train-paper  the paper's GDQN with its defaults (300,000 env steps, 2 minutes)"
-	@echo "make train-skills the goal-conditioned striker (--hparams skills, $(SKILL_STEPS) env"
-	@echo "                steps) and its per-skill report, under runs/skills/report"
+	@echo "make train-advice  the advice recipe (the teacher's action as an input, 400k env steps,"
+	@echo "                about 3 minutes)"
+	@echo "make train-narrow-aim  the narrow aim flown by the teacher's own controller (one 80k-step"
+	@echo "                chunk, ~7 minutes): it equals its own teacher (0.9857 against 0.9863)"
+	@echo "make train-skills the goal-conditioned striker ($(SKILL_STEPS) env steps) and its"
+	@echo "                per-skill report, under runs/skills/report"
 	@echo "make train-skills-seeds  the same over seeds 0-4, one process per core"
 	@echo "make sb3-her    SB3's DQN + HerReplayBuffer on the goal env (needs .[bench])"
 	@echo "make test       the fast test suite"
@@ -42,7 +45,7 @@ help:
 	@echo "                the learning study's fixes one at a time (ablations-striker)"
 	@echo "                and the ways to lean on the teacher less, with and without its"
 	@echo "                advice as an input (ablations-standalone)"
-	@echo "make sweep SWEEP=core   a named grid from experiments/sweeps/, with its table"
+	@echo "make sweep SWEEP=core   a named grid (sweep-NAME), with its table"
 	@echo "make reproduce  all of the above, the figures and results/summary.md"
 	@echo "                (QUICK=1: a smoke run of everything in minutes, under results/quick)"
 
@@ -55,15 +58,17 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 # An interrupted `make train` resumes from its last checkpoint instead of starting over.
-# The stand-alone striker (docs/learning-study.md, round 6): a learned aim and DAgger alone;
-# at run time the observation alone. Its length: 0.95 on the validation curve by 0.8-1.2M env
-# steps over the round's seeds.
+# The DAgger copy of the aimed teacher (docs/notes/learning-study.md, round 6): a learned aim and
+# imitation alone, no TD term; at run time the observation alone. Its length: 0.95 on the
+# validation curve by 0.8-1.2M env steps over the round's seeds. The option set is `dagger`;
+# HPARAMS_DAGGER names it by its earlier name, `standalone`, until the renamed sets are in.
+HPARAMS_DAGGER ?= standalone
 STEPS := 1760000
 train: $(STAMP)
 	@if [ -f runs/train/checkpoint.msgpack ]; then \
 		$(BIN)/gdqn-jax train --resume runs/train $(ARGS); \
 	else \
-		$(BIN)/gdqn-jax train --hparams standalone --total-steps $(STEPS) \
+		$(BIN)/gdqn-jax train --hparams $(HPARAMS_DAGGER) --total-steps $(STEPS) \
 			--set chunk_steps=80000 --out runs/train $(ARGS); \
 	fi
 
@@ -72,12 +77,14 @@ train: $(STAMP)
 # TD term, a vmapped batch would not), then a table of the five. Run again after an
 # interruption, it resumes each seed from its checkpoint.
 train-seeds: $(STAMP)
-	@STEPS=$(STEPS) experiments/standalone_seeds.sh 0 runs/train-seeds 0 2 4 & p0=$$!; \
-	STEPS=$(STEPS) experiments/standalone_seeds.sh 1 runs/train-seeds 1 3 & p1=$$!; \
+	@HPARAMS=$(HPARAMS_DAGGER) STEPS=$(STEPS) experiments/standalone_seeds.sh 0 runs/train-seeds \
+		0 2 4 & p0=$$!; \
+	HPARAMS=$(HPARAMS_DAGGER) STEPS=$(STEPS) experiments/standalone_seeds.sh 1 runs/train-seeds \
+		1 3 & p1=$$!; \
 	status=0; wait $$p0 || status=1; wait $$p1 || status=1; exit $$status
-	$(BIN)/python experiments/final_rows.py runs/train-seeds/seed-*
+	$(BIN)/python experiments/study.py final-rows runs/train-seeds/seed-*
 
-# The goal-conditioned striker (docs/skills.md): one network for every goal, then its report
+# The goal-conditioned striker (docs/skills.md, docs/skills-results.md): one network for every goal, then its report
 # (per skill against the per-goal oracle and the skill teacher, the chooser against the
 # direct-only striker of `make train` where runs/train holds one).
 SKILL_STEPS := 2400000
@@ -89,7 +96,7 @@ train-skills: $(STAMP)
 		$(BIN)/gdqn-jax train --hparams skills --total-steps $(SKILL_STEPS) \
 			--set chunk_steps=80000 --out runs/skills --no-gif $(ARGS); \
 	fi
-	$(BIN)/python experiments/skills_report.py runs/skills $(STRAIGHT) \
+	$(BIN)/python experiments/skills.py report runs/skills $(STRAIGHT) \
 		$(if $(wildcard runs/train/checkpoint.msgpack),--direct runs/train)
 
 train-skills-seeds: $(STAMP)
@@ -97,32 +104,38 @@ train-skills-seeds: $(STAMP)
 		& p0=$$!; \
 	HPARAMS=skills STEPS=$(SKILL_STEPS) experiments/standalone_seeds.sh 1 runs/skills-seeds 1 3 \
 		& p1=$$!; status=0; wait $$p0 || status=1; wait $$p1 || status=1; exit $$status
-	for d in runs/skills-seeds/seed-*; do $(BIN)/python experiments/skills_report.py $$d \
+	for d in runs/skills-seeds/seed-*; do $(BIN)/python experiments/skills.py report $$d \
 		$(STRAIGHT); done
-	$(BIN)/python experiments/skills_table.py runs/skills-seeds/seed-*/report/report.json
+	$(BIN)/python experiments/skills.py table runs/skills-seeds/seed-*/report/report.json
 
 sb3-her: $(STAMP)
 	$(BIN)/python experiments/sb3_her.py
 
-# Past the teacher (docs/learning-study.md, round 9): the aim network is fitted when the run
-# starts and then frozen, so one chunk holds the policy; its controller (play --controller) is
-# then scored on the validation, evaluation and beyond sets with the teacher alone beside it.
-train-beyond: $(STAMP)
-	@if [ ! -f runs/train-beyond/checkpoint.msgpack ]; then \
-		$(BIN)/gdqn-jax train --hparams beyond --total-steps 80000 --set chunk_steps=80000 \
-			--out runs/train-beyond --no-gif $(ARGS); \
+# The narrow aim flown by the teacher's own controller (docs/notes/learning-study.md, round 9):
+# the aim network is fitted when the run starts and then frozen, so one chunk holds the policy;
+# its controller (play --controller) is then scored on the validation, evaluation and beyond sets
+# with the teacher alone beside it. It equals its own teacher, the narrow-margin one (0.9857
+# against 0.9863). The option set is `narrow_aim`, on main still named `beyond`.
+HPARAMS_NARROW_AIM ?= beyond
+train-narrow-aim: $(STAMP)
+	@if [ ! -f runs/train-narrow-aim/checkpoint.msgpack ]; then \
+		$(BIN)/gdqn-jax train --hparams $(HPARAMS_NARROW_AIM) --total-steps 80000 \
+			--set chunk_steps=80000 --out runs/train-narrow-aim --no-gif $(ARGS); \
 	fi
-	$(BIN)/python experiments/standalone_study.py --controllers-only runs/train-beyond \
-		--out runs/train-beyond/controller.json
+	$(BIN)/python experiments/study.py score --controllers-only runs/train-narrow-aim \
+		--out runs/train-narrow-aim/controller.json
+
+train-beyond: train-narrow-aim  # the earlier name of the narrow aim's target
 
 # The advice recipe (rounds 3-5): the teacher's action is an input, so the policy consults the
-# teacher at run time. 0.95 of the oracle by 120-160k env steps on the validation curve, level
+# teacher at run time. The option set is `advice`, on main still named `striker`. 0.95 of the oracle by 120-160k env steps on the validation curve, level
 # at 0.97 from 240k; 400k is 2.5 times the slower seed's figure.
+HPARAMS_ADVICE ?= striker
 train-advice: $(STAMP)
 	@if [ -f runs/train-advice/checkpoint.msgpack ]; then \
 		$(BIN)/gdqn-jax train --resume runs/train-advice $(ARGS); \
 	else \
-		$(BIN)/gdqn-jax train --hparams striker --total-steps 400000 \
+		$(BIN)/gdqn-jax train --hparams $(HPARAMS_ADVICE) --total-steps 400000 \
 			--set chunk_steps=40000 --out runs/train-advice $(ARGS); \
 	fi
 

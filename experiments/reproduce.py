@@ -44,7 +44,7 @@ def cmd_run(args) -> None:
 
 
 def cmd_plot(args) -> None:
-    from plot_results import plot_experiment  # beside this script: on sys.path as it runs
+    from figures import plot_experiment  # beside this script: on sys.path as it runs
 
     for name in _names(args.names):
         plot_experiment(args.results, name, Path(args.oracle) if args.oracle else None)

@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
-# The stand-alone recipe (--hparams standalone) on seeds, each seed alone in its process (one
-# seed's program branches past the TD term in DAgger; a vmapped batch would compute it), the
-# processes pinned one per core and run in turn:
+# A recipe on seeds (default: the DAgger copy, --hparams standalone, to be named dagger), each seed
+# alone in its process (one seed's program branches past the TD term in DAgger; a vmapped batch
+# would compute it), the processes pinned one per core and run in turn:
 #     experiments/standalone_seeds.sh CORE OUT SEED [SEED ...]
-# e.g. `experiments/standalone_seeds.sh 0 runs/standalone 0 2 4 & experiments/standalone_seeds.sh
-# 1 runs/standalone 1 3`, then `python experiments/standalone_study.py runs/standalone/seed-*`.
-# STEPS (env steps, default 1760000, as make train), SETS (more --set flags, e.g.
-# "lr_end=0.1") and HPARAMS (the option set, default standalone; make train-skills-seeds gives
-# skills) vary it.
+# e.g. `experiments/standalone_seeds.sh 0 runs/dagger 0 2 4 & experiments/standalone_seeds.sh
+# 1 runs/dagger 1 3`, then `python experiments/study.py final-rows runs/dagger/seed-*` (or
+# `study.py score ... --out FILE.json`). STEPS (env steps, default 1760000, as make train), SETS
+# (more --set flags, e.g. "lr_end=0.1") and HPARAMS (the option set; make train-skills-seeds
+# gives skills) vary it.
 set -euo pipefail
 pin() { if command -v taskset > /dev/null; then taskset -c "$core" "$@"; else "$@"; fi; }
 core=$1 out=$2; shift 2

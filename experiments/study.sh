@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# The learning study (docs/learning-study.md): one arm per call, pinned to one core, resumable.
+# The learning study (docs/notes/learning-study.md): one arm per call, pinned to one core,
+# resumable.
 #   experiments/study.sh ARM CORE [SEED] [extra gdqn-jax flags]
-# Results: runs/study/ARM[-sSEED]/metrics.csv; `python experiments/study_table.py runs/study`
-# tabulates. Every arm of the study tables of docs/learning-study.md ran with the flags below and
-# --total-steps 3200000 (or 4800000) --set chunk_steps=160000, except round 3's
+# Results: runs/study/ARM[-sSEED]/metrics.csv; `python experiments/study.py table runs/study`
+# tabulates. Every arm of the study tables of docs/notes/learning-study.md ran with the flags below
+# and --total-steps 3200000 (or 4800000) --set chunk_steps=160000, except round 3's
 # striker-advice-imit0 and -w1: --total-steps 1600000 --set chunk_steps=80000, as make train.
 set -euo pipefail
 arm=$1; core=$2; shift 2
