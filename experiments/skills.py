@@ -1,4 +1,4 @@
-"""The goal-conditioned striker (docs/skills.md): its report, the seeds' table, and the
+"""The goal-conditioned striker (docs/skills.md, docs/skills-results.md): its report, the seeds' table, and the
 measurements behind the guide's choices, one subcommand each:
 
     python experiments/skills.py report runs/skills [--direct runs/train] [--split eval]
