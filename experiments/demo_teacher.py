@@ -24,6 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
 
 import gdqn_jax  # noqa: E402
+from gdqn_jax.reproduce import markdown  # noqa: E402
 from gdqn_jax.teachers import teacher_action  # noqa: E402
 from gdqn_jax.wrappers.render import episode_frames, play_episode, puck_path, write_gif  # noqa: E402
 
@@ -107,17 +108,12 @@ def main(argv=None) -> int:
             frames = episode_frames(params, ep, size=args.size)
             write_gif(frames, args.out / f"teacher_{name}.gif", fps=1.0 / float(params.dt))
 
-    header = f"{'layout':<8} {'puck_xy':>18} {'steps':>5} {'return':>9} {'strike':>6} " \
-             f"{'goal':>5} {'crossing y':>10}"
     print(f"teacher policy, preset {args.preset!r}")
-    print(header)
-    print("-" * len(header))
-    for r in rows:
-        xy = f"({r['puck_xy'][0]:g}, {r['puck_xy'][1]:g})"
-        cross = "-" if r["cross_y"] is None else f"{r['cross_y']:.3f}"
-        print(f"{r['layout']:<8} {xy:>18} {r['steps']:>5} {r['return']:>9.2f} "
-              f"{'yes' if r['strike'] else 'no':>6} {'yes' if r['goal'] else 'no':>5} "
-              f"{cross:>10}")
+    print(markdown(["layout", "puck_xy", "steps", "return", "strike", "goal", "crossing y"],
+                   [[r["layout"], f"({r['puck_xy'][0]:g}, {r['puck_xy'][1]:g})", str(r["steps"]),
+                     f"{r['return']:.2f}", "yes" if r["strike"] else "no",
+                     "yes" if r["goal"] else "no",
+                     "-" if r["cross_y"] is None else f"{r['cross_y']:.3f}"] for r in rows]))
 
     fig, axes = plt.subplots(1, len(layouts), figsize=(4.2 * len(layouts), 2.6), squeeze=False)
     for ax, r in zip(axes[0], rows, strict=True):

@@ -1,5 +1,5 @@
-"""The goal-conditioned striker (docs/skills.md, docs/skills-results.md): its report, the seeds' table, and the
-measurements behind the guide's choices, one subcommand each:
+"""The goal-conditioned striker (docs/skills.md; docs/skills-results.md): its report, the seeds'
+table, and the measurements behind the guide's choices, one subcommand each:
 
     python experiments/skills.py report runs/skills [--direct runs/train] [--split eval]
         [--straight gdqn_jax/oracle/data/paper_goals_straight_eval.json] [--out DIR]

@@ -344,7 +344,7 @@ def test_a_shipped_goal_oracle_planned_the_goal_pairs_and_its_plans_replay(path)
 
 @pytest.mark.parametrize("path", STRAIGHT_FILES, ids=lambda p: p.stem)
 def test_the_straight_shot_oracle_planned_the_direct_pairs_under_the_straight_reward(path):
-    """The direct skill's second ruler (experiments/straight_oracle.py): the split's direct
+    """The direct skill's second ruler (experiments/skills.py straight-oracle): the split's direct
     pairs, their targets with bank = STRAIGHT; a sample of its plans replays to its best
     return under that reward, and none is below the skill teacher's."""
     from gdqn_jax.env.goals import with_goal
