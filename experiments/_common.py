@@ -92,6 +92,19 @@ def play_sets(env, params, policy, sets) -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
+def path_agreement(env, params, actor, other, xy):
+    """Greedy episodes of `actor` from each layout of `xy`, recorded: (the rollout, [N, T]
+    whether `other`'s action in each visited state is the actor's, [N, T] the live steps)."""
+    from gdqn_jax.env.state import observation
+
+    out = rollouts(env, params, actor, xy, record=True)
+    traj = out.trajectory
+    obs = jax.jit(jax.vmap(jax.vmap(observation)))(
+        jax.tree.map(lambda x: x[:, :-1], traj.states))
+    same = np.asarray(traj.action) == np.asarray(jax.jit(jax.vmap(jax.vmap(other)))(obs))
+    return out, same, np.asarray(traj.live)
+
+
 # ----------------------------------------------------------------------------------------------
 # the run-folder loader
 

@@ -44,6 +44,7 @@ from _common import (
     layout_sets,
     markdown,
     oracle_layouts,
+    path_agreement,
     play_sets,
     records,
     rollouts,
@@ -86,11 +87,7 @@ def _own_path_agreement(env, params, policy, teacher, xy) -> float:
     """The fraction of the policy's own greedy steps from the layouts `xy` on which its action
     is the teacher's in that state (DAgger's measure: where it goes, not where the teacher
     would have gone)."""
-    traj = rollouts(env, params, policy, xy, record=True).trajectory
-    obs = jax.jit(jax.vmap(jax.vmap(observation)))(jax.tree.map(lambda x: x[:, :-1],
-                                                                 traj.states))
-    same = np.asarray(traj.action) == np.asarray(jax.jit(jax.vmap(jax.vmap(teacher)))(obs))
-    live = np.asarray(traj.live)
+    _, same, live = path_agreement(env, params, policy, teacher, xy)
     return float(np.sum(same & live) / np.sum(live))
 
 
@@ -238,12 +235,8 @@ def cmd_agreement(args) -> int:
         teacher = OnState(lambda s, b=bonus, p=params: aimed_teacher_action(s, p, b))
         row = {"run": run, "goal_bonus": bonus}
         for who, actor, other in (("learner", pol.act, teacher), ("teacher", teacher, pol.act)):
-            out = rollouts(env, params, actor, layouts, record=True)
+            out, same, live = path_agreement(env, params, actor, other, layouts)
             traj = out.trajectory
-            obs = jax.jit(jax.vmap(jax.vmap(observation)))(
-                jax.tree.map(lambda x: x[:, :-1], traj.states))
-            same = np.asarray(traj.action) == np.asarray(jax.jit(jax.vmap(jax.vmap(other)))(obs))
-            live = np.asarray(traj.live)
             speed = np.max(np.linalg.norm(np.asarray(traj.info["puck_vel_after"]), axis=-1)
                            * (np.asarray(traj.info["strike"]) & live), axis=1)
             row[f"{who}_optimality"] = float(np.asarray(out.ret).mean() / best.mean())
