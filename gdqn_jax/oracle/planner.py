@@ -62,7 +62,7 @@ class OracleConfig:
         max_accel.
     block: each decision is held for `block` steps (the coarse problems of the gap experiment).
 
-    The defaults were tuned on the paper preset's fixed layouts (experiments/oracle_gap.py):
+    The defaults were tuned on the paper preset's fixed layouts (experiments/study.py oracle-gap):
     about 62M env steps per layout.
     """
 

@@ -240,11 +240,11 @@ def aim(puck_pos, params: EnvParams, goal_bonus=0.0, search="grid", margin=None)
     coarse grid's 1-degree steps decide "grid"'s choice by how each mode's best angle falls
     between them, so its choice flips from one puck position to the next; "modes" compares
     them at the fine search's 0.05 degrees, so the aim is a piecewise smooth function of the
-    puck, one a network can learn (docs/learning-study.md, round 6).
+    puck, one a network can learn (docs/notes/learning-study.md, round 6).
 
     `margin` (rad, a Python float; None: AIM_MARGIN): each candidate is scored by its worst
     score within +-margin, a margin against the impact model's error. The controller flies its
-    aim more precisely than the default allows for (docs/learning-study.md, round 8)."""
+    aim more precisely than the default allows for (docs/notes/learning-study.md, round 8)."""
     if search not in AIM_SEARCHES:
         raise ValueError(f"aim search must be one of {AIM_SEARCHES}, got {search!r}")
     check_margin(margin)

@@ -20,7 +20,7 @@ from gdqn_jax.teachers import aimed
 ENV, P = gdqn_jax.make()
 # pucks where the default and the narrow margin choose different aims (and one more)
 PUCKS = jnp.float32([[-9.81, 3.19], [-5.0, -4.0], [-12.0, 1.5]])
-NARROW = 0.003  # rad: docs/learning-study.md, round 8
+NARROW = 0.003  # rad: docs/notes/learning-study.md, round 8
 
 
 def _aims(margin, search):
