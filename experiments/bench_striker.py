@@ -14,7 +14,6 @@ that revision's package first on PYTHONPATH (a `git worktree` of it).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 
 import jax
@@ -36,10 +35,10 @@ def main(argv=None) -> int:
 
     recipe = option_set("striker")
     env, params = gdqn_jax.make()
-    cfg = dataclasses.replace(TrainConfig(**recipe["config"]), chunk_steps=args.chunk_steps,
-                              total_steps=args.chunk_steps * 10)
+    cfg = TrainConfig.from_settings(recipe["config"], chunk_steps=args.chunk_steps,
+                                    total_steps=args.chunk_steps * 10)
     if args.acting_only:
-        cfg = dataclasses.replace(cfg, learning_starts=10 ** 9)
+        cfg = cfg.with_settings(learning_starts=10 ** 9)
     hp = make_hparams("gdqn", **recipe["hparams"])
     trainer = make_train(cfg, env, params)
     ts = jax.jit(trainer.init)(jax.random.key(0), hp)
@@ -56,7 +55,7 @@ def main(argv=None) -> int:
 
     # the search alone: 2 per table and scan step, on the tables' current pucks
     pucks = state["ts"].env_state.puck_pos
-    bonus = cfg.aim_goal_bonus
+    bonus = cfg.guidance.aim_goal_bonus
 
     @jax.jit
     def searches(pucks):

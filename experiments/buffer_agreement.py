@@ -24,8 +24,9 @@ from gdqn_jax.runner import RunSpec, build
 def buffer_agreement(run: str) -> list[tuple[int, float, int]]:
     """[(seed, agreement, states)] of a run folder trained with imitation=every."""
     spec = RunSpec.from_json(runs.read_json(f"{run}/config.json"))
-    if spec.config.imitation != "every":
-        raise SystemExit(f"{run}: trained with imitation={spec.config.imitation!r}; its buffer "
+    if spec.config.guidance.imitation != "every":
+        raise SystemExit(f"{run}: trained with imitation={spec.config.guidance.imitation!r}; "
+                         "its buffer "
                          "holds no label for every state")
     prog = build(spec)
     ts, _ = runs.load_checkpoint(run, prog["init"](prog["keys"], prog["hparams"]))

@@ -46,7 +46,7 @@ def main(argv=None) -> int:
     rows = {}
 
     for name, starts in (("trainer", 1_000), ("acting", 10 ** 9)):
-        cfg = TrainConfig(chunk_steps=n, total_steps=n * 10, learning_starts=starts)
+        cfg = TrainConfig.from_settings(chunk_steps=n, total_steps=n * 10, learning_starts=starts)
         trainer = make_train(cfg, env, params)
         ts = jax.jit(trainer.init)(jax.random.key(0), hp)
         chunk = jax.jit(trainer.run_chunk)

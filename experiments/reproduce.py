@@ -72,7 +72,7 @@ def cmd_plan(args) -> None:
         for run in exp.runs:
             spec = run.spec()
             b = len(spec.batch)
-            steps = spec.config.total_steps
+            steps = spec.config.loop.total_steps
             est = estimate_seconds(run.algo, b, steps)
             total += b * steps
             seconds += est

@@ -60,13 +60,14 @@ def _print_aim_asymmetry(pol, val, goals, flip):
     over every (layout, candidate goal) pair (a mirror negates the aim's angle)."""
     params = pol.env_params.env
     aim_w = pol.params["params"]["aim"]
-    symmetric = bool(getattr(pol.config, "aim_symmetric", False))
+    symmetric = bool(pol.config.network.aim_symmetric)
 
     def learned(puck, goal):
         return skills.fitted_goal_aim(aim_w, puck, goal, params, symmetric)
 
     def searched(puck, goal):
-        return aimed.skill_aim(puck, with_goal(params, goal), float(pol.config.aim_goal_bonus))
+        return aimed.skill_aim(puck, with_goal(params, goal),
+                               float(pol.config.guidance.aim_goal_bonus))
 
     for name, f in (("learned aim", learned), ("skill teacher's aim", searched)):
         grid = jax.jit(jax.vmap(jax.vmap(f, (None, 0)), (0, None)))

@@ -29,24 +29,25 @@ from gdqn_jax.teachers.aimed import AIM_MARGIN
 
 def teacher_label(config) -> str:
     """The teacher's name in a legend: paper, aimed (with its goal bonus), oracle."""
-    if config.teacher == "aimed" and config.aim_goal_bonus:
-        modes = ", per-mode aim" if config.aim_search == "modes" else ""
-        if float(config.aim_margin) != AIM_MARGIN:
-            modes += f", margin {float(config.aim_margin):g} rad"
-        return f"aimed teacher (goal bonus {config.aim_goal_bonus:g}{modes})"
-    return f"{config.teacher} teacher"
+    if config.guidance.teacher == "aimed" and config.guidance.aim_goal_bonus:
+        modes = ", per-mode aim" if config.guidance.aim_search == "modes" else ""
+        if float(config.guidance.aim_margin) != AIM_MARGIN:
+            modes += f", margin {float(config.guidance.aim_margin):g} rad"
+        return f"aimed teacher (goal bonus {config.guidance.aim_goal_bonus:g}{modes})"
+    return f"{config.guidance.teacher} teacher"
 
 
 def teacher_scores(config, env, env_params, eval_set) -> dict[str, float]:
     """{metrics column: score} of the config's teacher alone on `eval_set`: the mean return and
     goal rate on the random layouts and the return on each fixed one ({} for the oracle guide,
     whose line is the oracle's)."""
-    if config.teacher == "oracle":
+    if config.guidance.teacher == "oracle":
         return {}
     key = (config.preset, tuple(tuple(kv) for kv in config.env_overrides),
-           config.num_eval_layouts, config.eval_seed, config.teacher,
-           float(config.aim_goal_bonus), config.aim_search, float(config.aim_margin),
-           bool(config.goals))
+           config.evaluation.num_eval_layouts, config.evaluation.eval_seed, config.guidance.teacher,
+           float(config.guidance.aim_goal_bonus), config.guidance.aim_search,
+           float(config.guidance.aim_margin),
+           bool(config.task.goals))
     if key not in _CACHE:  # the env and the evaluation set are the key's
         _CACHE[key] = _rollout_scores(config, env, env_params, eval_set)
     return dict(_CACHE[key])
@@ -57,22 +58,23 @@ _CACHE: dict[tuple, dict[str, float]] = {}
 
 def _rollout_scores(config, env, env_params, eval_set) -> dict[str, float]:
     """The guide the trainer builds for `config` (`gdqn.make_guide`), played alone."""
-    if config.goals:  # a goal run's teacher at the striking env's goal: direct at the centre
+    if config.task.goals:  # a goal run's teacher at the striking env's goal: direct at the centre
         env, env_params = StrikeEnv(config.preset), env_params.env
-        bonus = float(config.aim_goal_bonus)
+        bonus = float(config.guidance.aim_goal_bonus)
         guide = Guide(lambda state, plan, aim=None: skill_teacher_action(
-            state, env_params, bonus, aim) if config.teacher == "aimed"
+            state, env_params, bonus, aim) if config.guidance.teacher == "aimed"
             else teacher_action(state, env_params), None)
         search = lambda xy: aimed.skill_aim(xy, env_params, bonus)
     else:
         guide = make_guide(config, env, env_params)
-        search = lambda xy: aimed.aim(xy, env_params, config.aim_goal_bonus, config.aim_search,
-                                      float(config.aim_margin))
+        search = lambda xy: aimed.aim(xy, env_params, config.guidance.aim_goal_bonus,
+                                      config.guidance.aim_search,
+                                      float(config.guidance.aim_margin))
     max_steps = int(env_params.max_steps_in_episode)
     layouts = jnp.concatenate([eval_set.random_layouts, eval_set.fixed_layouts])
 
     def one(xy):
-        aim = search(xy) if config.teacher == "aimed" else None
+        aim = search(xy) if config.guidance.teacher == "aimed" else None
         act = lambda obs: guide.action(state_from_obs(obs), None, aim)
         return greedy_rollout(env, env_params, act, max_steps, xy)
 
@@ -104,7 +106,8 @@ def reference_lines(spec, program) -> tuple[dict, dict]:
     teacher's from the run's own env and evaluation set (`program`, as runner.build gives it)."""
     config = spec.config
     oracle = oracle_lines(spec)
-    if config.teacher == "oracle":  # the guide replays the oracle's plans: one line for both
+    # the guide replays the oracle's plans: one line for both
+    if config.guidance.teacher == "oracle":
         return {k: (v, f"{lab}, the oracle teacher alone" if k != "eval_random_return" else lab)
                 for k, (v, lab) in oracle.items()}, {}
     scores = teacher_scores(config, program["env"], program["env_params"], program["eval_set"])

@@ -9,6 +9,7 @@
     gdqn-jax export DIR [--seed S] [--point P] [--out FILE]   # the policy without its buffer
     gdqn-jax oracle --layouts fixed|random --out FILE.json
     gdqn-jax bench [--out FILE.json] [--quick] [--only PARTS]
+    gdqn-jax settings [--algo A]          # (or --help-settings) every name --set takes
 
 Bad input exits with status 2 and a message naming what was wrong, before anything is written.
 """
@@ -17,7 +18,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import inspect
 import itertools
+import re
 import sys
 from pathlib import Path
 
@@ -26,13 +29,14 @@ import jax.numpy as jnp
 
 import gdqn_jax
 from gdqn_jax import plots, runs, sweep, threads, tracking
-from gdqn_jax.agents.common import check_point
+from gdqn_jax.agents import config as settings
+from gdqn_jax.agents.common import check_point, make_env
 from gdqn_jax.agents.gdqn import TrainConfig
 from gdqn_jax.agents.option_sets import option_set
 from gdqn_jax.agents.registry import algo_module
 from gdqn_jax.baselines import reference_lines
 from gdqn_jax.env import fixed_layouts
-from gdqn_jax.env.params import FIELD_NAMES
+from gdqn_jax.env.params import FIELD_NAMES, EnvParams, make_params
 from gdqn_jax.env.strike import StrikeEnv
 from gdqn_jax.env.tasks import TASKS, task_overrides
 from gdqn_jax.oracle import load_oracle
@@ -79,37 +83,41 @@ def _number(name: str, text: str) -> float:
 
 def split_sets(sets: dict[str, str], algo: str = "gdqn"):
     """Sort --set names into traced hyper-parameters (comma lists make a grid), env params and
-    static config fields. Unknown names are an error."""
+    static settings (a flat name or GROUP.NAME). Unknown and retired names are an error."""
     HPARAM_NAMES = algo_module(algo).HPARAM_NAMES  # noqa: N806
 
-    fixed_by_flags = {"algo", "preset", "total_steps", "env_overrides"}
-    config_fields = {f.name for f in dataclasses.fields(TrainConfig)} - fixed_by_flags
+    plain = settings.TrainConfig()
     hp, env, cfg = {}, {}, {}
     for name, text in sets.items():
+        group, _, field = name.rpartition(".")
         if name in HPARAM_NAMES:
             hp[name] = [_number(name, t) for t in text.split(",")]
         elif name in FIELD_NAMES:
             env[name] = _number(name, text)
-        elif name in config_fields:
-            if isinstance(getattr(TrainConfig(), name), str):
-                cfg[name] = text
-            elif isinstance(getattr(TrainConfig(), name), bool):
+        elif field in settings.SETTINGS and group in ("", settings.SETTINGS[field]):
+            default = getattr(getattr(plain, settings.SETTINGS[field]), field)
+            if isinstance(default, str):
+                cfg[field] = text
+            elif isinstance(default, bool):
                 if text not in ("0", "1"):
                     raise UsageError(f"--set {name}={text!r}: must be 0 or 1")
-                cfg[name] = text == "1"
-            elif name == "hidden":
-                cfg[name] = tuple(int(t) for t in text.split(","))
-            elif isinstance(getattr(TrainConfig(), name), float):
-                cfg[name] = _number(name, text)
+                cfg[field] = text == "1"
+            elif isinstance(default, tuple):
+                cfg[field] = tuple(int(t) for t in text.split(","))
+            elif isinstance(default, float):
+                cfg[field] = _number(name, text)
             else:
                 value = _number(name, text)
                 if value != int(value):
                     raise UsageError(f"--set {name}={text!r}: must be an integer")
-                cfg[name] = int(value)
+                cfg[field] = int(value)
+        elif name in settings.RETIRED:
+            raise UsageError(f"--set {settings.retired_message(name)}")
         else:
             raise UsageError(
                 f"--set {name}: unknown name; hyper-parameters: {sorted(HPARAM_NAMES)}; "
-                f"env parameters: {sorted(FIELD_NAMES)}; config: {sorted(config_fields)}"
+                f"env parameters: {sorted(FIELD_NAMES)}; settings: {sorted(settings.SETTINGS)} "
+                f"(or GROUP.NAME; `gdqn-jax settings` lists them all)"
             )
     names = sorted(hp)
     points = [dict(zip(names, combo, strict=True))
@@ -147,7 +155,7 @@ def cmd_train(args) -> int:
         spec = RunSpec.from_json(runs.read_json(folder / "config.json"))
         _threads(spec)
         if args.total_steps is not None:
-            spec.config = dataclasses.replace(spec.config, total_steps=args.total_steps)
+            spec.config = spec.config.with_settings(total_steps=args.total_steps)
             spec.config.validate()
         out, resume = folder, True
     else:
@@ -197,16 +205,17 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
     make_hparams = algo_module(args.algo).make_hparams
     if args.num_seeds < 1:
         raise UsageError(f"--num-seeds {args.num_seeds}: must be at least 1")
-    config = TrainConfig(algo=args.algo, preset=args.preset,
-                         env_overrides=tuple(sorted(env.items())), **cfg)
+    config = TrainConfig.from_settings(cfg, algo=args.algo, preset=args.preset,
+                                       env_overrides=tuple(sorted(env.items())))
     if args.total_steps is not None:
-        config = dataclasses.replace(config, total_steps=args.total_steps)
+        config = config.with_settings(total_steps=args.total_steps)
     config.validate()
     # before the first array: JAX's CPU backend starts with the threading chosen here
     full = len(points) * args.num_seeds
     print(f"threading: {threads.configure(len(range(part_index, full, part_count)))}",
           file=sys.stderr)
     gdqn_jax.make(preset=config.preset, **env)  # validates the env overrides
+    make_env(config)  # and the goal distribution against the preset
     for p in points:
         make_hparams(config.algo, **p)
         check_point(config, p)
@@ -246,7 +255,7 @@ def cmd_sweep(args) -> int:
     resume = (out / runs.CHECKPOINT).exists()
     if resume:  # an interrupted sweep goes on from its checkpoint, to the steps asked for now
         saved = RunSpec.from_json(runs.read_json(out / "config.json"))
-        saved.config = dataclasses.replace(saved.config, total_steps=spec.config.total_steps)
+        saved.config = saved.config.with_settings(total_steps=spec.config.loop.total_steps)
         spec = saved
     result = _train(spec, out, resume, not args.no_progress, backends, group=Path(args.out))
     if n == 1:
@@ -393,6 +402,48 @@ def cmd_export(args) -> int:
     return 0
 
 
+def _field_meanings(cls) -> dict[str, str]:
+    """A dataclass's field comments (the trailing one, else the lines above), by name."""
+    out, above = {}, []
+    for line in inspect.getsource(cls).splitlines():
+        text = line.strip()
+        field = re.match(r"(\w+): [\w.\[\], |]+(?:=.*?)?(?:#\s*(.*))?$", text)
+        if text.startswith("#"):
+            above.append(text.lstrip("# "))
+        elif field and not text.startswith(("def ", "return ")):
+            out[field.group(1)] = field.group(2) or " ".join(above)
+            above = []
+        else:
+            above = []
+    return out
+
+
+def settings_rows(algo: str = "gdqn") -> list[tuple[str, str, str, str]]:
+    """(name, group, default, meaning) of every name that --set takes: the static settings
+    (grouped), the algorithm's traced hyper-parameters and the env's parameters."""
+    module = algo_module(algo)
+    rows = list(settings.describe())
+    hp = module.make_hparams(algo)
+    meaning = _field_meanings(type(hp))
+    rows += [(n, "hparams", f"{float(getattr(hp, n)):g}", meaning.get(n, ""))
+             for n in module.HPARAM_NAMES]
+    env = make_params("paper")
+    meaning = _field_meanings(EnvParams)
+    rows += [(f.name, "env", f"{float(getattr(env, f.name)):g}", meaning.get(f.name, ""))
+             for f in dataclasses.fields(EnvParams)]
+    return rows
+
+
+def cmd_settings(args) -> int:
+    """Every name --set takes, with its group, default (the paper preset's, for the env) and
+    meaning."""
+    rows = settings_rows(args.algo)
+    width = max(len(r[0]) for r in rows)
+    for name, group, default, meaning in rows:
+        print(f"{name:<{width}}  {group:<10}  {default:<18}  {meaning}")
+    return 0
+
+
 def cmd_oracle(argv) -> int:
     return oracle_main(argv)
 
@@ -464,6 +515,9 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--point", type=int, default=None, help="needed when the run has several")
     x.add_argument("--out", default=None, metavar="FILE",
                    help="the file to write (default: DIR/policy-point<P>-seed<S>.msgpack)")
+    st = sub.add_parser("settings", help="every name --set takes: its group, default and "
+                                         "meaning")
+    st.add_argument("--algo", default="gdqn", choices=["gdqn", "ddqn", "ddpg"])
     sub.add_parser("oracle", help="plan the best strike per layout", add_help=False)
     sub.add_parser("bench", help="the speed benchmarks, side by side", add_help=False)
     return parser
@@ -471,6 +525,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["--help-settings"]:
+        argv = ["settings", *argv[1:]]
     if argv[:1] == ["oracle"]:
         try:
             return cmd_oracle(argv[1:])
@@ -486,7 +542,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     commands = {"train": cmd_train, "eval": cmd_eval, "sweep": cmd_sweep,
-                "migrate": cmd_migrate, "play": cmd_play, "export": cmd_export}
+                "migrate": cmd_migrate, "play": cmd_play, "export": cmd_export,
+                "settings": cmd_settings}
     try:
         return commands[args.command](args)
     except ValueError as err:  # UsageError, RunFolderError and the validators' errors

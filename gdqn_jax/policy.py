@@ -253,7 +253,7 @@ def controller_policy(policy: Policy) -> Policy:
         raise ValueError(f"{policy.folder}: not a features=learned_aim run (no learned aim "
                          "to fly)")
     env_params, refined = policy.env_params, "aim_offset" in nets
-    symmetric = bool(getattr(policy.config, "aim_symmetric", False))
+    symmetric = bool(policy.config.network.aim_symmetric)
 
     def act_fn(params, obs):  # obs [..., 8]
         one = learned_aim.aim_controller(params, env_params, refined, symmetric)

@@ -86,7 +86,7 @@ class Run:
         if "env_overrides" in cfg:
             cfg["env_overrides"] = tuple(sorted((k, float(v))
                                                 for k, v in dict(cfg["env_overrides"]).items()))
-        config = TrainConfig(algo=self.algo, **cfg).validate()
+        config = TrainConfig.from_settings(algo=self.algo, **cfg).validate()
         # the shipped oracle, as `gdqn-jax train` uses it: metrics.csv gains the optimality columns
         return RunSpec(config, [dict(p) for p in self.points], list(self.seeds),
                        oracle=default_oracle(config),
@@ -256,7 +256,7 @@ def run_state(run: Run, folder: Path) -> tuple[str, int]:
         raise ExperimentError(
             f"{folder} holds a different run (it differs in {', '.join(diff)}); move it away, "
             "or write to another results folder")
-    return ("done" if steps >= run.spec().config.total_steps else "resume"), steps
+    return ("done" if steps >= run.spec().config.loop.total_steps else "resume"), steps
 
 
 def run_experiment(exp: Experiment, results: Path | str, *, progress: bool = True,
@@ -285,7 +285,7 @@ def run_experiment(exp: Experiment, results: Path | str, *, progress: bool = Tru
             log(f"[{where}] finished ({steps} steps), skipped")
             continue
         log(f"[{where}] {run.algo}: {len(spec.points)} point(s) x {len(spec.seeds)} seed(s) = "
-            f"{b} runs of {spec.config.total_steps} steps in one program"
+            f"{b} runs of {spec.config.loop.total_steps} steps in one program"
             + (f", resuming at step {steps}" if state == "resume" else ""))
         # runner.build guards its chunk with chex.assert_max_traces, whose counter is keyed by
         # the call site: a second run of one process must start it afresh.

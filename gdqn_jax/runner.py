@@ -57,8 +57,9 @@ def metric_columns(config) -> list[str]:
     """The columns of a run's metrics.csv: METRIC_COLUMNS, then the validation curve's where
     the run plays the validation layouts (older runs' files keep their columns), then a goal
     run's per-skill ones (`goal_eval.goal_columns`)."""
-    return (METRIC_COLUMNS + (VALIDATION_COLUMNS if config.num_validation_layouts else [])
-            + (goal_columns() if getattr(config, "goals", "") else []))
+    validation = config.evaluation.num_validation_layouts
+    return (METRIC_COLUMNS + (VALIDATION_COLUMNS if validation else [])
+            + (goal_columns() if config.task.goals else []))
 
 
 class NonFiniteLoss(RuntimeError):
@@ -85,9 +86,10 @@ def build(spec: RunSpec):
     env, env_params = make_env(config)
     trainer = make_train(config, env, env_params)
     eval_set = _eval_set(config.preset, tuple(tuple(kv) for kv in config.env_overrides),
-                         config.num_eval_layouts, config.eval_seed, config.num_validation_layouts)
+                         config.evaluation.num_eval_layouts, config.evaluation.eval_seed,
+                         config.evaluation.num_validation_layouts)
     oracle_count = int(spec.oracle_random["count"]) if spec.oracle_random else 0
-    if config.goals:
+    if config.task.goals:
         evaluate = _goal_run_evaluate(config, env_params, eval_set, trainer, oracle_count)
     else:
         evaluate = make_evaluate(env, env_params, eval_set, trainer.policy, trainer.value,
@@ -183,8 +185,9 @@ def default_oracle_random(config: gdqn.TrainConfig) -> dict[str, float] | None:
     eval`, gdqn_jax/oracle/data/PRESET_eval.json): {"count", "best_return", "goal_rate"}, for the
     default evaluation set (256 layouts from eval_seed 2024) of an unmodified preset, else None."""
     plain = gdqn.TrainConfig()
-    if default_oracle(config) is None or (config.num_eval_layouts, config.eval_seed) != (
-            plain.num_eval_layouts, plain.eval_seed):
+    if default_oracle(config) is None or (config.evaluation.num_eval_layouts,
+                                          config.evaluation.eval_seed) != (
+            plain.evaluation.num_eval_layouts, plain.evaluation.eval_seed):
         return None
     data = shipped_oracle(config.preset, "eval")
     return None if data is None else summary(data)
@@ -194,7 +197,7 @@ def default_oracle_validation(config: gdqn.TrainConfig) -> dict[str, float] | No
     """The shipped validation oracle (gdqn_jax/oracle/data/PRESET_validation.json) over the run's
     first num_validation_layouts validation layouts: {"count", "best_return" (their mean),
     "goal_rate"}, for an unmodified preset whose file planned that many, else None."""
-    count = config.num_validation_layouts
+    count = config.evaluation.num_validation_layouts
     if not count or default_oracle(config) is None:
         return None
     data = shipped_oracle(config.preset, "validation")
@@ -222,7 +225,7 @@ def metric_rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
     episodes = np.asarray(host(ts.episodes))
     updates = np.asarray(host(ts.updates))
     goal_means = {}
-    if getattr(spec.config, "goals", ""):
+    if spec.config.task.goals:
         goal_means = goal_oracle_means(make_params(spec.config.preset), spec.config.preset,
                                        not spec.config.env_overrides)
     rows = []
@@ -286,10 +289,10 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
         if on_rows is not None:
             on_rows(rows)
     config = spec.config
-    if done_steps % config.chunk_steps:
+    if done_steps % config.loop.chunk_steps:
         raise runs.RunFolderError(f"checkpoint at step {done_steps} is not on a chunk boundary")
-    remaining = (config.total_steps - done_steps) // config.chunk_steps
-    bar = _progress(config.total_steps, done_steps, progress)
+    remaining = (config.loop.total_steps - done_steps) // config.loop.chunk_steps
+    bar = _progress(config.loop.total_steps, done_steps, progress)
     first = True
     for _ in range(max(remaining, 0)):
         t0 = time.perf_counter()
@@ -308,11 +311,11 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
         new_rows = metric_rows(spec, new_ts, cm, evals)
         t2 = time.perf_counter()
         ts = new_ts
-        done_steps += config.chunk_steps
+        done_steps += config.loop.chunk_steps
         rows += new_rows
         timings.append({"env_steps": done_steps, "chunk_seconds": t1 - t0,
                         "eval_seconds": t2 - t1,
-                        "steps_per_second": config.chunk_steps * len(spec.batch) / (t1 - t0),
+                        "steps_per_second": config.loop.chunk_steps * len(spec.batch) / (t1 - t0),
                         "compile_seconds": "first" if first else ""})
         first = False
         # metrics first, then the checkpoint: a resume trims rows past the checkpoint's step.
@@ -321,7 +324,7 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
         runs.save_checkpoint(out, ts, {"env_steps": done_steps})
         if on_rows is not None:  # after the checkpoint: a resume never logs a row twice
             on_rows(new_rows)
-        bar.update(config.chunk_steps)
+        bar.update(config.loop.chunk_steps)
         bar.set_postfix(_postfix(new_rows, timings[-1]))
     bar.close()
     return {"state": ts, "rows": rows, "program": prog}

@@ -28,9 +28,9 @@ import msgpack
 import numpy as np
 from flax import serialization
 
-from gdqn_jax.agents.common import TrainConfig
-from gdqn_jax.files import atomic_write_bytes, atomic_write_text  # noqa: F401  (re-exported)
+from gdqn_jax.agents.config import TrainConfig
 from gdqn_jax.env.params import MAX_DELAY, PRESETS
+from gdqn_jax.files import atomic_write_bytes, atomic_write_text  # noqa: F401  (re-exported)
 
 CHECKPOINT = "checkpoint.msgpack"
 MAGIC = b"GDQNJAX1"
@@ -431,10 +431,7 @@ class RunSpec:
         return self.full_batch[self.part_index::self.part_count]
 
     def to_json(self) -> dict:
-        cfg = dataclasses.asdict(self.config)
-        cfg["hidden"] = list(cfg["hidden"])
-        cfg["env_overrides"] = [list(kv) for kv in cfg["env_overrides"]]
-        return {"config": cfg, "points": self.points, "seeds": self.seeds,
+        return {"config": self.config.to_json(), "points": self.points, "seeds": self.seeds,
                 "part_index": self.part_index, "part_count": self.part_count,
                 "oracle": self.oracle, "option_set": self.option_set,
                 "oracle_random": self.oracle_random,
@@ -444,12 +441,10 @@ class RunSpec:
     @staticmethod
     def from_json(obj: dict) -> RunSpec:
         try:
-            cfg = dict(obj["config"])
-            cfg["hidden"] = tuple(cfg["hidden"])
-            cfg["env_overrides"] = tuple(tuple(kv) for kv in cfg["env_overrides"])
-            return RunSpec(TrainConfig(**cfg), list(obj["points"]), list(obj["seeds"]),
+            return RunSpec(TrainConfig.from_json(obj["config"]), list(obj["points"]),
+                           list(obj["seeds"]),
                            int(obj.get("part_index", 0)), int(obj.get("part_count", 1)),
                            obj.get("oracle"), obj.get("option_set"),
                            obj.get("oracle_random"), obj.get("oracle_validation"))
-        except (KeyError, TypeError) as err:
+        except (KeyError, TypeError, ValueError) as err:
             raise RunFolderError(f"config.json is not a gdqn_jax run spec ({err})") from None

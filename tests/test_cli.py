@@ -35,7 +35,7 @@ def test_run_folder_contents(full_run):
     assert [(r["seed"], r["env_steps"]) for r in rows] == [
         ("3", "0"), ("4", "0"), ("3", "50"), ("4", "50"), ("3", "100"), ("4", "100")]
     cfg = runs.read_json(full_run / "config.json")
-    assert cfg["seeds"] == [3, 4] and cfg["config"]["chunk_steps"] == 50
+    assert cfg["seeds"] == [3, 4] and cfg["config"]["loop"]["chunk_steps"] == 50
     assert "jax" in cfg["versions"] and cfg["hparams_resolved"][0]["eps_p"] == pytest.approx(0.1)
     assert "steps_per_second" not in rows[0]  # timings live in timings.csv only
     # optimality against the shipped oracle of the paper preset's fixed layouts
@@ -76,7 +76,7 @@ def test_eval_reprints_the_last_checkpoint(full_run, capsys):
         (["--set", "target_growth=0.5"], "HParams.target_growth = 0.5: C_r must be >= 1"),
         # the batch check, not the learning_starts one (whose message names batch_size too)
         (["--set", "batch_size=1000", "--set", "learning_starts=1000"],
-         "TrainConfig.batch_size = 1000: larger than the buffer"),
+         "TrainConfig.replay.batch_size = 1000: larger than the buffer"),
         (["--set", "no_such_thing=1"], "--set no_such_thing: unknown name"),
         (["--set", "restitution=2"], "EnvParams.restitution = 2.0: restitution must lie in"),
         (["--set", "learning_rate=fast"], "--set learning_rate='fast': not a number"),

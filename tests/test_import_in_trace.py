@@ -29,9 +29,9 @@ feats = make_features("aim", params)
 # two traces of the aim program (tracing is where a leaked tracer fails; no compile needed)
 for _ in range(2):
     assert jax.make_jaxpr(feats)(obs).out_avals[0].shape == (28,)
-cfg = TrainConfig(features="aim", teacher="paper", total_steps=16, chunk_steps=16,
-                  buffer_size=32, batch_size=4, learning_starts=8, hidden=(4,),
-                  num_eval_layouts=1)
+cfg = TrainConfig.from_settings(features="aim", teacher="paper", total_steps=16, chunk_steps=16,
+                                buffer_size=32, batch_size=4, learning_starts=8, hidden=(4,),
+                                num_eval_layouts=1)
 trainer = make_train(cfg, env, params)
 hp = make_hparams("gdqn")
 ts = jax.jit(trainer.init)(jax.random.key(1), hp)  # a trace and a run of the aim search

@@ -16,12 +16,12 @@ pytestmark = pytest.mark.slow
 def test_gdqn_learns_a_hard_strike_from_the_middle_layout(tmp_path):
     # Every episode starts from the middle layout (-5, 0): the spawn box collapsed to one point.
     middle = (("spawn_x_hi", -5.0), ("spawn_x_lo", -5.0), ("spawn_y_hi", 0.0), ("spawn_y_lo", 0.0))
-    config = TrainConfig(total_steps=60_000, chunk_steps=5_000, buffer_size=50_000,
-                         num_eval_layouts=16, env_overrides=middle)
+    config = TrainConfig.from_settings(total_steps=60_000, chunk_steps=5_000, buffer_size=50_000,
+                                       num_eval_layouts=16, env_overrides=middle)
     spec = RunSpec(config, points=[{"epsilon_warmup": 5_000.0}], seeds=[0, 1])
     rows = train_run(spec, tmp_path, progress=False)["rows"]
     first = [r for r in rows if int(r["env_steps"]) == 0]
-    last = [r for r in rows if int(r["env_steps"]) == config.total_steps]
+    last = [r for r in rows if int(r["env_steps"]) == config.loop.total_steps]
     # Untrained, the greedy policy of both seeds runs into a wall without striking (return < 0).
     assert all(float(r["eval_middle_strike"]) == 0.0 for r in first)
     # Trained, both strike the puck within 30 steps, hard: a return above 380 needs a puck speed
@@ -38,7 +38,8 @@ def test_guided_by_the_oracle_plans_gdqn_learns_the_aimed_swing_on_the_left_layo
     teacher never shows it (with that teacher the same run stays at the 29-31-step strike).
     About 3 minutes on one core."""
     left = (("spawn_x_hi", -5.0), ("spawn_x_lo", -5.0), ("spawn_y_hi", -4.0), ("spawn_y_lo", -4.0))
-    config = TrainConfig(total_steps=1_280_000, chunk_steps=160_000, num_eval_layouts=16,
+    config = TrainConfig.from_settings(total_steps=1_280_000, chunk_steps=160_000,
+                                       num_eval_layouts=16,
                          env_overrides=left, teacher="oracle", num_envs=16, n_step=5,
                          updates_per_step=4)
     spec = RunSpec(config, points=[{}], seeds=[0])

@@ -230,8 +230,8 @@ SHIPPED = [p for p in ALL_SHIPPED if p not in GOAL_FILES + STRAIGHT_FILES]
 def _shipped_eval_set(preset):
     """The random and fixed evaluation layouts a run of the unmodified preset evaluates on, made
     by the runner's own function with the TrainConfig defaults (256 layouts, eval_seed 2024)."""
-    plain = TrainConfig(preset=preset)
-    return _eval_set(preset, (), plain.num_eval_layouts, plain.eval_seed)
+    plain = TrainConfig.from_settings(preset=preset)
+    return _eval_set(preset, (), plain.evaluation.num_eval_layouts, plain.evaluation.eval_seed)
 
 
 def test_every_shipped_oracle_file_is_a_fixed_an_eval_or_a_validation_one():
@@ -252,7 +252,7 @@ def test_a_shipped_validation_oracle_planned_the_validation_layouts(path):
     assert data["preset"] == preset and data["settings"]["layouts"] == "validation"
     entries = data["layouts"]
     k = len(entries)
-    assert k >= 64 and VALIDATION_SEED != TrainConfig().eval_seed
+    assert k >= 64 and VALIDATION_SEED != TrainConfig().evaluation.eval_seed
     drawn = validation_layouts(make_params(preset), k)
     assert [e["name"] for e in entries] == list(drawn)
     np.testing.assert_array_equal(np.asarray([e["puck_xy"] for e in entries], np.float32),
@@ -283,7 +283,7 @@ def test_a_shipped_random_layout_oracle_planned_the_evaluations_own_layouts(path
         np.asarray([e["puck_xy"] for e in entries], np.float32), drawn[:k],
         err_msg=f"{path.name}: its layouts are not the first {k} random evaluation layouts; "
                 f"rerun `gdqn-jax oracle --layouts eval --num-random {k}`")
-    assert default_oracle_random(TrainConfig(preset=preset))["count"] == k
+    assert default_oracle_random(TrainConfig.from_settings(preset=preset))["count"] == k
 
 
 @pytest.mark.parametrize("path", [p for p in SHIPPED if p.stem.endswith("_fixed")],

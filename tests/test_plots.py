@@ -63,7 +63,7 @@ def test_every_return_panel_draws_the_oracle_and_the_teacher():
 
 
 def test_the_oracle_guide_has_one_line_for_both():
-    spec = _spec(config=dataclasses.replace(_spec().config, teacher="oracle"),
+    spec = _spec(config=_spec().config.with_settings(teacher="oracle"),
                  oracle_random={"count": 64, "best_return": 610.0, "goal_rate": 0.5})
     oracle, teacher = baselines.reference_lines(spec, program=None)
     assert teacher == {}

@@ -117,7 +117,7 @@ def test_a_folder_holding_another_run_is_refused(interrupted_then_resumed):
         run_experiment(parse_experiment(other, "tiny"), results, progress=False)
     other = json.loads(json.dumps(TWO_ALGOS))
     other["config"]["batch_size"] = 4
-    with pytest.raises(ExperimentError, match="config.batch_size"):
+    with pytest.raises(ExperimentError, match="config.replay.batch_size"):
         run_experiment(parse_experiment(other, "tiny"), results, progress=False)
 
 
@@ -153,11 +153,11 @@ def test_the_shipped_experiments_are_valid():
     assert [r.config.get("features", "raw") for r in striker.runs] == [
         "raw", "raw", "aim", "aim", "aim", "aim", "aim", "advice"]
     last = striker.runs[-1].spec()
-    assert last.config.hidden == (256, 256) and last.points == [{"demo_weight": 10.0}]
+    assert last.config.network.hidden == (256, 256) and last.points == [{"demo_weight": 10.0}]
     # the last row is the striker option set, setting for setting
     from gdqn_jax.agents.option_sets import option_set
     recipe = option_set("striker")
-    assert all(getattr(last.config, k) == (tuple(v) if isinstance(v, list) else v)
+    assert all(last.config.settings()[k] == (tuple(v) if isinstance(v, list) else v)
                for k, v in recipe["config"].items())
     assert last.points == [recipe["hparams"]]
     # quick: a chunk of whole scan steps of the 16 tables, three chunks
@@ -240,7 +240,7 @@ def test_sweep_table_is_sorted_by_final_score(tmp_path):
     from gdqn_jax.agents.gdqn import TrainConfig
 
     points = [{"learning_rate": 1e-4}, {"learning_rate": 1e-3}]
-    spec = runner.RunSpec(TrainConfig(total_steps=100, chunk_steps=50), points, [0])
+    spec = runner.RunSpec(TrainConfig.from_settings(total_steps=100, chunk_steps=50), points, [0])
     runs.write_json(tmp_path / "config.json", spec.to_json())
     rows = [_row(0, 0, 100, -20, (0, 0, 0), 0, (0, 0, 0)),
             _row(1, 0, 100, 35, (0, 0, 0), 0, (0, 0, 0))]

@@ -120,15 +120,16 @@ def test_the_validation_oracle_is_the_shipped_files_first_layouts():
     from gdqn_jax.runner import default_oracle_validation, metric_columns
 
     data = shipped_oracle("paper", "validation")
-    got = default_oracle_validation(TrainConfig(num_validation_layouts=3))
+    got = default_oracle_validation(TrainConfig.from_settings(num_validation_layouts=3))
     assert got["count"] == 3 and got["best_return"] == pytest.approx(
         np.mean([e["best_return"] for e in data["layouts"][:3]]))
     assert default_oracle_validation(TrainConfig()) is None
-    assert default_oracle_validation(TrainConfig(num_validation_layouts=65)) is None
-    assert default_oracle_validation(TrainConfig(
+    assert default_oracle_validation(TrainConfig.from_settings(num_validation_layouts=65)) is None
+    assert default_oracle_validation(TrainConfig.from_settings(
         num_validation_layouts=3, env_overrides=(("max_accel", 5.0),))) is None
     assert "optimality_validation" not in metric_columns(TrainConfig())
-    assert metric_columns(TrainConfig(num_validation_layouts=3))[-1] == "optimality_validation"
+    config = TrainConfig.from_settings(num_validation_layouts=3)
+    assert metric_columns(config)[-1] == "optimality_validation"
 
 
 def test_the_line_features_hold_no_search():

@@ -60,7 +60,8 @@ def _wait(proc: subprocess.Popen) -> str:
 def _synthetic_parts(root, count, points, seeds, steps, skip=()):
     """Part folders as `count` processes would write them: part i owns every count-th element
     of (points x seeds), each row tagged with its element and step."""
-    spec = RunSpec(TrainConfig(total_steps=100, chunk_steps=50), [{}] * points, list(seeds))
+    spec = RunSpec(TrainConfig.from_settings(total_steps=100, chunk_steps=50), [{}] * points,
+                   list(seeds))
     for i in range(count):
         if i in skip:
             continue

@@ -134,8 +134,8 @@ def make_networks(config: TrainConfig, env_params: EnvParams):
 
     Both take the Q-network's hidden sizes and input scaling; the critic sees the action divided
     by the acceleration limit, so its inputs are all of order one."""
-    actor = Actor(hidden=tuple(config.hidden), action_dim=ACTION_DIM)
-    critic = Critic(hidden=tuple(config.hidden))
+    actor = Actor(hidden=tuple(config.network.hidden), action_dim=ACTION_DIM)
+    critic = Critic(hidden=tuple(config.network.hidden))
     scale = obs_scale(env_params)
     max_accel = jnp.asarray(env_params.max_accel, jnp.float32)
 
@@ -172,7 +172,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
     config = config.validate()
     actor, critic, mu, q = make_networks(config, env_params)
     critic_loss_fn, actor_loss_fn = make_losses(mu, q)
-    buffer = replay.make_replay(config.buffer_size, config.batch_size)
+    buffer = replay.make_replay(config.replay.buffer_size, config.replay.batch_size)
     optimizer = make_optimizer()
     max_accel = jnp.asarray(env_params.max_accel, jnp.float32)
 
@@ -253,7 +253,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         buf = buffer.add(ts.buffer, transition)
         env_steps = ts.env_steps + 1
 
-        learning = env_steps >= config.learning_starts
+        learning = env_steps >= config.loop.learning_starts
         new_params, new_target, new_opt, critic_loss, _ = update(
             ts.replace(buffer=buf), hp, sample_key
         )
@@ -289,7 +289,7 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Tr
         return ts, out
 
     def run_chunk(ts: TrainState, hp: HParams):
-        ts, out = jax.lax.scan(lambda c, _: step(c, hp), ts, None, length=config.chunk_steps)
+        ts, out = jax.lax.scan(lambda c, _: step(c, hp), ts, None, length=config.loop.chunk_steps)
         metrics = ChunkMetrics(
             **summarize_chunk(out),  # its loss is the critic's
             # No epsilon-greedy in DDPG; the target fields carry the soft update's time constant

@@ -72,21 +72,21 @@ from gdqn_jax.teachers import aimed, teacher_for
 class HParams:
     """Traced hyper-parameters: a sweep is a vmap over a batch of these, not a recompile."""
 
-    learning_rate: jax.Array
-    discount: jax.Array
-    epsilon_start: jax.Array
-    epsilon_end: jax.Array
+    learning_rate: jax.Array  # RMSProp's step size
+    discount: jax.Array  # gamma of the TD targets
+    epsilon_start: jax.Array  # the chance of a uniform action at the start
+    epsilon_end: jax.Array  # and after the ramp
     epsilon_warmup: jax.Array  # env steps of the linear ramp start -> end (0: constant end)
     eps_p: jax.Array  # probability that an episode is played by the teacher
-    ou_theta: jax.Array
+    ou_theta: jax.Array  # the OU noise's rate of return to 0
     ou_sigma: jax.Array  # 0 switches the local exploration off
-    ou_dt: jax.Array
+    ou_dt: jax.Array  # the OU noise's time step
     ou_repel: jax.Array  # 1: the authors' mean-repelling update x += theta (x - mu) dt
     # With num_envs > 1, table k explores with epsilon and OU sigma scaled by
     # exp(-explore_spread k / (N - 1)) (Ape-X style: some tables near greedy, some wide); 0: all
     # tables alike.
     explore_spread: jax.Array
-    demo_weight: jax.Array  # lambda of the imitation loss (with TrainConfig.imitation)
+    demo_weight: jax.Array  # lambda of the imitation loss (with guidance.imitation)
     demo_margin: jax.Array  # its margin, in return units
     # > 0: demo_weight fades linearly to 0 at this many env steps (0: constant)
     demo_fade_steps: jax.Array
@@ -96,14 +96,14 @@ class HParams:
     # The jump start (TrainConfig.jump_start): the teacher's first horizon, in steps, how much
     # each shortening takes off, and the score's tolerance (a fraction of the reference).
     jump_horizon: jax.Array
-    jump_step: jax.Array
-    jump_tolerance: jax.Array
+    jump_step: jax.Array  # the jump start's shortening, in steps
+    jump_tolerance: jax.Array  # its score's tolerance
     target_first: jax.Array  # the first target period C_0 (in target_unit)
     target_growth: jax.Array  # C_r; 1 gives the fixed period of DQN
     target_grow_every: jax.Array  # grow C only at every k-th copy (the authors' code: 2)
-    rms_decay: jax.Array
-    rms_eps: jax.Array
-    # The learning rate's factor at the end of the run (config.total_steps), reached linearly in
+    rms_decay: jax.Array  # RMSProp's decay of the squared gradients
+    rms_eps: jax.Array  # RMSProp's epsilon
+    # The learning rate's factor at the end of the run (loop.total_steps), reached linearly in
     # env steps from 1 at the start; 1 keeps it constant (the paper). Settles a policy that the
     # updates keep turning over, as supervised training does with a decaying rate.
     lr_end: jax.Array
@@ -213,7 +213,7 @@ class TrainState:
     key: jax.Array  # one key, or with num_envs > 1 one per table [num_envs]
     env_steps: jax.Array  # int32, env steps of every table
     episodes: jax.Array  # int32, finished episodes
-    jump: Any = None  # JumpStart with config.jump_start, else None
+    jump: Any = None  # JumpStart with config.guidance.jump_start, else None
 
     # Read-only views by the flat names the runner, the tests and users' code read.
     params = property(lambda self: self.learner.params)
@@ -232,28 +232,29 @@ class TrainState:
 
 def make_q_network(config: TrainConfig, env_params: EnvParams):
     """(net, q_values(params, obs[..., 8])). `net.init` takes the raw observation, or with
-    features on an input of `features.feature_size(config.features)`. A goal run's network
+    features on an input of `features.feature_size(config.network.features)`. A goal run's network
     (GoalParams) takes the goal env's observation [..., 10] (`skills.make_goal_q_network`)."""
     if isinstance(env_params, GoalParams):
         return skills.make_goal_q_network(config, env_params)
-    net = QNetwork(hidden=tuple(config.hidden), num_actions=NUM_ACTIONS,
-                   layer_norm=bool(config.layer_norm))
-    if config.features == "raw":  # the paper's input, scaled inside the network (as always)
+    net = QNetwork(hidden=tuple(config.network.hidden), num_actions=NUM_ACTIONS,
+                   layer_norm=bool(config.network.layer_norm))
+    if config.network.features == "raw":  # the paper's input, scaled inside the network (as always)
         scale = obs_scale(env_params)
 
         def q_values(params, obs):
             return net.apply(params, obs, scale)
-    elif config.features == "learned_aim":  # the aim network inside, on the raw observation
+    elif config.network.features == "learned_aim":  # the aim network inside, on the raw observation
         net = learned_aim.AimedQNetwork(
             features=make_features("learned_aim", env_params), env_params=env_params,
-            hidden=tuple(config.hidden), num_actions=NUM_ACTIONS,
-            layer_norm=bool(config.layer_norm), refine=bool(config.aim_refine),
-            aim_hidden=(int(config.aim_width),) * len(learned_aim.AIM_HIDDEN),
-            aim_symmetric=bool(config.aim_symmetric))
+            hidden=tuple(config.network.hidden), num_actions=NUM_ACTIONS,
+            layer_norm=bool(config.network.layer_norm), refine=bool(config.guidance.aim_refine),
+            aim_hidden=(int(config.network.aim_width),) * len(learned_aim.AIM_HIDDEN),
+            aim_symmetric=bool(config.network.aim_symmetric))
         q_values = net.apply
     else:
-        features = make_features(config.features, env_params, config.aim_goal_bonus,
-                                 config.aim_search, config.aim_margin)
+        features = make_features(config.network.features, env_params,
+                                 config.guidance.aim_goal_bonus,
+                                 config.guidance.aim_search, config.guidance.aim_margin)
 
         def q_values(params, obs):
             return net.apply(params, features(obs))
@@ -289,13 +290,13 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
     loop; a guided episode then starts on one of those layouts (`plan` is its index). The plans
     are passed in (`oracle_plans`: {fixed layout: {"actions", "puck_xy"}}, as
     `oracle.shipped_oracle_plans(preset)` reads them; `registry.make_train` passes them)."""
-    if config.teacher == "paper":
+    if config.guidance.teacher == "paper":
         teacher = teacher_for(env)
         return Guide(lambda state, plan, aim=None: teacher(state, env_params),
                      _start_anywhere)
-    if config.teacher == "aimed":
-        bonus, search = float(config.aim_goal_bonus), config.aim_search
-        margin = float(config.aim_margin)
+    if config.guidance.teacher == "aimed":
+        bonus, search = float(config.guidance.aim_goal_bonus), config.guidance.aim_search
+        margin = float(config.guidance.aim_margin)
         return Guide(lambda state, plan, aim=None: aimed.aimed_teacher_action(
             state, env_params, bonus, aim, search, margin), _start_anywhere)
     if oracle_plans is None:
@@ -357,38 +358,39 @@ def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
             config=config, env=env, env_params=env_params, net=net, q_values=q_values,
             store=lambda obs, aim: obs, q_stored=q_values,
             search_aim=_ignore_params(skills.search_aim(config, env_params))
-            if config.teacher == "aimed" else None,
-            buffer=replay.make_replay(config.buffer_size, config.batch_size),
+            if config.guidance.teacher == "aimed" else None,
+            buffer=replay.make_replay(config.replay.buffer_size, config.replay.batch_size),
             optimizer=make_optimizer(), grid=env.action_grid(env_params),
             guide=Guide(skills.guide_action(config, env, env_params), _start_anywhere),
             advice_is_guide=False)
-    if config.features in ("raw", "learned_aim"):  # the buffer holds the raw observation
+    if config.network.features in ("raw", "learned_aim"):  # the buffer holds the raw observation
         store, q_stored = (lambda obs, aim: obs), q_values
     else:
-        features = make_features(config.features, env_params, config.aim_goal_bonus,
-                                 config.aim_search, config.aim_margin)
-        if config.features in ("aim", "advice"):
+        features = make_features(config.network.features, env_params,
+                                 config.guidance.aim_goal_bonus,
+                                 config.guidance.aim_search, config.guidance.aim_margin)
+        if config.network.features in ("aim", "advice"):
             store = features
         else:
             store = lambda obs, aim: features(obs)
         q_stored = net.apply
     search_aim = None
-    if config.aim_refine:  # the teacher flies the fitted aim network's (refined) aim
+    if config.guidance.aim_refine:  # the teacher flies the fitted aim network's (refined) aim
         def search_aim(env_state, params):
             return learned_aim.fitted_aim(params["params"]["aim"], env_state.puck_pos,
                                           env_params, params["params"]["aim_offset"],
-                                          bool(config.aim_symmetric))
-    elif config.features in ("aim", "advice") or config.teacher == "aimed":
+                                          bool(config.network.aim_symmetric))
+    elif config.network.features in ("aim", "advice") or config.guidance.teacher == "aimed":
         def search_aim(env_state, params):
-            return aimed.aim(env_state.puck_pos, env_params, config.aim_goal_bonus,
-                             config.aim_search, float(config.aim_margin))
+            return aimed.aim(env_state.puck_pos, env_params, config.guidance.aim_goal_bonus,
+                             config.guidance.aim_search, float(config.guidance.aim_margin))
     return Components(
         config=config, env=env, env_params=env_params, net=net, q_values=q_values, store=store,
         q_stored=q_stored, search_aim=search_aim,
-        buffer=replay.make_replay(config.buffer_size, config.batch_size),
+        buffer=replay.make_replay(config.replay.buffer_size, config.replay.batch_size),
         optimizer=make_optimizer(), grid=env.action_grid(env_params),
         guide=make_guide(config, env, env_params, oracle_plans),
-        advice_is_guide=config.features == "advice" and config.teacher == "aimed",
+        advice_is_guide=config.network.features == "advice" and config.guidance.teacher == "aimed",
     )
 
 
@@ -433,10 +435,10 @@ def transition(c: Components, obs, action, reward, next_obs, terminated, done=No
     cfg = c.config
     return replay.Transition(
         obs=obs, action=action, reward=reward, next_obs=next_obs, terminated=terminated,
-        done=done if cfg.n_step > 1 else None,
-        guided=guided if cfg.imitation != "off" else None,
-        teacher=teacher if cfg.imitation == "every" else None,
-        her=her if cfg.her_prob > 0 else None,
+        done=done if cfg.replay.n_step > 1 else None,
+        guided=guided if cfg.guidance.imitation != "off" else None,
+        teacher=teacher if cfg.guidance.imitation == "every" else None,
+        her=her if cfg.task.her_prob > 0 else None,
     )
 
 
@@ -449,25 +451,26 @@ def init_table(c: Components, env_key, guide_key, hp: HParams, params) -> Table:
 
 
 def init(c: Components, key, hp: HParams) -> TrainState:
-    num_envs = c.config.num_envs
+    num_envs = c.config.loop.num_envs
     key, net_key, env_key = jax.random.split(key, 3)
     params = c.net.init(net_key, c.store(jnp.zeros(c.env.obs_size, jnp.float32),
                                          jnp.float32(0)))
-    if c.config.features == "learned_aim":  # the aim network is fitted first, then frozen
+    net, guide = c.config.network, c.config.guidance
+    if net.features == "learned_aim":  # the aim network is fitted first, then frozen
         fit_key = jax.random.fold_in(net_key, 1)
         if isinstance(c.env_params, GoalParams):
             aim = skills.fit_goal_aim(fit_key, params["params"]["aim"], c.env_params.env,
-                                      c.config.aim_goal_bonus, bool(c.config.aim_symmetric))
+                                      guide.aim_goal_bonus, bool(net.aim_symmetric))
         else:
             aim = learned_aim.fit_aim(fit_key, params["params"]["aim"], c.env_params,
-                                      c.config.aim_goal_bonus, c.config.aim_search,
-                                      c.config.aim_margin, int(c.config.aim_fit_pucks),
-                                      int(c.config.aim_fit_steps), bool(c.config.aim_symmetric))
+                                      guide.aim_goal_bonus, guide.aim_search, guide.aim_margin,
+                                      int(net.aim_fit_pucks), int(net.aim_fit_steps),
+                                      bool(net.aim_symmetric))
         params = {**params, "params": {**params["params"], "aim": aim}}
-        if c.config.aim_refine:  # then the offset that the aim's flown returns ask for
+        if guide.aim_refine:  # then the offset that the aim's flown returns ask for
             offset = learned_aim.fit_offset(jax.random.fold_in(net_key, 2),
                                             params["params"]["aim_offset"], aim, c.env_params,
-                                            c.config.aim_goal_bonus, bool(c.config.aim_symmetric))
+                                            guide.aim_goal_bonus, bool(net.aim_symmetric))
             params = {**params, "params": {**params["params"], "aim_offset": offset}}
     opt_state = set_opt_hparams(c.optimizer.init(params), hp)
     key, guide_key = jax.random.split(key)
@@ -488,7 +491,7 @@ def init(c: Components, key, hp: HParams) -> TrainState:
                       target=schedules.target_init(hp.target_first), updates=jnp.int32(0))
     return TrainState(learner=learner, tables=tab, buffer=c.buffer.init(example), key=key,
                       env_steps=jnp.int32(0), episodes=jnp.int32(0),
-                      jump=jump_init(hp) if c.config.jump_start else None)
+                      jump=jump_init(hp) if c.config.guidance.jump_start else None)
 
 
 def act(c: Components, tab: Table, x, params, hp: HParams, epsilon, key, scale, lead):
@@ -529,7 +532,7 @@ def table_step(c: Components, tab: Table, params, hp: HParams, epsilon, act_key,
     # final_obs is still this episode's: its aim. (After a strike the puck has moved, but a
     # terminal next state is never bootstrapped from.)
     her = None
-    if c.config.her_prob > 0:  # a goal run's strike, for hindsight relabelling
+    if c.config.task.her_prob > 0:  # a goal run's strike, for hindsight relabelling
         her = jnp.concatenate([info["achieved_goal"], jnp.stack([info["strike"], info["crosses"]]
                                                                 ).astype(jnp.float32),
                                info["puck_vel_after"], info["strike_pos"]])
@@ -562,7 +565,7 @@ def new_aims(c: Components, tab: Table, done, params):
     """The aim of each table that starts a new episode; the search runs only at a step where
     some table's episode ended (a cond over all the tables: under an outer vmap over seeds it
     becomes a select, which searches at every step, once)."""
-    search = c.search_aim if c.config.num_envs == 1 else jax.vmap(c.search_aim, (0, None))
+    search = c.search_aim if c.config.loop.num_envs == 1 else jax.vmap(c.search_aim, (0, None))
     return jax.lax.cond(jnp.any(done),
                         lambda: jnp.where(done, search(tab.env_state, params), tab.aim),
                         lambda: tab.aim)
@@ -571,7 +574,7 @@ def new_aims(c: Components, tab: Table, done, params):
 def step_tables(c: Components, ts: TrainState, hp: HParams, epsilon):
     """Every table's step and its store: (tables', buffer', the tables' next keys, the
     learner's sampling key, per-step outputs)."""
-    num_envs = c.config.num_envs
+    num_envs = c.config.loop.num_envs
     horizon = None if ts.jump is None else ts.jump.horizon
     if num_envs == 1:
         key, act_key, sample_key, reset_key, guide_key = jax.random.split(ts.key, 5)
@@ -596,7 +599,7 @@ def step_tables(c: Components, ts: TrainState, hp: HParams, epsilon):
 def loss_fn(c: Components, params, target_params, batch, discount, hp: HParams, demo_weight,
             distilling=False):
     """The double-DQN TD loss of a minibatch, plus `demo_weight` times the large-margin loss
-    towards the teacher's action where imitation is on (Q-filtered where config.q_filter).
+    towards the teacher's action where imitation is on (Q-filtered where config.guidance.q_filter).
     `distilling` (traced, imitation on only): the imitation loss alone, no TD term."""
     cfg = c.config
     q_tm1 = c.q_stored(params, batch.obs)
@@ -605,27 +608,27 @@ def loss_fn(c: Components, params, target_params, batch, discount, hp: HParams, 
         q_t_online = c.q_stored(params, batch.next_obs)
         q_t_target = c.q_stored(target_params, batch.next_obs)
         discount_t = discount * (1.0 - batch.terminated.astype(jnp.float32))
-        huber = float(cfg.huber_delta) or None
+        huber = float(cfg.network.huber_delta) or None
         per_example = jax.vmap(lambda *a: losses.double_q_loss(*a, huber_delta=huber))(
             q_tm1, batch.action, batch.reward, discount_t, q_t_target, q_t_online
         )
         return jnp.mean(per_example)
 
-    if cfg.imitation == "off":
+    if cfg.guidance.imitation == "off":
         return td()
     # the teacher's action must beat the others by a margin: on its own (guided) steps, whose
     # action it was, or on every step, by its stored label
-    if cfg.imitation == "guided":
+    if cfg.guidance.imitation == "guided":
         label, demo = batch.action, batch.guided.astype(jnp.float32)
     else:
         label, demo = batch.teacher, jnp.ones_like(batch.reward)
     if batch.her is not None:  # a relabelled row's label is its original goal's: not imitated
         demo = demo * (1.0 - batch.her.astype(jnp.float32))
-    if cfg.q_filter:
+    if cfg.guidance.q_filter:
         q_critic = c.q_stored(target_params, batch.obs)
         demo = demo * jax.vmap(losses.q_filter)(q_critic, q_tm1, label)
     one = (partial(losses.large_margin_loss, margin=hp.demo_margin)
-           if cfg.demo_loss == "margin" else losses.cross_entropy_loss)
+           if cfg.guidance.demo_loss == "margin" else losses.cross_entropy_loss)
     per_row = jax.vmap(one)(q_tm1, label)
     imitate = demo_weight * jnp.sum(demo * per_row) / jnp.maximum(jnp.sum(demo), 1)
     # In the distillation phase the TD term is not computed: a cond, which one seed's
@@ -637,13 +640,13 @@ def loss_fn(c: Components, params, target_params, batch, discount, hp: HParams, 
 def relabel(c: Components, win: replay.Transition, last, key):
     """Hindsight relabelling (HER, Andrychowicz et al. 2017) of sampled windows [B, n]: a window
     whose episode ends inside it with a strike (at `last` [B]) is, with probability
-    config.her_prob, given that strike's achieved goal in every observation, and the strike's
+    config.task.her_prob, given that strike's achieved goal in every observation, and the strike's
     reward becomes the one it earns against that goal (`goals.goal_reward`, the reward
     `compute_reward` gives). Returns (windows, relabelled [B] bool)."""
     rows = jnp.arange(last.shape[0])
     end = win.her[rows, last]
     eligible = win.terminated[rows, last] & (end[:, 2] > 0.5)
-    chosen = eligible & (jax.random.uniform(key, last.shape) < c.config.her_prob)
+    chosen = eligible & (jax.random.uniform(key, last.shape) < c.config.task.her_prob)
     new_goal = end[:, :2]
 
     def regoal(obs):
@@ -661,19 +664,19 @@ def sample_batch(c: Components, buf, key, discount):
     """A minibatch and its discount. With n-step targets: the window's first transition with
     its reward replaced by the n-step return, the bootstrap obs, and a discount that already
     holds gamma^m (1 - terminated); `terminated` is then False so loss_fn keeps that discount.
-    With hindsight relabelling (config.her_prob) the batch's `her` marks the rows relabelled;
-    with config.mirror_prob that fraction of its rows is turned over (`skills.mirror_rows`)."""
-    if c.config.mirror_prob > 0:  # (the key is split only then: other runs keep their bits)
+    With hindsight relabelling (config.task.her_prob) the batch's `her` marks the rows relabelled;
+    with config.task.mirror_prob that fraction of its rows is turned over (`skills.mirror_rows`)."""
+    if c.config.task.mirror_prob > 0:  # (the key is split only then: other runs keep their bits)
         key, mirror_key = jax.random.split(key)
         batch, disc = _sample_batch(c, buf, key, discount)
-        chosen = jax.random.uniform(mirror_key, batch.reward.shape) < c.config.mirror_prob
+        chosen = jax.random.uniform(mirror_key, batch.reward.shape) < c.config.task.mirror_prob
         return skills.mirror_rows(batch, chosen), disc
     return _sample_batch(c, buf, key, discount)
 
 
 def _sample_batch(c: Components, buf, key, discount):
-    n_step = c.config.n_step
-    her = c.config.her_prob > 0
+    n_step = c.config.replay.n_step
+    her = c.config.task.her_prob > 0
     if her:
         key, her_key = jax.random.split(key)
     if n_step == 1:
@@ -683,7 +686,7 @@ def _sample_batch(c: Components, buf, key, discount):
         win = jax.tree.map(lambda x: x[:, None], batch)
         win, chosen = relabel(c, win, jnp.zeros(batch.reward.shape, jnp.int32), her_key)
         return jax.tree.map(lambda x: x[:, 0], win).replace(her=chosen), discount
-    win = c.buffer.sample_windows(buf, key, n_step, c.config.num_envs)
+    win = c.buffer.sample_windows(buf, key, n_step, c.config.loop.num_envs)
     chosen = None
     if her:
         _, _, last = jax.vmap(losses.n_step_return, in_axes=(0, 0, 0, None))(
@@ -725,21 +728,21 @@ def learn(c: Components, learner: Learner, buf, hp: HParams, key, env_steps, epi
         params, opt_state, loss = sgd_step(c, lrn.params, lrn.target_params, lrn.opt_state, buf,
                                            hp, k, demo_weight, distilling)
         updates = lrn.updates + 1
-        counter = updates if cfg.target_unit == "updates" else episodes
+        counter = updates if cfg.loop.target_unit == "updates" else episodes
         target, do_copy = schedules.target_update(lrn.target, counter, hp.target_growth,
                                                   hp.target_grow_every)
         target_params = jax.lax.cond(do_copy, lambda: params, lambda: lrn.target_params)
         return Learner(params, target_params, opt_state, target, updates), loss
 
     # lr_end = 1 gives a factor of exactly 1.0, so the paper's updates keep their bits.
-    frac = jnp.minimum(env_steps.astype(jnp.float32) / cfg.total_steps, 1.0)
+    frac = jnp.minimum(env_steps.astype(jnp.float32) / cfg.loop.total_steps, 1.0)
     hyper = dict(learner.opt_state.hyperparams)
     hyper["learning_rate"] = jnp.asarray(hp.learning_rate * (1.0 + (hp.lr_end - 1.0) * frac),
                                          jnp.float32)
     learner = learner.replace(opt_state=learner.opt_state._replace(hyperparams=hyper))
-    if cfg.updates_per_step == 1:
+    if cfg.loop.updates_per_step == 1:
         return one(learner, key)
-    learner, loss = jax.lax.scan(one, learner, jax.random.split(key, cfg.updates_per_step))
+    learner, loss = jax.lax.scan(one, learner, jax.random.split(key, cfg.loop.updates_per_step))
     return learner, jnp.mean(loss)
 
 
@@ -750,15 +753,15 @@ def train_step(c: Components, ts: TrainState, hp: HParams):
     epsilon = schedules.linear_epsilon(ts.env_steps, hp.epsilon_start, hp.epsilon_end,
                                        hp.epsilon_warmup)
     tab, buf, key, sample_key, out = step_tables(c, ts, hp, epsilon)
-    env_steps = ts.env_steps + cfg.num_envs
+    env_steps = ts.env_steps + cfg.loop.num_envs
     episodes = ts.episodes + jnp.sum(out["done"]).astype(jnp.int32)
     # A cond: one seed's program (the runner does not vmap a batch of one) skips the update and
     # the copies a select would make of the parameters and optimiser state at every step; under
     # vmap it becomes that select, with the same bits (tests/reference/one_table.py's test runs
     # both).
-    learning = env_steps >= cfg.learning_starts
-    if cfg.learning_starts_episodes:
-        learning = learning & (episodes >= cfg.learning_starts_episodes)
+    learning = env_steps >= cfg.loop.learning_starts
+    if cfg.loop.learning_starts_episodes:
+        learning = learning & (episodes >= cfg.loop.learning_starts_episodes)
     learner, loss = jax.lax.cond(
         learning, lambda: learn(c, ts.learner, buf, hp, sample_key, ts.env_steps, episodes),
         lambda: (ts.learner, jnp.float32(0.0)))

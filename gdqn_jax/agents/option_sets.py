@@ -13,12 +13,11 @@ A set's names are checked when it is read: an unknown section or name is refused
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 from typing import Any
 
-from gdqn_jax.agents.common import TrainConfig
+from gdqn_jax.agents.config import RETIRED, SETTINGS, retired_message
 from gdqn_jax.agents.registry import algo_module
 from gdqn_jax.env.params import FIELD_NAMES
 
@@ -37,7 +36,7 @@ def _names(section: str, algo: str) -> set[str]:
     if section == "hparams":
         return set(algo_module(algo).HPARAM_NAMES)
     if section == "config":
-        return {f.name for f in dataclasses.fields(TrainConfig)} - NOT_IN_SETS
+        return set(SETTINGS) - NOT_IN_SETS
     return set(FIELD_NAMES)
 
 
@@ -57,6 +56,8 @@ def check(data: Any, where: str, algo: str = "gdqn") -> dict[str, dict[str, Any]
             raise ValueError(f"{where}: section {section!r} must be an object of name: value")
         valid = _names(section, algo)
         for name in values:
+            if name in RETIRED and name not in valid:
+                raise ValueError(f"{where}: section {section!r}: {retired_message(name)}")
             if name not in valid:
                 raise ValueError(f"{where}: unknown key {name!r} in section {section!r}; "
                                  f"valid: {sorted(valid)}")

@@ -24,7 +24,7 @@ def make_train(config, env, env_params):
     guided by the oracle (teacher='oracle') is given the shipped plans of its preset's fixed
     layouts."""
     module = algo_module(config.algo)
-    if config.teacher == "oracle" and config.algo != "ddpg":
+    if config.guidance.teacher == "oracle" and config.algo != "ddpg":
         return module.make_train(config, env, env_params,
                                  oracle_plans=shipped_oracle_plans(config.preset))
     return module.make_train(config, env, env_params)

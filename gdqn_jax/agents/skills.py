@@ -161,10 +161,11 @@ class GoalQNetwork(nn.Module):
 def make_goal_q_network(config, params: GoalParams):
     """(net, q_values(params, obs[..., 10])) of a goal run (gdqn.make_q_network's)."""
     env_params = params.env
-    net = GoalQNetwork(features=goal_features(config.features, env_params),
-                       env_params=env_params, learned=config.features == "learned_aim",
-                       hidden=tuple(config.hidden), layer_norm=bool(config.layer_norm),
-                       aim_symmetric=bool(config.aim_symmetric))
+    net = GoalQNetwork(features=goal_features(config.network.features, env_params),
+                       env_params=env_params, learned=config.network.features == "learned_aim",
+                       hidden=tuple(config.network.hidden),
+                       layer_norm=bool(config.network.layer_norm),
+                       aim_symmetric=bool(config.network.aim_symmetric))
     return net, net.apply
 
 
@@ -199,7 +200,7 @@ def fit_goal_aim(key, aim_params, params: EnvParams, goal_bonus: float = 0.0,
 
 def search_aim(config, params: GoalParams) -> Callable:
     """(GoalState) -> the skill teacher's aim for the table's puck and goal."""
-    bonus = float(config.aim_goal_bonus)
+    bonus = float(config.guidance.aim_goal_bonus)
     return lambda state: aimed.skill_aim(state.env.puck_pos, with_goal(params.env, state.goal),
                                          bonus)
 
@@ -207,8 +208,8 @@ def search_aim(config, params: GoalParams) -> Callable:
 def guide_action(config, env, params: GoalParams) -> Callable:
     """The guide's action(state, plan, aim) of a goal run: the skill teacher of the table's
     goal ("aimed"), or the paper's teacher, which heads for the puck whatever the goal."""
-    if config.teacher == "aimed":
-        bonus = float(config.aim_goal_bonus)
+    if config.guidance.teacher == "aimed":
+        bonus = float(config.guidance.aim_goal_bonus)
         return lambda state, plan, aim=None: skill.skill_teacher_action(
             state.env, with_goal(params.env, state.goal), bonus, aim)
     return lambda state, plan, aim=None: skill.goal_paper_teacher_action(state, params)

@@ -129,7 +129,7 @@ QUICK = dict(
 def train_config(cfg: BenchConfig, chunk_steps: int, learning_starts: int | None = None,
                  num_envs: int = 1, buffer_size: int | None = None):
     """The trainer's static config for a benchmark chunk of `chunk_steps` env steps."""
-    return gdqn.TrainConfig(
+    return gdqn.TrainConfig.from_settings(
         algo="gdqn", preset=cfg.preset, total_steps=chunk_steps * 1_000, chunk_steps=chunk_steps,
         buffer_size=cfg.buffer_size if buffer_size is None else buffer_size,
         batch_size=cfg.batch_size, hidden=tuple(cfg.hidden),

@@ -90,7 +90,8 @@ def test_the_fit_settings_reach_the_fit(monkeypatch):
 def test_the_trainer_builds_the_aim_network_the_settings_ask_for():
     from gdqn_jax.agents.gdqn import make_q_network
 
-    config = TrainConfig(features="learned_aim", aim_width=12, aim_symmetric=True).validate()
+    config = TrainConfig.from_settings(features="learned_aim", aim_width=12,
+                                       aim_symmetric=True).validate()
     net, _ = make_q_network(config, PARAMS)
     w = jax.jit(net.init)(jax.random.key(0), jnp.zeros(8))["params"]["aim"]
     assert learned_aim.aim_hidden(w) == (12, 12, 12)
@@ -115,7 +116,7 @@ def test_a_bad_aim_fit_setting_exits_2_naming_it_and_writes_nothing(tmp_path, ca
     assert setting in capsys.readouterr().err
     assert not out.exists()
     with pytest.raises(ValueError, match=setting):
-        TrainConfig(features=features, **{setting: python}).validate()
+        TrainConfig.from_settings(features=features, **{setting: python}).validate()
 
 
 def test_the_goal_conditioned_symmetric_aim_turns_over_with_the_puck_and_the_goal():
@@ -145,9 +146,9 @@ def test_a_goal_run_takes_the_symmetric_aim():
     from gdqn_jax.agents.common import make_env
     from gdqn_jax.agents.gdqn import make_q_network
 
-    config = TrainConfig(goals="uniform", features="learned_aim", teacher="aimed",
-                         aim_symmetric=True).validate()
+    config = TrainConfig.from_settings(goals="uniform", features="learned_aim", teacher="aimed",
+                                       aim_symmetric=True).validate()
     net, _ = make_q_network(config, make_env(config)[1])
     assert net.aim_symmetric
     with pytest.raises(ValueError, match="aim_width"):  # the fit's shape stays the recipe's
-        TrainConfig(goals="uniform", features="learned_aim", aim_width=8).validate()
+        TrainConfig.from_settings(goals="uniform", features="learned_aim", aim_width=8).validate()

@@ -14,8 +14,9 @@ from gdqn_jax import runner
 from gdqn_jax.agents import ddpg, replay
 from gdqn_jax.agents.gdqn import TrainConfig
 
-TINY = TrainConfig(algo="ddpg", total_steps=120, chunk_steps=60, buffer_size=500,
-                   batch_size=16, hidden=(16, 16), learning_starts=32, num_eval_layouts=8)
+TINY = TrainConfig.from_settings(algo="ddpg", total_steps=120, chunk_steps=60, buffer_size=500,
+                                 batch_size=16, hidden=(16,
+                                                        16), learning_starts=32, num_eval_layouts=8)
 
 
 @pytest.fixture(scope="module")
@@ -141,8 +142,8 @@ def test_chunk_is_deterministic_and_compiles_once(compiled):
     chex.assert_trees_all_equal(a.params, b.params)
     chex.assert_trees_all_equal(ma, mb)
     c, _ = counted(a, hp.replace(critic_lr=jnp.float32(3e-4)))  # new values, no retrace
-    assert int(c.env_steps) == 2 * TINY.chunk_steps
-    assert int(c.updates) == 2 * TINY.chunk_steps - TINY.learning_starts + 1
+    assert int(c.env_steps) == 2 * TINY.loop.chunk_steps
+    assert int(c.updates) == 2 * TINY.loop.chunk_steps - TINY.loop.learning_starts + 1
     assert int(ma.first_bad_step) == -1 and np.isfinite(float(ma.loss))
     # the targets moved (soft updates) but lag the online networks
     assert not np.allclose(jax.tree.leaves(a.target_params)[0], jax.tree.leaves(ts0.params)[0])
@@ -166,7 +167,7 @@ def test_vmapped_seed_starts_like_a_solo_run(trainer, compiled):
     vb, _ = jax.jit(jax.vmap(tr.run_chunk))(batched, hps)
     solo, _ = run_chunk(init(jax.random.key(6), hp), hp)
     # the transitions agree too, past learning_starts (so through the updates)
-    n = TINY.chunk_steps
+    n = TINY.loop.chunk_steps
     np.testing.assert_allclose(vb.buffer.data.action[1][:n], solo.buffer.data.action[:n],
                                rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(vb.buffer.data.obs[1][:n], solo.buffer.data.obs[:n],
@@ -184,3 +185,4 @@ def test_invalid_hparams_name_the_field():
         ddpg.make_hparams(learning_rate=1e-3)
     with pytest.raises(ValueError, match="unknown algo"):
         ddpg.make_hparams("gdqn")
+

@@ -93,10 +93,11 @@ def test_an_unknown_feature_set_is_refused_by_name():
     with pytest.raises(ValueError,
                        match="features must be one of raw, geom, line, learned_aim, aim, advice"):
         make_features("polar", PARAMS)
-    with pytest.raises(ValueError, match=r"TrainConfig.features = 'polar'"):
-        TrainConfig(features="polar").validate()
-    with pytest.raises(ValueError, match=r"TrainConfig.features = 'geom': DDPG supports only"):
-        TrainConfig(algo="ddpg", features="geom").validate()
+    with pytest.raises(ValueError, match=r"TrainConfig.network.features = 'polar'"):
+        TrainConfig.from_settings(features="polar").validate()
+    with pytest.raises(ValueError,
+                       match=r"TrainConfig.network.features = 'geom': DDPG supports only"):
+        TrainConfig.from_settings(algo="ddpg", features="geom").validate()
     assert FEATURES == ("raw", "geom", "line", "learned_aim", "aim", "advice")
 
 
@@ -104,13 +105,14 @@ def test_the_cli_refuses_an_unknown_feature_set_and_writes_nothing(tmp_path, cap
     out = tmp_path / "run"
     assert cli.main(["train", "--set", "features=polar", "--out", str(out),
                      "--no-progress"]) == 2
-    assert "TrainConfig.features = 'polar'" in capsys.readouterr().err
+    assert "TrainConfig.network.features = 'polar'" in capsys.readouterr().err
     assert not out.exists()
 
 
 def test_the_trainer_feeds_the_features_to_its_network():
-    cfg = TrainConfig(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8,
-                      hidden=(8,), learning_starts=40, num_eval_layouts=2, features="geom")
+    cfg = TrainConfig.from_settings(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8,
+                                    hidden=(8,), learning_starts=40, num_eval_layouts=2,
+                                    features="geom")
     trainer = make_train(cfg, StrikeEnv(), PARAMS)
     hp = make_hparams("gdqn")
     ts = trainer.init(jax.random.key(0), hp)
@@ -159,9 +161,10 @@ def test_advice_features_one_hot_the_teachers_action_and_the_guide_plays_it():
     # every label must be its action, the advice one-hot that action, the first 28 entries the
     # aim features, a guided step's action the label, and the carried aims the current pucks'.
     bonus, env = 100.0, StrikeEnv()
-    cfg = TrainConfig(total_steps=240, chunk_steps=120, buffer_size=240, batch_size=8,
-                      hidden=(8,), learning_starts=40, num_eval_layouts=2, imitation=2,
-                      teacher="aimed", features="advice", aim_goal_bonus=bonus, num_envs=2)
+    cfg = TrainConfig.from_settings(total_steps=240, chunk_steps=120, buffer_size=240, batch_size=8,
+                                    hidden=(8,), learning_starts=40, num_eval_layouts=2,
+                                    imitation=2, teacher="aimed", features="advice",
+                                    aim_goal_bonus=bonus, num_envs=2)
     trainer = make_train(cfg, env, PARAMS)
     hp = make_hparams("gdqn", eps_p=0.5)
     ts0 = jax.jit(trainer.init)(jax.random.key(KEY), hp)  # jitted: eagerly the search takes 20 s

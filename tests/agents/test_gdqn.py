@@ -3,8 +3,6 @@ one trace per run, and the schedule of copies inside the real loop."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import chex
 import jax
 import jax.numpy as jnp
@@ -18,8 +16,8 @@ from gdqn_jax.agents import exploration, replay, schedules
 from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train
 from gdqn_jax.env import step_autoreset
 
-TINY = TrainConfig(total_steps=200, chunk_steps=100, buffer_size=500, batch_size=16,
-                   hidden=(16, 16), learning_starts=32, num_eval_layouts=8)
+TINY = TrainConfig.from_settings(total_steps=200, chunk_steps=100, buffer_size=500, batch_size=16,
+                                 hidden=(16, 16), learning_starts=32, num_eval_layouts=8)
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +51,7 @@ def reference_ddqn(env, env_params, config, hp, key, num_steps):
     from gdqn_jax.agents.gdqn import make_optimizer, make_q_network
 
     net, q_values = make_q_network(config, env_params)
-    buf = replay.make_replay(config.buffer_size, config.batch_size)
+    buf = replay.make_replay(config.replay.buffer_size, config.replay.batch_size)
     opt = make_optimizer()
     key, net_key, env_key = jax.random.split(key, 3)
     params = net.init(net_key, jnp.zeros(8))
@@ -96,7 +94,7 @@ def reference_ddqn(env, env_params, config, hp, key, num_steps):
     for t in range(num_steps):
         new = one(params, target, opt_state, b, state, obs, key, t, updates)
         p2, o2, b, state, obs, key = new
-        if t + 1 >= config.learning_starts:
+        if t + 1 >= config.loop.learning_starts:
             params, opt_state = p2, o2
             updates += 1
             if updates % period == 0:
@@ -112,9 +110,10 @@ def test_ablation_is_double_dqn_step_for_step(env_and_params, trainer):
                       epsilon_warmup=50)
     ts = jax.jit(trainer.init)(jax.random.key(3), hp)
     ts, _ = jax.jit(trainer.run_chunk)(ts, hp)
-    ref = reference_ddqn(env, env_params, config, hp, jax.random.key(3), config.chunk_steps)
+    ref = reference_ddqn(env, env_params, config, hp, jax.random.key(3), config.loop.chunk_steps)
     chex.assert_trees_all_close(ts.params, ref, rtol=1e-5, atol=1e-6)
-    assert int(ts.target.copies) == (config.chunk_steps - config.learning_starts + 1) // 25 == 2
+    loop = config.loop
+    assert int(ts.target.copies) == (loop.chunk_steps - loop.learning_starts + 1) // 25 == 2
     # ...and the switches matter: with the teacher on, the same seed learns something else.
     hp_guided = hp.replace(eps_p=jnp.float32(1.0))
     ts_g, _ = jax.jit(trainer.run_chunk)(jax.jit(trainer.init)(jax.random.key(3), hp_guided),
@@ -151,7 +150,7 @@ def test_vmapped_seeds_equal_solo_runs(trainer):
     w = [leaf for leaf in jax.tree.leaves(batched.params) if leaf.ndim == 3][0]  # a kernel
     assert not np.allclose(w[0], w[1])
     vb, vm = jax.jit(jax.vmap(trainer.run_chunk))(batched, hps)
-    assert int(vb.updates[0]) == TINY.chunk_steps - TINY.learning_starts + 1
+    assert int(vb.updates[0]) == TINY.loop.chunk_steps - TINY.loop.learning_starts + 1
     for i, solo in enumerate(solos):
         solo, m = run(solo, hp)
         pick = lambda x, i=i: x[i]
@@ -173,7 +172,7 @@ def test_chunk_compiles_once(trainer):
     ts = trainer.init(jax.random.key(0), hp)
     ts, _ = counted(ts, hp)
     ts, _ = counted(ts, hp.replace(learning_rate=jnp.float32(1e-3)))  # new values, no retrace
-    assert int(ts.env_steps) == 2 * TINY.chunk_steps
+    assert int(ts.env_steps) == 2 * TINY.loop.chunk_steps
     chex.clear_trace_counter()
 
 
@@ -183,7 +182,7 @@ def test_chunk_bookkeeping(trainer):
     ts = trainer.init(jax.random.key(1), hp)
     ts, m = jax.jit(trainer.run_chunk)(ts, hp)
     assert int(ts.env_steps) == 100
-    assert int(ts.updates) == 100 - TINY.learning_starts + 1
+    assert int(ts.updates) == 100 - TINY.loop.learning_starts + 1
     # 69 updates; copies at updates 10, 25 (10 + 15) and 48 (25 + 22.5 rounded half up); the
     # next would be at 82 (48 + 33.75 rounded).
     assert int(ts.target.copies) == 3
@@ -204,11 +203,13 @@ def test_invalid_hparams_and_config_name_the_field():
         make_hparams("gdqn", lr=0.1)
     # the batch check itself, not the learning_starts one (whose message names batch_size too)
     with pytest.raises(ValueError,
-                       match=r"^TrainConfig\.batch_size = 1000: larger than the buffer"):
-        dataclasses.replace(TINY, batch_size=1000, learning_starts=2000).validate()
-    with pytest.raises(ValueError, match=r"^TrainConfig\.learning_starts = 8: must be an integer "
+                       match=r"^TrainConfig\.replay\.batch_size = 1000: larger than the buffer"):
+        TINY.with_settings(batch_size=1000, learning_starts=2000).validate()
+    with pytest.raises(ValueError,
+                       match=r"^TrainConfig\.loop\.learning_starts = 8: must be an integer "
                                          r">= batch_size \(16\)"):
-        dataclasses.replace(TINY, learning_starts=8).validate()
-    with pytest.raises(ValueError, match=r"^TrainConfig\.total_steps = 150: must be a multiple "
+        TINY.with_settings(learning_starts=8).validate()
+    with pytest.raises(ValueError,
+                       match=r"^TrainConfig\.loop\.total_steps = 150: must be a multiple "
                                          r"of chunk_steps \(100\)"):
-        dataclasses.replace(TINY, total_steps=150).validate()
+        TINY.with_settings(total_steps=150).validate()

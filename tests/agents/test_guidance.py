@@ -3,8 +3,6 @@ imitation weight, the distillation phase and the jump start, by hand and through
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -22,7 +20,8 @@ from gdqn_jax.agents.gdqn import (
 from gdqn_jax.env import StrikeEnv, make_params
 
 ENV, PARAMS = StrikeEnv(), make_params("paper")
-CFG = TrainConfig(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8, hidden=(8,),
+CFG = TrainConfig.from_settings(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8,
+                                hidden=(8,),
                   learning_starts=40, num_eval_layouts=2, imitation="every")
 
 
@@ -43,9 +42,9 @@ def _fake_q(params, obs):
 
 
 def test_only_the_filtered_rows_count_in_the_loss():
-    c = make_components(dataclasses.replace(CFG, q_filter=True), ENV, PARAMS)
+    c = make_components(CFG.with_settings(q_filter=True), ENV, PARAMS)
     c = c._replace(q_stored=_fake_q)
-    c_off = make_components(dataclasses.replace(CFG, imitation="off"), ENV, PARAMS)
+    c_off = make_components(CFG.with_settings(imitation="off"), ENV, PARAMS)
     c_off = c_off._replace(q_stored=_fake_q)
     online = {"q": jnp.asarray([[9.0, 0.0, 1.0], [9.0, 0.0, 1.0], [0.0, 9.0, 1.0]])}
     target = {"q": jnp.asarray([[3.0, 0.0, 5.0], [4.0, 0.0, 1.0], [0.0, 2.0, 1.0]])}
@@ -81,7 +80,7 @@ def test_the_distillation_phase_keeps_the_imitation_loss_alone():
 
 def test_the_cross_entropy_imitation_loss_by_hand():
     """demo_loss=ce: -log softmax(Q)[label] on each labelled row, weighted as the margin is."""
-    c = make_components(dataclasses.replace(CFG, demo_loss="ce"), ENV, PARAMS)
+    c = make_components(CFG.with_settings(demo_loss="ce"), ENV, PARAMS)
     c = c._replace(q_stored=_fake_q)
     online = {"q": jnp.asarray([[0.0, 0.0, np.log(2.0)], [0.0, 0.0, 0.0], [0.0, 9.0, 1.0]])}
     obs = jnp.asarray([[0.0], [1.0]])
@@ -141,7 +140,7 @@ def test_the_q_filter_runs_in_the_trainer_and_changes_the_updates():
     hp = make_hparams("gdqn", eps_p=0.5)
     outs = []
     for q_filter in (False, True):
-        trainer = make_train(dataclasses.replace(CFG, q_filter=q_filter), ENV, PARAMS)
+        trainer = make_train(CFG.with_settings(q_filter=q_filter), ENV, PARAMS)
         ts, m = jax.jit(trainer.run_chunk)(trainer.init(jax.random.key(2), hp), hp)
         assert np.isfinite(float(m.loss)) and int(ts.updates) > 0
         outs.append(ts)
@@ -152,16 +151,16 @@ def test_the_q_filter_runs_in_the_trainer_and_changes_the_updates():
 
 @pytest.mark.parametrize("sets, named", [
     (["imitation=every", "demo_fade_steps=-1"], "HParams.demo_fade_steps"),
-    (["q_filter=1"], "TrainConfig.q_filter"),
+    (["q_filter=1"], "TrainConfig.guidance.q_filter"),
     (["imitation=every", "q_filter=2"], "--set q_filter='2': must be 0 or 1"),
-    (["imitation=always"], "TrainConfig.imitation"),
+    (["imitation=always"], "TrainConfig.guidance.imitation"),
     (["jump_start=1", "jump_horizon=-1"], "HParams.jump_horizon"),
     (["jump_start=1", "jump_tolerance=2"], "HParams.jump_tolerance"),
     (["jump_start=3"], "--set jump_start='3': must be 0 or 1"),
     (["imitation=every", "distill_steps=-5"], "HParams.distill_steps"),
     (["distill_steps=1000"], "HParams.distill_steps: a distillation phase"),
-    (["imitation=every", "demo_loss=hinge"], "TrainConfig.demo_loss"),
-    (["teacher=aimed", "aim_search=fine"], "TrainConfig.aim_search"),
+    (["imitation=every", "demo_loss=hinge"], "TrainConfig.guidance.demo_loss"),
+    (["teacher=aimed", "aim_search=fine"], "TrainConfig.guidance.aim_search"),
 ])
 def test_a_bad_guidance_setting_exits_2_naming_it(tmp_path, capsys, sets, named):
     out = tmp_path / "run"
@@ -198,8 +197,8 @@ def test_the_jump_start_rule_on_a_scripted_sequence_of_chunk_scores():
     assert int(jump_update(_js(3, 100.0, 100.0, 1), 5.0, 0.05).horizon) == 0
 
 
-JUMP = dataclasses.replace(CFG, jump_start=True, learning_starts=1000, buffer_size=1000,
-                           total_steps=120)
+JUMP = CFG.with_settings(jump_start=True, learning_starts=1000, buffer_size=1000,
+                         total_steps=120)
 
 
 @pytest.mark.parametrize("horizon", [0, 150])
@@ -207,7 +206,7 @@ def test_the_teacher_plays_the_jump_starts_first_steps(horizon):
     hp = make_hparams("gdqn", eps_p=0.0, jump_horizon=horizon, epsilon_warmup=0,
                       epsilon_end=0.5)
     jump = make_train(JUMP, ENV, PARAMS)
-    plain = make_train(dataclasses.replace(JUMP, jump_start=False), ENV, PARAMS)
+    plain = make_train(JUMP.with_settings(jump_start=False), ENV, PARAMS)
     data = {}
     for name, trainer in (("jump", jump), ("plain", plain)):
         ts, _ = jax.jit(trainer.run_chunk)(trainer.init(jax.random.key(4), hp), hp)

@@ -3,8 +3,6 @@ loss pulls the network towards it on every sampled row (the learner's own states
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,7 +14,8 @@ from gdqn_jax.teachers import teacher_action
 from gdqn_jax.teachers.aimed import state_from_obs
 
 ENV, PARAMS = StrikeEnv(), make_params("paper")
-CFG = TrainConfig(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8, hidden=(8,),
+CFG = TrainConfig.from_settings(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8,
+                                hidden=(8,),
                   learning_starts=40, num_eval_layouts=2, imitation=2)
 
 
@@ -32,7 +31,7 @@ def test_every_step_stores_the_teachers_action_in_its_state():
 
 
 def test_a_zero_weight_is_the_plain_program_and_a_positive_one_is_not():
-    plain = make_train(dataclasses.replace(CFG, imitation=0), ENV, PARAMS)
+    plain = make_train(CFG.with_settings(imitation=0), ENV, PARAMS)
     every = make_train(CFG, ENV, PARAMS)
     out = {}
     for name, trainer, weight in (("plain", plain, 1.0), ("zero", every, 0.0),
@@ -51,8 +50,9 @@ def test_a_zero_weight_is_the_plain_program_and_a_positive_one_is_not():
 
 @pytest.mark.parametrize("bad", [3, -1, "always"])
 def test_an_imitation_mode_out_of_range_is_refused_by_name(bad):
-    with pytest.raises(ValueError, match=r"TrainConfig.imitation = .*: must be 0 or 'off'"):
-        dataclasses.replace(CFG, imitation=bad).validate()
+    with pytest.raises(ValueError,
+                       match=r"TrainConfig.guidance.imitation = .*: must be 0 or 'off'"):
+        CFG.with_settings(imitation=bad).validate()
 
 
 def test_the_striker_option_set_resolves_to_the_studys_recipe():
@@ -61,9 +61,10 @@ def test_the_striker_option_set_resolves_to_the_studys_recipe():
     args = cli.build_parser().parse_args(["train", "--hparams", "striker", "--set", "n_step=3"])
     spec = cli.spec_from_args(args)
     c = spec.config
-    assert (c.teacher, c.imitation, c.features, c.num_envs, c.updates_per_step, c.hidden,
-            c.aim_goal_bonus) == ("aimed", "every", "advice", 16, 4, (256, 256), 100.0)
-    assert c.n_step == 3  # --set applies on top of the set
+    assert (c.guidance.teacher, c.guidance.imitation, c.network.features, c.loop.num_envs,
+            c.loop.updates_per_step, c.network.hidden,
+            c.guidance.aim_goal_bonus) == ("aimed", "every", "advice", 16, 4, (256, 256), 100.0)
+    assert c.replay.n_step == 3  # --set applies on top of the set
     assert spec.points == [{"demo_weight": 10.0}] and spec.option_set == "striker"
 
 
@@ -82,7 +83,7 @@ def test_the_aimed_teachers_goal_bonus_reaches_the_guide():
 
     seqs = {}
     for bonus in (0.0, 100.0):
-        cfg = dataclasses.replace(CFG, teacher="aimed", aim_goal_bonus=bonus).validate()
+        cfg = CFG.with_settings(teacher="aimed", aim_goal_bonus=bonus).validate()
         guide = make_guide(cfg, ENV, PARAMS)
         seqs[bonus] = rollout(lambda s, g=guide: g.action(s, None))
         np.testing.assert_array_equal(
@@ -92,5 +93,6 @@ def test_the_aimed_teachers_goal_bonus_reaches_the_guide():
 
 @pytest.mark.parametrize("bad", [-1.0, True])
 def test_a_negative_goal_bonus_is_refused_by_name(bad):
-    with pytest.raises(ValueError, match=r"TrainConfig.aim_goal_bonus = .*: must be a non-neg"):
-        dataclasses.replace(CFG, aim_goal_bonus=bad).validate()
+    with pytest.raises(ValueError,
+                       match=r"TrainConfig.guidance.aim_goal_bonus = .*: must be a non-neg"):
+        CFG.with_settings(aim_goal_bonus=bad).validate()

@@ -11,7 +11,8 @@ import pytest
 from gdqn_jax.agents.gdqn import TrainConfig, make_hparams, make_train
 from gdqn_jax.env import StrikeEnv, make_params
 
-CFG = TrainConfig(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8, hidden=(8,),
+CFG = TrainConfig.from_settings(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8,
+                                hidden=(8,),
                   learning_starts=40, num_eval_layouts=2)
 
 

@@ -1,4 +1,4 @@
-"""The goal run's mirror augmentation (TrainConfig.mirror_prob, skills.mirror_rows): the action
+"""The goal run's mirror augmentation (TrainConfig.task.mirror_prob, skills.mirror_rows): the action
 grid's mirror by hand, the env and the skill teacher turned over with the table (what makes a
 mirrored row a true transition), the rows it turns, and bad settings refused."""
 
@@ -125,4 +125,4 @@ def test_mirror_rows_turns_the_chosen_rows_over_and_leaves_the_rest():
 ])
 def test_a_bad_mirror_setting_is_refused_naming_it(kwargs, match):
     with pytest.raises(ValueError, match=f"mirror_prob.*{match}|{match}"):
-        TrainConfig(**kwargs).validate()
+        TrainConfig.from_settings(**kwargs).validate()

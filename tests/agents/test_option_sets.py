@@ -53,13 +53,14 @@ def test_each_shipped_set_loads_and_validates(name):
     cfg = dict(s["config"])
     if "hidden" in cfg:
         cfg["hidden"] = tuple(cfg["hidden"])
-    TrainConfig(**cfg).validate()
+    TrainConfig.from_settings(**cfg).validate()
     make_hparams("gdqn", **s["hparams"])
     make_params("paper", **s["env"])
     # and through the command line, as `--hparams NAME` resolves it
     spec = cli.spec_from_args(cli.build_parser().parse_args(["train", "--hparams", name]))
     assert spec.option_set == name
-    assert all(getattr(spec.config, k) == (tuple(v) if isinstance(v, list) else v)
+    flat = spec.config.settings()
+    assert all(flat[k] == (tuple(v) if isinstance(v, list) else v)
                for k, v in s["config"].items())
     assert spec.points == [{k: float(v) for k, v in s["hparams"].items()}]
 
@@ -93,19 +94,23 @@ def test_a_set_with_an_unknown_key_is_refused_naming_it(tmp_path, capsys, data, 
 
 
 def test_legacy_imitation_numbers_name_the_same_mode():
-    assert [TrainConfig(imitation=v).imitation for v in (0, 1, 2, False, True, "2")] == \
+    assert [TrainConfig.from_settings(imitation=v).guidance.imitation
+            for v in (0, 1, 2, False, True, "2")] == \
         ["off", "guided", "every", "off", "guided", "every"]
 
 
-def test_the_config_groups_cover_every_setting_once():
+def test_the_config_is_its_groups_and_each_flat_name_has_one_home():
     import dataclasses as dc
 
-    from gdqn_jax.agents.common import GROUPS, ReplayConfig
+    from gdqn_jax.agents.config import GROUPS, SETTINGS, TOP, ReplayConfig
 
-    assert TrainConfig(n_step=3).replay == ReplayConfig(buffer_size=200_000, batch_size=64,
-                                                        n_step=3)
+    assert TrainConfig.from_settings(n_step=3).replay == ReplayConfig(n_step=3)
+    assert TrainConfig.from_settings({"replay.n_step": 3}) == \
+        TrainConfig.from_settings(n_step=3)
     grouped = [f.name for cls in GROUPS.values() for f in dc.fields(cls)]
-    assert len(grouped) == len(set(grouped))
-    top = {f.name for f in dc.fields(TrainConfig)} - set(grouped)
-    assert top == {"algo", "preset", "env_overrides"}
-    assert TrainConfig(imitation=2).guidance.imitation == "every"
+    assert len(grouped) == len(set(grouped)) == len(SETTINGS)
+    assert [f.name for f in dc.fields(TrainConfig)] == [*TOP, *GROUPS]
+    with pytest.raises(ValueError, match="loop.n_step: unknown setting"):
+        TrainConfig.from_settings({"loop.n_step": 3})
+    with pytest.raises(ValueError, match="tables: unknown setting"):
+        TrainConfig.from_settings(tables=3)

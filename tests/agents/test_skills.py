@@ -1,4 +1,4 @@
-"""The goal-conditioned striker (TrainConfig.goals, agents/skills.py, goal_eval.py): its
+"""The goal-conditioned striker (TrainConfig.task.goals, agents/skills.py, goal_eval.py): its
 inputs by hand, its DAgger labels against the skill teacher called afresh, and a run folder
 whose loaded policy replays the run's per-skill evaluation."""
 
@@ -114,12 +114,11 @@ def test_labels_on_every_stored_step_are_the_skill_teachers_of_its_goal(goal_run
 def test_mirror_prob_turns_the_sampled_rows_over(goal_run):
     # mirror_prob=1: the batch is the plain batch of the same draw (the key's first half), every
     # row turned over by skills.mirror_rows; the relabelling still happens before the mirror
-    import dataclasses
 
     from gdqn_jax.agents import gdqn
 
     _, comps, ts = goal_run
-    mirrored = comps._replace(config=dataclasses.replace(comps.config, mirror_prob=1.0))
+    mirrored = comps._replace(config=comps.config.with_settings(mirror_prob=1.0))
     key = jax.random.key(9)
     got, disc = jax.jit(lambda b, k: sample_batch(mirrored, b, k, 0.99))(ts.buffer, key)
     plain, disc0 = jax.jit(lambda b, k: gdqn._sample_batch(comps, b, k, 0.99))(

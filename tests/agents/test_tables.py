@@ -11,8 +11,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -69,7 +67,7 @@ def test_one_table_is_the_frozen_one_table_program_bit_for_bit(name):
 
     run = REFERENCE_RUNS[name]
     env, params = gdqn_jax.make(**run["env"])
-    cfg = TrainConfig(num_eval_layouts=2, **run["config"])
+    cfg = TrainConfig.from_settings(num_eval_layouts=2, **run["config"])
     trainer = make_train(cfg, env, params)
     ref_init, ref_chunk = make_reference(cfg, env, params)
     hps = [make_hparams("gdqn", **h) for h in run["hparams"]]
@@ -96,8 +94,8 @@ def test_one_table_is_the_frozen_one_table_program_bit_for_bit(name):
                       "state")
 
 
-SMALL = TrainConfig(total_steps=240, chunk_steps=60, buffer_size=480, batch_size=8,
-                    hidden=(8,), learning_starts=100_000, num_eval_layouts=2)
+SMALL = TrainConfig.from_settings(total_steps=240, chunk_steps=60, buffer_size=480, batch_size=8,
+                                  hidden=(8,), learning_starts=100_000, num_eval_layouts=2)
 TABLES = 4
 
 
@@ -119,14 +117,15 @@ def test_table_k_of_n_stores_what_a_one_table_run_stores(env_and_params):
     env, params = env_and_params
     # constant epsilon (the ramp counts every table's steps), teacher and OU noise both on
     hp = make_hparams("gdqn", epsilon_warmup=0, epsilon_end=0.3, eps_p=0.5, ou_sigma=5.0)
-    many = make_train(dataclasses.replace(SMALL, num_envs=TABLES), env, params)
+    many = make_train(SMALL.with_settings(num_envs=TABLES), env, params)
     one = make_train(SMALL, env, params)
     ts = jax.jit(many.init)(jax.random.key(7), hp)
     assert ts.obs.shape == (TABLES, 8) and ts.key.shape == (TABLES,)
     # the tables start on different layouts, so the check below compares distinct streams
     assert len({tuple(np.asarray(o)) for o in ts.obs}) == TABLES
-    steps = SMALL.chunk_steps  # one-table steps; the many-tables chunk is chunk_steps / N steps
-    many_cfg = dataclasses.replace(SMALL, num_envs=TABLES, chunk_steps=steps * TABLES)
+    # one-table steps; the many-tables chunk is chunk_steps / N steps
+    steps = SMALL.loop.chunk_steps
+    many_cfg = SMALL.with_settings(num_envs=TABLES, chunk_steps=steps * TABLES)
     ts_many, m_many = jax.jit(make_train(many_cfg, env, params).run_chunk)(ts, hp)
     assert int(ts_many.env_steps) == steps * TABLES and int(ts_many.updates) == 0
     rows = np.asarray(ts_many.buffer.rows)
@@ -145,7 +144,7 @@ def test_table_k_of_n_stores_what_a_one_table_run_stores(env_and_params):
     assert int(m_many.episodes) == ends
 
 
-TWO_TABLES = dataclasses.replace(SMALL, num_envs=2, updates_per_step=3, n_step=4,
+TWO_TABLES = SMALL.with_settings(num_envs=2, updates_per_step=3, n_step=4,
                                  learning_starts=20, chunk_steps=60, total_steps=60)
 TWO_TABLES_HP = make_hparams("gdqn", target_first=7, target_growth=1.0, eps_p=0.5)
 
@@ -232,10 +231,11 @@ def test_n_step_targets_of_the_trainers_windows_by_hand(two_tables):
     true final observation."""
     ts0, ts, m = two_tables
     cfg, hp = TWO_TABLES, TWO_TABLES_HP
-    n, stride, gamma = cfg.n_step, cfg.num_envs, float(hp.discount)
+    n, stride, gamma = cfg.replay.n_step, cfg.loop.num_envs, float(hp.discount)
     assert ts0.buffer.layout.width == 8 + 1 + 1 + 8 + 1 + 1  # the done flag is stored
     assert int(ts.updates) == (30 - 9) * 3 and np.isfinite(float(m.loss)) and float(m.loss) > 0
-    buf = replay.make_replay(cfg.buffer_size, 256)  # the trainer's replay, more windows a draw
+    buf = replay.make_replay(cfg.replay.buffer_size,
+                             256)  # the trainer's replay, more windows a draw
 
     @jax.jit
     def targets(state, key):
@@ -278,9 +278,9 @@ def test_n_step_targets_of_the_trainers_windows_by_hand(two_tables):
 
 
 @pytest.mark.parametrize("flag, name", [
-    ("num_envs=0", "num_envs"), ("n_step=0", "n_step"), ("updates_per_step=0",
-                                                         "updates_per_step"),
-    ("num_envs=7", "chunk_steps"), ("teacher=nobody", "teacher"),
+    ("num_envs=0", "loop.num_envs"), ("n_step=0", "replay.n_step"),
+    ("updates_per_step=0", "loop.updates_per_step"),
+    ("num_envs=7", "loop.chunk_steps"), ("teacher=nobody", "guidance.teacher"),
 ])
 def test_bad_table_settings_exit_2_naming_them(tmp_path, capsys, flag, name):
     out = tmp_path / "run"
@@ -300,7 +300,8 @@ def test_an_unknown_option_set_exits_2_and_the_authors_set_resolves(tmp_path, ca
     assert spec.points == [dict(discount=0.999, learning_rate=1e-4, target_first=10.0,
                                 target_growth=1.2, target_grow_every=2.0, ou_theta=0.5,
                                 ou_sigma=15.0, ou_dt=0.05, ou_repel=1.0)]
-    assert spec.config.target_unit == "episodes" and spec.config.learning_starts_episodes == 5
+    loop = spec.config.loop
+    assert loop.target_unit == "episodes" and loop.learning_starts_episodes == 5
     assert dict(spec.config.env_overrides) == {"max_steps_in_episode": 300.0}
     assert spec.oracle is not None  # a longer cap keeps the preset's oracle
     assert spec.option_set == "authors"
@@ -312,7 +313,7 @@ def test_oracle_guided_episodes_replay_the_shipped_plans(env_and_params):
     env, _ = env_and_params
     params = env.default_params  # the full 150-step cap: the plans take 54-59 steps
     best = sorted(e["best_return"] for e in shipped_oracle_plans("paper").values())
-    cfg = dataclasses.replace(SMALL, teacher="oracle", chunk_steps=600, total_steps=600,
+    cfg = SMALL.with_settings(teacher="oracle", chunk_steps=600, total_steps=600,
                               buffer_size=600)
     trainer = make_train(cfg, env, params, oracle_plans=shipped_oracle_plans("paper"))
     hp = make_hparams("gdqn", eps_p=1.0)
@@ -339,9 +340,9 @@ def test_large_margin_loss_by_hand():
 def test_imitation_stores_the_guided_flag_and_only_it_changes_the_loss(env_and_params):
     env, params = env_and_params
     hp = make_hparams("gdqn", eps_p=0.5)
-    base = dataclasses.replace(SMALL, learning_starts=40)
+    base = SMALL.with_settings(learning_starts=40)
     plain = make_train(base, env, params)
-    imit = make_train(dataclasses.replace(base, imitation=True), env, params)
+    imit = make_train(base.with_settings(imitation=True), env, params)
     ts_p = plain.init(jax.random.key(4), hp)
     ts_i = imit.init(jax.random.key(4), hp)
     assert ts_i.buffer.layout.width == ts_p.buffer.layout.width + 1
@@ -361,9 +362,9 @@ def test_imitation_stores_the_guided_flag_and_only_it_changes_the_loss(env_and_p
 def test_layer_norm_and_huber_are_options_that_change_the_program(env_and_params):
     env, params = env_and_params
     hp = make_hparams("gdqn")
-    cfg = dataclasses.replace(SMALL, learning_starts=40)
+    cfg = SMALL.with_settings(learning_starts=40)
     plain = make_train(cfg, env, params).init(jax.random.key(5), hp)
-    normed = make_train(dataclasses.replace(cfg, layer_norm=True), env, params).init(
+    normed = make_train(cfg.with_settings(layer_norm=True), env, params).init(
         jax.random.key(5), hp)
     # one LayerNorm (scale and bias) per hidden layer
     assert "LayerNorm_0" in normed.params["params"]["torso"]
@@ -375,5 +376,5 @@ def test_layer_norm_and_huber_are_options_that_change_the_program(env_and_params
     got = jax.vmap(lambda r: losses.double_q_loss(jnp.zeros(2), jnp.int32(0), r, jnp.float32(0),
                                                   jnp.zeros(2), jnp.zeros(2), 10.0))(td)
     np.testing.assert_allclose(got, hub, rtol=1e-6)
-    with pytest.raises(ValueError, match="TrainConfig.huber_delta = -1"):
-        dataclasses.replace(cfg, huber_delta=-1).validate()
+    with pytest.raises(ValueError, match="TrainConfig.network.huber_delta = -1"):
+        cfg.with_settings(huber_delta=-1).validate()

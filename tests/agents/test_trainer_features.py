@@ -20,7 +20,6 @@ so every episode ends inside a short chunk.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 
 import jax
@@ -70,7 +69,8 @@ ACT_STEPS = 900  # 300 episodes of 3 steps
 def acting(short_env):
     """One chunk of acting only (no update), storing the guided and done flags of every step."""
     env, params = short_env
-    cfg = TrainConfig(total_steps=ACT_STEPS, chunk_steps=ACT_STEPS, buffer_size=ACT_STEPS,
+    cfg = TrainConfig.from_settings(total_steps=ACT_STEPS, chunk_steps=ACT_STEPS,
+                                    buffer_size=ACT_STEPS,
                       batch_size=8, hidden=(8,), learning_starts=OFF, n_step=2, imitation=True,
                       num_eval_layouts=2)
     trainer = make_train(cfg, env, params)
@@ -160,7 +160,8 @@ LEARN_AT = 24  # the first update is made at env step 24
 def first_updates(short_env):
     """A run stepped one env step at a time up to two updates past learning_starts."""
     env, params = short_env
-    cfg = TrainConfig(total_steps=1, chunk_steps=1, buffer_size=64, batch_size=8, hidden=(4,),
+    cfg = TrainConfig.from_settings(total_steps=1, chunk_steps=1, buffer_size=64, batch_size=8,
+                                    hidden=(4,),
                       learning_starts=LEARN_AT, num_eval_layouts=2)
     trainer = make_train(cfg, env, params)
     # random actions (epsilon 1), no teacher, no OU; a large learning rate so that the first
@@ -237,7 +238,7 @@ def test_the_first_updates_by_hand_bootstrap_from_truncated_steps(first_updates)
     (the sample key is the third of the step key's five). The second uses a target network
     (the initial one) that differs from the online one, so the double-DQN choice is checked."""
     states, hp, cfg = first_updates["states"], first_updates["hp"], first_updates["cfg"]
-    buf = replay.make_replay(cfg.buffer_size, cfg.batch_size)
+    buf = replay.make_replay(cfg.replay.buffer_size, cfg.replay.batch_size)
     np.testing.assert_allclose(np.asarray(obs_scale(first_updates["params"])), SCALE)
     gamma, lr, decay, eps = (float(hp.discount), float(hp.learning_rate),
                              float(hp.rms_decay), float(hp.rms_eps))
@@ -282,9 +283,9 @@ def test_the_target_period_counts_episodes(short_env):
     24) against the finished episodes, 8 at step 24 (3-step episodes): copies at 8, then at
     10, 12, ..., 20 (step 60): 7 copies, where counting 37 updates would give 18."""
     env, params = short_env
-    cfg = TrainConfig(total_steps=30, chunk_steps=30, buffer_size=64, batch_size=8,
-                      hidden=(4,), learning_starts=LEARN_AT, target_unit="episodes",
-                      num_eval_layouts=2)
+    cfg = TrainConfig.from_settings(total_steps=30, chunk_steps=30, buffer_size=64, batch_size=8,
+                                    hidden=(4,), learning_starts=LEARN_AT, target_unit="episodes",
+                                    num_eval_layouts=2)
     trainer = make_train(cfg, env, params)
     hp = make_hparams("gdqn", target_first=2, target_growth=1.0, learning_rate=1e-2)
     run = jax.jit(trainer.run_chunk)
@@ -436,20 +437,21 @@ def test_runs_built_in_one_process_share_their_evaluation_set():
     """runner.build makes a run's evaluation set once per process for each preset, env, size
     and seed: the same config gets the same set, any of the four changed gets its own, and a
     shared set is the one make_eval_set makes."""
-    cfg = TrainConfig(total_steps=30, chunk_steps=30, buffer_size=64, batch_size=8, hidden=(4,),
+    cfg = TrainConfig.from_settings(total_steps=30, chunk_steps=30, buffer_size=64, batch_size=8,
+                                    hidden=(4,),
                       num_eval_layouts=2, env_overrides=(("max_steps_in_episode", CAP),))
     sets = {}
     for name, c in {"a": cfg, "again": cfg,
-                    "seed": dataclasses.replace(cfg, eval_seed=7),
-                    "size": dataclasses.replace(cfg, num_eval_layouts=3),
-                    "env": dataclasses.replace(cfg, env_overrides=()),
-                    "preset": dataclasses.replace(cfg, preset="si")}.items():
+                    "seed": cfg.with_settings(eval_seed=7),
+                    "size": cfg.with_settings(num_eval_layouts=3),
+                    "env": cfg.with_settings(env_overrides=()),
+                    "preset": cfg.with_settings(preset="si")}.items():
         sets[name] = runner.build(runner.RunSpec(c, [{}], [0]))["eval_set"]
     assert sets["again"] is sets["a"]
     assert all(sets[k] is not sets["a"] for k in ("seed", "size", "env", "preset"))
     assert not np.array_equal(sets["seed"].random_layouts, sets["a"].random_layouts)
     assert sets["size"].random_layouts.shape == (3, 2)
     env, params = gdqn_jax.make(max_steps_in_episode=CAP)
-    fresh = make_eval_set(env, params, "paper", 2, cfg.eval_seed)
+    fresh = make_eval_set(env, params, "paper", 2, cfg.evaluation.eval_seed)
     for got, want in zip(sets["a"], fresh, strict=True):
         np.testing.assert_array_equal(got, want)

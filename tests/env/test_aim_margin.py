@@ -1,4 +1,5 @@
-"""The aimed search's margin (`aimed.aim(margin=...)`, TrainConfig.aim_margin): the default is
+"""The aimed search's margin (`aimed.aim(margin=...)`, TrainConfig.guidance.aim_margin): the
+default is
 the program it was, a margin is the window each candidate's worst score is taken over (by hand),
 the features and the trainer's guide search with the run's margin, and a bad margin is refused
 by name."""
@@ -56,8 +57,8 @@ def test_a_narrower_margin_moves_the_aim_and_the_features_and_guide_follow_it():
                                atol=1e-6)
     from gdqn_jax.agents.gdqn import make_guide
 
-    cfg = TrainConfig(teacher="aimed", aim_goal_bonus=100.0, aim_search="modes",
-                      aim_margin=NARROW)
+    cfg = TrainConfig.from_settings(teacher="aimed", aim_goal_bonus=100.0, aim_search="modes",
+                                    aim_margin=NARROW)
     guide = make_guide(cfg, ENV, P)
     states = jax.vmap(lambda p: state_at(P, p))(PUCKS)
     got = jax.jit(jax.vmap(lambda s: guide.action(s, None, None)))(states)
@@ -71,7 +72,7 @@ def test_a_bad_margin_is_refused_by_name(margin):
     with pytest.raises(ValueError, match="aim margin"):
         aimed.check_margin(margin)
     with pytest.raises(ValueError, match="aim_margin"):
-        TrainConfig(aim_margin=margin).validate()
+        TrainConfig.from_settings(aim_margin=margin).validate()
 
 
 @pytest.mark.parametrize("value", ["0", "-1"])

@@ -72,9 +72,9 @@ def _tree_select(pred, on_true, on_false):
 def make_reference(config, env, env_params):
     """(init(key, hp), run_chunk(state, hp)) for `config` (its chunk_steps, buffer_size,
     batch_size, hidden, learning_starts and target_unit; everything else as the paper)."""
-    net = QNetwork(hidden=tuple(config.hidden), num_actions=NUM_ACTIONS)
+    net = QNetwork(hidden=tuple(config.network.hidden), num_actions=NUM_ACTIONS)
     scale = obs_scale(env_params)
-    buffer = replay.make_replay(config.buffer_size, config.batch_size)
+    buffer = replay.make_replay(config.replay.buffer_size, config.replay.batch_size)
     optimizer = optax.inject_hyperparams(optax.rmsprop)(learning_rate=1e-3, decay=0.999,
                                                         eps=1e-6)
     grid = env.action_grid(env_params)
@@ -142,14 +142,14 @@ def make_reference(config, env, env_params):
                                        next_obs=info["final_obs"], terminated=terminated)
         buf = buffer.add(ts.buffer, transition)
         env_steps = ts.env_steps + 1
-        learning = env_steps >= config.learning_starts
+        learning = env_steps >= config.loop.learning_starts
         new_params, new_opt, loss = update(ts.replace(buffer=buf), hp, sample_key)
         params = _tree_select(learning, new_params, ts.params)
         opt_state = _tree_select(learning, new_opt, ts.opt_state)
         updates = ts.updates + learning.astype(jnp.int32)
         done = terminated | truncated
         episodes = ts.episodes + done.astype(jnp.int32)
-        counter = updates if config.target_unit == "updates" else episodes
+        counter = updates if config.loop.target_unit == "updates" else episodes
         target, do_copy = schedules.target_update(ts.target, counter, hp.target_growth,
                                                   hp.target_grow_every)
         do_copy = do_copy & learning
@@ -170,7 +170,7 @@ def make_reference(config, env, env_params):
         return ts, out
 
     def run_chunk(ts, hp):
-        ts, out = jax.lax.scan(lambda c, _: step(c, hp), ts, None, length=config.chunk_steps)
+        ts, out = jax.lax.scan(lambda c, _: step(c, hp), ts, None, length=config.loop.chunk_steps)
         n_done = jnp.sum(out["done"])
         n_learn = jnp.maximum(jnp.sum(out["learning"]), 1)
         first_bad = jnp.where(jnp.any(out["bad"]), out["step"][jnp.argmax(out["bad"])], -1)

@@ -1,0 +1,429 @@
+"""The static settings of a training run: `TrainConfig`, six small frozen groups.
+
+    TrainConfig(algo, preset, env_overrides, task=TaskConfig(), loop=LoopConfig(),
+                replay=ReplayConfig(), network=NetworkConfig(), guidance=GuidanceConfig(),
+                evaluation=EvalConfig())
+
+Each group validates itself (`group.validate()`, a ValueError naming `TrainConfig.GROUP.NAME`);
+`TrainConfig.validate` adds the few checks that span groups. Flat names (`num_envs`, `teacher`)
+exist only at the boundary: `--set NAME=VALUE`, an option set's JSON and an older run folder's
+`config.json` go through `TrainConfig.from_settings` (which also takes `GROUP.NAME`), and
+`config.with_settings(...)` changes a few by name. A retired name is refused there with the doc
+that holds its figures (`RETIRED`).
+
+This module imports no agent or env code: the choices it checks are spelt here, and
+tests/agents/test_config.py checks them against the modules that implement them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+TEACHERS = ("paper", "aimed", "oracle")
+# Which rows carry the teacher's label for the imitation loss: none ("off"), the teacher's own
+# steps ("guided"), or every step, by its label of the learner's own states too ("every", as in
+# DAgger). Old config files and `--set` give them as 0, 1 and 2.
+IMITATION = ("off", "guided", "every")
+DEMO_LOSSES = ("margin", "ce")
+FEATURES = ("raw", "geom", "line", "learned_aim", "aim", "advice")  # agents.features.FEATURES
+GOAL_FEATURES = ("raw", "geom", "line", "learned_aim")  # agents.skills.GOAL_FEATURES
+AIM_SEARCHES = ("grid", "modes")  # teachers.aimed.AIM_SEARCHES
+AIM_MARGIN = 0.012  # teachers.aimed.AIM_MARGIN
+AIM_WIDTH = 64  # agents.learned_aim.AIM_HIDDEN[0]
+FIT_PUCKS = 16384  # agents.learned_aim.FIT_PUCKS
+FIT_STEPS = 4000  # agents.learned_aim.FIT_STEPS
+ALGOS = ("gdqn", "ddqn", "ddpg")
+
+
+def _s(default, meaning: str, **kw):
+    """A setting: its default and what it means (for `gdqn-jax settings`)."""
+    if isinstance(default, tuple):
+        return dataclasses.field(default_factory=lambda: default, metadata={"meaning": meaning})
+    return dataclasses.field(default=default, metadata={"meaning": meaning}, **kw)
+
+
+class _Checks:
+    """need/positive/fraction for one group's validate: ValueError naming GROUP.NAME."""
+
+    def __init__(self, group, where: str):
+        self.group, self.where = group, where
+
+    def need(self, cond, name, what):
+        if not cond:
+            raise ValueError(f"TrainConfig.{self.where}.{name} = "
+                             f"{getattr(self.group, name)!r}: {what}")
+
+    def integer(self, name, low=1, what="must be a positive integer"):
+        value = getattr(self.group, name)
+        self.need(isinstance(value, int) and not isinstance(value, bool) and value >= low,
+                  name, what)
+
+    def number(self, name, what="must be a non-negative number"):
+        value = getattr(self.group, name)
+        self.need(isinstance(value, int | float) and not isinstance(value, bool) and value >= 0,
+                  name, what)
+
+    def fraction(self, name):
+        value = getattr(self.group, name)
+        self.need(isinstance(value, int | float) and not isinstance(value, bool)
+                  and 0.0 <= value <= 1.0, name, "a fraction must lie in [0, 1]")
+
+    def switch(self, name):
+        self.need(getattr(self.group, name) in (False, True, 0, 1), name, "must be 0 or 1")
+
+    def choice(self, name, choices, what=None):
+        self.need(getattr(self.group, name) in choices, name,
+                  what or f"choose one of {list(choices)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskConfig:
+    """What the run learns to do."""
+
+    goals: str = _s("", "'': the paper's striking env; else the goal-conditioned task "
+                        "(env/goals.py) with this goal distribution ('uniform', "
+                        "'skill:bank_plus')")
+    her_prob: float = _s(0.0, "a goal run's hindsight relabelling: the fraction of sampled "
+                              "windows ending in a strike given the goal that strike achieved")
+    mirror_prob: float = _s(0.0, "a goal run's mirror augmentation: the fraction of sampled "
+                                 "rows turned over y -> -y (agents.skills.mirror_rows)")
+
+    def validate(self) -> TaskConfig:
+        check = _Checks(self, "task")
+        check.need(isinstance(self.goals, str), "goals", "must be a goal distribution's spelling")
+        for name in ("her_prob", "mirror_prob"):
+            check.fraction(name)
+            check.need(not getattr(self, name) or bool(self.goals), name,
+                       "needs a goal-conditioned run (set goals too)")
+        return self
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopConfig:
+    """The training loop: its length, its tables and how often it learns."""
+
+    total_steps: int = _s(300_000, "env steps of the whole run, every table's counted")
+    chunk_steps: int = _s(10_000, "env steps per compiled chunk; the host evaluates, logs "
+                                  "and checkpoints between chunks")
+    num_envs: int = _s(1, "tables stepped together; N transitions stored per scan step")
+    updates_per_step: int = _s(1, "gradient steps per scan step (of num_envs env steps)")
+    learning_starts: int = _s(1_000, "env steps stored before the first update")
+    learning_starts_episodes: int = _s(0, "also wait for this many finished episodes "
+                                          "(the authors: 5)")
+    target_unit: str = _s("updates", "what the target period counts: 'updates' or 'episodes'")
+
+    def validate(self) -> LoopConfig:
+        check = _Checks(self, "loop")
+        for name in ("total_steps", "chunk_steps", "num_envs", "updates_per_step",
+                     "learning_starts"):
+            check.integer(name)
+        check.integer("learning_starts_episodes", 0, "must be a non-negative integer")
+        check.need(self.total_steps % self.chunk_steps == 0, "total_steps",
+                   f"must be a multiple of chunk_steps ({self.chunk_steps})")
+        check.need(self.chunk_steps % self.num_envs == 0, "chunk_steps",
+                   f"must be a multiple of num_envs ({self.num_envs}): a chunk counts every "
+                   "table's env steps")
+        check.choice("target_unit", ("updates", "episodes"))
+        return self
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplayConfig:
+    """The replay buffer and its minibatches."""
+
+    buffer_size: int = _s(200_000, "transitions the buffer holds, every table's together")
+    batch_size: int = _s(64, "transitions per minibatch")
+    n_step: int = _s(1, "n-step targets (1: the paper's one-step double-DQN target)")
+
+    def validate(self) -> ReplayConfig:
+        check = _Checks(self, "replay")
+        for name in ("buffer_size", "batch_size", "n_step"):
+            check.integer(name)
+        check.need(self.batch_size <= self.buffer_size, "batch_size", "larger than the buffer")
+        return self
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkConfig:
+    """The Q-network and its input."""
+
+    hidden: tuple[int, ...] = _s((100, 100, 40), "hidden layer sizes of the Q-network")
+    features: str = _s("raw", "the network's input: 'raw' (the observation), 'geom', 'line', "
+                              "'learned_aim', 'aim' or 'advice' (gdqn_jax.agents.features)")
+    layer_norm: bool = _s(False, "LayerNorm after each hidden layer")
+    huber_delta: float = _s(0.0, "> 0: a Huber TD loss with this delta (0: the paper's squared)")
+    aim_width: int = _s(AIM_WIDTH, "features=learned_aim: the aim network's width (three "
+                                   "hidden layers, learned_aim.AimNet)")
+    aim_fit_pucks: int = _s(FIT_PUCKS, "features=learned_aim: labelled pucks of the aim "
+                                       "network's fit to the teacher's aim")
+    aim_fit_steps: int = _s(FIT_STEPS, "features=learned_aim: Adam steps of that fit")
+    aim_symmetric: bool = _s(False, "features=learned_aim: the aim network built equivariant "
+                                    "under the table's mirror y -> -y")
+
+    def validate(self) -> NetworkConfig:
+        check = _Checks(self, "network")
+        check.need(isinstance(self.hidden, tuple) and len(self.hidden) > 0
+                   and all(isinstance(h, int) and h > 0 for h in self.hidden), "hidden",
+                   "hidden sizes must be positive integers")
+        check.choice("features", FEATURES)
+        check.switch("layer_norm")
+        check.number("huber_delta", "must be a non-negative number (0: squared loss)")
+        for name in ("aim_width", "aim_fit_pucks", "aim_fit_steps"):
+            check.integer(name)
+        check.switch("aim_symmetric")
+        learned = self.features == "learned_aim"
+        for name, plain in (("aim_width", AIM_WIDTH), ("aim_fit_pucks", FIT_PUCKS),
+                            ("aim_fit_steps", FIT_STEPS), ("aim_symmetric", False)):
+            check.need(getattr(self, name) == plain or learned, name,
+                       "shapes the learned aim: set features=learned_aim")
+        return self
+
+
+@dataclasses.dataclass(frozen=True)
+class GuidanceConfig:
+    """Who guides the guided episodes, and what the learner learns from it."""
+
+    teacher: str = _s("paper", "the guide of the guided episodes: 'paper' (Section 4.5), "
+                               "'aimed' or 'oracle' (the shipped plans of the fixed layouts)")
+    imitation: str = _s("off", "the rows with the teacher's label: 'off', 'guided' (its own "
+                               "steps) or 'every' (every step, as in DAgger); 0, 1, 2 of old")
+    demo_loss: str = _s("margin", "the imitation loss: DQfD's large margin ('margin') or "
+                                  "cross-entropy with the network's outputs as logits ('ce')")
+    aim_goal_bonus: float = _s(0.0, "the aimed teacher and aim features prefer a goal to a "
+                                    "harder near miss worth up to this much more return")
+    aim_search: str = _s("grid", "the aim's search (teachers.aimed.aim): 'grid' (coarse, then "
+                                 "fine) or 'modes' (fine around each strike mode's best)")
+    aim_margin: float = _s(AIM_MARGIN, "the search's margin (rad): each normal is scored by "
+                                       "its worst score within +-aim_margin")
+    aim_refine: bool = _s(False, "features=learned_aim, teacher=aimed: an offset network "
+                                 "refines the fitted aim by its flown strikes")
+    q_filter: bool = _s(False, "the margin loss only where the target network values the "
+                               "teacher's action above the learner's greedy one")
+    jump_start: bool = _s(False, "the teacher plays the first steps of every learner "
+                                 "episode, fewer as the learner holds up (the jump_* hparams)")
+
+    def __post_init__(self):
+        object.__setattr__(self, "imitation", _imitation_name(self.imitation))
+
+    def validate(self) -> GuidanceConfig:
+        check = _Checks(self, "guidance")
+        check.choice("teacher", TEACHERS)
+        check.choice("imitation", IMITATION,
+                     "must be 0 or 'off', 1 or 'guided' (the teacher's own steps), or 2 or "
+                     "'every' (every step)")
+        for name in ("aim_refine", "q_filter", "jump_start"):
+            check.switch(name)
+        check.need(not self.q_filter or self.imitation != "off", "q_filter",
+                   "filters the margin loss: set imitation to 'guided' or 'every' too")
+        check.choice("demo_loss", DEMO_LOSSES,
+                     "choose 'margin' (DQfD's) or 'ce' (cross-entropy, the outputs as logits)")
+        check.number("aim_goal_bonus")
+        check.choice("aim_search", AIM_SEARCHES)
+        check.need(isinstance(self.aim_margin, int | float)
+                   and not isinstance(self.aim_margin, bool) and self.aim_margin > 0,
+                   "aim_margin", "must be a positive number of radians")
+        return self
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    """What each evaluation plays."""
+
+    num_eval_layouts: int = _s(256, "random evaluation layouts")
+    eval_seed: int = _s(2024, "the seed of the evaluation layouts (the same for every seed)")
+    num_validation_layouts: int = _s(0, "> 0: every evaluation also plays the first V "
+                                        "validation layouts, for a validation curve to choose "
+                                        "settings and run lengths on")
+
+    def validate(self) -> EvalConfig:
+        check = _Checks(self, "evaluation")
+        check.integer("num_eval_layouts")
+        check.need(isinstance(self.eval_seed, int), "eval_seed", "must be an integer")
+        check.integer("num_validation_layouts", 0, "must be an integer in [0, 256] "
+                      "(0: no validation curve)")
+        check.need(self.num_validation_layouts <= 256, "num_validation_layouts",
+                   "must be an integer in [0, 256] (0: no validation curve)")
+        return self
+
+
+GROUPS = {"task": TaskConfig, "loop": LoopConfig, "replay": ReplayConfig,
+          "network": NetworkConfig, "guidance": GuidanceConfig, "evaluation": EvalConfig}
+# Fixed by their own flags (--algo, --preset, --total-steps, the env's names), not by --set.
+TOP = ("algo", "preset", "env_overrides")
+# Every flat setting name: its group.
+SETTINGS = {f.name: group for group, cls in GROUPS.items() for f in dataclasses.fields(cls)}
+
+# The options retired from the trainer, each refused by name where it is set (--set, an option
+# set's JSON): where its figures are, and the commit whose code last ran them. An older
+# run folder's config.json that holds one at its off value (RETIRED_OFF) still loads.
+RETIRED: dict[str, str] = {}
+RETIRED_OFF: dict[str, tuple] = {}
+
+
+class RetiredSetting(ValueError):
+    pass
+
+
+def retired_message(name: str) -> str:
+    return (f"{name}: retired from the trainer ({RETIRED[name]}); it is no longer a setting")
+
+
+def _imitation_name(value) -> Any:
+    """The mode's name for its old number (0/1/2, or a bool from the first versions)."""
+    if isinstance(value, bool):
+        return IMITATION[int(value)]
+    if isinstance(value, int) and 0 <= value < len(IMITATION):
+        return IMITATION[value]
+    if isinstance(value, str) and value.strip() in ("0", "1", "2"):
+        return IMITATION[int(value)]
+    return value  # validate() names anything else
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Static settings: shapes, loop lengths and switches that change the compiled program."""
+
+    algo: str = "gdqn"
+    preset: str = "paper"
+    env_overrides: tuple[tuple[str, float], ...] = ()
+    task: TaskConfig = dataclasses.field(default_factory=TaskConfig)
+    loop: LoopConfig = dataclasses.field(default_factory=LoopConfig)
+    replay: ReplayConfig = dataclasses.field(default_factory=ReplayConfig)
+    network: NetworkConfig = dataclasses.field(default_factory=NetworkConfig)
+    guidance: GuidanceConfig = dataclasses.field(default_factory=GuidanceConfig)
+    evaluation: EvalConfig = dataclasses.field(default_factory=EvalConfig)
+
+    @classmethod
+    def from_settings(cls, settings: dict[str, Any] | None = None, /, *, old: bool = False,
+                      **names: Any) -> TrainConfig:
+        """A config from flat names (`num_envs=16`, or `"loop.num_envs"` in `settings`), every
+        other setting at its default. ValueError naming an unknown name; RetiredSetting naming
+        a retired one (`old`: an older config.json, where a retired name at its off value is
+        dropped)."""
+        return cls().with_settings(settings, old=old, **names)
+
+    def with_settings(self, settings: dict[str, Any] | None = None, /, *, old: bool = False,
+                      **names: Any) -> TrainConfig:
+        """This config with the flat names given changed (see `from_settings`)."""
+        names = {**(settings or {}), **names}
+        top, groups = {}, {g: {} for g in GROUPS}
+        for name, value in names.items():
+            group, _, field = name.rpartition(".")
+            if not group and field in TOP:
+                top[field] = value
+            elif field in SETTINGS and group in ("", SETTINGS[field]):
+                groups[SETTINGS[field]][field] = value
+            elif field in RETIRED and not group:
+                if old and value in RETIRED_OFF.get(field, ()):
+                    continue
+                raise RetiredSetting(retired_message(field))
+            else:
+                raise ValueError(f"{name}: unknown setting; the settings are "
+                                 f"{sorted(SETTINGS)} (or GROUP.NAME, groups {list(GROUPS)}; "
+                                 f"`gdqn-jax settings` lists them)")
+        if "env_overrides" in top:
+            top["env_overrides"] = tuple(tuple(kv) for kv in top["env_overrides"])
+        if "hidden" in groups["network"]:
+            groups["network"]["hidden"] = tuple(groups["network"]["hidden"])
+        return dataclasses.replace(self, **top, **{
+            g: dataclasses.replace(getattr(self, g), **kw) for g, kw in groups.items() if kw})
+
+    def settings(self) -> dict[str, Any]:
+        """Every flat name and its value (the inverse of `from_settings`)."""
+        out = {name: getattr(self, name) for name in TOP}
+        for group in GROUPS:
+            out.update(dataclasses.asdict(getattr(self, group)))
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        """The nested form written to a run folder's config.json."""
+        out = {"algo": self.algo, "preset": self.preset,
+               "env_overrides": [list(kv) for kv in self.env_overrides]}
+        for group in GROUPS:
+            values = dataclasses.asdict(getattr(self, group))
+            if "hidden" in values:
+                values["hidden"] = list(values["hidden"])
+            out[group] = values
+        return out
+
+    @classmethod
+    def from_json(cls, obj: dict[str, Any]) -> TrainConfig:
+        """A config.json's config, nested (this version) or flat (older ones: retired names at
+        their off value are dropped; distill_steps is read by the run spec)."""
+        flat = {}
+        for key, value in obj.items():
+            if key in GROUPS and isinstance(value, dict):
+                flat.update({f"{key}.{k}": v for k, v in value.items()})
+            else:
+                flat[key] = value
+        return cls.from_settings(flat, old=True)
+
+    def validate(self) -> TrainConfig:
+        """Each group's own checks, then those that span groups (ValueError naming one)."""
+        def need(cond, where, what):
+            if not cond:
+                group, _, name = where.partition(".")
+                value = getattr(getattr(self, group), name) if name else getattr(self, where)
+                raise ValueError(f"TrainConfig.{where} = {value!r}: {what}")
+
+        need(self.algo in ALGOS, "algo", f"choose one of {list(ALGOS)}")
+        for group in GROUPS:
+            getattr(self, group).validate()
+        loop, replay, net, guide = self.loop, self.replay, self.network, self.guidance
+        need(replay.buffer_size % loop.num_envs == 0, "replay.buffer_size",
+             f"must be a multiple of num_envs ({loop.num_envs}), so each table keeps its slots")
+        need(loop.learning_starts >= replay.batch_size, "loop.learning_starts",
+             f"must be an integer >= batch_size ({replay.batch_size})")
+        reach = (replay.n_step - 1) * loop.num_envs
+        need(loop.learning_starts > reach, "loop.learning_starts",
+             f"must exceed (n_step - 1) * num_envs = {reach}, so full n-step windows exist")
+        need(replay.buffer_size > reach, "replay.buffer_size",
+             f"must exceed (n_step - 1) * num_envs = {reach}")
+        need(not guide.aim_refine or (net.features == "learned_aim" and guide.teacher == "aimed"
+                                      and not self.task.goals), "guidance.aim_refine",
+             "refines the learned aim of the striking env: set features=learned_aim and "
+             "teacher=aimed (and no goals)")
+        if self.task.goals:
+            need(self.algo != "ddpg", "task.goals", "the goal-conditioned task trains GDQN or DDQN")
+            need(net.features in GOAL_FEATURES, "network.features",
+                 f"a goal-conditioned run takes one of {list(GOAL_FEATURES)}")
+            need(guide.teacher in ("paper", "aimed"), "guidance.teacher",
+                 "a goal-conditioned run is guided by 'aimed' (the skill teacher) or 'paper'")
+            for name, plain in (("aim_width", AIM_WIDTH), ("aim_fit_pucks", FIT_PUCKS),
+                                ("aim_fit_steps", FIT_STEPS)):
+                need(getattr(net, name) == plain, f"network.{name}",
+                     "shapes the learned aim of the striking env (not a goal run's)")
+        if self.algo == "ddpg":  # continuous actions: no grid, no teacher, one table
+            plain = TrainConfig()
+            for where in ("loop.num_envs", "loop.updates_per_step", "replay.n_step",
+                          "guidance.teacher", "loop.learning_starts_episodes",
+                          "guidance.imitation", "network.features", "network.layer_norm",
+                          "network.huber_delta", "guidance.aim_refine", "guidance.q_filter",
+                          "guidance.jump_start",
+                          "guidance.aim_goal_bonus", "guidance.aim_search",
+                          "guidance.aim_margin"):
+                group, name = where.split(".")
+                value = getattr(getattr(plain, group), name)
+                need(getattr(getattr(self, group), name) == value, where,
+                     f"DDPG supports only {value!r}")
+        return self
+
+    @property
+    def num_chunks(self) -> int:
+        return self.loop.total_steps // self.loop.chunk_steps
+
+    @property
+    def scan_steps(self) -> int:
+        """Scan steps per chunk: each steps every table once."""
+        return self.loop.chunk_steps // self.loop.num_envs
+
+
+def describe() -> list[tuple[str, str, str, str]]:
+    """(name, group, default, meaning) of every static setting, group by group."""
+    rows = []
+    for group, cls in GROUPS.items():
+        plain = cls()
+        for f in dataclasses.fields(cls):
+            rows.append((f.name, group, repr(getattr(plain, f.name)), f.metadata["meaning"]))
+    return rows
