@@ -1,4 +1,6 @@
-"""DDPG (Lillicrap et al. 2016), the paper's continuous-action baseline, in the style of gdqn.py.
+"""DDPG (Lillicrap et al. 2016), the paper's continuous-action baseline, in the style of gdqn.py:
+a ladder of top-level pure functions, each taking the static `Components` first (`init`,
+`update`, `train_step`, `run_chunk`), bound to the run's components by `make_train`.
 
 The same loop as GDQN (one env step, then one gradient step, in one `lax.scan` per chunk), the
 same replay buffer (with a float [2] action), the same static `TrainConfig` and the same
@@ -22,7 +24,8 @@ A time-limit cut bootstraps (the discount is gamma (1 - terminated)).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -168,149 +171,159 @@ def make_losses(mu, q):
     return critic_loss, actor_loss
 
 
-def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Trainer:
+class Components(NamedTuple):
+    """The static pieces of a DDPG run, built once by `make_components`."""
+
+    config: TrainConfig
+    env: StrikeEnv
+    env_params: EnvParams
+    actor: Actor
+    critic: Critic
+    mu: Callable  # (actor_params, obs) -> accel [..., 2]
+    q: Callable  # (critic_params, obs, accel) -> Q [...]
+    critic_loss: Callable  # (critic_params, target_params, batch, discount) -> loss
+    actor_loss: Callable  # (actor_params, critic_params, obs) -> loss
+    buffer: replay.Replay
+    optimizer: optax.GradientTransformation
+    max_accel: jax.Array
+
+
+def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Components:
     config = config.validate()
     actor, critic, mu, q = make_networks(config, env_params)
-    critic_loss_fn, actor_loss_fn = make_losses(mu, q)
-    buffer = replay.make_replay(config.replay.buffer_size, config.replay.batch_size)
-    optimizer = make_optimizer()
-    max_accel = jnp.asarray(env_params.max_accel, jnp.float32)
+    critic_loss, actor_loss = make_losses(mu, q)
+    return Components(config=config, env=env, env_params=env_params, actor=actor,
+                      critic=critic, mu=mu, q=q, critic_loss=critic_loss,
+                      actor_loss=actor_loss,
+                      buffer=replay.make_replay(config.replay.buffer_size,
+                                                config.replay.batch_size),
+                      optimizer=make_optimizer(),
+                      max_accel=jnp.asarray(env_params.max_accel, jnp.float32))
 
-    def policy(params, obs):
-        """The greedy (noise-free) acceleration mu(s), float32 [..., 2] within the limits."""
-        return mu(params["actor"], obs)
 
-    def value(params, obs):
-        """Q(s, mu(s)) [...], the DDPG counterpart of max_a Q."""
-        return q(params["critic"], obs, mu(params["actor"], obs))
+def policy(c: Components, params, obs):
+    """The greedy (noise-free) acceleration mu(s), float32 [..., 2] within the limits."""
+    return c.mu(params["actor"], obs)
 
-    def init(key, hp: HParams) -> TrainState:
-        key, actor_key, critic_key, env_key = jax.random.split(key, 4)
-        zeros_obs = jnp.zeros(OBS_SIZE, jnp.float32)
-        zeros_act = jnp.zeros(ACTION_DIM, jnp.float32)
-        scale = obs_scale(env_params)
-        params = {
-            "actor": actor.init(actor_key, zeros_obs, max_accel, scale),
-            "critic": critic.init(critic_key, zeros_obs, zeros_act, scale),
-        }
-        opt_state = {
-            "actor": _set_opt_hparams(optimizer.init(params["actor"]), hp.actor_lr, hp.adam_eps),
-            "critic": _set_opt_hparams(optimizer.init(params["critic"]), hp.critic_lr,
-                                       hp.adam_eps),
-        }
-        obs, env_state = env.reset(env_key, env_params)
-        example = replay.Transition(
-            obs=obs, action=zeros_act, reward=jnp.float32(0), next_obs=obs,
-            terminated=jnp.bool_(False),
-        )
-        return TrainState(
-            params=params,
-            target_params=params,
-            opt_state=opt_state,
-            buffer=buffer.init(example),
-            env_state=env_state,
-            obs=obs,
-            ou=exploration.ou_init(ACTION_DIM),
-            episode_return=jnp.float32(0),
-            key=key,
-            env_steps=jnp.int32(0),
-            updates=jnp.int32(0),
-            episodes=jnp.int32(0),
-        )
 
-    def update(ts: TrainState, hp: HParams, key):
-        batch = buffer.sample(ts.buffer, key)
-        critic_loss, critic_grads = jax.value_and_grad(critic_loss_fn)(
-            ts.params["critic"], ts.target_params, batch, hp.discount
-        )
-        upd, critic_opt = optimizer.update(critic_grads, ts.opt_state["critic"],
-                                           ts.params["critic"])
-        critic_params = optax.apply_updates(ts.params["critic"], upd)
-        # The actor ascends the freshly updated critic (Lillicrap et al.'s Algorithm 1 order).
-        actor_loss, actor_grads = jax.value_and_grad(actor_loss_fn)(
-            ts.params["actor"], critic_params, batch.obs
-        )
-        upd, actor_opt = optimizer.update(actor_grads, ts.opt_state["actor"], ts.params["actor"])
-        actor_params = optax.apply_updates(ts.params["actor"], upd)
-        params = {"actor": actor_params, "critic": critic_params}
-        opt_state = {"actor": actor_opt, "critic": critic_opt}
-        target_params = soft_update(ts.target_params, params, hp.tau)
-        return params, target_params, opt_state, critic_loss, actor_loss
+def value(c: Components, params, obs):
+    """Q(s, mu(s)) [...], the DDPG counterpart of max_a Q."""
+    return c.q(params["critic"], obs, c.mu(params["actor"], obs))
 
-    def step(ts: TrainState, hp: HParams):
-        key, ou_key, sample_key, reset_key = jax.random.split(ts.key, 4)
-        ou = exploration.ou_step(ts.ou, ou_key, hp.ou_theta, hp.ou_sigma, hp.ou_dt)
-        # Clipped to the limits (what the env would do anyway), so the buffer stores the
-        # acceleration that was applied; never projected onto the grid.
-        accel = jnp.clip(policy(ts.params, ts.obs) + ou.x, -max_accel, max_accel)
-        obs, env_state, reward, terminated, truncated, info = step_autoreset(
-            env, reset_key, ts.env_state, None, env_params, accel=accel
-        )
-        transition = replay.Transition(
-            obs=ts.obs, action=accel, reward=reward, next_obs=info["final_obs"],
-            terminated=terminated,
-        )
-        buf = buffer.add(ts.buffer, transition)
-        env_steps = ts.env_steps + 1
 
-        learning = env_steps >= config.loop.learning_starts
-        new_params, new_target, new_opt, critic_loss, _ = update(
-            ts.replace(buffer=buf), hp, sample_key
-        )
-        params = tree_select(learning, new_params, ts.params)
-        target_params = tree_select(learning, new_target, ts.target_params)
-        opt_state = tree_select(learning, new_opt, ts.opt_state)
+def init(c: Components, key, hp: HParams) -> TrainState:
+    key, actor_key, critic_key, env_key = jax.random.split(key, 4)
+    zeros_obs = jnp.zeros(OBS_SIZE, jnp.float32)
+    zeros_act = jnp.zeros(ACTION_DIM, jnp.float32)
+    scale = obs_scale(c.env_params)
+    params = {
+        "actor": c.actor.init(actor_key, zeros_obs, c.max_accel, scale),
+        "critic": c.critic.init(critic_key, zeros_obs, zeros_act, scale),
+    }
+    opt_state = {
+        "actor": _set_opt_hparams(c.optimizer.init(params["actor"]), hp.actor_lr, hp.adam_eps),
+        "critic": _set_opt_hparams(c.optimizer.init(params["critic"]), hp.critic_lr,
+                                   hp.adam_eps),
+    }
+    obs, env_state = c.env.reset(env_key, c.env_params)
+    example = replay.Transition(obs=obs, action=zeros_act, reward=jnp.float32(0), next_obs=obs,
+                                terminated=jnp.bool_(False))
+    return TrainState(params=params, target_params=params, opt_state=opt_state,
+                      buffer=c.buffer.init(example), env_state=env_state, obs=obs,
+                      ou=exploration.ou_init(ACTION_DIM), episode_return=jnp.float32(0),
+                      key=key, env_steps=jnp.int32(0), updates=jnp.int32(0),
+                      episodes=jnp.int32(0))
 
-        done = terminated | truncated
-        episode_return = ts.episode_return + reward
-        ts = ts.replace(
-            params=params,
-            target_params=target_params,
-            opt_state=opt_state,
-            buffer=buf,
-            env_state=env_state,
-            obs=obs,
-            ou=jax.tree.map(lambda x: jnp.where(done, 0.0, x), ou),
-            episode_return=jnp.where(done, 0.0, episode_return),
-            key=key,
-            env_steps=env_steps,
-            updates=ts.updates + learning.astype(jnp.int32),
-            episodes=ts.episodes + done.astype(jnp.int32),
-        )
-        out = dict(
-            done=done,
-            ret=episode_return,
-            goal=info["goal"],
-            loss=jnp.where(learning, critic_loss, 0.0),
-            learning=learning,
-            bad=learning & ~jnp.isfinite(critic_loss),
-            step=env_steps,
-        )
-        return ts, out
 
-    def run_chunk(ts: TrainState, hp: HParams):
-        ts, out = jax.lax.scan(lambda c, _: step(c, hp), ts, None, length=config.loop.chunk_steps)
-        metrics = ChunkMetrics(
-            **summarize_chunk(out),  # its loss is the critic's
-            # No epsilon-greedy in DDPG; the target fields carry the soft update's time constant
-            # 1 / tau (in updates) and the number of soft updates made.
-            epsilon=jnp.float32(0.0),
-            target_period=1.0 / hp.tau,
-            target_copies=ts.updates,
-        )
-        return ts, metrics
+def update(c: Components, ts: TrainState, hp: HParams, key):
+    """One critic step, then one actor step through the new critic (Lillicrap et al.'s
+    Algorithm 1 order), then the soft target updates: (params', target', opt_state', critic
+    loss, actor loss)."""
+    batch = c.buffer.sample(ts.buffer, key)
+    critic_loss, critic_grads = jax.value_and_grad(c.critic_loss)(
+        ts.params["critic"], ts.target_params, batch, hp.discount)
+    upd, critic_opt = c.optimizer.update(critic_grads, ts.opt_state["critic"],
+                                         ts.params["critic"])
+    critic_params = optax.apply_updates(ts.params["critic"], upd)
+    actor_loss, actor_grads = jax.value_and_grad(c.actor_loss)(
+        ts.params["actor"], critic_params, batch.obs)
+    upd, actor_opt = c.optimizer.update(actor_grads, ts.opt_state["actor"], ts.params["actor"])
+    actor_params = optax.apply_updates(ts.params["actor"], upd)
+    params = {"actor": actor_params, "critic": critic_params}
+    opt_state = {"actor": actor_opt, "critic": critic_opt}
+    target_params = soft_update(ts.target_params, params, hp.tau)
+    return params, target_params, opt_state, critic_loss, actor_loss
+
+
+def train_step(c: Components, ts: TrainState, hp: HParams):
+    """One env step with OU noise on the actor's acceleration, its store, and one update once
+    the buffer holds learning_starts transitions: (ts', per-step outputs)."""
+    key, ou_key, sample_key, reset_key = jax.random.split(ts.key, 4)
+    ou = exploration.ou_step(ts.ou, ou_key, hp.ou_theta, hp.ou_sigma, hp.ou_dt)
+    # Clipped to the limits (what the env would do anyway), so the buffer stores the
+    # acceleration that was applied; never projected onto the grid.
+    accel = jnp.clip(policy(c, ts.params, ts.obs) + ou.x, -c.max_accel, c.max_accel)
+    obs, env_state, reward, terminated, truncated, info = step_autoreset(
+        c.env, reset_key, ts.env_state, None, c.env_params, accel=accel)
+    transition = replay.Transition(obs=ts.obs, action=accel, reward=reward,
+                                   next_obs=info["final_obs"], terminated=terminated)
+    buf = c.buffer.add(ts.buffer, transition)
+    env_steps = ts.env_steps + 1
+    # A select, not a cond: the update runs at every step and is kept once learning starts.
+    learning = env_steps >= c.config.loop.learning_starts
+    new_params, new_target, new_opt, critic_loss, _ = update(c, ts.replace(buffer=buf), hp,
+                                                             sample_key)
+    done = terminated | truncated
+    episode_return = ts.episode_return + reward
+    ts = ts.replace(
+        params=tree_select(learning, new_params, ts.params),
+        target_params=tree_select(learning, new_target, ts.target_params),
+        opt_state=tree_select(learning, new_opt, ts.opt_state),
+        buffer=buf, env_state=env_state, obs=obs,
+        ou=jax.tree.map(lambda x: jnp.where(done, 0.0, x), ou),
+        episode_return=jnp.where(done, 0.0, episode_return), key=key, env_steps=env_steps,
+        updates=ts.updates + learning.astype(jnp.int32),
+        episodes=ts.episodes + done.astype(jnp.int32))
+    out = dict(done=done, ret=episode_return, goal=info["goal"],
+               loss=jnp.where(learning, critic_loss, 0.0), learning=learning,
+               bad=learning & ~jnp.isfinite(critic_loss), step=env_steps)
+    return ts, out
+
+
+def run_chunk(c: Components, ts: TrainState, hp: HParams):
+    """config.loop.chunk_steps train steps under one `lax.scan`, and their summary."""
+    ts, out = jax.lax.scan(lambda s, _: train_step(c, s, hp), ts, None,
+                           length=c.config.loop.chunk_steps)
+    metrics = ChunkMetrics(
+        **summarize_chunk(out),  # its loss is the critic's
+        # No epsilon-greedy in DDPG; the target fields carry the soft update's time constant
+        # 1 / tau (in updates) and the number of soft updates made.
+        epsilon=jnp.float32(0.0), target_period=1.0 / hp.tau, target_copies=ts.updates)
+    return ts, metrics
+
+
+def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams) -> Trainer:
+    """The trainer of `config`: the ladder's functions bound to the run's static components."""
+    c = make_components(config, env, env_params)
+
+    # Plain functions rather than partial objects, as gdqn.make_train's.
+    def init_state(key, hp: HParams) -> TrainState:
+        return init(c, key, hp)
+
+    def chunk(ts: TrainState, hp: HParams):
+        return run_chunk(c, ts, hp)
+
+    def greedy(params, obs):
+        return policy(c, params, obs)
+
+    def q_value(params, obs):
+        return value(c, params, obs)
 
     return Trainer(
-        config=config,
-        env_params=env_params,
-        init=init,
-        run_chunk=run_chunk,
+        config=c.config, env_params=env_params, init=init_state, run_chunk=chunk,
         # No action grid: Q(s, mu(s)) as a one-column "Q-vector", so max over it is `value`.
-        q_values=lambda params, obs: value(params, obs)[..., None],
-        policy=policy,
-        value=value,
-        continuous=True,
-    )
+        q_values=lambda params, obs: q_value(params, obs)[..., None],
+        policy=greedy, value=q_value, continuous=True)
 
 
 def train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams):

@@ -186,3 +186,37 @@ def test_invalid_hparams_name_the_field():
     with pytest.raises(ValueError, match="unknown algo"):
         ddpg.make_hparams("gdqn")
 
+
+
+@pytest.mark.integration
+@pytest.mark.same_bits
+@pytest.mark.parametrize("batched", [False, True])
+def test_the_ladder_is_the_frozen_closure_program_bit_for_bit(env_and_params, batched):
+    """`ddpg.make_train`'s ladder of top-level functions against the frozen copy of the
+    closure-style trainer it replaced (tests/reference/ddpg_closure.py), compiled in this
+    process: every leaf of the state and of the chunk metrics, bit for bit, after each of two
+    chunks; one seed's own program, and two seeds of two hyper-parameter points under vmap."""
+    from agents.test_tables import _assert_same_bits
+    from reference.ddpg_closure import make_reference
+
+    env, params = env_and_params
+    trainer = ddpg.make_train(TINY, env, params)
+    ref_init, ref_chunk = make_reference(TINY, env, params)
+    if batched:
+        hps = [ddpg.make_hparams(), ddpg.make_hparams(tau=0.05, ou_sigma=2.0)]
+        hp = jax.tree.map(lambda *x: jnp.stack(x), *hps)
+        key, wrap = jax.random.split(jax.random.key(0), 2), jax.vmap
+    else:
+        hp, key, wrap = ddpg.make_hparams(), jax.random.key(3), (lambda f: f)
+    out = {}
+    for what, init, chunk in (("ref", ref_init, ref_chunk),
+                              ("new", trainer.init, trainer.run_chunk)):
+        init, chunk = jax.jit(wrap(init)), jax.jit(wrap(chunk))
+        ts = init(key, hp)
+        ts, m1 = chunk(ts, hp)
+        ts, m2 = chunk(ts, hp)
+        out[what] = ts, tuple(m1) + tuple(m2)
+    (ts_r, m_r), (ts_n, m_n) = out["ref"], out["new"]
+    assert np.all(np.asarray(ts_r.updates) > 0) and np.all(np.asarray(ts_r.episodes) >= 0)
+    _assert_same_bits(m_r, m_n, "metrics")
+    _assert_same_bits(ts_r, ts_n, "state")
