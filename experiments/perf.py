@@ -53,7 +53,7 @@ def cmd_trainer(args) -> int:
     hp = make_hparams("gdqn")
     rows = {}
     for name, starts in (("trainer", 1_000), ("acting", 10 ** 9)):
-        cfg = TrainConfig(chunk_steps=n, total_steps=n * 10, learning_starts=starts)
+        cfg = TrainConfig.from_settings(chunk_steps=n, total_steps=n * 10, learning_starts=starts)
         trainer = make_train(cfg, env, params)
         ts = jax.jit(trainer.init)(jax.random.key(0), hp)
         chunk = jax.jit(trainer.run_chunk)
@@ -123,10 +123,10 @@ def cmd_advice(args) -> int:
 
     recipe = advice_recipe()
     env, params = gdqn_jax.make()
-    cfg = dataclasses.replace(TrainConfig(**recipe["config"]), chunk_steps=args.chunk_steps,
-                              total_steps=args.chunk_steps * 10)
+    cfg = TrainConfig.from_settings(recipe["config"], chunk_steps=args.chunk_steps,
+                                    total_steps=args.chunk_steps * 10)
     if args.acting_only:
-        cfg = dataclasses.replace(cfg, learning_starts=10 ** 9)
+        cfg = cfg.with_settings(learning_starts=10 ** 9)
     hp = make_hparams("gdqn", **recipe["hparams"])
     trainer = make_train(cfg, env, params)
     ts = jax.jit(trainer.init)(jax.random.key(0), hp)
@@ -142,7 +142,7 @@ def cmd_advice(args) -> int:
     chunk_s = best_seconds(one_chunk, repeats=args.repeats)
     # the search alone: 2 per table and scan step, on the tables' current pucks
     pucks = state["ts"].env_state.puck_pos
-    bonus = cfg.aim_goal_bonus
+    bonus = cfg.guidance.aim_goal_bonus
 
     @jax.jit
     def searches(pucks):

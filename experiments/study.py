@@ -310,8 +310,9 @@ def cmd_buffer_agreement(args) -> int:
     rows = []
     for run in args.runs:
         spec = RunSpec.from_json(run_config(run))
-        if spec.config.imitation != "every":
-            raise SystemExit(f"{run}: trained with imitation={spec.config.imitation!r}; its "
+        if spec.config.guidance.imitation != "every":
+            imitation = spec.config.guidance.imitation
+            raise SystemExit(f"{run}: trained with imitation={imitation!r}; its "
                              "buffer holds no label for every state")
         prog = build(spec)
         ts, _ = runs.load_checkpoint(run, prog["init"](prog["keys"], prog["hparams"]))

@@ -177,8 +177,8 @@ def test_a_newer_format_is_refused_naming_both(tmp_path):
     record = {**_record(FORMAT2), "format": CUR + 1}
     _write_raw(tmp_path, record)
     with pytest.raises(runs.RunFolderError,
-                       match=rf"checkpoint format {CUR + 1}, but this gdqn_jax reads format {CUR} .*written by "
-                             r"a newer gdqn_jax"):
+                       match=rf"checkpoint format {CUR + 1}, but this gdqn_jax reads format "
+                             rf"{CUR} .*written by a newer gdqn_jax"):
         runs.load_checkpoint(tmp_path, {})
 
 
@@ -194,8 +194,8 @@ def test_an_unknown_format_value_is_refused(tmp_path, value):
 def test_a_format_without_a_migration_is_refused(tmp_path, monkeypatch):
     monkeypatch.delitem(runs.MIGRATIONS, 1)
     with pytest.raises(runs.RunFolderError,
-                       match=rf"checkpoint format 1, but this gdqn_jax reads format {CUR} and has no "
-                             r"migration from format 1: .*train into a new folder"):
+                       match=rf"checkpoint format 1, but this gdqn_jax reads format {CUR} and "
+                             r"has no migration from format 1: .*train into a new folder"):
         runs.load_checkpoint(FORMAT1, {})
 
 
@@ -233,7 +233,8 @@ def test_cli_migrate_refuses_a_non_run_folder_and_a_newer_format(tmp_path, capsy
     _write_raw(tmp_path, {**_record(FORMAT2), "format": CUR + 2})
     before = (tmp_path / runs.CHECKPOINT).read_bytes()
     assert main(["migrate", str(tmp_path)]) == 2
-    assert f"checkpoint format {CUR + 2}, but this gdqn_jax reads format {CUR}" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"checkpoint format {CUR + 2}, but this gdqn_jax reads format {CUR}" in err
     assert (tmp_path / runs.CHECKPOINT).read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == [runs.CHECKPOINT, "notes.txt"]
 

@@ -7,7 +7,8 @@ import pytest
 
 from gdqn_jax.cli import main
 
-TINY = ["--set", "chunk_steps=100", "--set", "buffer_size=64", "--set", "batch_size=16", "--set", "learning_starts=32",
+TINY = ["--set", "chunk_steps=100", "--set", "buffer_size=64", "--set", "batch_size=16",
+        "--set", "learning_starts=32",
         "--set", "hidden=16,16", "--no-progress", "--no-gif", "--no-plot"]
 
 

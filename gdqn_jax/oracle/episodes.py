@@ -49,6 +49,11 @@ TASK_SEARCH = OracleConfig(restarts=3, profile_iterations=20, polish=40)
 WORLD_FIELDS = ("gain", "restitution", "delay", "pos_noise", "vel_noise", "seed")
 
 
+def _rows(tree, index):
+    """The rows `index` (an int or a slice) of every leaf of a batched pytree."""
+    return jax.tree.map(lambda x: x[index], tree)
+
+
 def data_path(preset: str, task: str, split: str) -> Path:
     return Path(__file__).resolve().parent / "data" / f"{preset}_{task}_{split}.json"
 
@@ -108,14 +113,14 @@ def plan_task_episodes(task: str, preset: str, split: str, num: int,
     entries, t0 = [], time.time()
     for lo in range(0, num, per_call):
         hi = min(lo + per_call, num)
-        part = jax.tree.map(lambda x: x[lo:hi], starts)
+        part = _rows(starts, slice(lo, hi))
         out = planner.plan_episodes(keys[lo:hi], params, part.puck_pos, part.puck_vel,
                                     part.world)
         out = jax.device_get(out)
         for i in range(hi - lo):
             plan_i = {k: getattr(out, k)[i] for k in ("best_return", "actions", "steps", "goal",
                                                       "strike", "teacher_return")}
-            entries.append(_entry(names[lo + i], jax.tree.map(lambda x: x[i], part), plan_i))
+            entries.append(_entry(names[lo + i], _rows(part, i), plan_i))
         if progress:
             print(f"{task} {split}: {hi}/{num} episodes planned, {time.time() - t0:.0f} s",
                   file=sys.stderr, flush=True)
@@ -183,7 +188,7 @@ def check_draws(data: dict) -> list[str]:
                                   len(data["episodes"]))
     bad = []
     for i, e in enumerate(data["episodes"]):
-        s = jax.tree.map(lambda x: np.asarray(x[i]), starts)
+        s = jax.tree.map(np.asarray, _rows(starts, i))
         want = _entry(names[i], s, {"best_return": 0, "actions": [], "steps": 0, "goal": False,
                                     "strike": False, "teacher_return": 0})
         if any(want[k] != e[k] for k in ("name", "puck_xy", "puck_vel", "world")):

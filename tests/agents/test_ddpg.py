@@ -14,8 +14,9 @@ from gdqn_jax import runner
 from gdqn_jax.agents import ddpg, replay
 from gdqn_jax.agents.gdqn import TrainConfig
 
-TINY = TrainConfig(algo="ddpg", total_steps=120, chunk_steps=60, buffer_size=500,
-                   batch_size=16, hidden=(16, 16), learning_starts=32, num_eval_layouts=8)
+TINY = TrainConfig.from_settings(algo="ddpg", total_steps=120, chunk_steps=60, buffer_size=500,
+                                 batch_size=16, hidden=(16,
+                                                        16), learning_starts=32, num_eval_layouts=8)
 
 
 @pytest.fixture(scope="module")
@@ -141,8 +142,8 @@ def test_chunk_is_deterministic_and_compiles_once(compiled):
     chex.assert_trees_all_equal(a.params, b.params)
     chex.assert_trees_all_equal(ma, mb)
     c, _ = counted(a, hp.replace(critic_lr=jnp.float32(3e-4)))  # new values, no retrace
-    assert int(c.env_steps) == 2 * TINY.chunk_steps
-    assert int(c.updates) == 2 * TINY.chunk_steps - TINY.learning_starts + 1
+    assert int(c.env_steps) == 2 * TINY.loop.chunk_steps
+    assert int(c.updates) == 2 * TINY.loop.chunk_steps - TINY.loop.learning_starts + 1
     assert int(ma.first_bad_step) == -1 and np.isfinite(float(ma.loss))
     # the targets moved (soft updates) but lag the online networks
     assert not np.allclose(jax.tree.leaves(a.target_params)[0], jax.tree.leaves(ts0.params)[0])
@@ -166,7 +167,7 @@ def test_vmapped_seed_starts_like_a_solo_run(trainer, compiled):
     vb, _ = jax.jit(jax.vmap(tr.run_chunk))(batched, hps)
     solo, _ = run_chunk(init(jax.random.key(6), hp), hp)
     # the transitions agree too, past learning_starts (so through the updates)
-    n = TINY.chunk_steps
+    n = TINY.loop.chunk_steps
     np.testing.assert_allclose(vb.buffer.data.action[1][:n], solo.buffer.data.action[:n],
                                rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(vb.buffer.data.obs[1][:n], solo.buffer.data.obs[:n],
@@ -184,3 +185,38 @@ def test_invalid_hparams_name_the_field():
         ddpg.make_hparams(learning_rate=1e-3)
     with pytest.raises(ValueError, match="unknown algo"):
         ddpg.make_hparams("gdqn")
+
+
+
+@pytest.mark.integration
+@pytest.mark.same_bits
+@pytest.mark.parametrize("batched", [False, True])
+def test_the_ladder_is_the_frozen_closure_program_bit_for_bit(env_and_params, batched):
+    """`ddpg.make_train`'s ladder of top-level functions against the frozen copy of the
+    closure-style trainer it replaced (tests/reference/ddpg_closure.py), compiled in this
+    process: every leaf of the state and of the chunk metrics, bit for bit, after each of two
+    chunks; one seed's own program, and two seeds of two hyper-parameter points under vmap."""
+    from agents.test_tables import _assert_same_bits
+    from reference.ddpg_closure import make_reference
+
+    env, params = env_and_params
+    trainer = ddpg.make_train(TINY, env, params)
+    ref_init, ref_chunk = make_reference(TINY, env, params)
+    if batched:
+        hps = [ddpg.make_hparams(), ddpg.make_hparams(tau=0.05, ou_sigma=2.0)]
+        hp = jax.tree.map(lambda *x: jnp.stack(x), *hps)
+        key, wrap = jax.random.split(jax.random.key(0), 2), jax.vmap
+    else:
+        hp, key, wrap = ddpg.make_hparams(), jax.random.key(3), (lambda f: f)
+    out = {}
+    for what, init, chunk in (("ref", ref_init, ref_chunk),
+                              ("new", trainer.init, trainer.run_chunk)):
+        init, chunk = jax.jit(wrap(init)), jax.jit(wrap(chunk))
+        ts = init(key, hp)
+        ts, m1 = chunk(ts, hp)
+        ts, m2 = chunk(ts, hp)
+        out[what] = ts, tuple(m1) + tuple(m2)
+    (ts_r, m_r), (ts_n, m_n) = out["ref"], out["new"]
+    assert np.all(np.asarray(ts_r.updates) > 0) and np.all(np.asarray(ts_r.episodes) >= 0)
+    _assert_same_bits(m_r, m_n, "metrics")
+    _assert_same_bits(ts_r, ts_n, "state")
