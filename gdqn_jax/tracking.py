@@ -75,7 +75,9 @@ def hyperparameters(run_config: dict, point: int, seed: int) -> dict[str, Any]:
     takes (settings, env overrides and resolved hyper-parameters share one namespace), with
     `seed`, `point` and `option_set`. Values are numbers, strings or bools, as TensorBoard's
     hyper-parameters are: a list becomes its comma text, None the text "none"."""
-    cfg = dict(run_config["config"])
+    cfg = {}
+    for key, value in run_config["config"].items():  # the settings' groups, flattened
+        cfg.update(value if isinstance(value, dict) else {key: value})
     env = dict(cfg.pop("env_overrides", []))
     resolved = run_config.get("hparams_resolved") or []
     hp = resolved[point] if point < len(resolved) else run_config["points"][point]

@@ -1,0 +1,186 @@
+"""Robustness curves: a striker's return over the oracle's as one perturbation of the world grows.
+
+Each curve fixes every perturbation but one at the nominal model and sets that one to a size:
+the motor gain, the command delay, the sd of the noise on the observed puck position, and the
+puck's initial speed (any heading). Each point scores `num` evaluation episodes (the trainer's
+evaluation layouts, drawn from `EVAL_SEED` as the task files are) and divides the mean return by
+the mean of the oracle's best returns on the same episodes; the oracle knows the world (an
+open-loop plan of the true dynamics), so noise does not move it: the noise points share the
+nominal oracle.
+
+    python -m gdqn_jax.robustness --num 16 --out results/robustness.json \\
+        --policy aimed --policy intercept --policy runs/train --figure docs/robustness.png
+
+The oracle's plans are cached in the output file (keyed by perturbation and size), so that a
+new policy is scored without searching again (`--oracle FILE` reads them from an earlier run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from gdqn_jax.env.params import make_params
+from gdqn_jax.env.rollout import rollout
+from gdqn_jax.env.state import sample_state, state_from_obs
+from gdqn_jax.env.strike import StrikeEnv
+from gdqn_jax.files import atomic_write_text
+from gdqn_jax.oracle.episodes import DRAWS, EVAL_SEED, TASK_SEARCH
+from gdqn_jax.oracle.planner import make_planner
+from gdqn_jax.teachers.aimed import aimed_teacher_action
+from gdqn_jax.teachers.intercept import intercept_teacher_action
+
+# Each perturbation: the EnvParams range it pins, and the sizes of its curve (the nominal first).
+PERTURBATIONS: dict[str, tuple[str, tuple[float, ...]]] = {
+    "gain": ("gain", (1.0, 0.8, 0.9, 1.1, 1.2)),
+    "delay": ("delay", (0, 1, 2)),
+    "pos_noise": ("pos_noise", (0.0, 0.05, 0.1, 0.2, 0.3)),
+    "puck_speed": ("puck_speed", (0.0, 0.5, 1.0, 2.0, 3.0)),
+}
+TEACHER_GOAL_BONUS = 100.0  # the teachers as the study scores them (docs/tasks.md)
+ORACLE_SEED = 13
+
+
+def perturbed_params(name: str, size, preset: str = "paper"):
+    field, _ = PERTURBATIONS[name]
+    return make_params(preset, **{f"{field}_lo": size, f"{field}_hi": size})
+
+
+def episodes(name: str, size, num: int, preset: str = "paper"):
+    """The `num` evaluation episodes of one point: (params, starts [num])."""
+    params = perturbed_params(name, size, preset)
+    keys = jax.random.split(jax.random.key(EVAL_SEED), DRAWS)[:num]  # the task files' keys
+    return params, jax.vmap(sample_state, in_axes=(0, None))(keys, params)
+
+
+def teacher_policies(params) -> dict[str, Callable]:
+    """The nominal-model teachers as policies of the observation: each plans with `params`'s
+    model fields, which the perturbed worlds leave at the nominal values."""
+    return {
+        "aimed": lambda obs: aimed_teacher_action(state_from_obs(obs), params,
+                                                  TEACHER_GOAL_BONUS),
+        "intercept": lambda obs: intercept_teacher_action(state_from_obs(obs), params,
+                                                          TEACHER_GOAL_BONUS),
+    }
+
+
+def score(policy: Callable, params, starts, preset: str = "paper") -> np.ndarray:
+    """The returns of `policy(obs)` from each start in its own world."""
+    env = StrikeEnv(preset)
+    run = jax.jit(jax.vmap(lambda s: rollout(env, params, s.puck_pos, policy,
+                                             puck_vel=s.puck_vel, world=s.world).ret))
+    return np.asarray(run(starts))
+
+
+def oracle_returns(name: str, size, num: int, preset: str = "paper") -> list[float]:
+    """The oracle's best return on each episode of a point (the nominal world's for noise)."""
+    if name == "pos_noise":
+        name, size = "gain", 1.0
+    params, starts = episodes(name, size, num, preset)
+    planner = make_planner(StrikeEnv(preset), params, TASK_SEARCH)
+    keys = jax.random.split(jax.random.key(ORACLE_SEED), num)
+    out = planner.plan_episodes(keys, params, starts.puck_pos, starts.puck_vel, starts.world)
+    return [float(x) for x in np.asarray(out.best_return)]
+
+
+def _policy(spec: str, params) -> Callable:
+    teachers = teacher_policies(params)
+    if spec in teachers:
+        return teachers[spec]
+    from gdqn_jax.policy import load_policy
+
+    return load_policy(spec).act
+
+
+def curves(policies: Sequence[str], num: int, preset: str = "paper", oracle: dict | None = None,
+           progress: bool = True) -> dict:
+    """Every point of every curve: the oracle's returns (searched or read from `oracle`) and each
+    policy's mean return and its ratio to the oracle's mean."""
+    oracle = {} if oracle is None else dict(oracle)
+    points = []
+    t0 = time.time()
+    for name, (_, sizes) in PERTURBATIONS.items():
+        for size in sizes:
+            key = f"{name}={size}"
+            if key not in oracle or len(oracle[key]) < num:
+                oracle[key] = oracle_returns(name, size, num, preset)
+            best = float(np.mean(oracle[key][:num]))
+            params, starts = episodes(name, size, num, preset)
+            row = {"perturbation": name, "size": size, "oracle": best, "policies": {}}
+            for spec in policies:
+                ret = score(_policy(spec, params), params, starts, preset)
+                row["policies"][spec] = {"return": float(ret.mean()),
+                                         "ratio": float(ret.mean() / best)}
+            points.append(row)
+            if progress:
+                ratios = ", ".join(f"{s} {r['ratio']:.3f}" for s, r in row["policies"].items())
+                print(f"{key}: oracle {best:.1f}; {ratios} ({time.time() - t0:.0f} s)",
+                      file=sys.stderr, flush=True)
+    return {"preset": preset, "num": num, "search": dataclasses.asdict(TASK_SEARCH),
+            "points": points, "oracle": oracle}
+
+
+def plot(data: dict, path) -> Path:
+    """One panel per perturbation: each policy's return over the oracle's against its size."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(PERTURBATIONS)
+    fig, axes = plt.subplots(1, len(names), figsize=(3.2 * len(names), 3.0), sharey=True)
+    labels = {"pos_noise": "position noise sd", "puck_speed": "puck speed",
+              "gain": "motor gain", "delay": "command delay (steps)"}
+    for ax, name in zip(axes, names, strict=True):
+        rows = sorted((p for p in data["points"] if p["perturbation"] == name),
+                      key=lambda p: p["size"])
+        for spec in rows[0]["policies"]:
+            ax.plot([p["size"] for p in rows], [p["policies"][spec]["ratio"] for p in rows],
+                    marker="o", label=Path(spec).name)
+        ax.set_xlabel(labels[name])
+        ax.axhline(1.0, color="0.7", lw=0.8)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("return / oracle's")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{data['num']} evaluation episodes per point ({data['preset']} preset)",
+                 fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m gdqn_jax.robustness",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("--num", type=int, default=16, help="evaluation episodes per point")
+    p.add_argument("--policy", action="append", default=[],
+                   help="aimed, intercept (the nominal-model teachers) or a run folder")
+    p.add_argument("--oracle", default=None, help="a robustness JSON whose oracle plans to reuse")
+    p.add_argument("--out", required=True, help="the JSON of every point")
+    p.add_argument("--figure", default=None, help="the PNG of the curves")
+    args = p.parse_args(argv)
+    if args.num < 1:
+        p.error(f"--num {args.num}: must be at least 1")
+    if not args.policy:
+        p.error("--policy: give at least one (aimed, intercept or a run folder)")
+    oracle = json.loads(Path(args.oracle).read_text())["oracle"] if args.oracle else None
+    data = curves(args.policy, args.num, oracle=oracle)
+    atomic_write_text(args.out, json.dumps(data, indent=1) + "\n")
+    if args.figure:
+        print(f"figure: {plot(data, args.figure)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
