@@ -26,15 +26,24 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from gdqn_jax.env.params import make_params
 from gdqn_jax.env.rollout import rollout
-from gdqn_jax.env.state import sample_state, state_from_obs
+from gdqn_jax.env.state import sample_state, state_at, state_from_obs
 from gdqn_jax.env.strike import StrikeEnv
+from gdqn_jax.env.tasks import task_params
 from gdqn_jax.files import atomic_write_text
-from gdqn_jax.oracle.episodes import DRAWS, EVAL_SEED, TASK_SEARCH
+from gdqn_jax.oracle.episodes import (
+    DRAWS,
+    EVAL_SEED,
+    TASK_SEARCH,
+    episode_arrays,
+    shipped_episodes,
+)
 from gdqn_jax.oracle.planner import make_planner
+from gdqn_jax.oracle.results import layout_arrays, shipped_oracle
 from gdqn_jax.teachers.aimed import aimed_teacher_action
 from gdqn_jax.teachers.intercept import intercept_teacher_action
 
@@ -72,12 +81,59 @@ def teacher_policies(params) -> dict[str, Callable]:
     }
 
 
+def play(policy: Callable, params, puck_xy, puck_vel, world, preset: str = "paper"):
+    """(returns, goals) of `policy(obs)` from each episode start in its own world."""
+    env = StrikeEnv(preset)
+    run = jax.jit(jax.vmap(lambda x, v, w: rollout(env, params, x, policy, puck_vel=v,
+                                                   world=w)))
+    out = run(puck_xy, puck_vel, world)
+    return np.asarray(out.ret), np.asarray(out.goal)
+
+
 def score(policy: Callable, params, starts, preset: str = "paper") -> np.ndarray:
     """The returns of `policy(obs)` from each start in its own world."""
-    env = StrikeEnv(preset)
-    run = jax.jit(jax.vmap(lambda s: rollout(env, params, s.puck_pos, policy,
-                                             puck_vel=s.puck_vel, world=s.world).ret))
-    return np.asarray(run(starts))
+    return play(policy, params, starts.puck_pos, starts.puck_vel, starts.world, preset)[0]
+
+
+def task_table(policies: Sequence[str], split: str = "eval", preset: str = "paper",
+               tasks: Sequence[str] = ("strike", "moving", "randomized")) -> list[dict]:
+    """Each policy (and the oracle) on each task's shipped episodes of `split`: its mean return,
+    that over the oracle's, and its goal rate. The stationary task's episodes are the shipped
+    stationary oracle file's layouts (the puck at rest, the nominal world)."""
+    rows = []
+    for task in tasks:
+        params = task_params(task, preset)
+        if task == "strike":
+            data = shipped_oracle(preset, split)
+            xy, best = layout_arrays(data)
+            n = len(best)
+            starts = jax.vmap(state_at, in_axes=(None, 0))(params, jnp.asarray(xy))
+            vel, world = starts.puck_vel, starts.world
+            goals = np.array([e["goal"] for e in data["layouts"]])
+        else:
+            data = shipped_episodes(preset, task, split)
+            xy, vel, world = episode_arrays(data)
+            best = np.array([e["best_return"] for e in data["episodes"]])
+            goals = np.array([e["goal"] for e in data["episodes"]])
+            n = len(best)
+        rows.append({"task": task, "policy": "oracle", "episodes": n,
+                     "return": float(best.mean()), "ratio": 1.0, "goal_rate": float(goals.mean())})
+        for spec in policies:
+            ret, goal = play(_policy(spec, params), params, jnp.asarray(xy), vel, world, preset)
+            rows.append({"task": task, "policy": spec, "episodes": n, "return": float(ret.mean()),
+                         "ratio": float(ret.mean() / best.mean()),
+                         "goal_rate": float(goal.mean())})
+    return rows
+
+
+def table_markdown(rows: list[dict]) -> str:
+    """The task table as markdown: one row per (task, policy)."""
+    lines = ["| task | striker | episodes | return | / oracle | goals |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['task']} | {r['policy']} | {r['episodes']} | {r['return']:.1f} | "
+                     f"{r['ratio']:.3f} | {r['goal_rate']:.2f} |")
+    return "\n".join(lines)
 
 
 def oracle_returns(name: str, size, num: int, preset: str = "paper") -> list[float]:
@@ -167,13 +223,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--policy", action="append", default=[],
                    help="aimed, intercept (the nominal-model teachers) or a run folder")
     p.add_argument("--oracle", default=None, help="a robustness JSON whose oracle plans to reuse")
-    p.add_argument("--out", required=True, help="the JSON of every point")
+    p.add_argument("--out", required=True, help="the JSON of every point (or of the table)")
     p.add_argument("--figure", default=None, help="the PNG of the curves")
+    p.add_argument("--table", choices=["eval", "validation"], default=None,
+                   help="instead of the curves: each policy on every task's shipped episodes")
     args = p.parse_args(argv)
     if args.num < 1:
         p.error(f"--num {args.num}: must be at least 1")
     if not args.policy:
         p.error("--policy: give at least one (aimed, intercept or a run folder)")
+    if args.table:
+        rows = task_table(args.policy, args.table)
+        atomic_write_text(args.out, json.dumps(rows, indent=1) + "\n")
+        print(table_markdown(rows))
+        return 0
     oracle = json.loads(Path(args.oracle).read_text())["oracle"] if args.oracle else None
     data = curves(args.policy, args.num, oracle=oracle)
     atomic_write_text(args.out, json.dumps(data, indent=1) + "\n")
