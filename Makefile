@@ -9,6 +9,7 @@ ARGS ?=
 .PHONY: train-skills-seeds
 .PHONY: striker test test-integration test-slow lint bench demo clean sb3-her
 .PHONY: fig-ddqn fig-all ablations sweep figures summary reproduce plan
+.PHONY: oracle-tasks task-table robustness
 
 # The paper's experiments (gdqn_jax/configs/experiments/*.json, sweeps in its sweeps/). Each
 # target trains (resuming whatever an interrupted run left) and then draws from the results folder alone.
@@ -38,6 +39,10 @@ help:
 	@echo "make test-integration  whole runs end to end and other processes (CI runs both)"
 	@echo "make test-slow  the learning checks (minutes)"
 	@echo "make demo       the teacher striking from the three fixed layouts"
+	@echo "make task-table the teachers (and runs/train's copy) on the moving and randomized"
+	@echo "                tasks' episodes, against their oracle (SPLIT=eval or validation)"
+	@echo "make robustness the same strikers' return over the oracle's as each perturbation grows"
+	@echo "make oracle-tasks  re-plan the task family's shipped oracle files (~30 min)"
 	@echo "make bench      the speed benchmarks -> results/bench.json (SB3 peer: pip install -e .[bench])"
 	@echo "make fig-ddqn   DDQN with target periods 200/1000/5000, 5 seeds, and its figure"
 	@echo "make fig-all    GDQN vs DDQN_1000 vs DDPG, 5 seeds; figures, profiles, GIFs"
@@ -148,6 +153,25 @@ train-paper: $(STAMP)
 	fi
 
 striker: train-advice  # the earlier name of the advice recipe's target
+
+# The task family (docs/tasks.md). oracle-tasks plans the shipped oracle files of the moving and
+# randomized tasks (64 validation and 64 evaluation episodes each; about half an hour on one
+# core). task-table scores the nominal-model teachers (and runs/train's copy, where one is) on
+# every task's shipped episodes of SPLIT; robustness draws their curves (docs/robustness.png).
+SPLIT ?= eval
+COPY := $(if $(wildcard runs/train/checkpoint.msgpack),--policy runs/train)
+oracle-tasks: $(STAMP)
+	for t in moving randomized; do for s in validation eval; do \
+		$(BIN)/python -m gdqn_jax.oracle.episodes --task $$t --split $$s --num 64 || exit 1; \
+	done; done
+
+task-table: $(STAMP)
+	$(BIN)/python -m gdqn_jax.robustness --table $(SPLIT) --policy aimed --policy intercept \
+		$(COPY) --out results/task-table-$(SPLIT).json
+
+robustness: $(STAMP)
+	$(BIN)/python -m gdqn_jax.robustness --num 16 --policy aimed --policy intercept $(COPY) \
+		--out results/robustness.json --figure docs/robustness.png
 
 demo: $(STAMP)
 	$(BIN)/python experiments/demo_teacher.py --out runs/demo
