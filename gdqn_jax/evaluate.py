@@ -15,8 +15,9 @@ import numpy as np
 from gdqn_jax.env import EnvParams, StrikeEnv, fixed_layouts
 from gdqn_jax.env.params import FIXED_NAMES
 from gdqn_jax.env.rollout import OnState, Rollout, rollout
-from gdqn_jax.env.state import observation, sample_layout
-from gdqn_jax.oracle.results import validation_layouts
+from gdqn_jax.env.state import observation, sample_layout, sample_state, state_at
+from gdqn_jax.env.tasks import is_stationary
+from gdqn_jax.oracle.results import VALIDATION_SEED, validation_layouts
 from gdqn_jax.teachers import teacher_for
 
 
@@ -28,6 +29,11 @@ class EvalSet(NamedTuple):
     q_states: jax.Array  # [M, 8] states for the average value
     # [V, 2] the first validation layouts (TrainConfig.num_validation_layouts), or None
     validation_layouts: jax.Array | None = None
+    # A task that draws (a moving puck, a world: env.tasks): each random and validation
+    # layout's puck velocity and world, drawn from the layout's own key as a reset draws them
+    # (the fixed layouts stay at rest in the nominal world). None for the stationary task.
+    random_starts: Any = None  # EnvState [N]
+    validation_starts: Any = None  # EnvState [V]
 
 
 def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: int,
@@ -38,6 +44,8 @@ def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: i
     num_validation > 0 adds the first validation layouts (`oracle.results.validation_layouts`)."""
     keys = jax.random.split(jax.random.key(seed), num_layouts)
     layouts = jax.vmap(sample_layout, in_axes=(0, None))(keys, params)
+    draws = not is_stationary(params)
+    starts = jax.vmap(sample_state, in_axes=(0, None))(keys, params) if draws else None
     fixed = jnp.asarray([fixed_layouts(preset)[n] for n in FIXED_NAMES], jnp.float32)
 
     guide = teacher_for(env)
@@ -53,11 +61,14 @@ def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: i
     obs, done = jax.jit(jax.vmap(teacher_states))(layouts)
     obs = np.asarray(obs).reshape(-1, obs.shape[-1])
     keep = ~np.asarray(done).reshape(-1)
-    val = None
+    val = val_starts = None
     if num_validation:
         val = jnp.asarray(list(validation_layouts(params, num_validation).values()), jnp.float32)
+        if draws:  # the validation layouts' keys (oracle.results.validation_layouts)
+            val_keys = jax.random.split(jax.random.key(VALIDATION_SEED), 256)[:num_validation]
+            val_starts = jax.vmap(sample_state, in_axes=(0, None))(val_keys, params)
     return EvalSet(random_layouts=layouts, fixed_layouts=fixed, q_states=jnp.asarray(obs[keep]),
-                   validation_layouts=val)
+                   validation_layouts=val, random_starts=starts, validation_starts=val_starts)
 
 
 def greedy_rollout(env: StrikeEnv, params: EnvParams, policy, max_steps: int, puck_xy,
@@ -80,12 +91,20 @@ def make_evaluate(env: StrikeEnv, params: EnvParams, eval_set: EvalSet, policy, 
 
     def evaluate(net_params) -> dict[str, Any]:
         act = lambda obs: policy(net_params, obs)
-        roll = jax.vmap(lambda xy: rollout(env, params, xy, act, max_steps, continuous))
         # One rollout of the random and the fixed layouts together: one rollout program to
         # trace and compile, not two; each layout's episode is its own, whatever the batch.
         val = eval_set.validation_layouts
         sets = [eval_set.random_layouts, eval_set.fixed_layouts] + ([] if val is None else [val])
-        both = roll(jnp.concatenate(sets))
+        if eval_set.random_starts is None:
+            roll = jax.vmap(lambda xy: rollout(env, params, xy, act, max_steps, continuous))
+            both = roll(jnp.concatenate(sets))
+        else:  # a task that draws: each episode's puck velocity and world
+            fixed = jax.vmap(state_at, in_axes=(None, 0))(params, eval_set.fixed_layouts)
+            parts = [eval_set.random_starts, fixed] + (
+                [] if val is None else [eval_set.validation_starts])
+            starts = jax.tree.map(lambda *xs: jnp.concatenate(xs), *parts)
+            both = jax.vmap(lambda s: rollout(env, params, s.puck_pos, act, max_steps, continuous,
+                                              puck_vel=s.puck_vel, world=s.world))(starts)
         n = eval_set.random_layouts.shape[0]
         f = n + eval_set.fixed_layouts.shape[0]
         rnd = jax.tree.map(lambda x: x[:n], both)

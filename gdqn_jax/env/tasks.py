@@ -59,6 +59,15 @@ def task_params(task: str = "strike", preset: str = "paper", **overrides: Any) -
     return make_params(preset, **{**task_overrides(task, preset), **overrides})
 
 
+def is_stationary(params: EnvParams) -> bool:
+    """Whether the params' episodes are today's task: the puck at rest in the model's world
+    (read on the host: every range at its nominal value, no speed, delay or noise)."""
+    v = lambda name: float(getattr(params, name))
+    return (v("puck_speed_hi") == 0.0 and v("gain_lo") == v("gain_hi") == 1.0
+            and v("restitution_lo") == v("restitution_hi") == v("restitution")
+            and v("delay_hi") == 0.0 and v("pos_noise_hi") == 0.0 and v("vel_noise_hi") == 0.0)
+
+
 def task_of_id(env_id: str) -> str:
     """The task whose Gymnasium id is `env_id` (with or without the gdqn_jax/ namespace)."""
     bare = env_id.removeprefix("gdqn_jax/")

@@ -1,0 +1,47 @@
+"""The trainer's evaluation of a task that draws: its random and validation episodes are the
+task's (the puck moving, the world drawn), from the same layouts as the stationary sets."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gdqn_jax.env.params import make_params
+from gdqn_jax.env.strike import StrikeEnv
+from gdqn_jax.env.tasks import is_stationary, task_params
+from gdqn_jax.evaluate import make_eval_set, make_evaluate
+from gdqn_jax.oracle import episodes
+
+
+def test_which_params_are_the_stationary_task():
+    assert is_stationary(make_params("paper")) and is_stationary(make_params("si"))
+    assert is_stationary(make_params("paper", restitution=0.8))  # the world follows the model
+    assert not is_stationary(task_params("moving")) and not is_stationary(task_params("randomized"))
+    assert not is_stationary(make_params("paper", restitution_lo=0.8, restitution_hi=0.8))
+    assert not is_stationary(make_params("paper", delay_lo=1, delay_hi=1))
+
+
+def test_a_moving_tasks_evaluation_plays_its_episodes():
+    noop = lambda net_params, obs: jnp.int32(12)  # the mallet stays home
+    value = lambda net_params, obs: jnp.zeros(obs.shape[0])
+    out = {}
+    for task in ("strike", "moving"):
+        params = task_params(task)
+        env = StrikeEnv("paper", task)
+        ev = make_eval_set(env, params, "paper", 8, 2024, num_validation=4)
+        assert (ev.random_starts is None) == (task == "strike")
+        out[task] = jax.jit(make_evaluate(env, params, ev, noop, value))(None), ev
+    (still, ev_still), (moving, ev_moving) = out["strike"], out["moving"]
+    np.testing.assert_array_equal(np.asarray(ev_still.random_layouts),
+                                  np.asarray(ev_moving.random_layouts))
+    # at rest the no-op pays the time penalty for all 150 steps; a moving puck that gets away
+    # ends its episode sooner
+    assert float(still["eval_random_return"]) == -75.0
+    assert float(still["eval_validation_return"]) == -75.0
+    assert float(moving["eval_random_return"]) > -75.0
+    assert float(moving["eval_left_return"]) == -75.0  # the fixed layouts stay at rest
+    # the validation episodes are the task file's
+    _, starts = episodes.task_episodes("moving", "paper", "validation", 4)
+    np.testing.assert_array_equal(np.asarray(ev_moving.validation_starts.puck_vel),
+                                  np.asarray(starts.puck_vel))
