@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import gdqn_jax
 from gdqn_jax import plots, runs, sweep, threads, tracking
 from gdqn_jax.agents import config as settings
-from gdqn_jax.agents.common import check_point, make_env
+from gdqn_jax.agents.common import make_env
 from gdqn_jax.agents.gdqn import TrainConfig
 from gdqn_jax.agents.option_sets import option_set
 from gdqn_jax.agents.registry import algo_module
@@ -90,7 +90,7 @@ def split_sets(sets: dict[str, str], algo: str = "gdqn"):
     hp, env, cfg = {}, {}, {}
     for name, text in sets.items():
         group, _, field = name.rpartition(".")
-        if name in HPARAM_NAMES:
+        if name in HPARAM_NAMES or name == "distill_steps":  # (the latter read by its caller)
             hp[name] = [_number(name, t) for t in text.split(",")]
         elif name in FIELD_NAMES:
             env[name] = _number(name, text)
@@ -209,6 +209,10 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
                                        env_overrides=tuple(sorted(env.items())))
     if args.total_steps is not None:
         config = config.with_settings(total_steps=args.total_steps)
+    points, loss = settings.read_distill_steps(points, config.loop.total_steps)
+    if loss:  # the old spelling of a run with no TD term
+        print(f"note: distill_steps beyond the run is loss={loss!r} now", file=sys.stderr)
+        config = config.with_settings(loss=loss)
     config.validate()
     # before the first array: JAX's CPU backend starts with the threading chosen here
     full = len(points) * args.num_seeds
@@ -218,7 +222,6 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
     make_env(config)  # and the goal distribution against the preset
     for p in points:
         make_hparams(config.algo, **p)
-        check_point(config, p)
     seeds = list(range(args.seed, args.seed + args.num_seeds))
     if getattr(args, "oracle", None):
         try:

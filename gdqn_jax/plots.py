@@ -91,7 +91,10 @@ def curves_figure(rows, *, labels=None, title=None, oracle=None, teacher=None):
     styles = ((oracle, "oracle", dict(color="k", ls="--", lw=1)),
               (teacher, "teacher alone", dict(color="0.45", ls=":", lw=1.5)))
     fig, axes = plt.subplots(2, 3, figsize=(15, 8))
-    for ax, (key, name) in zip(axes.flat, PANELS, strict=False):
+    panels = list(PANELS)
+    if rows and "mean_logit" in rows[0]:  # an imitation-only run's network outputs logits
+        panels[-1] = ("mean_logit", "mean max logit (no values learnt)")
+    for ax, (key, name) in zip(axes.flat, panels, strict=False):
         # groups in the order they first appear (the order of the sweep's points)
         for i, (g, (steps, vals)) in enumerate(_series(rows, key, group_key).items()):
             colour = f"C{i}"
@@ -106,7 +109,7 @@ def curves_figure(rows, *, labels=None, title=None, oracle=None, teacher=None):
                 ax.axhline(value, label=label or default, **style)
         ax.set_title(name)
         ax.set_xlabel("env steps")
-        ax.set_ylabel("mean max Q" if key == "mean_q" else "return")
+        ax.set_ylabel({"mean_q": "mean max Q", "mean_logit": "mean max logit"}.get(key, "return"))
         ax.grid(alpha=0.3)
     handles = {}
     for ax in axes.flat[:-1]:

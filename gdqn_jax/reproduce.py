@@ -38,7 +38,7 @@ import msgpack
 import numpy as np
 
 from gdqn_jax import runner, runs
-from gdqn_jax.agents.common import check_point
+from gdqn_jax.agents.config import read_distill_steps
 from gdqn_jax.agents.gdqn import TrainConfig
 from gdqn_jax.agents.registry import algo_module
 from gdqn_jax.runner import (
@@ -87,9 +87,11 @@ class Run:
         if "env_overrides" in cfg:
             cfg["env_overrides"] = tuple(sorted((k, float(v))
                                                 for k, v in dict(cfg["env_overrides"]).items()))
-        config = TrainConfig.from_settings(algo=self.algo, **cfg).validate()
+        config = TrainConfig.from_settings(algo=self.algo, **cfg)
+        points, loss = read_distill_steps(self.points, config.loop.total_steps)
+        config = (config.with_settings(loss=loss) if loss else config).validate()
         # the shipped oracle, as `gdqn-jax train` uses it: metrics.csv gains the optimality columns
-        return RunSpec(config, [dict(p) for p in self.points], list(self.seeds),
+        return RunSpec(config, points, list(self.seeds),
                        oracle=default_oracle(config),
                        oracle_random=default_oracle_random(config),
                        oracle_validation=default_oracle_validation(config))
@@ -205,7 +207,6 @@ def parse_experiment(obj: dict, name: str, quick: bool = False) -> Experiment:
         spec = run.spec()
         for p in spec.points:
             algo_module(run.algo).make_hparams(run.algo, **p)
-            check_point(spec.config, p)
     return exp
 
 
@@ -375,7 +376,8 @@ def summarize(rows: list[dict], labels: list[str] | None = None) -> list[dict]:
         drops = [max_drop([SCORES["random_return"](r) for r in rs]) for rs in series.values()]
         entry["drop_mean"], entry["drop_sd"] = _mean_sd(drops)
         # the average value (mean Q): where it ends, and how far it moves over the second half
-        q = [[_f(r, "mean_q") for r in rs] for rs in series.values()]
+        q = [[_f(r, "mean_q" if "mean_q" in r else "mean_logit") for r in rs]
+             for rs in series.values()]
         entry["q_final_mean"], entry["q_final_sd"] = _mean_sd([v[-1] for v in q])
         swings = [max(v[len(v) // 2:]) - min(v[len(v) // 2:]) for v in q]
         entry["q_swing_mean"], entry["q_swing_sd"] = _mean_sd(swings)

@@ -53,12 +53,21 @@ TIMING_COLUMNS = ["env_steps", "chunk_seconds", "eval_seconds", "steps_per_secon
 PACKAGES = ("jax", "jaxlib", "flax", "optax", "chex", "gymnasium", "numpy")
 
 
+def value_column(config) -> str:
+    """The name of the evaluation's mean network output: "mean_q" (mean max_a Q), or for a run
+    whose network learns no values (guidance.loss == "imitation", a DAgger copy, whose outputs
+    are logits) "mean_logit"."""
+    return "mean_logit" if config.guidance.loss == "imitation" else "mean_q"
+
+
 def metric_columns(config) -> list[str]:
-    """The columns of a run's metrics.csv: METRIC_COLUMNS, then the validation curve's where
-    the run plays the validation layouts (older runs' files keep their columns), then a goal
-    run's per-skill ones (`goal_eval.goal_columns`)."""
+    """The columns of a run's metrics.csv: METRIC_COLUMNS (with `value_column`'s name), then the
+    validation curve's where the run plays the validation layouts (older runs' files keep their
+    columns), then a goal run's per-skill ones (`goal_eval.goal_columns`)."""
     validation = config.evaluation.num_validation_layouts
-    return (METRIC_COLUMNS + (VALIDATION_COLUMNS if validation else [])
+    value = value_column(config)
+    return ([value if c == "mean_q" else c for c in METRIC_COLUMNS]
+            + (VALIDATION_COLUMNS if validation else [])
             + (goal_columns() if config.task.goals else []))
 
 
@@ -238,6 +247,8 @@ def metric_rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
                        target_period=cm["target_period"][b],
                        target_copies=int(cm["target_copies"][b]))
         row.update({k: v[b] for k, v in ev.items()})
+        if "mean_q" in row:
+            row[value_column(spec.config)] = row.pop("mean_q")
         if spec.oracle:
             ratios = [float(row[f"eval_{n}_return"]) / spec.oracle[n] for n in FIXED_NAMES]
             row.update({f"optimality_{n}": r for n, r in zip(FIXED_NAMES, ratios, strict=True)})
@@ -362,14 +373,15 @@ def final_table(rows: list[dict], spec: RunSpec) -> str:
     last = {}
     for r in rows:
         last[(int(r["point"]), int(r["seed"]))] = r
+    value = value_column(spec.config)
     head = f"{'point':>5} {'seed':>5} {'steps':>8} {'random':>8} {'goal%':>6} " + " ".join(
-        f"{n:>8}" for n in FIXED_NAMES) + f" {'mean_q':>8} {'optimal':>8}"
+        f"{n:>8}" for n in FIXED_NAMES) + f" {value:>10} {'optimal':>8}"
     lines = [head]
     for (p, s), r in sorted(last.items()):
         fixed = " ".join(f"{float(r[f'eval_{n}_return']):8.1f}" for n in FIXED_NAMES)
         lines.append(
             f"{p:>5} {s:>5} {int(r['env_steps']):>8} {float(r['eval_random_return']):8.1f} "
-            f"{100 * float(r['eval_random_goal_rate']):6.1f} {fixed} {float(r['mean_q']):8.1f} "
+            f"{100 * float(r['eval_random_goal_rate']):6.1f} {fixed} {float(r[value]):10.1f} "
             f"{_fmt_ratio(r.get('optimality_mean'))}"
         )
     if spec.oracle:

@@ -28,7 +28,7 @@ import msgpack
 import numpy as np
 from flax import serialization
 
-from gdqn_jax.agents.config import TrainConfig
+from gdqn_jax.agents.config import TrainConfig, read_distill_steps
 from gdqn_jax.env.params import MAX_DELAY, PRESETS
 from gdqn_jax.files import atomic_write_bytes, atomic_write_text  # noqa: F401  (re-exported)
 
@@ -51,7 +51,9 @@ MAGIC = b"GDQNJAX1"
 #   6  every env state holds its episode's world (env.state.World: gain, restitution, delay,
 #      noise, command queue); a format-5 state's episodes are in the nominal world of the run's
 #      params (its restitution is read from the run folder's config.json)
-CHECKPOINT_FORMAT = 6
+#   7  GDQN's train state no longer holds the jump start's curriculum (the option was retired):
+#      a format-6 state's empty field is dropped; a jump-start run's is refused by name
+CHECKPOINT_FORMAT = 7
 
 
 class RunFolderError(ValueError):
@@ -178,9 +180,18 @@ def _format_5_to_6(state: dict, folder=None) -> dict:
     return _map_dicts(state, fix)
 
 
+def _format_6_to_7(state: dict, folder=None) -> dict:
+    if not (isinstance(state, dict) and "learner" in state and "jump" in state):
+        return state
+    if state["jump"] not in (None, {}):
+        raise RunFolderError(f"{folder}: a jump_start run; the jump start was retired (its "
+                             "figures: docs/learning-study.md, round 4), so it cannot resume")
+    return {k: v for k, v in state.items() if k != "jump"}
+
+
 # Each takes the raw state dict and the run folder it was read from (None if unknown).
 MIGRATIONS = {1: _format_1_to_2, 2: _format_2_to_3, 3: _format_3_to_4,
-              4: _format_4_to_5, 5: _format_5_to_6}  # format n -> n + 1
+              4: _format_4_to_5, 5: _format_5_to_6, 6: _format_6_to_7}  # format n -> n + 1
 
 
 def state_format(record: dict, state: Any) -> int:
@@ -441,8 +452,10 @@ class RunSpec:
     @staticmethod
     def from_json(obj: dict) -> RunSpec:
         try:
-            return RunSpec(TrainConfig.from_json(obj["config"]), list(obj["points"]),
-                           list(obj["seeds"]),
+            config = TrainConfig.from_json(obj["config"])
+            points, loss = read_distill_steps(list(obj["points"]), config.loop.total_steps)
+            config = config.with_settings(loss=loss) if loss else config
+            return RunSpec(config, points, list(obj["seeds"]),
                            int(obj.get("part_index", 0)), int(obj.get("part_count", 1)),
                            obj.get("oracle"), obj.get("option_set"),
                            obj.get("oracle_random"), obj.get("oracle_validation"))

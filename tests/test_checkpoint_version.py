@@ -62,7 +62,7 @@ def _copy(src, dst):
 
 
 def test_a_new_checkpoint_records_the_current_format(tmp_path):
-    assert runs.CHECKPOINT_FORMAT == 6
+    assert runs.CHECKPOINT_FORMAT == 7
     runs.save_checkpoint(tmp_path, {"x": jnp.arange(3)}, {"env_steps": 5})
     record = _record(tmp_path)
     assert record["format"] == CUR
@@ -107,6 +107,14 @@ def test_format_2_to_3_adds_the_empty_plan_of_the_paper_teacher():
     assert "plan" in state and state["plan"] is None
     # a train state without a guide (DDPG's) is left as it is
     assert runs.MIGRATIONS[2]({"params": {}, "buffer": {}}) == {"params": {}, "buffer": {}}
+
+
+def test_format_6_to_7_drops_the_retired_jump_start_and_refuses_a_jump_start_run():
+    state = {"learner": {}, "tables": {}, "buffer": {}, "jump": None}
+    assert runs.MIGRATIONS[6](state) == {"learner": {}, "tables": {}, "buffer": {}}
+    assert runs.MIGRATIONS[6]({"params": {}, "buffer": {}}) == {"params": {}, "buffer": {}}
+    with pytest.raises(runs.RunFolderError, match="jump start was retired"):
+        runs.MIGRATIONS[6]({**state, "jump": {"horizon": np.int32(60)}})
 
 
 def test_format_4_to_5_nests_the_learner_and_the_tables_leaf_for_leaf():

@@ -43,14 +43,6 @@ def make_env(config: TrainConfig):
     return GoalStrikeEnv(config.preset), GoalParams(env=params, goals=goals)
 
 
-def check_point(config: TrainConfig, point: dict) -> None:
-    """A sweep point's hyper-parameters against the static settings they need (ValueError
-    naming the one that is off): each is valid alone (`make_hparams`), not with every config."""
-    if point.get("distill_steps", 0) and config.guidance.imitation == "off":
-        raise ValueError("HParams.distill_steps: a distillation phase learns the teacher's "
-                         "labels; it needs imitation=every (or guided)")
-
-
 class ChunkMetrics(NamedTuple):
     """Per-chunk summaries (means over the chunk), all determined by the seed."""
 

@@ -25,6 +25,9 @@ TEACHERS = ("paper", "aimed", "oracle")
 # steps ("guided"), or every step, by its label of the learner's own states too ("every", as in
 # DAgger). Old config files and `--set` give them as 0, 1 and 2.
 IMITATION = ("off", "guided", "every")
+# The loss a gradient step minimises: the double-DQN TD loss alone, the imitation loss alone
+# (a DAgger copy: no TD term is computed), or both. A static choice: one compiled program each.
+LOSSES = ("td", "imitation", "td+imitation")
 DEMO_LOSSES = ("margin", "ce")
 FEATURES = ("raw", "geom", "line", "learned_aim", "aim", "advice")  # agents.features.FEATURES
 GOAL_FEATURES = ("raw", "geom", "line", "learned_aim")  # agents.skills.GOAL_FEATURES
@@ -84,18 +87,15 @@ class TaskConfig:
     goals: str = _s("", "'': the paper's striking env; else the goal-conditioned task "
                         "(env/goals.py) with this goal distribution ('uniform', "
                         "'skill:bank_plus')")
-    her_prob: float = _s(0.0, "a goal run's hindsight relabelling: the fraction of sampled "
-                              "windows ending in a strike given the goal that strike achieved")
     mirror_prob: float = _s(0.0, "a goal run's mirror augmentation: the fraction of sampled "
                                  "rows turned over y -> -y (agents.skills.mirror_rows)")
 
     def validate(self) -> TaskConfig:
         check = _Checks(self, "task")
         check.need(isinstance(self.goals, str), "goals", "must be a goal distribution's spelling")
-        for name in ("her_prob", "mirror_prob"):
-            check.fraction(name)
-            check.need(not getattr(self, name) or bool(self.goals), name,
-                       "needs a goal-conditioned run (set goals too)")
+        check.fraction("mirror_prob")
+        check.need(not self.mirror_prob or bool(self.goals), "mirror_prob",
+                   "needs a goal-conditioned run (set goals too)")
         return self
 
 
@@ -151,8 +151,6 @@ class NetworkConfig:
     hidden: tuple[int, ...] = _s((100, 100, 40), "hidden layer sizes of the Q-network")
     features: str = _s("raw", "the network's input: 'raw' (the observation), 'geom', 'line', "
                               "'learned_aim', 'aim' or 'advice' (gdqn_jax.agents.features)")
-    layer_norm: bool = _s(False, "LayerNorm after each hidden layer")
-    huber_delta: float = _s(0.0, "> 0: a Huber TD loss with this delta (0: the paper's squared)")
     aim_width: int = _s(AIM_WIDTH, "features=learned_aim: the aim network's width (three "
                                    "hidden layers, learned_aim.AimNet)")
     aim_fit_pucks: int = _s(FIT_PUCKS, "features=learned_aim: labelled pucks of the aim "
@@ -167,8 +165,6 @@ class NetworkConfig:
                    and all(isinstance(h, int) and h > 0 for h in self.hidden), "hidden",
                    "hidden sizes must be positive integers")
         check.choice("features", FEATURES)
-        check.switch("layer_norm")
-        check.number("huber_delta", "must be a non-negative number (0: squared loss)")
         for name in ("aim_width", "aim_fit_pucks", "aim_fit_steps"):
             check.integer(name)
         check.switch("aim_symmetric")
@@ -186,6 +182,9 @@ class GuidanceConfig:
 
     teacher: str = _s("paper", "the guide of the guided episodes: 'paper' (Section 4.5), "
                                "'aimed' or 'oracle' (the shipped plans of the fixed layouts)")
+    loss: str = _s("td", "what a gradient step minimises: 'td' (the double-DQN loss), "
+                         "'imitation' (the imitation loss alone: a DAgger copy, no TD term) "
+                         "or 'td+imitation'")
     imitation: str = _s("off", "the rows with the teacher's label: 'off', 'guided' (its own "
                                "steps) or 'every' (every step, as in DAgger); 0, 1, 2 of old")
     demo_loss: str = _s("margin", "the imitation loss: DQfD's large margin ('margin') or "
@@ -196,12 +195,6 @@ class GuidanceConfig:
                                  "fine) or 'modes' (fine around each strike mode's best)")
     aim_margin: float = _s(AIM_MARGIN, "the search's margin (rad): each normal is scored by "
                                        "its worst score within +-aim_margin")
-    aim_refine: bool = _s(False, "features=learned_aim, teacher=aimed: an offset network "
-                                 "refines the fitted aim by its flown strikes")
-    q_filter: bool = _s(False, "the margin loss only where the target network values the "
-                               "teacher's action above the learner's greedy one")
-    jump_start: bool = _s(False, "the teacher plays the first steps of every learner "
-                                 "episode, fewer as the learner holds up (the jump_* hparams)")
 
     def __post_init__(self):
         object.__setattr__(self, "imitation", _imitation_name(self.imitation))
@@ -212,10 +205,11 @@ class GuidanceConfig:
         check.choice("imitation", IMITATION,
                      "must be 0 or 'off', 1 or 'guided' (the teacher's own steps), or 2 or "
                      "'every' (every step)")
-        for name in ("aim_refine", "q_filter", "jump_start"):
-            check.switch(name)
-        check.need(not self.q_filter or self.imitation != "off", "q_filter",
-                   "filters the margin loss: set imitation to 'guided' or 'every' too")
+        check.choice("loss", LOSSES)
+        check.need((self.loss == "td") == (self.imitation == "off"), "loss",
+                   f"loss={self.loss!r} with imitation={self.imitation!r}: the imitation loss "
+                   "needs labelled rows (imitation 'guided' or 'every'), and labelled rows "
+                   "need the imitation loss")
         check.choice("demo_loss", DEMO_LOSSES,
                      "choose 'margin' (DQfD's) or 'ce' (cross-entropy, the outputs as logits)")
         check.number("aim_goal_bonus")
@@ -257,8 +251,58 @@ SETTINGS = {f.name: group for group, cls in GROUPS.items() for f in dataclasses.
 # The options retired from the trainer, each refused by name where it is set (--set, an option
 # set's JSON): where its figures are, and the commit whose code last ran them. An older
 # run folder's config.json that holds one at its off value (RETIRED_OFF) still loads.
-RETIRED: dict[str, str] = {}
-RETIRED_OFF: dict[str, tuple] = {}
+RETIRED = {
+    "q_filter": "the Q-filter on the margin loss: refuted (docs/learning-study.md, round 4; "
+                "last run at commit 11fd2a6)",
+    "demo_fade_steps": "the fading margin weight: refuted (docs/learning-study.md, round 4; "
+                       "last run at commit 11fd2a6)",
+    "jump_start": "the jump start: refuted (docs/learning-study.md, round 4; last run at "
+                  "commit 11fd2a6)",
+    "jump_horizon": "the jump start's horizon: refuted (docs/learning-study.md, round 4; last "
+                    "run at commit 11fd2a6)",
+    "jump_step": "the jump start's step: refuted (docs/learning-study.md, round 4; last run at "
+                 "commit 11fd2a6)",
+    "jump_tolerance": "the jump start's tolerance: refuted (docs/learning-study.md, round 4; "
+                      "last run at commit 11fd2a6)",
+    "distill_steps": "a distillation phase before TD: refuted (docs/learning-study.md, round 5; "
+                     "last run at commit 8579055); a whole run without TD is loss=imitation",
+    "aim_refine": "the learned aim refined by its flown strikes: refuted (docs/learning-study"
+                  ".md, round 7; last run at commit 592db4e)",
+    "layer_norm": "LayerNorm in the Q-network: in no option set (docs/learning-study.md, round "
+                  "2; last run at commit 9c83805)",
+    "huber_delta": "the Huber TD loss: in no option set (docs/learning-study.md, round 2; last "
+                   "run at commit 9c83805)",
+    "explore_spread": "Ape-X-style per-table exploration: never studied (added at commit "
+                      "558a84c)",
+    "her_prob": "hindsight relabelling: built and tested, never studied (docs/skills.md; added "
+                "at commit 176700d)",
+}
+RETIRED_OFF = {"q_filter": (False, 0), "demo_fade_steps": (0, 0.0), "jump_start": (False, 0),
+               "distill_steps": (0, 0.0), "aim_refine": (False, 0), "layer_norm": (False, 0),
+               "huber_delta": (0, 0.0), "explore_spread": (0, 0.0), "her_prob": (0, 0.0),
+               "jump_horizon": (60, 60.0), "jump_step": (5, 5.0), "jump_tolerance": (0.05,)}
+# distill_steps at or beyond this many env steps was the old spelling of loss=imitation
+NO_TD = 1e9
+
+
+def read_distill_steps(points: list[dict[str, Any]], total_steps: int
+                       ) -> tuple[list[dict[str, Any]], str | None]:
+    """Sweep points without the old `distill_steps` (nor a retired hyper-parameter at its off
+    value, as an older config.json holds them), and the loss it spelt: "imitation" for a
+    distillation phase as long as the run or longer (the old DAgger recipes gave NO_TD), None
+    where it is absent or 0. RetiredSetting for a phase that ends inside the run, or a retired
+    hyper-parameter that is on."""
+    for p in points:
+        for name, value in p.items():
+            if name in RETIRED and name != "distill_steps" and value not in RETIRED_OFF[name]:
+                raise RetiredSetting(retired_message(name))
+    values = {float(p.get("distill_steps", 0)) for p in points}
+    rest = [{k: v for k, v in p.items() if k not in RETIRED} for p in points]
+    if values <= {0.0}:
+        return rest, None
+    if min(values) >= min(NO_TD, total_steps):
+        return rest, "imitation"
+    raise RetiredSetting(retired_message("distill_steps"))
 
 
 class RetiredSetting(ValueError):
@@ -300,7 +344,7 @@ class TrainConfig:
         """A config from flat names (`num_envs=16`, or `"loop.num_envs"` in `settings`), every
         other setting at its default. ValueError naming an unknown name; RetiredSetting naming
         a retired one (`old`: an older config.json, where a retired name at its off value is
-        dropped)."""
+        dropped). `imitation` given without `loss` learns both losses, as it always did."""
         return cls().with_settings(settings, old=old, **names)
 
     def with_settings(self, settings: dict[str, Any] | None = None, /, *, old: bool = False,
@@ -314,7 +358,7 @@ class TrainConfig:
                 top[field] = value
             elif field in SETTINGS and group in ("", SETTINGS[field]):
                 groups[SETTINGS[field]][field] = value
-            elif field in RETIRED and not group:
+            elif field in RETIRED:
                 if old and value in RETIRED_OFF.get(field, ()):
                     continue
                 raise RetiredSetting(retired_message(field))
@@ -322,6 +366,10 @@ class TrainConfig:
                 raise ValueError(f"{name}: unknown setting; the settings are "
                                  f"{sorted(SETTINGS)} (or GROUP.NAME, groups {list(GROUPS)}; "
                                  f"`gdqn-jax settings` lists them)")
+        guidance = groups["guidance"]
+        if "imitation" in guidance and "loss" not in guidance:
+            guidance["loss"] = "td" if _imitation_name(guidance["imitation"]) == "off" \
+                else "td+imitation"
         if "env_overrides" in top:
             top["env_overrides"] = tuple(tuple(kv) for kv in top["env_overrides"])
         if "hidden" in groups["network"]:
@@ -380,10 +428,6 @@ class TrainConfig:
              f"must exceed (n_step - 1) * num_envs = {reach}, so full n-step windows exist")
         need(replay.buffer_size > reach, "replay.buffer_size",
              f"must exceed (n_step - 1) * num_envs = {reach}")
-        need(not guide.aim_refine or (net.features == "learned_aim" and guide.teacher == "aimed"
-                                      and not self.task.goals), "guidance.aim_refine",
-             "refines the learned aim of the striking env: set features=learned_aim and "
-             "teacher=aimed (and no goals)")
         if self.task.goals:
             need(self.algo != "ddpg", "task.goals", "the goal-conditioned task trains GDQN or DDQN")
             need(net.features in GOAL_FEATURES, "network.features",
@@ -398,9 +442,7 @@ class TrainConfig:
             plain = TrainConfig()
             for where in ("loop.num_envs", "loop.updates_per_step", "replay.n_step",
                           "guidance.teacher", "loop.learning_starts_episodes",
-                          "guidance.imitation", "network.features", "network.layer_norm",
-                          "network.huber_delta", "guidance.aim_refine", "guidance.q_filter",
-                          "guidance.jump_start",
+                          "guidance.imitation", "guidance.loss", "network.features",
                           "guidance.aim_goal_bonus", "guidance.aim_search",
                           "guidance.aim_margin"):
                 group, name = where.split(".")

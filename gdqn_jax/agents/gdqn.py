@@ -16,16 +16,22 @@ The trainer is a ladder of top-level pure functions, each taking the static `Com
 `table_step` (act, step one table, start its next episode), `step_tables` (one table, or N under
 one vmap, and the store), `sample_batch` / `loss_fn` / `sgd_step` (one gradient step),
 `learn` (updates per step and the target schedule), `train_step` and `run_chunk`.
-`make_train` binds them to the run's components.
+`make_train` binds them to the run's components. What a setting changes is chosen once, in
+`make_components`, as a small function on `Components` (the layout of the tables, the aim, the
+teacher's labels, the imitation loss, a study's batch augmentation), so the ladder itself holds
+few static branches.
 
 Beyond the paper (each off by default, so the defaults are Algorithm 1 exactly):
 - `num_envs` tables, stepped by one vmapped env call per scan step, each with its own key,
   guided flag, OU state and episode return; `updates_per_step` gradient steps per scan step.
-  At num_envs = 1 the tables have no leading axis and the program is the one-table one.
+  At num_envs = 1 the table has no leading axis and the program is the one-table one
+  (`Layout`).
 - `n_step` > 1: n-step double-DQN targets over windows of one table's consecutive transitions,
   cut exactly at a terminal (no bootstrap) or a truncation (bootstrap from the true final obs).
 - `teacher`: the guide of the guided episodes (`Guide`): the paper's (Section 4.5), the aimed
   one, or the shipped oracle plans replayed on the fixed layouts.
+- `loss` (with `imitation`, the rows the teacher labels): the TD loss, the imitation loss alone
+  (a DAgger copy: no TD term in the program) or both (DQfD's large margin, or cross-entropy).
 - `features`: the Q-network's input, the raw observation or it with geometric (or aim, or aim
   and the aimed teacher's advised action) features computed from it
   (`gdqn_jax.agents.features`); the buffer then stores the features. The aim these features
@@ -61,7 +67,6 @@ from gdqn_jax.agents.features import make_features, obs_scale
 from gdqn_jax.agents.hyper import build_hparams, checker
 from gdqn_jax.agents.networks import QNetwork
 from gdqn_jax.env import EnvParams, StrikeEnv, step_autoreset
-from gdqn_jax.env import goals as goals_lib
 from gdqn_jax.env.goals import GoalParams
 from gdqn_jax.env.params import FIXED_NAMES, NUM_ACTIONS
 from gdqn_jax.env.rollout import NO_OP
@@ -82,22 +87,8 @@ class HParams:
     ou_sigma: jax.Array  # 0 switches the local exploration off
     ou_dt: jax.Array  # the OU noise's time step
     ou_repel: jax.Array  # 1: the authors' mean-repelling update x += theta (x - mu) dt
-    # With num_envs > 1, table k explores with epsilon and OU sigma scaled by
-    # exp(-explore_spread k / (N - 1)) (Ape-X style: some tables near greedy, some wide); 0: all
-    # tables alike.
-    explore_spread: jax.Array
     demo_weight: jax.Array  # lambda of the imitation loss (with guidance.imitation)
     demo_margin: jax.Array  # its margin, in return units
-    # > 0: demo_weight fades linearly to 0 at this many env steps (0: constant)
-    demo_fade_steps: jax.Array
-    # > 0: distillation first (DAgger): below this many env steps the loss is the imitation
-    # loss alone, on the teacher's labels of the learner's own states; the TD loss joins after
-    distill_steps: jax.Array
-    # The jump start (TrainConfig.jump_start): the teacher's first horizon, in steps, how much
-    # each shortening takes off, and the score's tolerance (a fraction of the reference).
-    jump_horizon: jax.Array
-    jump_step: jax.Array  # the jump start's shortening, in steps
-    jump_tolerance: jax.Array  # its score's tolerance
     target_first: jax.Array  # the first target period C_0 (in target_unit)
     target_growth: jax.Array  # C_r; 1 gives the fixed period of DQN
     target_grow_every: jax.Array  # grow C only at every k-th copy (the authors' code: 2)
@@ -117,9 +108,8 @@ HPARAM_DEFAULTS: dict[str, dict[str, float]] = {
     "gdqn": dict(
         learning_rate=2.5e-4, discount=0.99, epsilon_start=1.0, epsilon_end=0.1,
         epsilon_warmup=10_000, eps_p=0.1, ou_theta=0.5, ou_sigma=5.0, ou_dt=0.05,
-        ou_repel=0.0, explore_spread=0.0, demo_weight=1.0, demo_margin=10.0, demo_fade_steps=0,
-        distill_steps=0, jump_horizon=60, jump_step=5, jump_tolerance=0.05, target_first=200,
-        target_growth=1.2, target_grow_every=1, rms_decay=0.999, rms_eps=1e-6, lr_end=1.0,
+        ou_repel=0.0, demo_weight=1.0, demo_margin=10.0, target_first=200, target_growth=1.2,
+        target_grow_every=1, rms_decay=0.999, rms_eps=1e-6, lr_end=1.0,
     ),
 }
 # Plain double DQN: no teacher, no OU noise, a fixed period (the paper's DDQN_1000).
@@ -148,14 +138,8 @@ def validate_hparams(hp: HParams) -> HParams:
     need("ou_sigma", lambda v: v >= 0, "must be non-negative")
     need("ou_dt", lambda v: v > 0, "must be positive")
     need("ou_repel", lambda v: (v == 0) | (v == 1), "must be 0 (mean-reverting) or 1")
-    need("explore_spread", lambda v: v >= 0, "must be non-negative")
     need("demo_weight", lambda v: v >= 0, "must be non-negative")
     need("demo_margin", lambda v: v >= 0, "must be non-negative")
-    need("demo_fade_steps", lambda v: v >= 0, "must be non-negative (0: no fading)")
-    need("distill_steps", lambda v: v >= 0, "must be non-negative (0: no distillation phase)")
-    need("jump_horizon", lambda v: v >= 0, "a horizon in steps must be non-negative")
-    need("jump_step", lambda v: v >= 1, "must be at least 1 step")
-    need("jump_tolerance", lambda v: (v >= 0) & (v <= 1), "a fraction must lie in [0, 1]")
     need("target_first", lambda v: v >= 1, "must be at least 1")
     need("target_growth", lambda v: v >= 1, "C_r must be >= 1")
     need("target_grow_every", lambda v: (v >= 1) & (v == np.round(v)), "a positive integer")
@@ -193,19 +177,6 @@ class Table:
 
 
 @struct.dataclass
-class JumpStart:
-    """The jump-start curriculum (Uchendu et al. 2023): the teacher plays the first `horizon`
-    steps of each learner episode, and the horizon shortens by `jump_step` whenever the
-    learner's episodes of a chunk score within `jump_tolerance` of the `reference`, the score
-    that earned the last shortening (the first chunk's score to begin with)."""
-
-    horizon: jax.Array  # int32 steps
-    reference: jax.Array  # float32; NaN until the first chunk with a learner episode
-    total: jax.Array  # float32: the returns of this chunk's learner episodes, summed
-    count: jax.Array  # int32: their number
-
-
-@struct.dataclass
 class TrainState:
     learner: Learner
     tables: Table
@@ -213,7 +184,6 @@ class TrainState:
     key: jax.Array  # one key, or with num_envs > 1 one per table [num_envs]
     env_steps: jax.Array  # int32, env steps of every table
     episodes: jax.Array  # int32, finished episodes
-    jump: Any = None  # JumpStart with config.guidance.jump_start, else None
 
     # Read-only views by the flat names the runner, the tests and users' code read.
     params = property(lambda self: self.learner.params)
@@ -236,8 +206,7 @@ def make_q_network(config: TrainConfig, env_params: EnvParams):
     (GoalParams) takes the goal env's observation [..., 10] (`skills.make_goal_q_network`)."""
     if isinstance(env_params, GoalParams):
         return skills.make_goal_q_network(config, env_params)
-    net = QNetwork(hidden=tuple(config.network.hidden), num_actions=NUM_ACTIONS,
-                   layer_norm=bool(config.network.layer_norm))
+    net = QNetwork(hidden=tuple(config.network.hidden), num_actions=NUM_ACTIONS)
     if config.network.features == "raw":  # the paper's input, scaled inside the network (as always)
         scale = obs_scale(env_params)
 
@@ -247,7 +216,6 @@ def make_q_network(config: TrainConfig, env_params: EnvParams):
         net = learned_aim.AimedQNetwork(
             features=make_features("learned_aim", env_params), env_params=env_params,
             hidden=tuple(config.network.hidden), num_actions=NUM_ACTIONS,
-            layer_norm=bool(config.network.layer_norm), refine=bool(config.guidance.aim_refine),
             aim_hidden=(int(config.network.aim_width),) * len(learned_aim.AIM_HIDDEN),
             aim_symmetric=bool(config.network.aim_symmetric))
         q_values = net.apply
@@ -272,14 +240,21 @@ class Guide(NamedTuple):
 
     `action(env_state, plan, aim)`: its grid action (`aim` is the episode's carried aim, or None
     to search it). `start(key, obs, env_state, guided)`: the episode start it asks for, as
-    (obs, env_state, plan); only the oracle's moves a guided episode onto one of its layouts."""
+    (obs, env_state, plan); only the oracle's moves a guided episode onto one of its layouts.
+    `restart(key, obs, env_state, plan, done, guided)`: the same at an auto-reset, where `done`
+    (obs, env_state, plan) for the next episode."""
 
     action: Callable
     start: Callable
+    restart: Callable = None
 
 
 def _start_anywhere(key, obs, env_state, guided):
     return obs, env_state, None
+
+
+def _restart_anywhere(key, obs, env_state, plan, done, guided):
+    return obs, env_state, plan
 
 
 def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
@@ -293,12 +268,12 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
     if config.guidance.teacher == "paper":
         teacher = teacher_for(env)
         return Guide(lambda state, plan, aim=None: teacher(state, env_params),
-                     _start_anywhere)
+                     _start_anywhere, _restart_anywhere)
     if config.guidance.teacher == "aimed":
         bonus, search = float(config.guidance.aim_goal_bonus), config.guidance.aim_search
         margin = float(config.guidance.aim_margin)
         return Guide(lambda state, plan, aim=None: aimed.aimed_teacher_action(
-            state, env_params, bonus, aim, search, margin), _start_anywhere)
+            state, env_params, bonus, aim, search, margin), _start_anywhere, _restart_anywhere)
     if oracle_plans is None:
         raise ValueError("teacher='oracle': the guide needs the oracle's plans (oracle_plans="
                          "gdqn_jax.oracle.shipped_oracle_plans(preset))")
@@ -321,7 +296,62 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
         env_state = tree_select(guided, g_state, env_state)
         return jnp.where(guided, g_obs, obs), env_state, jnp.where(guided, plan, -1)
 
-    return Guide(action, start)
+    def restart(key, obs, env_state, plan, done, guided):
+        obs, env_state, s_plan = start(key, obs, env_state, done & guided)
+        return obs, env_state, jnp.where(done, s_plan, plan)
+
+    return Guide(action, start, restart)
+
+
+class Layout(NamedTuple):
+    """How the tables sit in the state. One table has no leading axis and draws from the run's
+    key as the paper's one-table program always did (tests/reference/one_table.py holds it to
+    those bits); N tables sit on a leading [N] axis under one vmap, each with its own key."""
+
+    init_keys: Callable  # (env_key, guide_key, key) -> the tables' env keys, guide keys, key(s)
+    over: Callable  # (f, in_axes) -> f over the tables
+    # the tables' key(s) -> (next key(s), act, sample (the learner's: table 0's), reset, guide)
+    step_keys: Callable
+    add: Callable  # (buffer state, the tables' transitions) -> buffer state
+    first: Callable  # a leaf of the tables -> table 0's
+
+
+def make_layout(num_envs: int, buffer: replay.Replay) -> Layout:
+    if num_envs == 1:
+        return Layout(init_keys=lambda env_key, guide_key, key: (env_key, guide_key, key),
+                      over=lambda f, in_axes: f,
+                      step_keys=lambda key: tuple(jax.random.split(key, 5)),
+                      add=buffer.add, first=lambda x: x)
+
+    def step_keys(keys):
+        keys = jax.vmap(lambda k: jax.random.split(k, 5))(keys)
+        return keys[:, 0], keys[:, 1], keys[0, 2], keys[:, 3], keys[:, 4]
+
+    return Layout(
+        init_keys=lambda env_key, guide_key, key: tuple(
+            jax.random.split(k, num_envs) for k in (env_key, guide_key, key)),
+        over=lambda f, in_axes: jax.vmap(f, in_axes), step_keys=step_keys,
+        add=buffer.add_batch, first=lambda x: x[0])
+
+
+class Augment(NamedTuple):
+    """A transform of each sampled minibatch (a study's hook; the identity by default):
+    `split(key) -> (sampling key, its own key or None)`, `apply(batch, key) -> batch`."""
+
+    split: Callable
+    apply: Callable
+
+
+NO_AUGMENT = Augment(split=lambda key: (key, None), apply=lambda batch, key: batch)
+
+
+def mirror_augment(prob: float) -> Augment:
+    """The mirror augmentation of a goal run (task.mirror_prob): a fraction `prob` of each
+    minibatch's rows turned over y -> -y (`skills.mirror_rows`)."""
+    def apply(batch, key):
+        return skills.mirror_rows(batch, jax.random.uniform(key, batch.reward.shape) < prob)
+
+    return Augment(split=lambda key: tuple(jax.random.split(key)), apply=apply)
 
 
 class Components(NamedTuple):
@@ -337,85 +367,121 @@ class Components(NamedTuple):
     # for every minibatch). `q_stored(params, stored)` is the network on a stored row.
     store: Callable
     q_stored: Callable
-    # (env_state, params) -> the episode's aim (params: the learner's, for the learned aim that
-    # `aim_refine`'s teacher flies); None where unused
-    search_aim: Callable | None
+    # (env_state) -> the episode's aim for the table's puck; None where nothing uses one
+    search_aim: Callable
+    # (tables, done) -> the tables' aims, searched again where an episode ended
+    renew_aims: Callable
     buffer: replay.Replay
     optimizer: optax.GradientTransformation
     grid: jax.Array  # the 5x5 action grid's accelerations
     guide: Guide
-    # features="advice" with the aimed teacher: the features hold the guide's own action (the
-    # observation holds the state exactly), so acting reads it instead of searching again.
-    advice_is_guide: bool
+    # (table, x) -> the teacher's action; with features="advice" and the aimed teacher the
+    # features hold the guide's own action (the observation holds the state exactly), so acting
+    # reads it instead of searching again
+    teacher_action: Callable
+    # (key, params) -> params: the learned aim fitted to its teacher before training
+    fit_params: Callable
+    # (batch) -> (label [B], weight [B]): the teacher's labels and the rows imitated
+    labels: Callable
+    demo_loss: Callable  # (q [25], label, margin) -> the imitation loss of one row
+    columns: frozenset  # the optional Transition leaves the buffer stores
+    layout: Layout
+    augment: Augment
+
+
+def _search_aim(config: TrainConfig, env_params) -> Callable | None:
+    """(env_state) -> the aim the aimed teacher and the aim features fly, searched at each
+    episode's reset; None where nothing uses one."""
+    if isinstance(env_params, GoalParams):
+        return skills.search_aim(config, env_params) if config.guidance.teacher == "aimed" \
+            else None
+    if config.network.features in ("aim", "advice") or config.guidance.teacher == "aimed":
+        return lambda env_state: aimed.aim(
+            env_state.puck_pos, env_params, config.guidance.aim_goal_bonus,
+            config.guidance.aim_search, float(config.guidance.aim_margin))
+    return None
+
+
+def _aim_fit(config: TrainConfig, env_params) -> Callable:
+    """(key, params) -> params with the learned aim fitted to its teacher (features=learned_aim;
+    the identity elsewhere). The key is the network's: the fit draws from fold_in(key, 1)."""
+    net, guide = config.network, config.guidance
+    if net.features != "learned_aim":
+        return lambda key, params: params
+
+    def fit(key, params):
+        fit_key = jax.random.fold_in(key, 1)
+        if isinstance(env_params, GoalParams):
+            aim = skills.fit_goal_aim(fit_key, params["params"]["aim"], env_params.env,
+                                      guide.aim_goal_bonus, bool(net.aim_symmetric))
+        else:
+            aim = learned_aim.fit_aim(fit_key, params["params"]["aim"], env_params,
+                                      guide.aim_goal_bonus, guide.aim_search, guide.aim_margin,
+                                      int(net.aim_fit_pucks), int(net.aim_fit_steps),
+                                      bool(net.aim_symmetric))
+        return {**params, "params": {**params["params"], "aim": aim}}
+
+    return fit
 
 
 def make_components(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
                     oracle_plans=None) -> Components:
     config = config.validate()
     net, q_values = make_q_network(config, env_params)
+    guidance = config.guidance
     if isinstance(env_params, GoalParams):  # the goal-conditioned task (agents/skills.py)
-        return Components(
-            config=config, env=env, env_params=env_params, net=net, q_values=q_values,
-            store=lambda obs, aim: obs, q_stored=q_values,
-            search_aim=_ignore_params(skills.search_aim(config, env_params))
-            if config.guidance.teacher == "aimed" else None,
-            buffer=replay.make_replay(config.replay.buffer_size, config.replay.batch_size),
-            optimizer=make_optimizer(), grid=env.action_grid(env_params),
-            guide=Guide(skills.guide_action(config, env, env_params), _start_anywhere),
-            advice_is_guide=False)
-    if config.network.features in ("raw", "learned_aim"):  # the buffer holds the raw observation
         store, q_stored = (lambda obs, aim: obs), q_values
+        guide = Guide(skills.guide_action(config, env, env_params), _start_anywhere,
+                      _restart_anywhere)
+    elif config.network.features in ("raw", "learned_aim"):  # the buffer holds the raw obs
+        store, q_stored = (lambda obs, aim: obs), q_values
+        guide = make_guide(config, env, env_params, oracle_plans)
     else:
-        features = make_features(config.network.features, env_params,
-                                 config.guidance.aim_goal_bonus,
-                                 config.guidance.aim_search, config.guidance.aim_margin)
-        if config.network.features in ("aim", "advice"):
-            store = features
-        else:
-            store = lambda obs, aim: features(obs)
+        features = make_features(config.network.features, env_params, guidance.aim_goal_bonus,
+                                 guidance.aim_search, guidance.aim_margin)
+        store = features if config.network.features in ("aim", "advice") else (
+            lambda obs, aim: features(obs))
         q_stored = net.apply
-    search_aim = None
-    if config.guidance.aim_refine:  # the teacher flies the fitted aim network's (refined) aim
-        def search_aim(env_state, params):
-            return learned_aim.fitted_aim(params["params"]["aim"], env_state.puck_pos,
-                                          env_params, params["params"]["aim_offset"],
-                                          bool(config.network.aim_symmetric))
-    elif config.network.features in ("aim", "advice") or config.guidance.teacher == "aimed":
-        def search_aim(env_state, params):
-            return aimed.aim(env_state.puck_pos, env_params, config.guidance.aim_goal_bonus,
-                             config.guidance.aim_search, float(config.guidance.aim_margin))
+        guide = make_guide(config, env, env_params, oracle_plans)
+    buffer = replay.make_replay(config.replay.buffer_size, config.replay.batch_size)
+    layout = make_layout(config.loop.num_envs, buffer)
+    search_aim = _search_aim(config, env_params)
+    if search_aim is None:  # no aim to carry
+        search_aim, renew_aims = (lambda env_state: None), (lambda tab, done: tab.aim)
+    else:
+        search = layout.over(search_aim, (0,))
+
+        def renew_aims(tab, done):
+            # only at a step where some table's episode ended (a cond over all the tables:
+            # under an outer vmap over seeds it becomes a select, which searches every step)
+            return jax.lax.cond(jnp.any(done),
+                                lambda: jnp.where(done, search(tab.env_state), tab.aim),
+                                lambda: tab.aim)
+    if config.network.features == "advice" and guidance.teacher == "aimed":
+        teacher_action = lambda tab, x: jnp.argmax(x[-NUM_ACTIONS:])
+    else:
+        teacher_action = lambda tab, x: guide.action(tab.env_state, tab.plan, tab.aim)
+    # the teacher's action must beat the others: on its own (guided) steps, whose action it
+    # was, or on every step, by its stored label
+    if guidance.imitation == "guided":
+        labels = lambda batch: (batch.action, batch.guided.astype(jnp.float32))
+    else:
+        labels = lambda batch: (batch.teacher, jnp.ones_like(batch.reward))
+    if guidance.demo_loss == "margin":
+        demo_loss = lambda q, label, margin: losses.large_margin_loss(q, label, margin)
+    else:
+        demo_loss = lambda q, label, margin: losses.cross_entropy_loss(q, label)
+    columns = {"done"} if config.replay.n_step > 1 else set()
+    columns |= {"guided"} if guidance.imitation != "off" else set()
+    columns |= {"teacher"} if guidance.imitation == "every" else set()
     return Components(
         config=config, env=env, env_params=env_params, net=net, q_values=q_values, store=store,
-        q_stored=q_stored, search_aim=search_aim,
-        buffer=replay.make_replay(config.replay.buffer_size, config.replay.batch_size),
-        optimizer=make_optimizer(), grid=env.action_grid(env_params),
-        guide=make_guide(config, env, env_params, oracle_plans),
-        advice_is_guide=config.network.features == "advice" and config.guidance.teacher == "aimed",
-    )
-
-
-def _ignore_params(search_aim: Callable) -> Callable:
-    return lambda env_state, params: search_aim(env_state)
-
-
-def jump_init(hp: HParams) -> JumpStart:
-    return JumpStart(horizon=jnp.round(hp.jump_horizon).astype(jnp.int32),
-                     reference=jnp.float32(jnp.nan), total=jnp.float32(0), count=jnp.int32(0))
-
-
-def jump_update(js: JumpStart, step, tolerance) -> JumpStart:
-    """The curriculum's rule at a chunk's end: shorten the horizon by `step` (not below 0) when
-    this chunk's learner episodes score at least reference - tolerance |reference|; the score
-    that shortens it (or the first score) becomes the reference. A chunk with no learner episode
-    changes nothing. The sums start again at 0."""
-    has = js.count > 0
-    score = js.total / jnp.maximum(js.count, 1).astype(jnp.float32)
-    first = jnp.isnan(js.reference)
-    promote = has & ~first & (score >= js.reference - tolerance * jnp.abs(js.reference))
-    step = jnp.round(step).astype(jnp.int32)
-    return JumpStart(horizon=jnp.where(promote, jnp.maximum(js.horizon - step, 0), js.horizon),
-                     reference=jnp.where(has & (first | promote), score, js.reference),
-                     total=jnp.float32(0), count=jnp.int32(0))
+        q_stored=q_stored, search_aim=search_aim, renew_aims=renew_aims, buffer=buffer,
+        optimizer=make_optimizer(), grid=env.action_grid(env_params), guide=guide,
+        teacher_action=teacher_action, fit_params=_aim_fit(config, env_params), labels=labels,
+        demo_loss=demo_loss, columns=frozenset(columns), layout=layout,
+        augment=mirror_augment(config.task.mirror_prob) if config.task.mirror_prob > 0
+        else NO_AUGMENT)
 
 
 def set_opt_hparams(opt_state, hp: HParams):
@@ -427,82 +493,48 @@ def set_opt_hparams(opt_state, hp: HParams):
     return opt_state._replace(hyperparams=hyper)
 
 
-def transition(c: Components, obs, action, reward, next_obs, terminated, done=None,
-               guided=None, teacher=None, her=None) -> replay.Transition:
-    """The stored transition, with the optional leaves the config asks for and None (no leaf,
-    no buffer column) elsewhere: `done` for n-step windows, `guided` for imitation of the
-    teacher's own steps, `teacher` (its action) for imitation on every step."""
-    cfg = c.config
-    return replay.Transition(
-        obs=obs, action=action, reward=reward, next_obs=next_obs, terminated=terminated,
-        done=done if cfg.replay.n_step > 1 else None,
-        guided=guided if cfg.guidance.imitation != "off" else None,
-        teacher=teacher if cfg.guidance.imitation == "every" else None,
-        her=her if cfg.task.her_prob > 0 else None,
-    )
+def transition(c: Components, obs, action, reward, next_obs, terminated,
+               **optional) -> replay.Transition:
+    """The stored transition, with the optional leaves the config stores (`c.columns`) and None
+    (no leaf, no buffer column) elsewhere: `done` for n-step windows, `guided` for imitation of
+    the teacher's own steps, `teacher` (its action) for imitation on every step."""
+    return replay.Transition(obs=obs, action=action, reward=reward, next_obs=next_obs,
+                             terminated=terminated,
+                             **{k: v if k in c.columns else None for k, v in optional.items()})
 
 
-def init_table(c: Components, env_key, guide_key, hp: HParams, params) -> Table:
+def init_table(c: Components, env_key, guide_key, hp: HParams) -> Table:
     obs, env_state = c.env.reset(env_key, c.env_params)
     guided = jax.random.bernoulli(guide_key, hp.eps_p)
     obs, env_state, plan = c.guide.start(guide_key, obs, env_state, guided)
-    aim = None if c.search_aim is None else c.search_aim(env_state, params)
-    return Table(env_state, obs, exploration.ou_init(2), guided, jnp.float32(0), plan, aim)
+    return Table(env_state, obs, exploration.ou_init(2), guided, jnp.float32(0), plan,
+                 c.search_aim(env_state))
 
 
 def init(c: Components, key, hp: HParams) -> TrainState:
-    num_envs = c.config.loop.num_envs
     key, net_key, env_key = jax.random.split(key, 3)
     params = c.net.init(net_key, c.store(jnp.zeros(c.env.obs_size, jnp.float32),
                                          jnp.float32(0)))
-    net, guide = c.config.network, c.config.guidance
-    if net.features == "learned_aim":  # the aim network is fitted first, then frozen
-        fit_key = jax.random.fold_in(net_key, 1)
-        if isinstance(c.env_params, GoalParams):
-            aim = skills.fit_goal_aim(fit_key, params["params"]["aim"], c.env_params.env,
-                                      guide.aim_goal_bonus, bool(net.aim_symmetric))
-        else:
-            aim = learned_aim.fit_aim(fit_key, params["params"]["aim"], c.env_params,
-                                      guide.aim_goal_bonus, guide.aim_search, guide.aim_margin,
-                                      int(net.aim_fit_pucks), int(net.aim_fit_steps),
-                                      bool(net.aim_symmetric))
-        params = {**params, "params": {**params["params"], "aim": aim}}
-        if guide.aim_refine:  # then the offset that the aim's flown returns ask for
-            offset = learned_aim.fit_offset(jax.random.fold_in(net_key, 2),
-                                            params["params"]["aim_offset"], aim, c.env_params,
-                                            guide.aim_goal_bonus, bool(net.aim_symmetric))
-            params = {**params, "params": {**params["params"], "aim_offset": offset}}
+    params = c.fit_params(net_key, params)  # a learned aim is fitted first, then frozen
     opt_state = set_opt_hparams(c.optimizer.init(params), hp)
     key, guide_key = jax.random.split(key)
-    if num_envs == 1:
-        tab = init_table(c, env_key, guide_key, hp, params)
-    else:
-        env_keys = jax.random.split(env_key, num_envs)
-        guide_keys = jax.random.split(guide_key, num_envs)
-        tab = jax.vmap(partial(init_table, c), in_axes=(0, 0, None, None))(env_keys, guide_keys,
-                                                                           hp, params)
-        key = jax.random.split(key, num_envs)  # each table draws from its own key
-    one_obs = tab.obs if num_envs == 1 else tab.obs[0]
-    one_obs = c.store(one_obs, jnp.float32(0))  # the row's shape only
+    env_keys, guide_keys, key = c.layout.init_keys(env_key, guide_key, key)
+    tab = c.layout.over(partial(init_table, c), (0, 0, None))(env_keys, guide_keys, hp)
+    one_obs = c.store(c.layout.first(tab.obs), jnp.float32(0))  # the row's shape only
     example = transition(c, one_obs, jnp.int32(0), jnp.float32(0), one_obs, jnp.bool_(False),
-                         done=jnp.bool_(False), guided=jnp.bool_(False), teacher=jnp.int32(0),
-                         her=jnp.zeros(8, jnp.float32))
+                         done=jnp.bool_(False), guided=jnp.bool_(False), teacher=jnp.int32(0))
     learner = Learner(params=params, target_params=params, opt_state=opt_state,
                       target=schedules.target_init(hp.target_first), updates=jnp.int32(0))
     return TrainState(learner=learner, tables=tab, buffer=c.buffer.init(example), key=key,
-                      env_steps=jnp.int32(0), episodes=jnp.int32(0),
-                      jump=jump_init(hp) if c.config.guidance.jump_start else None)
+                      env_steps=jnp.int32(0), episodes=jnp.int32(0))
 
 
-def act(c: Components, tab: Table, x, params, hp: HParams, epsilon, key, scale, lead):
+def act(c: Components, tab: Table, x, params, hp: HParams, epsilon, key):
     """The behaviour policy of Algorithm 1 for one table and step: (action, new OU state,
     the teacher's action). `x` is `store(tab.obs, tab.aim)`, the network's input (computed once
-    for acting and storing); `scale` (None for one table) multiplies this table's epsilon and
-    OU sigma; `lead`: the teacher acts (a guided episode, or a jump-started one's first steps)."""
+    for acting and storing); in a guided episode the teacher acts."""
     ou_key, eps_key = jax.random.split(key)
-    sigma = hp.ou_sigma if scale is None else hp.ou_sigma * scale
-    epsilon = epsilon if scale is None else epsilon * scale
-    ou = exploration.ou_step(tab.ou, ou_key, hp.ou_theta, sigma, hp.ou_dt,
+    ou = exploration.ou_step(tab.ou, ou_key, hp.ou_theta, hp.ou_sigma, hp.ou_dt,
                              repel=hp.ou_repel > 0.5)
     q = c.q_stored(params, x)
     greedy = jnp.argmax(q)
@@ -510,188 +542,94 @@ def act(c: Components, tab: Table, x, params, hp: HParams, epsilon, key, scale, 
     explore = exploration.epsilon_greedy(eps_key, q, epsilon)
     # epsilon_greedy returns argmax when it does not explore: swap in the noisy greedy one.
     behaviour = jnp.where(explore == greedy, noisy, explore)
-    if c.advice_is_guide:  # the advice features hold this very action: no second search
-        teacher = jnp.argmax(x[-NUM_ACTIONS:])
-    else:
-        teacher = c.guide.action(tab.env_state, tab.plan, tab.aim)
-    action = jnp.where(lead, teacher, behaviour).astype(jnp.int32)
+    teacher = c.teacher_action(tab, x)
+    action = jnp.where(tab.guided, teacher, behaviour).astype(jnp.int32)
     return action, ou, teacher.astype(jnp.int32)
 
 
 def table_step(c: Components, tab: Table, params, hp: HParams, epsilon, act_key, reset_key,
-               guide_key, scale=None, horizon=None):
+               guide_key):
     """Act, step the table (auto-reset), and start the next episode where one ended:
-    (table', transition, per-step outputs). `horizon`: the jump start's (None: off)."""
+    (table', transition, per-step outputs)."""
     x = c.store(tab.obs, tab.aim)
-    lead = tab.guided if horizon is None else tab.guided | (tab.env_state.time < horizon)
-    action, ou, teacher = act(c, tab, x, params, hp, epsilon, act_key, scale, lead)
+    action, ou, teacher = act(c, tab, x, params, hp, epsilon, act_key)
     obs, env_state, reward, terminated, truncated, info = step_autoreset(
         c.env, reset_key, tab.env_state, action, c.env_params
     )
     done = terminated | truncated
     # final_obs is still this episode's: its aim. (After a strike the puck has moved, but a
     # terminal next state is never bootstrapped from.)
-    her = None
-    if c.config.task.her_prob > 0:  # a goal run's strike, for hindsight relabelling
-        her = jnp.concatenate([info["achieved_goal"], jnp.stack([info["strike"], info["crosses"]]
-                                                                ).astype(jnp.float32),
-                               info["puck_vel_after"], info["strike_pos"]])
     stored = transition(c, x, action, reward, c.store(info["final_obs"], tab.aim), terminated,
-                        done=done, guided=lead, teacher=teacher, her=her)
+                        done=done, guided=tab.guided, teacher=teacher)
     episode_return = tab.episode_return + reward
     new_guided = jax.random.bernoulli(guide_key, hp.eps_p)
-    guided = jnp.where(done, new_guided, tab.guided)
-    plan = tab.plan
-    if plan is not None:  # the oracle's guided episodes start on its layouts
-        obs, env_state, s_plan = c.guide.start(guide_key, obs, env_state, done & new_guided)
-        plan = jnp.where(done, s_plan, plan)
+    # the oracle's guided episodes start on its layouts
+    obs, env_state, plan = c.guide.restart(guide_key, obs, env_state, tab.plan, done, new_guided)
     new_tab = Table(
         env_state=env_state,
         obs=obs,
         ou=jax.tree.map(lambda x: jnp.where(done, 0.0, x), ou),
-        guided=guided,
+        guided=jnp.where(done, new_guided, tab.guided),
         episode_return=jnp.where(done, 0.0, episode_return),
         plan=plan,
         aim=tab.aim,  # the next episode's, where one started: step_tables searches it
     )
     # a goal run counts goals scored with the goal's skill
     out = dict(done=done, ret=episode_return, goal=info.get("is_success", info["goal"]))
-    if horizon is not None:  # the jump start scores the learner's own (unguided) episodes
-        out["guided"] = tab.guided
     return new_tab, stored, out
-
-
-def new_aims(c: Components, tab: Table, done, params):
-    """The aim of each table that starts a new episode; the search runs only at a step where
-    some table's episode ended (a cond over all the tables: under an outer vmap over seeds it
-    becomes a select, which searches at every step, once)."""
-    search = c.search_aim if c.config.loop.num_envs == 1 else jax.vmap(c.search_aim, (0, None))
-    return jax.lax.cond(jnp.any(done),
-                        lambda: jnp.where(done, search(tab.env_state, params), tab.aim),
-                        lambda: tab.aim)
 
 
 def step_tables(c: Components, ts: TrainState, hp: HParams, epsilon):
     """Every table's step and its store: (tables', buffer', the tables' next keys, the
     learner's sampling key, per-step outputs)."""
-    num_envs = c.config.loop.num_envs
-    horizon = None if ts.jump is None else ts.jump.horizon
-    if num_envs == 1:
-        key, act_key, sample_key, reset_key, guide_key = jax.random.split(ts.key, 5)
-        tab, stored, out = table_step(c, ts.tables, ts.learner.params, hp, epsilon, act_key,
-                                      reset_key, guide_key, horizon=horizon)
-        buf = c.buffer.add(ts.buffer, stored)
-    else:
-        keys = jax.vmap(lambda k: jax.random.split(k, 5))(ts.key)
-        key, sample_key = keys[:, 0], keys[0, 2]  # the learner draws from table 0's key
-        rank = jnp.arange(num_envs, dtype=jnp.float32) / (num_envs - 1)
-        scale = jnp.exp(-hp.explore_spread * rank)
-        tab, stored, out = jax.vmap(
-            partial(table_step, c), in_axes=(0, None, None, None, 0, 0, 0, 0, None)
-        )(ts.tables, ts.learner.params, hp, epsilon, keys[:, 1], keys[:, 3], keys[:, 4], scale,
-          horizon)
-        buf = c.buffer.add_batch(ts.buffer, stored)
-    if c.search_aim is not None:
-        tab = tab.replace(aim=new_aims(c, tab, out["done"], ts.learner.params))
+    key, act_key, sample_key, reset_key, guide_key = c.layout.step_keys(ts.key)
+    tab, stored, out = c.layout.over(partial(table_step, c), (0, None, None, None, 0, 0, 0))(
+        ts.tables, ts.learner.params, hp, epsilon, act_key, reset_key, guide_key)
+    buf = c.layout.add(ts.buffer, stored)
+    tab = tab.replace(aim=c.renew_aims(tab, out["done"]))
     return tab, buf, key, sample_key, out
 
 
-def loss_fn(c: Components, params, target_params, batch, discount, hp: HParams, demo_weight,
-            distilling=False):
-    """The double-DQN TD loss of a minibatch, plus `demo_weight` times the large-margin loss
-    towards the teacher's action where imitation is on (Q-filtered where config.guidance.q_filter).
-    `distilling` (traced, imitation on only): the imitation loss alone, no TD term."""
-    cfg = c.config
+def td_loss(c: Components, params, target_params, batch, discount, q_tm1):
+    """The double-DQN TD loss of a minibatch (its mean)."""
+    q_t_online = c.q_stored(params, batch.next_obs)
+    q_t_target = c.q_stored(target_params, batch.next_obs)
+    discount_t = discount * (1.0 - batch.terminated.astype(jnp.float32))
+    per_example = jax.vmap(losses.double_q_loss)(q_tm1, batch.action, batch.reward, discount_t,
+                                                 q_t_target, q_t_online)
+    return jnp.mean(per_example)
+
+
+def imitation_loss(c: Components, batch, hp: HParams, q_tm1):
+    """demo_weight times the mean imitation loss (large margin or cross-entropy, towards the
+    teacher's label) over the rows imitated."""
+    label, demo = c.labels(batch)
+    per_row = jax.vmap(c.guidance.demo_loss, in_axes=(0, 0, None))(q_tm1, label, hp.demo_margin)
+    return hp.demo_weight * jnp.sum(demo * per_row) / jnp.maximum(jnp.sum(demo), 1)
+
+
+def loss_fn(c: Components, params, target_params, batch, discount, hp: HParams):
+    """The loss of guidance.loss: the TD loss, the imitation loss alone (no TD term is
+    computed: a DAgger copy), or their sum."""
     q_tm1 = c.q_stored(params, batch.obs)
-
-    def td():
-        q_t_online = c.q_stored(params, batch.next_obs)
-        q_t_target = c.q_stored(target_params, batch.next_obs)
-        discount_t = discount * (1.0 - batch.terminated.astype(jnp.float32))
-        huber = float(cfg.network.huber_delta) or None
-        per_example = jax.vmap(lambda *a: losses.double_q_loss(*a, huber_delta=huber))(
-            q_tm1, batch.action, batch.reward, discount_t, q_t_target, q_t_online
-        )
-        return jnp.mean(per_example)
-
-    if cfg.guidance.imitation == "off":
-        return td()
-    # the teacher's action must beat the others by a margin: on its own (guided) steps, whose
-    # action it was, or on every step, by its stored label
-    if cfg.guidance.imitation == "guided":
-        label, demo = batch.action, batch.guided.astype(jnp.float32)
-    else:
-        label, demo = batch.teacher, jnp.ones_like(batch.reward)
-    if batch.her is not None:  # a relabelled row's label is its original goal's: not imitated
-        demo = demo * (1.0 - batch.her.astype(jnp.float32))
-    if cfg.guidance.q_filter:
-        q_critic = c.q_stored(target_params, batch.obs)
-        demo = demo * jax.vmap(losses.q_filter)(q_critic, q_tm1, label)
-    one = (partial(losses.large_margin_loss, margin=hp.demo_margin)
-           if cfg.guidance.demo_loss == "margin" else losses.cross_entropy_loss)
-    per_row = jax.vmap(one)(q_tm1, label)
-    imitate = demo_weight * jnp.sum(demo * per_row) / jnp.maximum(jnp.sum(demo), 1)
-    # In the distillation phase the TD term is not computed: a cond, which one seed's
-    # program (the runner does not vmap a batch of one) branches on, and a batch of seeds
-    # turns into a select of both.
-    return jax.lax.cond(distilling, lambda: jnp.float32(0.0), td) + imitate
-
-
-def relabel(c: Components, win: replay.Transition, last, key):
-    """Hindsight relabelling (HER, Andrychowicz et al. 2017) of sampled windows [B, n]: a window
-    whose episode ends inside it with a strike (at `last` [B]) is, with probability
-    config.task.her_prob, given that strike's achieved goal in every observation, and the strike's
-    reward becomes the one it earns against that goal (`goals.goal_reward`, the reward
-    `compute_reward` gives). Returns (windows, relabelled [B] bool)."""
-    rows = jnp.arange(last.shape[0])
-    end = win.her[rows, last]
-    eligible = win.terminated[rows, last] & (end[:, 2] > 0.5)
-    chosen = eligible & (jax.random.uniform(key, last.shape) < c.config.task.her_prob)
-    new_goal = end[:, :2]
-
-    def regoal(obs):
-        goal = jnp.where(chosen[:, None, None], new_goal[:, None, :], obs[..., -2:])
-        return obs.at[..., -2:].set(goal)
-
-    strike_r = jax.vmap(goals_lib.goal_reward, in_axes=(0, 0, 0, 0, 0, 0, None))(
-        new_goal, new_goal, end[:, 2] > 0.5, end[:, 3] > 0.5, end[:, 4:6], end[:, 6:8],
-        c.env_params.env)
-    reward = win.reward.at[rows, last].set(jnp.where(chosen, strike_r, win.reward[rows, last]))
-    return win.replace(obs=regoal(win.obs), next_obs=regoal(win.next_obs), reward=reward), chosen
+    if c.config.guidance.loss == "imitation":
+        return imitation_loss(c, batch, hp, q_tm1)
+    td = td_loss(c, params, target_params, batch, discount, q_tm1)
+    if c.config.guidance.loss == "td":
+        return td
+    return td + imitation_loss(c, batch, hp, q_tm1)
 
 
 def sample_batch(c: Components, buf, key, discount):
     """A minibatch and its discount. With n-step targets: the window's first transition with
     its reward replaced by the n-step return, the bootstrap obs, and a discount that already
     holds gamma^m (1 - terminated); `terminated` is then False so loss_fn keeps that discount.
-    With hindsight relabelling (config.task.her_prob) the batch's `her` marks the rows relabelled;
-    with config.task.mirror_prob that fraction of its rows is turned over (`skills.mirror_rows`)."""
-    if c.config.task.mirror_prob > 0:  # (the key is split only then: other runs keep their bits)
-        key, mirror_key = jax.random.split(key)
-        batch, disc = _sample_batch(c, buf, key, discount)
-        chosen = jax.random.uniform(mirror_key, batch.reward.shape) < c.config.task.mirror_prob
-        return skills.mirror_rows(batch, chosen), disc
-    return _sample_batch(c, buf, key, discount)
-
-
-def _sample_batch(c: Components, buf, key, discount):
+    Then the study's augmentation, if any (`c.augment`)."""
+    key, augment_key = c.augment.split(key)
     n_step = c.config.replay.n_step
-    her = c.config.task.her_prob > 0
-    if her:
-        key, her_key = jax.random.split(key)
     if n_step == 1:
-        batch = c.buffer.sample(buf, key)
-        if not her:
-            return batch, discount
-        win = jax.tree.map(lambda x: x[:, None], batch)
-        win, chosen = relabel(c, win, jnp.zeros(batch.reward.shape, jnp.int32), her_key)
-        return jax.tree.map(lambda x: x[:, 0], win).replace(her=chosen), discount
+        return c.augment.apply(c.buffer.sample(buf, key), augment_key), discount
     win = c.buffer.sample_windows(buf, key, n_step, c.config.loop.num_envs)
-    chosen = None
-    if her:
-        _, _, last = jax.vmap(losses.n_step_return, in_axes=(0, 0, 0, None))(
-            win.reward, win.terminated, win.done, discount)
-        win, chosen = relabel(c, win, last, her_key)
     g, disc, last = jax.vmap(losses.n_step_return, in_axes=(0, 0, 0, None))(
         win.reward, win.terminated, win.done, discount
     )
@@ -701,32 +639,27 @@ def _sample_batch(c: Components, buf, key, discount):
         next_obs=win.next_obs[rows, last], terminated=jnp.zeros_like(win.terminated[:, 0]),
         guided=None if win.guided is None else win.guided[:, 0],
         teacher=None if win.teacher is None else win.teacher[:, 0],
-        her=chosen,
     )
-    return batch, disc
+    return c.augment.apply(batch, augment_key), disc
 
 
-def sgd_step(c: Components, params, target_params, opt_state, buf, hp: HParams, key,
-             demo_weight, distilling=False):
+def sgd_step(c: Components, params, target_params, opt_state, buf, hp: HParams, key):
     """One gradient step on a fresh minibatch: (params', opt_state', loss)."""
     batch, discount = sample_batch(c, buf, key, hp.discount)
     loss, grads = jax.value_and_grad(partial(loss_fn, c))(params, target_params, batch,
-                                                          discount, hp, demo_weight, distilling)
+                                                          discount, hp)
     updates, opt_state = c.optimizer.update(grads, opt_state, params)
     return optax.apply_updates(params, updates), opt_state, loss
 
 
 def learn(c: Components, learner: Learner, buf, hp: HParams, key, env_steps, episodes):
     """updates_per_step gradient steps, each followed by the target schedule's check:
-    (learner', mean loss). The learning rate is scaled towards lr_end over the run, and the
-    imitation weight faded over demo_fade_steps; before distill_steps only imitation is learnt."""
+    (learner', mean loss). The learning rate is scaled towards lr_end over the run."""
     cfg = c.config
-    demo_weight = schedules.fading_weight(env_steps, hp.demo_weight, hp.demo_fade_steps)
-    distilling = env_steps < hp.distill_steps
 
     def one(lrn: Learner, k):
         params, opt_state, loss = sgd_step(c, lrn.params, lrn.target_params, lrn.opt_state, buf,
-                                           hp, k, demo_weight, distilling)
+                                           hp, k)
         updates = lrn.updates + 1
         counter = updates if cfg.loop.target_unit == "updates" else episodes
         target, do_copy = schedules.target_update(lrn.target, counter, hp.target_growth,
@@ -742,7 +675,8 @@ def learn(c: Components, learner: Learner, buf, hp: HParams, key, env_steps, epi
     learner = learner.replace(opt_state=learner.opt_state._replace(hyperparams=hyper))
     if cfg.loop.updates_per_step == 1:
         return one(learner, key)
-    learner, loss = jax.lax.scan(one, learner, jax.random.split(key, cfg.loop.updates_per_step))
+    learner, loss = jax.lax.scan(one, learner,
+                                 jax.random.split(key, cfg.loop.updates_per_step))
     return learner, jnp.mean(loss)
 
 
@@ -758,20 +692,14 @@ def train_step(c: Components, ts: TrainState, hp: HParams):
     # A cond: one seed's program (the runner does not vmap a batch of one) skips the update and
     # the copies a select would make of the parameters and optimiser state at every step; under
     # vmap it becomes that select, with the same bits (tests/reference/one_table.py's test runs
-    # both).
-    learning = env_steps >= cfg.loop.learning_starts
-    if cfg.loop.learning_starts_episodes:
-        learning = learning & (episodes >= cfg.loop.learning_starts_episodes)
+    # both). learning_starts_episodes = 0 makes the second condition true from the start.
+    learning = (env_steps >= cfg.loop.learning_starts) & (
+        episodes >= cfg.loop.learning_starts_episodes)
     learner, loss = jax.lax.cond(
         learning, lambda: learn(c, ts.learner, buf, hp, sample_key, ts.env_steps, episodes),
         lambda: (ts.learner, jnp.float32(0.0)))
-    jump = ts.jump
-    if jump is not None:
-        own = out["done"] & ~out.pop("guided")
-        jump = jump.replace(total=jump.total + jnp.sum(jnp.where(own, out["ret"], 0.0)),
-                            count=jump.count + jnp.sum(own).astype(jnp.int32))
     ts = TrainState(learner=learner, tables=tab, buffer=buf, key=key, env_steps=env_steps,
-                    episodes=episodes, jump=jump)
+                    episodes=episodes)
     out = dict(**out, loss=jnp.where(learning, loss, 0.0), learning=learning,
                bad=learning & ~jnp.isfinite(loss), step=env_steps, epsilon=epsilon)
     return ts, out
@@ -781,8 +709,6 @@ def run_chunk(c: Components, ts: TrainState, hp: HParams):
     """config.scan_steps train steps under one `lax.scan`, and their summary."""
     ts, out = jax.lax.scan(lambda s, _: train_step(c, s, hp), ts, None,
                            length=c.config.scan_steps)
-    if ts.jump is not None:
-        ts = ts.replace(jump=jump_update(ts.jump, hp.jump_step, hp.jump_tolerance))
     metrics = ChunkMetrics(**summarize_chunk(out), epsilon=out["epsilon"][-1],
                            target_period=ts.learner.target.period,
                            target_copies=ts.learner.target.copies)

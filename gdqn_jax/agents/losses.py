@@ -86,17 +86,6 @@ def cross_entropy_loss(q: jax.Array, a_e: jax.Array) -> jax.Array:
     return -jax.nn.log_softmax(q)[a_e]
 
 
-def q_filter(q_critic: jax.Array, q_online: jax.Array, a_e: jax.Array) -> jax.Array:
-    """The Q-filter (Nair et al. 2018) of one labelled state: 1.0 where the critic values the
-    teacher's action above the learner's own greedy one, Q'(s, a_E) > Q'(s, argmax_a Q(s, a)),
-    else 0.0 (also where the two are the same action: the teacher is already followed). The
-    margin loss then pulls only towards a teacher the critic still believes, and leaves a learner
-    that has found better. q_critic, q_online: [num_actions]; a_e: int scalar. No gradient."""
-    chex.assert_rank([q_critic, q_online, a_e], [1, 1, 0])
-    own = jnp.argmax(q_online)
-    return jax.lax.stop_gradient((q_critic[a_e] > q_critic[own]).astype(q_critic.dtype))
-
-
 def double_q_td_error(
     q_tm1: jax.Array,
     a_tm1: jax.Array,

@@ -56,6 +56,8 @@ def check(data: Any, where: str, algo: str = "gdqn") -> dict[str, dict[str, Any]
             raise ValueError(f"{where}: section {section!r} must be an object of name: value")
         valid = _names(section, algo)
         for name in values:
+            if (section, name) == ("hparams", "distill_steps"):
+                continue  # the old spelling of loss=imitation, read by the caller
             if name in RETIRED and name not in valid:
                 raise ValueError(f"{where}: section {section!r}: {retired_message(name)}")
             if name not in valid:

@@ -49,10 +49,6 @@ class Transition:
     guided: Any = None
     # int32: the teacher's action in obs, whoever acted. Stored only for imitation on every step.
     teacher: Any = None
-    # float32 [8]: a goal run's strike, for hindsight relabelling (TrainConfig.her_prob): its
-    # achieved goal [y*, first wall], strike, crosses, the puck's velocity after it and where it
-    # lay (`goals.goal_reward`'s inputs). In a sampled batch: the rows relabelled (bool).
-    her: Any = None
 
 
 @dataclasses.dataclass(frozen=True)

@@ -164,7 +164,6 @@ def make_goal_q_network(config, params: GoalParams):
     net = GoalQNetwork(features=goal_features(config.network.features, env_params),
                        env_params=env_params, learned=config.network.features == "learned_aim",
                        hidden=tuple(config.network.hidden),
-                       layer_norm=bool(config.network.layer_norm),
                        aim_symmetric=bool(config.network.aim_symmetric))
     return net, net.apply
 

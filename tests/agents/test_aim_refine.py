@@ -1,6 +1,7 @@
-"""The refined learned aim (`aim_refine`): the flown returns it is fitted to, its pieces by hand,
-an offset network that finds the side that pays, a puck where the searched aim's margin costs,
-and the trainer's teacher flying the refined aim."""
+"""The refinement of a learned aim by its flown strikes (`learned_aim.fit_offset`, a library
+piece since the trainer's aim_refine option was retired): the flown returns it is fitted to,
+its pieces by hand, an offset network that finds the side that pays, and a puck where the
+searched aim's margin costs."""
 
 from __future__ import annotations
 
@@ -9,11 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gdqn_jax import cli
 from gdqn_jax.agents import learned_aim
 from gdqn_jax.env.params import make_params
 from gdqn_jax.env.rollout import OnState, rollout
-from gdqn_jax.env.state import state_from_obs
 from gdqn_jax.env.strike import StrikeEnv
 from gdqn_jax.teachers import aimed
 
@@ -82,75 +81,6 @@ def test_the_flown_returns_are_the_rollouts_and_beat_the_searched_aim_where_its_
     assert best - flown[centre] > 10.0, (best, flown[centre])  # measured: about 50 of some 600
 
 
-@pytest.fixture
-def no_fits(monkeypatch):
-    # the subject is the trainer's use of the two networks, not their fits: the aim network
-    # keeps its initial weights, and the flown returns are a landscape that asks for +0.6 deg
-    def fake_returns(pucks, theta, offsets, params, goal_bonus=0.0):
-        return 600.0 - 5e4 * (offsets[None, :] - np.deg2rad(0.6)) ** 2 + 0.0 * pucks[:, :1]
-
-    monkeypatch.setattr(learned_aim, "fit_aim", lambda key, w, *args, **kwargs: w)
-    monkeypatch.setattr(learned_aim, "flown_returns", fake_returns)
-    for name, value in (("REFINE_PUCKS", 64), ("REFINE_STEPS", 50), ("FIT_BATCH", 16)):
-        monkeypatch.setattr(learned_aim, name, value)
-
-
-SETS = ["features=learned_aim", "teacher=aimed", "aim_search=modes", "aim_goal_bonus=100",
-        "aim_refine=1", "imitation=every", "demo_loss=ce", "eps_p=0.5", "num_envs=2",
-        "chunk_steps=120", "buffer_size=240", "batch_size=16", "learning_starts=32",
-        "hidden=16,16", "num_eval_layouts=2", "max_steps_in_episode=60"]
-
-
-@pytest.mark.integration
-def test_a_refine_run_flies_the_refined_aim_and_plays_its_network_and_its_controller(
-        no_fits, tmp_path, capsys):
-    from gdqn_jax import runs
-    from gdqn_jax.env.params import fixed_layouts
-    from gdqn_jax.policy import controller_policy, load_policy, play
-    from gdqn_jax.runner import RunSpec, build
-
-    out = tmp_path / "run"
-    assert cli.main(["train", "--total-steps", "240", *[a for s in SETS for a in ("--set", s)],
-                     "--no-progress", "--no-gif", "--no-plot", "--out", str(out)]) == 0
-    spec = RunSpec.from_json(runs.read_json(out / "config.json"))
-    prog = build(spec)
-    template = prog["init"](prog["keys"], prog["hparams"])  # (compiled by the run: cached)
-    ts = jax.tree.map(lambda x: x[0], runs.load_checkpoint(out, template)[0])
-    assert int(ts.episodes) >= 1  # episodes ended, and new ones began with their own aims
-    nets = ts.params["params"]
-    w, off = nets["aim"], nets["aim_offset"]
-
-    def fitted(puck, offset=off):
-        return learned_aim.fitted_aim(w, puck, PARAMS, offset)
-
-    # each table's carried aim is the two networks' aim of its puck (the same function in
-    # another program: equal to a few units in the last place), which the offset moved
-    puck = ts.tables.env_state.puck_pos
-    np.testing.assert_allclose(ts.tables.aim, fitted(puck), rtol=1e-6)
-    assert not np.array_equal(np.asarray(ts.tables.aim), np.asarray(fitted(puck, None)))
-    # both networks stay as fitted: the learner's equal the target's (copied at the start)
-    for name in ("aim", "aim_offset"):
-        same = jax.tree.map(np.array_equal, nets[name], ts.target_params["params"][name])
-        assert all(jax.tree.leaves(same)), name
-    # every stored label is the controller's action towards its step's refined aim
-    data = jax.tree.map(np.asarray, ts.buffer.data)
-    theta = fitted(jnp.stack([data.obs[:, 4], data.obs[:, 6]], -1))
-    again = jax.jit(jax.vmap(lambda o, t: aimed.aimed_teacher_action(
-        state_from_obs(o), PARAMS, 100.0, t)))(data.obs, theta)
-    np.testing.assert_array_equal(data.teacher, again)
-    assert data.guided.any() and (~data.guided).any()
-    # loaded, the Q-network replays the run's evaluation; the controller flies the refined aim
-    pol = load_policy(out)
-    row = runs.read_csv(out / "metrics.csv")[-1]
-    left = fixed_layouts("paper")["left"]
-    assert runs.format_value(np.float32(play(pol, left).ret)) == row["eval_left_return"]
-    flown = play(controller_policy(pol), left)
-    capsys.readouterr()
-    assert cli.main(["play", str(out), "--controller", "--layout", "left"]) == 0
-    said = capsys.readouterr().out
-    assert "the refined controller" in said and f"return {flown.ret:.4f}," in said
-
-
 def test_the_controller_of_a_run_without_a_learned_aim_is_refused(tmp_path):
     from gdqn_jax.policy import controller_policy
 
@@ -160,16 +90,3 @@ def test_the_controller_of_a_run_without_a_learned_aim_is_refused(tmp_path):
 
     with pytest.raises(ValueError, match="not a features=learned_aim run"):
         controller_policy(Fake())
-
-
-@pytest.mark.parametrize("sets", [
-    ["aim_refine=1"],  # the paper's raw input
-    ["aim_refine=1", "features=learned_aim", "teacher=paper"],
-    ["aim_refine=2", "features=learned_aim", "teacher=aimed"],
-])
-def test_a_bad_refine_setting_exits_2_naming_it(tmp_path, capsys, sets):
-    out = tmp_path / "run"
-    argv = ["train", "--out", str(out)] + [x for s in sets for x in ("--set", s)]
-    assert cli.main(argv) == 2
-    assert "aim_refine" in capsys.readouterr().err
-    assert not out.exists()

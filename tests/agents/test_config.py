@@ -46,7 +46,7 @@ def test_the_choices_spelt_here_are_the_implementations_own():
 
 
 @pytest.mark.parametrize("group, named", [
-    (TaskConfig(her_prob=0.5), "task.her_prob"),
+    (TaskConfig(mirror_prob=0.5), "task.mirror_prob"),
     (LoopConfig(total_steps=150, chunk_steps=100), "loop.total_steps"),
     (LoopConfig(target_unit="hours"), "loop.target_unit"),
     (ReplayConfig(batch_size=10, buffer_size=5), "replay.batch_size"),

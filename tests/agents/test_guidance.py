@@ -1,15 +1,19 @@
-"""Ways for the learner to lean on its teacher less: the Q-filter on the margin loss, a fading
-imitation weight, the distillation phase and the jump start, by hand and through the trainer."""
+"""What the learner learns from its teacher (guidance.loss, guidance.imitation, demo_loss): the
+imitation loss by hand, alone (a DAgger copy, no TD term) or with the TD loss, and through the
+trainer; and the retired ways to lean on the teacher less, refused by name."""
 
 from __future__ import annotations
+
+import json
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gdqn_jax import cli
-from gdqn_jax.agents import losses, replay, schedules
+from gdqn_jax import cli, runs
+from gdqn_jax.agents import replay
+from gdqn_jax.agents.config import RETIRED
 from gdqn_jax.agents.gdqn import (
     TrainConfig,
     loss_fn,
@@ -21,19 +25,8 @@ from gdqn_jax.env import StrikeEnv, make_params
 
 ENV, PARAMS = StrikeEnv(), make_params("paper")
 CFG = TrainConfig.from_settings(total_steps=120, chunk_steps=60, buffer_size=240, batch_size=8,
-                                hidden=(8,),
-                  learning_starts=40, num_eval_layouts=2, imitation="every")
-
-
-def test_the_q_filter_by_hand():
-    # row 0: the critic values the teacher's action 2 at 5 over the learner's greedy 0 at 3: kept
-    # row 1: the critic prefers the learner's greedy action (4 against 1): dropped
-    # row 2: the teacher's action is the learner's greedy one: dropped
-    q_critic = jnp.asarray([[3.0, 0.0, 5.0], [4.0, 0.0, 1.0], [0.0, 2.0, 1.0]])
-    q_online = jnp.asarray([[9.0, 0.0, 1.0], [9.0, 0.0, 1.0], [0.0, 9.0, 1.0]])
-    label = jnp.asarray([2, 2, 1])
-    keep = jax.vmap(losses.q_filter)(q_critic, q_online, label)
-    np.testing.assert_array_equal(keep, [1.0, 0.0, 0.0])
+                                hidden=(8,), learning_starts=40, num_eval_layouts=2,
+                                imitation="every")
 
 
 def _fake_q(params, obs):
@@ -41,126 +34,82 @@ def _fake_q(params, obs):
     return params["q"][obs[..., 0].astype(jnp.int32)]
 
 
-def test_only_the_filtered_rows_count_in_the_loss():
-    c = make_components(CFG.with_settings(q_filter=True), ENV, PARAMS)
-    c = c._replace(q_stored=_fake_q)
-    c_off = make_components(CFG.with_settings(imitation="off"), ENV, PARAMS)
-    c_off = c_off._replace(q_stored=_fake_q)
-    online = {"q": jnp.asarray([[9.0, 0.0, 1.0], [9.0, 0.0, 1.0], [0.0, 9.0, 1.0]])}
-    target = {"q": jnp.asarray([[3.0, 0.0, 5.0], [4.0, 0.0, 1.0], [0.0, 2.0, 1.0]])}
-    obs = jnp.asarray([[0.0], [1.0], [2.0]])
-    batch = replay.Transition(obs=obs, action=jnp.asarray([0, 0, 1]),
-                              reward=jnp.zeros(3), next_obs=obs,
-                              terminated=jnp.asarray([True, True, True]),
-                              teacher=jnp.asarray([2, 2, 1]))
-    hp = make_hparams("gdqn", demo_margin=0.5)
-    with_filter = loss_fn(c, online, target, batch, 0.99, hp, jnp.float32(2.0))
-    plain = loss_fn(c_off, online, target, batch.replace(teacher=None), 0.99, hp,
-                    jnp.float32(2.0))
-    # only row 0 counts: max_a [Q + 0.5 (a != 2)] - Q[2] = max(9.5, 0.5, 1) - 1 = 8.5, weight 2
-    np.testing.assert_allclose(with_filter - plain, 2.0 * 8.5, rtol=1e-6)
+ONLINE = {"q": jnp.asarray([[9.0, 0.0, 1.0], [9.0, 0.0, 1.0], [0.0, 9.0, 1.0]])}
+OBS = jnp.asarray([[0.0], [1.0], [2.0]])
+BATCH = replay.Transition(obs=OBS, action=jnp.asarray([0, 0, 1]),
+                          reward=jnp.asarray([100.0, -50.0, 7.0]), next_obs=OBS,
+                          terminated=jnp.asarray([True, True, True]),
+                          teacher=jnp.asarray([2, 2, 1]))
 
 
-def test_the_distillation_phase_keeps_the_imitation_loss_alone():
-    """distilling: the margin term of the loss by hand, and none of the TD term."""
-    c = make_components(CFG, ENV, PARAMS)._replace(q_stored=_fake_q)
-    online = {"q": jnp.asarray([[9.0, 0.0, 1.0], [9.0, 0.0, 1.0], [0.0, 9.0, 1.0]])}
-    obs = jnp.asarray([[0.0], [1.0], [2.0]])
-    batch = replay.Transition(obs=obs, action=jnp.asarray([0, 0, 1]),
-                              reward=jnp.asarray([100.0, -50.0, 7.0]), next_obs=obs,
-                              terminated=jnp.asarray([True, True, True]),
-                              teacher=jnp.asarray([2, 2, 1]))
-    hp = make_hparams("gdqn", demo_margin=0.5)
-    distil = loss_fn(c, online, online, batch, 0.99, hp, jnp.float32(2.0), jnp.bool_(True))
-    both = loss_fn(c, online, online, batch, 0.99, hp, jnp.float32(2.0), jnp.bool_(False))
-    # margins: rows 0 and 1 max(9.5, 0.5, 1) - 1 = 8.5; row 2 (label 1, greedy 1) 0; mean 17/3
-    np.testing.assert_allclose(distil, 2.0 * 17.0 / 3.0, rtol=1e-6)
-    assert float(both) > float(distil) + 100  # the TD errors of 91, 59 and 2 join
+def _loss(loss, **sets):
+    c = make_components(CFG.with_settings(loss=loss, **sets), ENV, PARAMS)
+    hp = make_hparams("gdqn", demo_margin=0.5, demo_weight=2.0)
+    return float(loss_fn(c._replace(q_stored=_fake_q), ONLINE, ONLINE, BATCH, 0.99, hp))
+
+
+def test_each_loss_by_hand():
+    # margins: rows 0 and 1 max(9.5, 0.5, 1) - 1 = 8.5; row 2 (label 1, greedy 1) 0; weight 2
+    imitation = 2.0 * 17.0 / 3.0
+    # TD errors at terminals: r - Q(s, a) = 100 - 9, -50 - 9, 7 - 9
+    td = np.mean(0.5 * np.asarray([91.0, -59.0, -2.0]) ** 2)
+    np.testing.assert_allclose(_loss("imitation"), imitation, rtol=1e-6)
+    np.testing.assert_allclose(_loss("td+imitation"), td + imitation, rtol=1e-6)
+    np.testing.assert_allclose(_loss("td", imitation="off"), td, rtol=1e-6)
 
 
 def test_the_cross_entropy_imitation_loss_by_hand():
     """demo_loss=ce: -log softmax(Q)[label] on each labelled row, weighted as the margin is."""
-    c = make_components(CFG.with_settings(demo_loss="ce"), ENV, PARAMS)
+    c = make_components(CFG.with_settings(demo_loss="ce", loss="imitation"), ENV, PARAMS)
     c = c._replace(q_stored=_fake_q)
     online = {"q": jnp.asarray([[0.0, 0.0, np.log(2.0)], [0.0, 0.0, 0.0], [0.0, 9.0, 1.0]])}
     obs = jnp.asarray([[0.0], [1.0]])
     batch = replay.Transition(obs=obs, action=jnp.asarray([0, 0]), reward=jnp.zeros(2),
                               next_obs=obs, terminated=jnp.asarray([True, True]),
                               teacher=jnp.asarray([2, 1]))
-    hp = make_hparams("gdqn")
-    got = loss_fn(c, online, online, batch, 0.99, hp, jnp.float32(3.0), jnp.bool_(True))
+    hp = make_hparams("gdqn", demo_weight=3.0)
+    got = loss_fn(c, online, online, batch, 0.99, hp)
     # row 0: softmax of (0, 0, log 2) gives the label 2 / 4; row 1: 1 / 3; mean, weight 3
     np.testing.assert_allclose(got, 3.0 * (np.log(2.0) + np.log(3.0)) / 2, rtol=1e-6)
 
 
-def test_a_distillation_phase_learns_the_labels_and_ends_on_time():
-    """Through the trainer: a phase longer than the run changes the updates (no TD term), and
-    one that ends before the first update is no phase, bit for bit."""
-    trainer = make_train(CFG, ENV, PARAMS)
-    chunk = jax.jit(trainer.run_chunk)
-    out = {}
-    for steps in (0, 1, 10**6):
-        hp = make_hparams("gdqn", eps_p=0.5, demo_weight=1.0, distill_steps=steps)
-        out[steps] = chunk(trainer.init(jax.random.key(2), hp), hp)
-    for a, b in zip(jax.tree.leaves(out[0]), jax.tree.leaves(out[1]),
-                    strict=True):
-        np.testing.assert_array_equal(_bits(a), _bits(b))
-    assert any(not np.array_equal(a, b) for a, b in zip(
-        jax.tree.leaves(out[0][0].params), jax.tree.leaves(out[10**6][0].params), strict=True))
+def test_an_imitation_only_program_computes_no_td_term():
+    """loss=imitation is its own program, with no traced cond: its gradient step never reads
+    the next observation (the TD target's input); td+imitation's does."""
+    hp = make_hparams("gdqn", demo_margin=0.5)
+
+    def next_obs_grad(loss):
+        c = make_components(CFG.with_settings(loss=loss), ENV, PARAMS)._replace(q_stored=_fake_q)
+        def f(online):
+            return loss_fn(c, online, online, BATCH.replace(next_obs=OBS + 1.0), 0.99, hp)
+        jaxpr = str(jax.make_jaxpr(f)(ONLINE))
+        # the table row the next observation picks (rows 1 and 2) takes gradient only via TD
+        return jaxpr, np.asarray(jax.grad(f)(ONLINE)["q"])
+
+    jaxpr, grad = next_obs_grad("imitation")
+    assert "cond" not in jaxpr
+    _, grad_td = next_obs_grad("td+imitation")
+    assert not np.array_equal(grad, grad_td)
 
 
-@pytest.mark.parametrize("step, expect", [(0, 10.0), (25, 7.5), (50, 5.0), (100, 0.0),
-                                          (150, 0.0)])
-def test_the_fading_weight_at_chosen_steps(step, expect):
-    np.testing.assert_allclose(schedules.fading_weight(step, 10.0, 100.0), expect, rtol=1e-6)
-
-
-def test_no_fading_keeps_the_weight_exactly():
-    assert schedules.fading_weight(10**6, 10.0, 0.0) == np.float32(10.0)
-
-
-def _bits(x):
-    return np.asarray(jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
-                      else x)
-
-
-def test_a_weight_faded_before_learning_starts_is_a_zero_weight_bit_for_bit():
-    trainer = make_train(CFG, ENV, PARAMS)
-    chunk = jax.jit(trainer.run_chunk)
-    out = {}
-    for name, weight, fade in (("zero", 0.0, 0.0), ("faded", 1.0, 1.0)):
-        hp = make_hparams("gdqn", eps_p=0.5, demo_weight=weight, demo_fade_steps=fade)
-        out[name] = chunk(trainer.init(jax.random.key(2), hp), hp)
-    for a, b in zip(jax.tree.leaves(out["zero"]), jax.tree.leaves(out["faded"]), strict=True):
-        np.testing.assert_array_equal(_bits(a), _bits(b))
-    assert float(out["zero"][1].loss) > 0
-
-
-def test_the_q_filter_runs_in_the_trainer_and_changes_the_updates():
+def test_the_loss_changes_the_trainers_updates():
     hp = make_hparams("gdqn", eps_p=0.5)
-    outs = []
-    for q_filter in (False, True):
-        trainer = make_train(CFG.with_settings(q_filter=q_filter), ENV, PARAMS)
+    params = {}
+    for loss in ("imitation", "td+imitation"):
+        trainer = make_train(CFG.with_settings(loss=loss), ENV, PARAMS)
         ts, m = jax.jit(trainer.run_chunk)(trainer.init(jax.random.key(2), hp), hp)
         assert np.isfinite(float(m.loss)) and int(ts.updates) > 0
-        outs.append(ts)
-    diff = [not np.array_equal(a, b) for a, b in zip(jax.tree.leaves(outs[0].params),
-                                                     jax.tree.leaves(outs[1].params), strict=True)]
-    assert any(diff)
+        params[loss] = jax.tree.leaves(ts.params)
+    assert any(not np.array_equal(a, b) for a, b in zip(*params.values(), strict=True))
 
 
 @pytest.mark.parametrize("sets, named", [
-    (["imitation=every", "demo_fade_steps=-1"], "HParams.demo_fade_steps"),
-    (["q_filter=1"], "TrainConfig.guidance.q_filter"),
-    (["imitation=every", "q_filter=2"], "--set q_filter='2': must be 0 or 1"),
     (["imitation=always"], "TrainConfig.guidance.imitation"),
-    (["jump_start=1", "jump_horizon=-1"], "HParams.jump_horizon"),
-    (["jump_start=1", "jump_tolerance=2"], "HParams.jump_tolerance"),
-    (["jump_start=3"], "--set jump_start='3': must be 0 or 1"),
-    (["imitation=every", "distill_steps=-5"], "HParams.distill_steps"),
-    (["distill_steps=1000"], "HParams.distill_steps: a distillation phase"),
     (["imitation=every", "demo_loss=hinge"], "TrainConfig.guidance.demo_loss"),
     (["teacher=aimed", "aim_search=fine"], "TrainConfig.guidance.aim_search"),
+    (["loss=imitation"], "TrainConfig.guidance.loss"),  # no labelled rows
+    (["imitation=every", "loss=td"], "TrainConfig.guidance.loss"),
+    (["imitation=every", "loss=dagger"], "TrainConfig.guidance.loss"),
 ])
 def test_a_bad_guidance_setting_exits_2_naming_it(tmp_path, capsys, sets, named):
     out = tmp_path / "run"
@@ -170,72 +119,80 @@ def test_a_bad_guidance_setting_exits_2_naming_it(tmp_path, capsys, sets, named)
     assert not out.exists()
 
 
-def _js(horizon, reference, total, count):
-    from gdqn_jax.agents.gdqn import JumpStart
-
-    return JumpStart(jnp.int32(horizon), jnp.float32(reference), jnp.float32(total),
-                     jnp.int32(count))
-
-
-def test_the_jump_start_rule_on_a_scripted_sequence_of_chunk_scores():
-    from gdqn_jax.agents.gdqn import jump_update
-
-    # (sum of the learner episodes' returns, their number) per chunk, tolerance 5%, step 5
-    script = [(1000.0, 2), (960.0, 2), (800.0, 2), (0.0, 0), (470.0, 1), (2000.0, 4)]
-    expect = [(60, 500.0),  # the first score is the reference; no shortening yet
-              (55, 480.0),  # 480 >= 500 - 25: shorten, 480 is the new reference
-              (55, 480.0),  # 400 < 480 - 24: hold
-              (55, 480.0),  # no learner episode: nothing changes
-              (50, 470.0),  # 470 >= 456: shorten
-              (45, 500.0)]  # 500 >= 446.5: shorten
-    js = _js(60, np.nan, 0.0, 0)
-    for (total, count), (h, ref) in zip(script, expect, strict=True):
-        js = jump_update(js.replace(total=jnp.float32(total), count=jnp.int32(count)), 5.0, 0.05)
-        assert (int(js.horizon), float(js.reference)) == (h, ref)
-        assert float(js.total) == 0.0 and int(js.count) == 0
-    # the horizon stops at 0
-    assert int(jump_update(_js(3, 100.0, 100.0, 1), 5.0, 0.05).horizon) == 0
+def test_imitation_given_alone_learns_both_losses_as_it_always_did():
+    assert TrainConfig.from_settings(imitation="every").guidance.loss == "td+imitation"
+    assert TrainConfig.from_settings(imitation=1).guidance.loss == "td+imitation"
+    assert TrainConfig.from_settings(imitation="off").guidance.loss == "td"
 
 
-JUMP = CFG.with_settings(jump_start=True, learning_starts=1000, buffer_size=1000,
-                         total_steps=120)
+@pytest.mark.parametrize("name, value", [
+    ("q_filter", "1"), ("jump_start", "1"), ("jump_horizon", "30"), ("demo_fade_steps", "1000"),
+    ("distill_steps", "1000"), ("aim_refine", "1"), ("layer_norm", "1"), ("huber_delta", "10"),
+    ("explore_spread", "1"), ("her_prob", "0.5"),
+])
+def test_a_retired_option_exits_2_saying_where_its_figures_are(tmp_path, capsys, name, value):
+    out = tmp_path / "run"
+    assert cli.main(["train", "--set", "imitation=every", "--set", f"{name}={value}",
+                     "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"{name}: retired" in err and RETIRED[name] in err
+    assert "commit" in RETIRED[name]
+    assert not out.exists()
+    # and in an option set's JSON
+    path = tmp_path / "mine.json"
+    section = "config" if name in ("q_filter", "jump_start", "aim_refine", "layer_norm",
+                                   "huber_delta", "her_prob") else "hparams"
+    path.write_text(json.dumps({section: {name: float(value)}}))
+    assert cli.main(["train", "--hparams", str(path), "--out", str(out)]) == 2
+    assert "retired" in capsys.readouterr().err
+    assert not out.exists()
 
 
-@pytest.mark.parametrize("horizon", [0, 150])
-def test_the_teacher_plays_the_jump_starts_first_steps(horizon):
-    hp = make_hparams("gdqn", eps_p=0.0, jump_horizon=horizon, epsilon_warmup=0,
-                      epsilon_end=0.5)
-    jump = make_train(JUMP, ENV, PARAMS)
-    plain = make_train(JUMP.with_settings(jump_start=False), ENV, PARAMS)
-    data = {}
-    for name, trainer in (("jump", jump), ("plain", plain)):
-        ts, _ = jax.jit(trainer.run_chunk)(trainer.init(jax.random.key(4), hp), hp)
-        data[name] = jax.tree.map(lambda x: np.asarray(x)[:60], ts.buffer.data)
-    action, teacher = data["jump"].action, data["jump"].teacher
-    if horizon:  # the whole episode is the teacher's: every stored action is its label
-        np.testing.assert_array_equal(action, teacher)
-        assert (data["plain"].action != data["plain"].teacher).any()
-    else:  # no jump start: the learner's own transitions, as without the option
-        np.testing.assert_array_equal(action, data["plain"].action)
+def test_the_old_spelling_of_no_td_term_is_loss_imitation(capsys):
+    args = cli.build_parser().parse_args(["train", "--set", "imitation=every",
+                                          "--set", "distill_steps=1000000000"])
+    spec = cli.spec_from_args(args)
+    assert spec.config.guidance.loss == "imitation" and spec.points == [{}]
+    assert "loss='imitation'" in capsys.readouterr().err
 
 
-def test_the_trainers_curriculum_takes_its_first_reference_from_the_learners_episodes():
-    hp = make_hparams("gdqn", eps_p=0.0, jump_horizon=2, epsilon_warmup=0, epsilon_end=0.5)
-    env, params = ENV, make_params("paper", max_steps_in_episode=10)
-    trainer = make_train(JUMP, env, params)
-    ts, m = jax.jit(trainer.run_chunk)(trainer.init(jax.random.key(5), hp), hp)
-    assert int(m.episodes) >= 6  # 10-step episodes: every one a learner episode
-    np.testing.assert_allclose(float(ts.jump.reference), float(m.train_return), rtol=1e-6)
-    assert int(ts.jump.horizon) == 2  # the first chunk sets the reference only
+def test_an_older_config_json_loads_with_retired_options_at_their_off_value(tmp_path):
+    config = CFG.settings()
+    old = {**config, "hidden": list(config["hidden"]), "q_filter": False, "jump_start": False,
+           "layer_norm": False, "huber_delta": 0.0, "aim_refine": False, "her_prob": 0.0}
+    del old["loss"]
+    spec = {"config": old, "points": [{"distill_steps": 1e9, "demo_fade_steps": 0}],
+            "seeds": [0]}
+    loaded = runs.RunSpec.from_json(spec)
+    assert loaded.config == CFG.with_settings(loss="imitation")
+    assert loaded.points == [{"demo_fade_steps": 0}] or loaded.points == [{}]
+    with pytest.raises(runs.RunFolderError, match="q_filter: retired"):
+        runs.RunSpec.from_json({**spec, "config": {**old, "q_filter": True}})
 
 
-def test_an_experiment_file_refuses_a_distillation_phase_without_imitation():
-    # the same check as the command line's, where `make ablations` reads its runs
+def test_an_experiment_file_refuses_a_distillation_phase_that_ends_inside_the_run():
     from gdqn_jax.reproduce import parse_experiment
 
-    bad = {"title": "t", "runs": [{"algo": "gdqn", "points": [{"distill_steps": 100}]}]}
-    with pytest.raises(ValueError, match="HParams.distill_steps: a distillation phase"):
+    bad = {"title": "t", "config": {"imitation": "every", "total_steps": 200,
+                                    "chunk_steps": 100},
+           "runs": [{"algo": "gdqn", "points": [{"distill_steps": 100}]}]}
+    with pytest.raises(ValueError, match="distill_steps: retired"):
         parse_experiment(bad, "bad")
-    ok = {"title": "t", "config": {"imitation": "every"},
-          "runs": [{"algo": "gdqn", "points": [{"distill_steps": 100}]}]}
-    assert parse_experiment(ok, "ok").runs[0].points == [{"distill_steps": 100}]
+    whole = {**bad, "runs": [{"algo": "gdqn", "points": [{"distill_steps": 200}]}]}
+    run = parse_experiment(whole, "ok").runs[0].spec()
+    assert run.config.guidance.loss == "imitation" and run.points == [{}]
+
+
+def test_an_imitation_only_run_logs_its_outputs_as_logits():
+    from types import SimpleNamespace
+
+    from gdqn_jax.runner import metric_columns, metric_rows
+
+    dagger = CFG.with_settings(loss="imitation")
+    assert "mean_logit" in metric_columns(dagger) and "mean_q" not in metric_columns(dagger)
+    assert "mean_q" in metric_columns(CFG) and "mean_logit" not in metric_columns(CFG)
+    ts = SimpleNamespace(env_steps=np.array([10]), episodes=np.array([1]), updates=np.array([2]))
+    for config, name in ((dagger, "mean_logit"), (CFG, "mean_q")):
+        spec = runs.RunSpec(config, [{}], [0])
+        (row,) = metric_rows(spec, ts, None, {"mean_q": np.array([3.5])})
+        assert row[name] == 3.5 and set(row) & {"mean_q", "mean_logit"} == {name}

@@ -39,10 +39,10 @@ def test_the_skills_set_is_the_standalone_recipe_on_goals():
 
 def test_the_standalone_set_needs_no_teacher_at_run_time():
     # its input is the observation and a learned aim (features without the search), and it is
-    # DAgger throughout: the distillation phase outlasts any run, so no TD term is learnt
+    # DAgger throughout: the imitation loss alone, no TD term
     s = option_sets.option_set("standalone")
     assert s["config"]["features"] == "learned_aim" and s["config"]["imitation"] == "every"
-    assert s["hparams"]["distill_steps"] >= 1e9 and s["config"]["demo_loss"] == "ce"
+    assert s["config"]["loss"] == "imitation" and s["config"]["demo_loss"] == "ce"
 
 
 @pytest.mark.parametrize("name", option_sets.shipped())

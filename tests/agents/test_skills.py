@@ -25,7 +25,6 @@ from gdqn_jax.env.state import state_from_obs
 from gdqn_jax.oracle.results import goal_pairs
 from gdqn_jax.policy import candidate_goals, choose_skill, load_policy, play, skill_return
 from gdqn_jax.teachers import skill_teacher_action
-from gdqn_jax.wrappers.gym_goal import AirHockeyGoalGym
 
 P = make_params("paper")
 
@@ -59,7 +58,7 @@ def test_goal_features_are_the_striking_envs_under_the_goal_then_the_goal():
 
 
 SETS = ["goals=uniform", "features=learned_aim", "teacher=aimed", "imitation=every",
-        "aim_goal_bonus=100", "her_prob=1", "num_envs=2", "chunk_steps=120", "buffer_size=240",
+        "aim_goal_bonus=100", "num_envs=2", "chunk_steps=120", "buffer_size=240",
         "batch_size=240", "learning_starts=240", "hidden=16,16", "num_eval_layouts=2",
         "max_steps_in_episode=60", "eps_p=0.5"]
 
@@ -67,7 +66,7 @@ SETS = ["goals=uniform", "features=learned_aim", "teacher=aimed", "imitation=eve
 @pytest.fixture(scope="module")
 def goal_run(tmp_path_factory):
     """A small goal run through the command line (two tables, half the episodes guided, DAgger
-    labels, hindsight relabelling on every eligible row, its per-skill evaluation over two
+    labels, its per-skill evaluation over two
     pairs per skill), 240 env steps that fill its buffer (a batch would be the whole buffer:
     it learns nothing). Its folder, components and train state."""
     from gdqn_jax.runner import RunSpec, build
@@ -113,50 +112,21 @@ def test_labels_on_every_stored_step_are_the_skill_teachers_of_its_goal(goal_run
 @pytest.mark.integration
 def test_mirror_prob_turns_the_sampled_rows_over(goal_run):
     # mirror_prob=1: the batch is the plain batch of the same draw (the key's first half), every
-    # row turned over by skills.mirror_rows; the relabelling still happens before the mirror
-
+    # row turned over by skills.mirror_rows (the mirror hook on the components)
     from gdqn_jax.agents import gdqn
 
     _, comps, ts = goal_run
-    mirrored = comps._replace(config=comps.config.with_settings(mirror_prob=1.0))
+    mirrored = gdqn.make_components(comps.config.with_settings(mirror_prob=1.0), comps.env,
+                                    comps.env_params)
     key = jax.random.key(9)
     got, disc = jax.jit(lambda b, k: sample_batch(mirrored, b, k, 0.99))(ts.buffer, key)
-    plain, disc0 = jax.jit(lambda b, k: gdqn._sample_batch(comps, b, k, 0.99))(
+    plain, disc0 = jax.jit(lambda b, k: sample_batch(comps, b, k, 0.99))(
         ts.buffer, jax.random.split(key)[0])
     want = skills.mirror_rows(plain, jnp.ones(plain.reward.shape, bool))
+    assert not np.array_equal(np.asarray(got.obs), np.asarray(plain.obs))
     for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
         np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(disc, disc0)
-    assert np.asarray(plain.her).any()  # relabelled rows are among those turned over
-
-
-@pytest.mark.integration
-def test_a_relabelled_rows_reward_is_compute_rewards_with_its_new_goal(goal_run):
-    # her_prob=1: every sampled strike is relabelled with the goal it achieved; its reward is
-    # what the Gymnasium face's compute_reward gives for that goal, its observations carry it,
-    # and the rows that are no strike are the buffer's own
-    _, comps, ts = goal_run
-    key = jax.random.key(7)
-    batch, _ = jax.jit(lambda b, k: sample_batch(comps, b, k, 0.99))(ts.buffer, key)
-    raw = comps.buffer.sample(ts.buffer, jax.random.split(key)[0])  # the rows drawn
-    her, chosen = np.asarray(raw.her), np.asarray(batch.her)
-    strikes = np.asarray(raw.terminated) & (her[:, 2] > 0.5)
-    assert strikes.any() and (~strikes).any()
-    np.testing.assert_array_equal(chosen, strikes)
-    info = {"strike": her[:, 2] > 0.5, "crosses": her[:, 3] > 0.5,
-            "puck_vel_after": her[:, 4:6], "strike_pos": her[:, 6:8]}
-    expected = AirHockeyGoalGym().compute_reward(her[:, :2], her[:, :2], info)
-    np.testing.assert_allclose(np.asarray(batch.reward)[chosen], expected[chosen], rtol=1e-6)
-    for name in ("obs", "next_obs"):
-        got, was = np.asarray(getattr(batch, name)), np.asarray(getattr(raw, name))
-        np.testing.assert_array_equal(got[chosen, 8:], her[chosen, :2])
-        np.testing.assert_array_equal(got[chosen, :8], was[chosen, :8])
-        np.testing.assert_array_equal(got[~chosen], was[~chosen])
-    np.testing.assert_array_equal(np.asarray(batch.reward)[~chosen],
-                                  np.asarray(raw.reward)[~chosen])
-    # a miss priced for the goal it achieved pays the accuracy term in full
-    missed = chosen & (np.abs(np.asarray(raw.obs)[:, 8] - her[:, 0]) > 1.0) & (her[:, 3] > 0.5)
-    assert np.all(np.asarray(batch.reward)[missed] > np.asarray(raw.reward)[missed])
 
 
 def test_bad_goal_settings_exit_2_naming_them(tmp_path, capsys):

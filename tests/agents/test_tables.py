@@ -358,23 +358,3 @@ def test_imitation_stores_the_guided_flag_and_only_it_changes_the_loss(env_and_p
     assert float(m_z.loss) == float(m_p.loss)  # lambda = 0 is the plain loss
     assert float(m_i.loss) != float(m_p.loss)
 
-
-def test_layer_norm_and_huber_are_options_that_change_the_program(env_and_params):
-    env, params = env_and_params
-    hp = make_hparams("gdqn")
-    cfg = SMALL.with_settings(learning_starts=40)
-    plain = make_train(cfg, env, params).init(jax.random.key(5), hp)
-    normed = make_train(cfg.with_settings(layer_norm=True), env, params).init(
-        jax.random.key(5), hp)
-    # one LayerNorm (scale and bias) per hidden layer
-    assert "LayerNorm_0" in normed.params["params"]["torso"]
-    assert "LayerNorm_0" not in plain.params["params"]["torso"]
-    # a Huber TD loss is at most the squared one, and equal to it for |td| <= delta
-    td = jnp.array([0.5, 3.0, -40.0])
-    sq = 0.5 * td ** 2
-    hub = jnp.where(jnp.abs(td) <= 10, sq, 10 * (jnp.abs(td) - 5))
-    got = jax.vmap(lambda r: losses.double_q_loss(jnp.zeros(2), jnp.int32(0), r, jnp.float32(0),
-                                                  jnp.zeros(2), jnp.zeros(2), 10.0))(td)
-    np.testing.assert_allclose(got, hub, rtol=1e-6)
-    with pytest.raises(ValueError, match="TrainConfig.network.huber_delta = -1"):
-        cfg.with_settings(huber_delta=-1).validate()
