@@ -65,9 +65,8 @@ install: $(STAMP)
 # An interrupted `make train` resumes from its last checkpoint instead of starting over.
 # The DAgger copy of the aimed teacher (docs/notes/learning-study.md, round 6): a learned aim and
 # imitation alone, no TD term; at run time the observation alone. Its length: 0.95 on the
-# validation curve by 0.8-1.2M env steps over the round's seeds. The option set is `dagger`;
-# HPARAMS_DAGGER names it by its earlier name, `standalone`, until the renamed sets are in.
-HPARAMS_DAGGER ?= standalone
+# validation curve by 0.8-1.2M env steps over the round's seeds.
+HPARAMS_DAGGER ?= dagger
 STEPS := 1760000
 train: $(STAMP)
 	@if [ -f runs/train/checkpoint.msgpack ]; then \
@@ -120,8 +119,8 @@ sb3-her: $(STAMP)
 # the aim network is fitted when the run starts and then frozen, so one chunk holds the policy;
 # its controller (play --controller) is then scored on the validation, evaluation and beyond sets
 # with the teacher alone beside it. It equals its own teacher, the narrow-margin one (0.9857
-# against 0.9863). The option set is `narrow_aim`, on main still named `beyond`.
-HPARAMS_NARROW_AIM ?= beyond
+# against 0.9863). The run ships and scores that controller (network.policy=aim_controller).
+HPARAMS_NARROW_AIM ?= narrow_aim
 train-narrow-aim: $(STAMP)
 	@if [ ! -f runs/train-narrow-aim/checkpoint.msgpack ]; then \
 		$(BIN)/gdqn-jax train --hparams $(HPARAMS_NARROW_AIM) --total-steps 80000 \
@@ -133,9 +132,9 @@ train-narrow-aim: $(STAMP)
 train-beyond: train-narrow-aim  # the earlier name of the narrow aim's target
 
 # The advice recipe (rounds 3-5): the teacher's action is an input, so the policy consults the
-# teacher at run time. The option set is `advice`, on main still named `striker`. 0.95 of the oracle by 120-160k env steps on the validation curve, level
+# teacher at run time. 0.95 of the oracle by 120-160k env steps on the validation curve, level
 # at 0.97 from 240k; 400k is 2.5 times the slower seed's figure.
-HPARAMS_ADVICE ?= striker
+HPARAMS_ADVICE ?= advice
 train-advice: $(STAMP)
 	@if [ -f runs/train-advice/checkpoint.msgpack ]; then \
 		$(BIN)/gdqn-jax train --resume runs/train-advice $(ARGS); \

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# A recipe on seeds (default: the DAgger copy, --hparams standalone, to be named dagger), each seed
+# A recipe on seeds (default: the DAgger copy, --hparams dagger), each seed
 # alone in its process (one seed's program branches past the TD term in DAgger; a vmapped batch
 # would compute it), the processes pinned one per core and run in turn:
 #     experiments/standalone_seeds.sh CORE OUT SEED [SEED ...]
@@ -19,7 +19,7 @@ for seed in "$@"; do
     else
         extra=()
         for s in ${SETS:-}; do extra+=(--set "$s"); done
-        pin "$bin/gdqn-jax" train --hparams "${HPARAMS:-standalone}" --seed "$seed" \
+        pin "$bin/gdqn-jax" train --hparams "${HPARAMS:-dagger}" --seed "$seed" \
             --total-steps "${STEPS:-1760000}" --set chunk_steps=80000 "${extra[@]}" \
             --out "$dir" --no-progress --no-gif
     fi

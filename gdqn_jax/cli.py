@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import gdqn_jax
 from gdqn_jax import plots, runs, sweep, threads, tracking
 from gdqn_jax.agents import config as settings
+from gdqn_jax.agents import option_sets
 from gdqn_jax.agents.common import make_env
 from gdqn_jax.agents.gdqn import TrainConfig
 from gdqn_jax.agents.option_sets import option_set
@@ -198,8 +199,12 @@ def _train(spec, out: Path, resume: bool, progress: bool, backends: tuple[str, .
 def spec_from_args(args, part_index: int = 0, part_count: int = 1):
     """A validated RunSpec from the train flags (ValueError naming what is wrong)."""
     points, env, cfg = split_sets(_parse_sets(args.set), args.algo)
-    if getattr(args, "hparams", None):
-        points, env, cfg = apply_option_set(args.hparams, args.algo, points, env, cfg)
+    set_name = getattr(args, "hparams", None)
+    if set_name:
+        set_name, note = option_sets.renamed(set_name)
+        if note:
+            print(note, file=sys.stderr)
+        points, env, cfg = apply_option_set(set_name, args.algo, points, env, cfg)
     if getattr(args, "task", None):
         env = {**task_overrides(args.task, args.preset), **env}
     make_hparams = algo_module(args.algo).make_hparams
@@ -232,7 +237,7 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
     else:
         oracle = default_oracle(config)
     spec = RunSpec(config, points, seeds, part_index, part_count, oracle,
-                   getattr(args, "hparams", None), default_oracle_random(config),
+                   set_name, default_oracle_random(config),
                    default_oracle_validation(config))
     if not spec.batch:
         raise UsageError(f"--process-id {part_index}: no sweep element for this process "

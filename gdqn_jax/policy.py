@@ -181,7 +181,7 @@ def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None 
 
         grid_fn = act_fn
 
-    return Policy(
+    loaded = Policy(
         params=params,
         act=lambda obs: act_fn(params, obs),
         q=lambda obs: q_fn(params, obs),
@@ -200,6 +200,8 @@ def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None 
         folder=folder,
         config=config,
     )
+    # the policy the run ships: for network.policy="aim_controller", the controller
+    return controller_policy(loaded) if config.network.policy == "aim_controller" else loaded
 
 
 @dataclasses.dataclass

@@ -62,7 +62,7 @@ def test_the_striker_recipe_learns_the_aimed_strike_on_random_layouts(tmp_path):
     About 2 minutes on one core."""
     from gdqn_jax import cli
 
-    args = cli.build_parser().parse_args(["train", "--hparams", "striker", "--total-steps",
+    args = cli.build_parser().parse_args(["train", "--hparams", "advice", "--total-steps",
                                           "240000", "--set", "chunk_steps=80000"])
     rows = train_run(cli.spec_from_args(args), tmp_path, progress=False)["rows"]
     first, last = rows[0], rows[-1]
@@ -83,7 +83,7 @@ def test_the_standalone_recipe_learns_a_striker_that_needs_no_teacher(tmp_path):
     each fixed one. 6 minutes on one core of the EPYC."""
     from gdqn_jax import cli
 
-    args = cli.build_parser().parse_args(["train", "--hparams", "standalone", "--total-steps",
+    args = cli.build_parser().parse_args(["train", "--hparams", "dagger", "--total-steps",
                                           "960000", "--set", "chunk_steps=80000"])
     rows = train_run(cli.spec_from_args(args), tmp_path, progress=False)["rows"]
     first, last = rows[0], rows[-1]
@@ -112,7 +112,7 @@ def test_the_beyond_recipe_flies_past_the_default_teacher(tmp_path):
     from gdqn_jax.policy import controller_policy
     from gdqn_jax.teachers import aimed
 
-    args = cli.build_parser().parse_args(["train", "--hparams", "beyond", "--total-steps",
+    args = cli.build_parser().parse_args(["train", "--hparams", "narrow_aim", "--total-steps",
                                           "80000", "--set", "chunk_steps=80000"])
     train_run(cli.spec_from_args(args), tmp_path, progress=False)
     pol = gdqn_jax.load_policy(tmp_path)

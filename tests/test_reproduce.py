@@ -156,7 +156,7 @@ def test_the_shipped_experiments_are_valid():
     assert last.config.network.hidden == (256, 256) and last.points == [{"demo_weight": 10.0}]
     # the last row is the striker option set, setting for setting
     from gdqn_jax.agents.option_sets import option_set
-    recipe = option_set("striker")
+    recipe = option_set("advice")
     assert all(last.config.settings()[k] == (tuple(v) if isinstance(v, list) else v)
                for k, v in recipe["config"].items())
     assert last.points == [recipe["hparams"]]

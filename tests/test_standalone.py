@@ -13,6 +13,7 @@ import pytest
 
 import gdqn_jax
 from gdqn_jax import runs
+from gdqn_jax.agents.config import TrainConfig
 from gdqn_jax.cli import main
 from gdqn_jax.oracle.results import shipped_oracle, validation_layouts
 from gdqn_jax.policy import play
@@ -159,3 +160,30 @@ def test_the_refined_controller_holds_no_search():
     w = jax.jit(net.init)(jax.random.key(0), obs)
     assert set(w["params"]) == {"aim", "aim_offset", "q"}
     assert _search_shapes(learned_aim.refined_controller(w, params), obs) == set()
+
+
+def test_a_run_that_ships_the_aim_controller_acts_and_is_scored_as_that_controller():
+    """network.policy=aim_controller (the narrow_aim set): the trainer's policy, which the
+    evaluations, the final table, play and load_policy use, is the teacher's controller flying
+    the run's fitted aim, not the Q-network's argmax."""
+    from gdqn_jax.agents import learned_aim
+    from gdqn_jax.agents.common import make_env
+    from gdqn_jax.agents.gdqn import make_hparams, make_train
+
+    cfg = TrainConfig.from_settings(features="learned_aim", teacher="aimed", imitation="every",
+                                    policy="aim_controller", aim_width=8, aim_fit_pucks=32,
+                                    aim_fit_steps=2, hidden=(8,), total_steps=64,
+                                    chunk_steps=64, buffer_size=64, batch_size=8,
+                                    learning_starts=8, num_eval_layouts=2)
+    env, params = make_env(cfg)
+    hp = make_hparams("gdqn")
+    shipped = make_train(cfg, env, params)
+    greedy = make_train(cfg.with_settings(policy="greedy"), env, params)
+    net = jax.jit(shipped.init)(jax.random.key(0), hp).params
+    obs = jax.vmap(lambda k: env.reset(k, params)[0])(jax.random.split(jax.random.key(1), 64))
+    got = jax.jit(jax.vmap(shipped.policy, (None, 0)))(net, obs)
+    want = jax.jit(jax.vmap(learned_aim.aim_controller(net, params)))(obs)
+    np.testing.assert_array_equal(got, want)
+    assert not np.array_equal(got, jax.jit(jax.vmap(greedy.policy, (None, 0)))(net, obs))
+    with pytest.raises(ValueError, match="TrainConfig.network.policy"):
+        cfg.with_settings(features="raw").validate()

@@ -29,6 +29,7 @@ IMITATION = ("off", "guided", "every")
 # (a DAgger copy: no TD term is computed), or both. A static choice: one compiled program each.
 LOSSES = ("td", "imitation", "td+imitation")
 DEMO_LOSSES = ("margin", "ce")
+POLICIES = ("greedy", "aim_controller")
 FEATURES = ("raw", "geom", "line", "learned_aim", "aim", "advice")  # agents.features.FEATURES
 GOAL_FEATURES = ("raw", "geom", "line", "learned_aim")  # agents.skills.GOAL_FEATURES
 AIM_SEARCHES = ("grid", "modes")  # teachers.aimed.AIM_SEARCHES
@@ -158,6 +159,10 @@ class NetworkConfig:
     aim_fit_steps: int = _s(FIT_STEPS, "features=learned_aim: Adam steps of that fit")
     aim_symmetric: bool = _s(False, "features=learned_aim: the aim network built equivariant "
                                     "under the table's mirror y -> -y")
+    policy: str = _s("greedy", "the policy the run ships, and that its evaluations, play and "
+                               "load_policy score: 'greedy' (the network's argmax) or "
+                               "'aim_controller' (features=learned_aim: the aimed teacher's "
+                               "controller flying the learned aim)")
 
     def validate(self) -> NetworkConfig:
         check = _Checks(self, "network")
@@ -168,7 +173,10 @@ class NetworkConfig:
         for name in ("aim_width", "aim_fit_pucks", "aim_fit_steps"):
             check.integer(name)
         check.switch("aim_symmetric")
+        check.choice("policy", POLICIES)
         learned = self.features == "learned_aim"
+        check.need(self.policy == "greedy" or learned, "policy",
+                   "flies the learned aim: set features=learned_aim")
         for name, plain in (("aim_width", AIM_WIDTH), ("aim_fit_pucks", FIT_PUCKS),
                             ("aim_fit_steps", FIT_STEPS), ("aim_symmetric", False)):
             check.need(getattr(self, name) == plain or learned, name,
@@ -435,7 +443,7 @@ class TrainConfig:
             need(guide.teacher in ("paper", "aimed"), "guidance.teacher",
                  "a goal-conditioned run is guided by 'aimed' (the skill teacher) or 'paper'")
             for name, plain in (("aim_width", AIM_WIDTH), ("aim_fit_pucks", FIT_PUCKS),
-                                ("aim_fit_steps", FIT_STEPS)):
+                                ("aim_fit_steps", FIT_STEPS), ("policy", "greedy")):
                 need(getattr(net, name) == plain, f"network.{name}",
                      "shapes the learned aim of the striking env (not a goal run's)")
         if self.algo == "ddpg":  # continuous actions: no grid, no teacher, one table

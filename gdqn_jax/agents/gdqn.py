@@ -724,6 +724,12 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
     def greedy_action(params, obs):
         return jnp.argmax(c.q_values(params, obs)).astype(jnp.int32)
 
+    if c.config.network.policy == "aim_controller":  # what the run ships, and is scored as
+        symmetric = bool(c.config.network.aim_symmetric)
+
+        def greedy_action(params, obs):
+            return learned_aim.aim_controller(params, env_params, False, symmetric)(obs)
+
     def value(params, obs):
         return jnp.max(c.q_values(params, obs), axis=-1)
 

@@ -27,6 +27,18 @@ KEYS = ("hparams", "config", "env")
 NOT_IN_SETS = {"algo", "preset", "total_steps", "env_overrides"}
 
 
+# The sets' old names, still read, each with a note naming the new one.
+RENAMED = {"standalone": "dagger", "striker": "advice", "beyond": "narrow_aim"}
+
+
+def renamed(name: str) -> tuple[str, str | None]:
+    """(the set's current name, a note where `name` is an old one)."""
+    if name in RENAMED:
+        new = RENAMED[name]
+        return new, f"note: option set {name!r} is now called {new!r}"
+    return name, None
+
+
 def shipped() -> list[str]:
     """The names of the shipped option sets."""
     return sorted(p.stem for p in CONFIGS.glob("*.json"))
@@ -71,6 +83,7 @@ def option_set(name: str, algo: str = "gdqn") -> dict[str, dict[str, Any]]:
     """The shipped set `name`, or one read from a JSON file. ValueError naming the set on an
     unknown name, an unreadable file, or an unknown section or name in it."""
     where = f"--hparams {name!r}"
+    name = renamed(name)[0]
     if name in shipped():
         path = CONFIGS / f"{name}.json"
     elif name.endswith(".json"):

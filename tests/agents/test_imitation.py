@@ -58,14 +58,14 @@ def test_an_imitation_mode_out_of_range_is_refused_by_name(bad):
 def test_the_striker_option_set_resolves_to_the_studys_recipe():
     from gdqn_jax import cli
 
-    args = cli.build_parser().parse_args(["train", "--hparams", "striker", "--set", "n_step=3"])
+    args = cli.build_parser().parse_args(["train", "--hparams", "advice", "--set", "n_step=3"])
     spec = cli.spec_from_args(args)
     c = spec.config
     assert (c.guidance.teacher, c.guidance.imitation, c.network.features, c.loop.num_envs,
             c.loop.updates_per_step, c.network.hidden,
             c.guidance.aim_goal_bonus) == ("aimed", "every", "advice", 16, 4, (256, 256), 100.0)
     assert c.replay.n_step == 3  # --set applies on top of the set
-    assert spec.points == [{"demo_weight": 10.0}] and spec.option_set == "striker"
+    assert spec.points == [{"demo_weight": 10.0}] and spec.option_set == "advice"
 
 
 def test_the_aimed_teachers_goal_bonus_reaches_the_guide():

@@ -15,21 +15,21 @@ from gdqn_jax.env.params import make_params
 
 
 def test_the_six_sets_ship():
-    assert option_sets.shipped() == ["authors", "beyond", "paper", "skills", "standalone",
-                                     "striker"]
+    assert option_sets.shipped() == ["advice", "authors", "dagger", "narrow_aim", "paper",
+                                     "skills"]
 
 
-def test_the_beyond_set_is_the_standalone_recipe_with_the_precise_narrow_aim():
-    beyond, alone = option_sets.option_set("beyond"), option_sets.option_set("standalone")
+def test_the_narrow_aim_set_is_the_dagger_recipe_with_the_precise_narrow_aim():
+    beyond, alone = option_sets.option_set("narrow_aim"), option_sets.option_set("dagger")
     assert beyond["hparams"] == alone["hparams"] and beyond["env"] == alone["env"]
     extra = {k: v for k, v in beyond["config"].items() if k not in alone["config"]}
     assert extra == {"aim_margin": 0.003, "aim_symmetric": 1, "aim_width": 128,
-                     "aim_fit_pucks": 65536, "aim_fit_steps": 16000}
+                     "aim_fit_pucks": 65536, "aim_fit_steps": 16000, "policy": "aim_controller"}
     assert {k: beyond["config"][k] for k in alone["config"]} == alone["config"]
 
 
-def test_the_skills_set_is_the_standalone_recipe_on_goals():
-    skills, alone = option_sets.option_set("skills"), option_sets.option_set("standalone")
+def test_the_skills_set_is_the_dagger_recipe_on_goals():
+    skills, alone = option_sets.option_set("skills"), option_sets.option_set("dagger")
     assert skills["config"]["goals"] == "uniform"
     assert skills["hparams"] == alone["hparams"]
     same = {k: v for k, v in alone["config"].items()
@@ -37,10 +37,10 @@ def test_the_skills_set_is_the_standalone_recipe_on_goals():
     assert {k: skills["config"][k] for k in same} == same
 
 
-def test_the_standalone_set_needs_no_teacher_at_run_time():
+def test_the_dagger_set_needs_no_teacher_at_run_time():
     # its input is the observation and a learned aim (features without the search), and it is
     # DAgger throughout: the imitation loss alone, no TD term
-    s = option_sets.option_set("standalone")
+    s = option_sets.option_set("dagger")
     assert s["config"]["features"] == "learned_aim" and s["config"]["imitation"] == "every"
     assert s["config"]["loss"] == "imitation" and s["config"]["demo_loss"] == "ce"
 
@@ -63,6 +63,22 @@ def test_each_shipped_set_loads_and_validates(name):
     assert all(flat[k] == (tuple(v) if isinstance(v, list) else v)
                for k, v in s["config"].items())
     assert spec.points == [{k: float(v) for k, v in s["hparams"].items()}]
+
+
+@pytest.mark.parametrize("old, new", sorted(option_sets.RENAMED.items()))
+def test_an_old_set_name_loads_the_renamed_set_with_a_note(capsys, old, new):
+    assert option_sets.option_set(old) == option_sets.option_set(new)
+    spec = cli.spec_from_args(cli.build_parser().parse_args(["train", "--hparams", old]))
+    assert spec.option_set == new
+    assert f"option set {old!r} is now called {new!r}" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["dagger", "advice", "narrow_aim"])
+def test_the_about_lines_say_what_the_recipe_learns_from(name):
+    about = json.loads((option_sets.CONFIGS / f"{name}.json").read_text())["about"]
+    assert "No shipped striker above 0.9 of the oracle learns from reward" in about
+    if name == "narrow_aim":
+        assert "equals its own teacher" in about and "0.9857" in about and "0.9863" in about
 
 
 def test_the_authors_set_is_the_authors_settings():
