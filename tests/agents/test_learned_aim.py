@@ -81,7 +81,25 @@ def test_a_small_fit_learns_the_teachers_aim(monkeypatch):
     (acc0, err0), (acc, err) = scores(w0), scores(w)
     assert acc >= 0.8 and acc > acc0, (acc0, acc)  # measured: 0.25 before, 0.92 after
     assert err < np.deg2rad(2.0) and err < err0 / 5, (err0, err)  # 27 and 0.17 degrees
-    # the labels: every aim's mode is its strike mode
-    assert set(np.unique(np.asarray(mode))) <= {0, 1, 2}
-    np.testing.assert_array_equal(
-        mode, jax.vmap(lambda p, t: aimed.strike_mode(p, t, PARAMS))(pucks, theta))
+    # the labels: each aim's mode is the wall that its strike, flown through the env by the
+    # teacher's controller, touches first (the env's own first_wall at the strike: none is
+    # mode 0, +y mode 1, -y mode 2), not strike_mode's formula read back
+    struck, wall = jax.jit(jax.vmap(_flown_first_wall))(pucks, theta)
+    struck, wall, mode = np.asarray(struck), np.asarray(wall), np.asarray(mode)
+    flown = np.where(wall > 0.5, 1, np.where(wall < -0.5, 2, 0))
+    assert struck.mean() > 0.9 and set(mode[struck]) == {0, 1, 2}
+    assert np.mean(mode[struck] == flown[struck]) >= 0.95, (mode, flown)
+
+
+def _flown_first_wall(puck, theta):
+    """(struck, first_wall) of the episode the aimed teacher's controller flies from `puck`
+    towards the contact normal `theta`."""
+    from gdqn_jax.env.rollout import rollout
+    from gdqn_jax.env.state import state_from_obs
+    from gdqn_jax.env.strike import StrikeEnv
+
+    out = rollout(StrikeEnv(), PARAMS, puck, lambda obs: aimed.aimed_teacher_action(
+        state_from_obs(obs), PARAMS, 0.0, theta), record=True)
+    info, live = out.trajectory.info, out.trajectory.live
+    struck = info["strike"] & live
+    return jnp.any(struck), jnp.sum(jnp.where(struck, info["first_wall"], 0.0))
