@@ -98,6 +98,29 @@ def test_the_trainer_builds_the_aim_network_the_settings_ask_for():
     assert net.aim_symmetric
 
 
+@pytest.mark.parametrize("symmetric", [False, True])
+def test_the_trainers_fit_is_told_the_runs_aim_symmetric(monkeypatch, symmetric):
+    """make_components' aim fit (the one init runs) passes aim_symmetric to the fit, with the
+    run's fit settings: a fit on the other network would leave weights that the run's
+    (symmetric or plain) network reads as another aim."""
+    from gdqn_jax.agents.gdqn import make_components
+    from gdqn_jax.env.strike import StrikeEnv
+
+    seen = []
+
+    def spy(key, weights, params, bonus, search, margin, num_pucks, steps, symmetric=False):
+        seen.append(dict(num_pucks=num_pucks, steps=steps, symmetric=symmetric))
+        return weights
+
+    monkeypatch.setattr(learned_aim, "fit_aim", spy)
+    config = TrainConfig.from_settings(features="learned_aim", aim_width=8, aim_fit_pucks=32,
+                                       aim_fit_steps=3, aim_symmetric=symmetric)
+    c = make_components(config, StrikeEnv(), PARAMS)
+    params = c.net.init(jax.random.key(0), jnp.zeros(8))
+    c.fit_params(jax.random.key(0), params)
+    assert seen == [dict(num_pucks=32, steps=3, symmetric=symmetric)]
+
+
 @pytest.mark.parametrize("setting, value, python, features", [
     ("aim_width", "0", 0, "learned_aim"),
     ("aim_fit_pucks", "-4", -4, "learned_aim"),
