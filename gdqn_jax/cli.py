@@ -30,7 +30,8 @@ import jax.numpy as jnp
 import gdqn_jax
 from gdqn_jax import plots, runs, sweep, threads, tracking
 from gdqn_jax.agents import config as settings
-from gdqn_jax.agents.common import check_point, make_env
+from gdqn_jax.agents import option_sets
+from gdqn_jax.agents.common import make_env
 from gdqn_jax.agents.gdqn import TrainConfig
 from gdqn_jax.agents.option_sets import option_set
 from gdqn_jax.agents.registry import algo_module
@@ -90,7 +91,7 @@ def split_sets(sets: dict[str, str], algo: str = "gdqn"):
     hp, env, cfg = {}, {}, {}
     for name, text in sets.items():
         group, _, field = name.rpartition(".")
-        if name in HPARAM_NAMES:
+        if name in HPARAM_NAMES or name == "distill_steps":  # (the latter read by its caller)
             hp[name] = [_number(name, t) for t in text.split(",")]
         elif name in FIELD_NAMES:
             env[name] = _number(name, text)
@@ -198,8 +199,12 @@ def _train(spec, out: Path, resume: bool, progress: bool, backends: tuple[str, .
 def spec_from_args(args, part_index: int = 0, part_count: int = 1):
     """A validated RunSpec from the train flags (ValueError naming what is wrong)."""
     points, env, cfg = split_sets(_parse_sets(args.set), args.algo)
-    if getattr(args, "hparams", None):
-        points, env, cfg = apply_option_set(args.hparams, args.algo, points, env, cfg)
+    set_name = getattr(args, "hparams", None)
+    if set_name:
+        set_name, note = option_sets.renamed(set_name)
+        if note:
+            print(note, file=sys.stderr)
+        points, env, cfg = apply_option_set(set_name, args.algo, points, env, cfg)
     if getattr(args, "task", None):
         env = {**task_overrides(args.task, args.preset), **env}
     make_hparams = algo_module(args.algo).make_hparams
@@ -209,6 +214,10 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
                                        env_overrides=tuple(sorted(env.items())))
     if args.total_steps is not None:
         config = config.with_settings(total_steps=args.total_steps)
+    points, loss = settings.read_distill_steps(points, config.loop.total_steps)
+    if loss:  # the old spelling of a run with no TD term
+        print(f"note: distill_steps beyond the run is loss={loss!r} now", file=sys.stderr)
+        config = config.with_settings(loss=loss)
     config.validate()
     # before the first array: JAX's CPU backend starts with the threading chosen here
     full = len(points) * args.num_seeds
@@ -218,7 +227,6 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
     make_env(config)  # and the goal distribution against the preset
     for p in points:
         make_hparams(config.algo, **p)
-        check_point(config, p)
     seeds = list(range(args.seed, args.seed + args.num_seeds))
     if getattr(args, "oracle", None):
         try:
@@ -229,7 +237,7 @@ def spec_from_args(args, part_index: int = 0, part_count: int = 1):
     else:
         oracle = default_oracle(config)
     spec = RunSpec(config, points, seeds, part_index, part_count, oracle,
-                   getattr(args, "hparams", None), default_oracle_random(config),
+                   set_name, default_oracle_random(config),
                    default_oracle_validation(config))
     if not spec.batch:
         raise UsageError(f"--process-id {part_index}: no sweep element for this process "
