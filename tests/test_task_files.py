@@ -8,7 +8,7 @@ import pytest
 
 from gdqn_jax.oracle import episodes
 
-SHIPPED = [("moving", "validation"), ("moving", "eval")]
+SHIPPED = [(t, s) for t in ("moving", "randomized") for s in ("validation", "eval")]
 
 
 @pytest.mark.parametrize("task, split", SHIPPED, ids=[f"{t}-{s}" for t, s in SHIPPED])
