@@ -44,6 +44,7 @@ from gdqn_jax.oracle.episodes import (
 )
 from gdqn_jax.oracle.planner import make_planner
 from gdqn_jax.oracle.results import layout_arrays, shipped_oracle
+from gdqn_jax.policy import load_policy
 from gdqn_jax.teachers.aimed import aimed_teacher_action
 from gdqn_jax.teachers.intercept import intercept_teacher_action
 
@@ -81,18 +82,35 @@ def teacher_policies(params) -> dict[str, Callable]:
     }
 
 
-def play(policy: Callable, params, puck_xy, puck_vel, world, preset: str = "paper"):
-    """(returns, goals) of `policy(obs)` from each episode start in its own world."""
-    env = StrikeEnv(preset)
-    run = jax.jit(jax.vmap(lambda x, v, w: rollout(env, params, x, policy, puck_vel=v,
-                                                   world=w)))
-    out = run(puck_xy, puck_vel, world)
+_PLAYERS: dict = {}
+
+
+def _player(spec: str, preset: str, horizon: int):
+    """One jitted program per policy, its params traced: every point of every curve reuses it
+    (a teacher's policy is built inside the trace from the traced model)."""
+    key = (spec, preset, horizon)
+    if key not in _PLAYERS:
+        make, env = _policy_maker(spec), StrikeEnv(preset)
+
+        def run(params, xy, vel, world):
+            policy = make(params)
+            return jax.vmap(lambda x, v, w: rollout(env, params, x, policy, horizon, puck_vel=v,
+                                                    world=w))(xy, vel, world)
+
+        _PLAYERS[key] = jax.jit(run)
+    return _PLAYERS[key]
+
+
+def play(spec: str, params, puck_xy, puck_vel, world, preset: str = "paper"):
+    """(returns, goals) of the policy `spec` from each episode start in its own world."""
+    run = _player(spec, preset, int(params.max_steps_in_episode))
+    out = run(jax.tree.map(jnp.asarray, params), puck_xy, puck_vel, world)
     return np.asarray(out.ret), np.asarray(out.goal)
 
 
-def score(policy: Callable, params, starts, preset: str = "paper") -> np.ndarray:
-    """The returns of `policy(obs)` from each start in its own world."""
-    return play(policy, params, starts.puck_pos, starts.puck_vel, starts.world, preset)[0]
+def score(spec: str, params, starts, preset: str = "paper") -> np.ndarray:
+    """The returns of the policy `spec` from each start in its own world."""
+    return play(spec, params, starts.puck_pos, starts.puck_vel, starts.world, preset)[0]
 
 
 def task_table(policies: Sequence[str], split: str = "eval", preset: str = "paper",
@@ -119,7 +137,7 @@ def task_table(policies: Sequence[str], split: str = "eval", preset: str = "pape
         rows.append({"task": task, "policy": "oracle", "episodes": n,
                      "return": float(best.mean()), "ratio": 1.0, "goal_rate": float(goals.mean())})
         for spec in policies:
-            ret, goal = play(_policy(spec, params), params, jnp.asarray(xy), vel, world, preset)
+            ret, goal = play(spec, params, jnp.asarray(xy), vel, world, preset)
             rows.append({"task": task, "policy": spec, "episodes": n, "return": float(ret.mean()),
                          "ratio": float(ret.mean() / best.mean()),
                          "goal_rate": float(goal.mean())})
@@ -147,13 +165,13 @@ def oracle_returns(name: str, size, num: int, preset: str = "paper") -> list[flo
     return [float(x) for x in np.asarray(out.best_return)]
 
 
-def _policy(spec: str, params) -> Callable:
-    teachers = teacher_policies(params)
-    if spec in teachers:
-        return teachers[spec]
-    from gdqn_jax.policy import load_policy
-
-    return load_policy(spec).act
+def _policy_maker(spec: str) -> Callable:
+    """params -> the policy of the observation: a teacher of `teacher_policies`, or the greedy
+    policy of a run folder (which ignores the params)."""
+    if spec in ("aimed", "intercept"):
+        return lambda params: teacher_policies(params)[spec]
+    act = load_policy(spec).act
+    return lambda params: act
 
 
 def curves(policies: Sequence[str], num: int, preset: str = "paper", oracle: dict | None = None,
@@ -172,7 +190,7 @@ def curves(policies: Sequence[str], num: int, preset: str = "paper", oracle: dic
             params, starts = episodes(name, size, num, preset)
             row = {"perturbation": name, "size": size, "oracle": best, "policies": {}}
             for spec in policies:
-                ret = score(_policy(spec, params), params, starts, preset)
+                ret = score(spec, params, starts, preset)
                 row["policies"][spec] = {"return": float(ret.mean()),
                                          "ratio": float(ret.mean() / best)}
             points.append(row)

@@ -34,7 +34,7 @@ def test_curves_divide_by_the_oracle_of_each_point_and_noise_shares_the_nominal(
                         lambda name, size, num, preset="paper": planned.append((name, size))
                         or [100.0] * num)
     noop = lambda obs: jnp.int32(12)  # the mallet stays home: -0.5 a step for 150 steps
-    monkeypatch.setattr(robustness, "_policy", lambda spec, params: noop)
+    monkeypatch.setattr(robustness, "_policy_maker", lambda spec: lambda params: noop)
     data = robustness.curves(["noop"], 2, oracle={"pos_noise=0.1": [50.0, 50.0]},
                              progress=False)
     assert planned == [("gain", 1.0), ("gain", 0.8)]  # the cached point is not searched again
