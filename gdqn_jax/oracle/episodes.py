@@ -9,7 +9,7 @@ open-loop plan is as good as any policy there (the observation noise does not to
 state); it is the ruler of every figure of the task family (docs/tasks.md).
 
     python -m gdqn_jax.oracle.episodes --task moving --split validation --num 64 \\
-        --out gdqn_jax/oracle/data/paper_moving_validation.json
+        --out gdqn_jax/oracle/data/tasks/paper_moving_validation.json
 
 A file's episodes carry their draw, so `check_draws` can recompute them and `replay` can score
 each plan again: the tests do both.
@@ -55,7 +55,7 @@ def _rows(tree, index):
 
 
 def data_path(preset: str, task: str, split: str) -> Path:
-    return Path(__file__).resolve().parent / "data" / f"{preset}_{task}_{split}.json"
+    return Path(__file__).resolve().parent / "data" / "tasks" / f"{preset}_{task}_{split}.json"
 
 
 def task_episodes(task: str, preset: str, split: str, num: int):
