@@ -604,7 +604,7 @@ def imitation_loss(c: Components, batch, hp: HParams, q_tm1):
     """demo_weight times the mean imitation loss (large margin or cross-entropy, towards the
     teacher's label) over the rows imitated."""
     label, demo = c.labels(batch)
-    per_row = jax.vmap(c.guidance.demo_loss, in_axes=(0, 0, None))(q_tm1, label, hp.demo_margin)
+    per_row = jax.vmap(c.demo_loss, in_axes=(0, 0, None))(q_tm1, label, hp.demo_margin)
     return hp.demo_weight * jnp.sum(demo * per_row) / jnp.maximum(jnp.sum(demo), 1)
 
 
