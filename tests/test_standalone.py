@@ -33,18 +33,27 @@ SETS = ["teacher=paper", "imitation=every", "eps_p=0.5", "learning_rate=1e-3",
         "num_validation_layouts=2"]
 
 
-def _search_shapes(fn, obs) -> set[tuple[int, ...]]:
-    """The shapes in fn's jaxpr (nested ones included) that the aim search's candidate grids
-    give: a value over the coarse or the fine angles."""
-    sizes = {aimed.AIM_COARSE.size, aimed.AIM_FINE.size}
+# What a stand-alone policy must not run: the env's impact model, its flight of the puck after a
+# strike, its rewards (the target point is geometry, not a reward), and the aimed teacher's aim
+# search: {module: its functions}.
+MODEL = {"env/physics.py": {"impact", "first_contact", "fly", "fly_1d", "goal_crossing"},
+         "env/rewards.py": {"speed_term", "crossing_distance", "accuracy_term", "path_ok",
+                            "is_goal", "strike_reward", "step_reward"},
+         "teachers/aimed.py": {"aim", "_robust_scores", "_aim_score"}}
+
+
+def _model_calls(fn, obs) -> set[tuple[str, str]]:
+    """(module, function) of every call into MODEL that traced fn's program holds: read from
+    each equation's source (the Python stack that made it), nested programs included."""
     found = set()
 
     def walk(jaxpr):
         for eqn in jaxpr.eqns:
-            for v in (*eqn.invars, *eqn.outvars):
-                shape = getattr(getattr(v, "aval", None), "shape", ())
-                if sizes & set(shape):
-                    found.add(tuple(shape))
+            traceback = eqn.source_info.traceback
+            for frame in (traceback.frames if traceback is not None else ()):
+                module = frame.file_name.replace("\\", "/").rpartition("gdqn_jax/")[2]
+                if frame.function_name in MODEL.get(module, ()):
+                    found.add((module, frame.function_name))
             for sub in jaxprs_in_params(eqn.params):
                 walk(sub)
 
@@ -79,8 +88,8 @@ def test_a_learned_aim_run_acts_without_the_aim_search_and_replays_its_evaluatio
                                                 learner["target_params"]["params"]["q"])))
     pol = gdqn_jax.load_policy(out)
     obs = jnp.zeros(8, jnp.float32)
-    assert _search_shapes(pol.act, obs) == set()
-    assert _search_shapes(lambda o: pol.q_fn(pol.params, o), obs) == set()
+    assert _model_calls(pol.act, obs) == set()
+    assert _model_calls(lambda o: pol.q_fn(pol.params, o), obs) == set()
     row = runs.read_csv(out / "metrics.csv")[-1]
     for name in ("left", "middle", "right"):
         played = play(pol, FIXED[name])
@@ -101,15 +110,26 @@ def test_a_learned_aim_run_acts_without_the_aim_search_and_replays_its_evaluatio
     from gdqn_jax.policy import controller_policy
 
     ctl = controller_policy(pol)
-    assert _search_shapes(ctl.act, obs) == set()
-    # the run's aim network is the one its settings asked for: 16 wide, mirror-symmetric
+    assert _model_calls(ctl.act, obs) == set()
+    # the run's aim network is the one its settings asked for: 16 wide, and read as the
+    # mirror-symmetric network (aim_symmetric=1 recorded and flown). Any weights read that way
+    # are symmetric by construction, so what is checked is that the setting reaches the
+    # controller: the plain reading of these weights is another, unsymmetric aim, and the
+    # controller the run plays flies the symmetric one
     aim_w = pol.params["params"]["aim"]
     assert learned_aim.aim_hidden(aim_w) == (16, 16, 16)
-    pucks = jnp.float32([[-9.0, 2.5], [-4.0, -1.0]])
-    np.testing.assert_array_equal(
-        learned_aim.fitted_aim(aim_w, pucks * jnp.float32([1, -1]), pol.env_params,
-                               symmetric=True),
-        -learned_aim.fitted_aim(aim_w, pucks, pol.env_params, symmetric=True))
+    assert pol.config.network.aim_symmetric
+    pucks = jax.random.uniform(jax.random.key(3), (64, 2), minval=jnp.float32([-11.0, -4.5]),
+                               maxval=jnp.float32([-1.5, 4.5]))
+    plain = learned_aim.fitted_aim(aim_w, pucks, pol.env_params, symmetric=False)
+    mirrored = learned_aim.fitted_aim(aim_w, pucks * jnp.float32([1, -1]), pol.env_params,
+                                      symmetric=False)
+    assert not np.allclose(mirrored, -plain, atol=1e-3)
+    obs = jnp.zeros((64, 8)).at[:, 4].set(pucks[:, 0]).at[:, 6].set(pucks[:, 1])
+    acts = {sym: np.asarray(jax.jit(jax.vmap(learned_aim.aim_controller(
+        pol.params, pol.env_params, symmetric=sym)))(obs)) for sym in (False, True)}
+    np.testing.assert_array_equal(np.asarray(jax.jit(jax.vmap(ctl.act))(obs)), acts[True])
+    assert not np.array_equal(acts[True], acts[False])
     fly = learned_aim.aim_controller(pol.params, pol.env_params, symmetric=True)
     want = jax.jit(lambda xy: rollout(pol.env, pol.env_params, xy, fly))(
         jnp.asarray(FIXED["left"], jnp.float32))
@@ -133,19 +153,29 @@ def test_the_validation_oracle_is_the_shipped_files_first_layouts():
     assert metric_columns(config)[-1] == "optimality_validation"
 
 
-def test_the_line_features_hold_no_search():
+def test_the_line_features_hold_no_model():
     from gdqn_jax.agents.features import make_features
 
     params = gdqn_jax.make()[1]
-    assert _search_shapes(make_features("line", params), jnp.zeros(8, jnp.float32)) == set()
-    assert _search_shapes(make_features("aim", params), jnp.zeros(8, jnp.float32))
+    assert _model_calls(make_features("line", params), jnp.zeros(8, jnp.float32)) == set()
+    assert ("teachers/aimed.py", "aim") in _model_calls(make_features("aim", params),
+                                                        jnp.zeros(8, jnp.float32))
 
 
-def test_the_search_check_sees_the_search_in_an_aim_policy():
-    # the check's positive control: the aimed teacher as a policy of the observation
+def test_the_model_check_sees_the_impact_flight_reward_and_search_in_the_teacher():
+    # the check's positive control: the aimed teacher as a policy of the observation runs all
+    # four; the paper's teacher (head for the puck) none of them
     params = gdqn_jax.make()[1]
+    obs = jnp.zeros(8, jnp.float32).at[4].set(-8.0)
     teacher = lambda o: aimed.aimed_teacher_action(aimed.state_from_obs(o), params, 100.0)
-    assert _search_shapes(teacher, jnp.zeros(8, jnp.float32))
+    calls = _model_calls(teacher, obs)
+    assert {("env/physics.py", "impact"), ("env/physics.py", "fly_1d"),
+            ("teachers/aimed.py", "aim")} <= calls
+    assert any(module == "env/rewards.py" for module, _ in calls)
+    from gdqn_jax.teachers import teacher_for
+
+    paper = teacher_for(gdqn_jax.make()[0])
+    assert _model_calls(lambda o: paper(aimed.state_from_obs(o), params), obs) == set()
 
 
 def test_the_refined_controller_holds_no_search():
@@ -159,7 +189,7 @@ def test_the_refined_controller_holds_no_search():
     obs = jnp.zeros(8, jnp.float32)
     w = jax.jit(net.init)(jax.random.key(0), obs)
     assert set(w["params"]) == {"aim", "aim_offset", "q"}
-    assert _search_shapes(learned_aim.refined_controller(w, params), obs) == set()
+    assert _model_calls(learned_aim.refined_controller(w, params), obs) == set()
 
 
 def test_a_run_that_ships_the_aim_controller_acts_and_is_scored_as_that_controller():
