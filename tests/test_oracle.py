@@ -364,3 +364,28 @@ def test_the_straight_shot_oracle_planned_the_direct_pairs_under_the_straight_re
         ep = oracle.replay(with_goal(params, np.float32(e["target"])), e["puck_xy"], e["actions"])
         assert ep.ret == pytest.approx(e["best_return"], rel=1e-5, abs=1e-4), e["name"]
         assert e["best_return"] >= e["teacher_return"] - 1e-3
+
+
+# the files of (layout, plan) entries: every one but the moving task's (tests/test_task_files.py)
+PLANNED_FILES = [p for p in ALL_SHIPPED if "layouts" in json.loads(p.read_text())]
+
+
+def test_every_random_layout_oracle_file_is_replayed():
+    stems = {p.stem for p in PLANNED_FILES}
+    assert {"paper_eval", "paper_validation", "paper_goals_eval", "paper_goals_validation",
+            "paper_goals_straight_eval", "paper_goals_straight_validation"} <= stems
+    assert not {p.stem for p in ALL_SHIPPED} - stems - {"paper_moving_eval",
+                                                          "paper_moving_validation"}
+
+
+@pytest.mark.parametrize("path", PLANNED_FILES, ids=lambda p: p.stem)
+def test_every_plan_of_a_shipped_oracle_file_replays_to_its_best_return(path):
+    """Each optimality divides by these best returns: every plan of the file, replayed from its
+    layout (under its goal, in a goal file) in one vmapped program, scores its best_return (to
+    rtol 1e-4: the same float32 sums on another processor may differ in their last bits)."""
+    data = oracle.read_oracle(path)
+    entries = data["layouts"]
+    assert all(len(e["actions"]) == e["steps"] for e in entries), path.stem
+    best = np.asarray([e["best_return"] for e in entries])
+    np.testing.assert_allclose(oracle.replay_returns(data), best, rtol=1e-4, atol=1e-3,
+                               err_msg=path.stem)

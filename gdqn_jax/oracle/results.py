@@ -35,7 +35,7 @@ import numpy as np
 
 from gdqn_jax.env import goals as goals_lib
 from gdqn_jax.env.params import fixed_layouts, make_params
-from gdqn_jax.env.rollout import Episode, record_plan
+from gdqn_jax.env.rollout import NO_OP, Episode, record_plan, rollout_plan
 from gdqn_jax.env.strike import StrikeEnv, sample_layout
 from gdqn_jax.files import atomic_write_text
 from gdqn_jax.oracle.bound import strike_upper_bound
@@ -58,6 +58,32 @@ def replay(params, puck_xy, actions) -> Episode:
         return record_plan(params, puck_xy, actions)
     except ValueError as err:
         raise ValueError(f"replay: {err}") from None
+
+
+def replay_returns(data: dict, params=None) -> np.ndarray:
+    """Every plan of an oracle file's content replayed from its layout, all in one compiled,
+    vmapped call (each entry of a goal file under its "target", `goals.with_goal`): the returns
+    [L] (float32 sums in step order), to compare with the file's best_return. params: the
+    env's (default: the file's preset's)."""
+    params = make_params(data["preset"]) if params is None else params
+    layouts = data["layouts"]
+    continuous = data.get("kind") == "continuous"
+    horizon = int(params.max_steps_in_episode)
+    plans = (np.zeros((len(layouts), horizon, 2), np.float32) if continuous
+             else np.full((len(layouts), horizon), NO_OP, np.int32))
+    for i, e in enumerate(layouts):
+        actions = np.asarray(e["actions"], plans.dtype)[:horizon]
+        plans[i, :len(actions)] = actions
+    xy = jnp.asarray([e["puck_xy"] for e in layouts], jnp.float32)
+    env = StrikeEnv(data["preset"])
+    if not any("target" in e for e in layouts):
+        run = jax.jit(jax.vmap(lambda p, plan: rollout_plan(env, params, p, plan,
+                                                            continuous).ret))
+        return np.asarray(run(xy, jnp.asarray(plans)))
+    targets = jnp.asarray([e["target"] for e in layouts], jnp.float32)
+    run = jax.jit(jax.vmap(lambda p, g, plan: rollout_plan(
+        env, goals_lib.with_goal(params, g), p, plan, continuous).ret))
+    return np.asarray(run(xy, targets, jnp.asarray(plans)))
 
 
 def random_layouts(params, num: int, seed: int = 0) -> dict[str, tuple[float, float]]:
