@@ -389,3 +389,30 @@ def test_every_plan_of_a_shipped_oracle_file_replays_to_its_best_return(path):
     best = np.asarray([e["best_return"] for e in entries])
     np.testing.assert_allclose(oracle.replay_returns(data), best, rtol=1e-4, atol=1e-3,
                                err_msg=path.stem)
+
+
+def test_a_layout_reseeded_with_a_better_strike_is_planned_from_it(setup):
+    """`reseed`: of the small search's layouts, one re-searched (by a tiny search) with the
+    shipped, larger search's plan as a fixed candidate scores at least that plan; the others
+    stay as they were."""
+    res = setup["result"]
+    tiny = dict(samples=16, elites=4, profile_iterations=1, iterations=0, polish=2, restarts=1)
+    data = {"preset": PRESET, "kind": "grid", "settings": {**tiny, "seed": 0},
+            "layouts": [{"name": n, "puck_xy": [float(v) for v in setup["xy"][i]],
+                         "best_return": float(res.best_return[i]),
+                         "actions": np.asarray(res.actions[i])[:int(res.steps[i])].tolist(),
+                         "steps": int(res.steps[i])}
+                        for i, n in enumerate(setup["names"])]}
+    shipped = oracle.entries(oracle.shipped_oracle(PRESET, "fixed"))["left"]
+    assert shipped["best_return"] > data["layouts"][0]["best_return"] + 1.0  # a better strike
+    new = oracle.reseed(data, {"left": [("the shipped oracle", shipped["actions"])]})
+    left = new["layouts"][0]
+    assert left["best_return"] >= shipped["best_return"] - 1e-4
+    assert left["reseeded"]["previous_best_return"] == data["layouts"][0]["best_return"]
+    assert left["reseeded"]["seeds"][0]["return"] == pytest.approx(shipped["best_return"],
+                                                                    rel=1e-5)
+    rep = oracle.replay(setup["params"], left["puck_xy"], left["actions"])
+    assert rep.ret == pytest.approx(left["best_return"], rel=1e-5) and rep.steps == left["steps"]
+    assert new["layouts"][1:] == data["layouts"][1:]
+    with pytest.raises(ValueError, match="no layout"):
+        oracle.reseed(data, {"nowhere": []})

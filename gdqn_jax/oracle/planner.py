@@ -311,12 +311,15 @@ def _rounds(config: OracleConfig):
 
 
 def _search(key, stratum, env: StrikeEnv, params: EnvParams, puck_xy, config: OracleConfig,
-            max_steps: int, puck_vel=None, world=None):
+            max_steps: int, puck_vel=None, world=None, seeds=None):
     """One search from one layout: the rounds of the three stages, each drawing `samples` plans,
     scoring them with the fixed candidates (the teachers) and the best so far, and refitting its
     sampler to the top `elites`. One rollout function serves every round (one compile).
     `puck_vel` and `world`: the episode's moving puck and drawn world (the oracle knows them);
-    with a moving puck the intercepting teacher's plan is a fixed candidate too."""
+    with a moving puck the intercepting teacher's plan is a fixed candidate too. `seeds`: None,
+    or plans [S, H] (or [S, H, 2]) of better strikes found elsewhere (a policy's recorded
+    actions), fixed candidates after the teachers' in every round, so the plan found is never
+    worse than any of them; None leaves the default search's program as it is."""
     continuous = config.continuous
     decisions = config.planned_steps(max_steps)
     n = config.samples
@@ -340,6 +343,8 @@ def _search(key, stratum, env: StrikeEnv, params: EnvParams, puck_xy, config: Or
                                                       teacher=_intercept_teacher)])
     else:
         fixed = grid_teacher[None]
+    if seeds is not None:
+        fixed = jnp.concatenate([fixed, jnp.asarray(seeds, fixed.dtype)])
 
     def seed_distribution(plan):
         """The step stage's sampler centred on a plan (held per block): its mean with std
@@ -465,12 +470,12 @@ def _search(key, stratum, env: StrikeEnv, params: EnvParams, puck_xy, config: Or
 
 
 def _plan_one(key, params: EnvParams, puck_xy, env: StrikeEnv, config: OracleConfig,
-              max_steps: int, puck_vel=None, world=None) -> OraclePlan:
+              max_steps: int, puck_vel=None, world=None, seeds=None) -> OraclePlan:
     chex.assert_shape(puck_xy, (2,))
     keys = jax.random.split(key, config.restarts)
     finals, histories = jax.vmap(
         lambda k, stratum: _search(k, stratum, env, params, puck_xy, config, max_steps,
-                                   puck_vel, world)
+                                   puck_vel, world, seeds)
     )(keys, jnp.arange(config.restarts) % STRATA)
     best = jnp.argmax(finals.best.ret)
     return OraclePlan(
@@ -500,6 +505,11 @@ class Planner:
             True: jax.jit(jax.vmap(one, in_axes=(0, None, 0))),
             # episodes: a moving puck and a drawn world per layout (always per-layout keys)
             "episodes": jax.jit(jax.vmap(one, in_axes=(0, None, 0, 0, 0))),
+            # seeded: one key for all, fixed candidate plans [S, H] per layout
+            "seeded": jax.jit(jax.vmap(
+                lambda key, params, puck_xy, seeds: _plan_one(key, params, puck_xy, env, config,
+                                                              max_steps, seeds=seeds),
+                in_axes=(None, None, 0, 0))),
         }
         self._compiled: dict = {}
 
@@ -527,6 +537,23 @@ class Planner:
             )
         params = jax.tree.map(jnp.asarray, params)
         return self._jitted["episodes"](keys, params, puck_xy, puck_vel, world)
+
+    def plan_seeded(self, key, params: EnvParams, puck_xy, seeds) -> OraclePlan:
+        """The search for layouts [L, 2] with fixed candidate plans `seeds` [L, S, H] (grid
+        actions; `_search`), one key for all: a re-search of layouts where a better strike than
+        the default search's is known (`results.reseed`)."""
+        puck_xy = jnp.asarray(puck_xy, jnp.float32)
+        seeds = jnp.asarray(seeds)
+        chex.assert_rank(seeds, 4 if self.config.continuous else 3)
+        chex.assert_axis_dimension(seeds, 0, puck_xy.shape[0])
+        chex.assert_axis_dimension(seeds, 2, self.max_steps)
+        if int(params.max_steps_in_episode) != self.max_steps:
+            raise ValueError(
+                f"params.max_steps_in_episode = {int(params.max_steps_in_episode)}: the planner "
+                f"was built for {self.max_steps}; make a new one"
+            )
+        params = jax.tree.map(jnp.asarray, params)
+        return self._jitted["seeded"](key, params, puck_xy, seeds)
 
     def __call__(self, key, params: EnvParams, puck_xy) -> OraclePlan:
         puck_xy = jnp.asarray(puck_xy, jnp.float32)

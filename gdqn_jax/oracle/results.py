@@ -299,6 +299,80 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
     }
 
 
+def reseed(data: dict, better: Mapping[str, Sequence[tuple[str, Sequence]]], *, params=None,
+           layouts_per_call: int = 8, progress=None) -> dict:
+    """The oracle file's content with the layouts of `better` re-searched: each is planned again
+    with the file's own search settings and key, its known better strikes (`better`: name ->
+    [(source, actions), ...], e.g. a policy's recorded actions, an open-loop plan since the env
+    is deterministic) added as fixed candidates of every round (`Planner.plan_seeded`), so the
+    new plan is never worse than any of them nor than the old one, which is a candidate too.
+
+    A re-searched entry keeps its layout and upper bound and gains "reseeded": the previous
+    best_return and each source's return. The other entries are unchanged. Grid files only."""
+    if data.get("kind", "grid") != "grid":
+        raise ValueError("reseed: grid oracle files only")
+    settings = data["settings"]
+    config = OracleConfig(**{k: v for k, v in settings.items()
+                             if k in OracleConfig.__dataclass_fields__})
+    params = make_params(data["preset"]) if params is None else params
+    old = entries(data)
+    missing = [n for n in better if n not in old]
+    if missing:
+        raise ValueError(f"reseed: no layout(s) {missing[:3]} in the file")
+    names = [n for n in old if n in better]
+    if not names:
+        return data
+    horizon = int(params.max_steps_in_episode)
+
+    def padded(actions):
+        plan = np.full(horizon, NO_OP, np.int32)
+        actions = np.asarray(actions, np.int32)[:horizon]
+        plan[:len(actions)] = actions
+        return plan
+
+    # the old plan is a seed too: the entry never gets worse
+    sources = {n: [("oracle", old[n]["actions"]), *better[n]] for n in names}
+    width = max(len(v) for v in sources.values())
+    seeds = np.stack([np.stack([padded(a) for _, a in v] + [padded(v[0][1])] * (width - len(v)))
+                      for n, v in sources.items()])
+    xy = np.asarray([old[n]["puck_xy"] for n in names], np.float32)
+    planner = make_planner(StrikeEnv(data["preset"]), params, config)
+    key = jax.random.key(int(settings.get("seed", 0)))
+    batch = min(layouts_per_call, len(names))
+    plans = []
+    for start in range(0, len(names), batch):
+        chunk, chunk_seeds = xy[start:start + batch], seeds[start:start + batch]
+        pad = batch - len(chunk)
+        if pad:
+            chunk = np.concatenate([chunk, np.repeat(chunk[-1:], pad, axis=0)])
+            chunk_seeds = np.concatenate([chunk_seeds, np.repeat(chunk_seeds[-1:], pad, axis=0)])
+        out = jax.device_get(planner.plan_seeded(key, params, chunk, chunk_seeds))
+        plans.extend(jax.tree.map(lambda a, i=i: a[i], out) for i in range(batch - pad))
+        if progress is not None:
+            progress(min(start + batch, len(names)), len(names))
+    replaced = {}
+    for i, (name, plan) in enumerate(zip(names, plans, strict=True)):
+        steps = int(plan.steps)
+        actions = np.asarray(plan.actions)[:steps]
+        check = replay(params, xy[i], actions)
+        if check.steps != steps or not math.isclose(check.ret, float(plan.best_return),
+                                                    rel_tol=1e-5, abs_tol=1e-4):
+            raise RuntimeError(f"layout {name!r}: the plan replays to {check.ret} in "
+                               f"{check.steps} steps but the planner scored "
+                               f"{float(plan.best_return)} in {steps}")
+        given = [{"source": src, "return": replay(params, xy[i], a).ret}
+                 for src, a in better[name]]
+        replaced[name] = {
+            **old[name], "best_return": check.ret, "actions": actions.tolist(),
+            "goal": check.goal, "strike": check.strike, "steps": steps,
+            "teacher_return": float(plan.teacher_return),
+            "history": [round(float(h), 4) for h in np.asarray(plan.history)],
+            "reseeded": {"previous_best_return": float(old[name]["best_return"]),
+                         "seeds": given},
+        }
+    return {**data, "layouts": [replaced.get(e["name"], e) for e in data["layouts"]]}
+
+
 def write_json(data: dict, path) -> Path:
     """Write `data` as JSON atomically: a temp file in the same folder, then os.replace."""
     path = Path(path)
