@@ -131,14 +131,18 @@ def plot_finals(exp: Experiment, out: Path) -> Path:
 
 
 def best_seed(folder: Path, point: int) -> int:
-    """The point's seed with the best final random-layout return."""
+    """The point's seed with the best final validation-layout return; in a run without
+    validation layouts, its first seed (the evaluation layouts' return is reported, never used
+    to choose)."""
     last = {}
     for r in runs.read_csv(folder / "metrics.csv"):
         if int(r["point"]) == point:
             s = int(r["seed"])
             if s not in last or int(r["env_steps"]) >= int(last[s]["env_steps"]):
                 last[s] = r
-    return max(last, key=lambda s: float(last[s]["eval_random_return"]))
+    if not all(r.get("eval_validation_return") for r in last.values()):
+        return min(last)
+    return max(last, key=lambda s: float(last[s]["eval_validation_return"]))
 
 
 def slug(text: str) -> str:
@@ -148,7 +152,8 @@ def slug(text: str) -> str:
 
 def plot_profiles_and_gifs(exp: Experiment, out: Path, oracle: dict, gifs: bool,
                            profiles: bool, log=print) -> list[Path]:
-    """Each point's best seed played from the fixed layouts (`gdqn_jax.policy.play`): its left
+    """Each point's seed of `best_seed` (the best on the validation layouts, or the first where
+    the run has none) played from the fixed layouts (`gdqn_jax.policy.play`): its left
     profile, the GIFs of a GDQN run, and the left profiles side by side with the oracle's."""
     from gdqn_jax import fixed_layouts
     from gdqn_jax.oracle import replay
@@ -165,6 +170,8 @@ def plot_profiles_and_gifs(exp: Experiment, out: Path, oracle: dict, gifs: bool,
             continue
         for p, label in enumerate(run.labels):
             seed = best_seed(folder, p)
+            if not runs.read_csv(folder / "metrics.csv")[0].get("eval_validation_return"):
+                log(f"[{exp.name}] {run.dir}: no validation curve; seed {seed} drawn, not chosen")
             policy = load_policy(folder, seed=seed, point=p)
             env_params = policy.env_params
             layouts = fixed_layouts(policy.preset)

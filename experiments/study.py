@@ -15,6 +15,7 @@
     python experiments/study.py aim-margin pucks KEY|layouts SPLIT
     python experiments/study.py aim-precision --variants WIDTHS:PUCKS:STEPS[:sym],...
     python experiments/study.py oracle-gap [--seeds 3]
+    python experiments/study.py ruler [--files fixed eval validation] [--run RUN] [--write]
 
 `python experiments/study.py SUBCOMMAND --help` says what each measures. The layout sets, the
 scorer, the run-folder loader and the teachers are experiments/_common.py's; the tables are the
@@ -107,18 +108,19 @@ def _score_row(played, teacher, oracles) -> dict[str, float]:
 
 def time_to(run: Path, seed: int, target: float = 0.95):
     """(env steps, wall seconds, curve) at which the seed's validation curve (metrics.csv's
-    optimality_validation; optimality_random, the evaluation set's, in a run without one) first
-    reaches `target`; the seconds are the run's chunk times summed to that chunk (all of its
-    seeds train together). (None, None, curve): never."""
+    optimality_validation) first reaches `target`; the seconds are the run's chunk times summed
+    to that chunk (all of its seeds train together). (None, None, "validation"): never;
+    (None, None, "-"): the run has no validation curve (trained without validation layouts):
+    the evaluation curve is reported, never used to choose, so it is not read instead."""
     rows = seed_metrics(run).get(seed, [])
-    curve = "validation" if rows and rows[0].get("optimality_validation") else "evaluation"
-    column = "optimality_validation" if curve == "validation" else "optimality_random"
+    if not (rows and rows[0].get("optimality_validation")):
+        return None, None, "-"
     wall = chunk_seconds(run)
     for r in rows:
-        if float(r[column] or "nan") >= target:
+        if float(r["optimality_validation"] or "nan") >= target:
             step = int(r["env_steps"])
-            return step, sum(s for k, s in wall.items() if k <= step), curve
-    return None, None, curve
+            return step, sum(s for k, s in wall.items() if k <= step), "validation"
+    return None, None, "validation"
 
 
 def _score_args(p):
@@ -344,24 +346,28 @@ def cmd_final_rows(args) -> int:
     timings.csv alone (no replay): env steps and episodes; `validation` and `evaluation`
     (optimality_validation and optimality_random over the shipped oracle's 64 layouts); goals
     from those 64 evaluation layouts and from all 256; the fixed layouts' optimality and goals;
-    `fall`, the largest fall of the evaluation optimality over the last quarter of the run's
-    evaluations, relative to the best before it in that quarter; the env steps at which the
-    validation curve first reached 0.95; the training wall time (the chunks' seconds summed,
-    compiles included; all seeds of a folder train together)."""
+    `fall`, the largest fall of the validation optimality over the last quarter of the run's
+    evaluations, relative to the best before it in that quarter ("-" for a run without a
+    validation curve: the evaluation curve is not read instead); the env steps at which the
+    validation curve first reached 0.95 ("-": no validation curve); the training wall time
+    (the chunks' seconds summed, compiles included; all seeds of a folder train together)."""
     head = ["run", "seed", "env steps", "episodes", "validation", "evaluation", "goals (64)",
-            "goals (256)", "fixed L / M / R (goals)", "fall", "0.95 on validation at",
+            "goals (256)", "fixed L / M / R (goals)", "fall (validation)",
+            "0.95 on validation at",
             "train s"]
     body = []
     for run in args.runs:
         wall = sum(chunk_seconds(run).values())
         for seed, mine in seed_metrics(run).items():
             last = mine[-1]
-            opt = np.asarray([float(r["optimality_random"]) for r in mine])
-            quarter = opt[len(opt) * 3 // 4:]
-            fall = float(np.max(np.maximum.accumulate(quarter) - quarter)
-                         / np.max(quarter)) if len(quarter) else 0.0
-            reached = next((r["env_steps"] for r in mine
-                            if float(r.get("optimality_validation") or "nan") >= 0.95), "never")
+            fall, reached = "-", "-"
+            if mine[0].get("optimality_validation"):
+                opt = np.asarray([float(r["optimality_validation"]) for r in mine])
+                quarter = opt[len(opt) * 3 // 4:]
+                worst = np.max(np.maximum.accumulate(quarter) - quarter)
+                fall = f"{float(worst / np.max(quarter)):.3f}"
+                reached = next((r["env_steps"] for r in mine
+                                if float(r["optimality_validation"]) >= 0.95), "never")
             fixed = " / ".join(f"{float(last[f'optimality_{n}']):.3f}" for n in FIXED)
             goals = sum(int(float(last[f"eval_{n}_goal"])) for n in FIXED)
             body.append([str(run), str(seed), last["env_steps"], last["episodes"],
@@ -369,7 +375,7 @@ def cmd_final_rows(args) -> int:
                          _num(last, "optimality_random", 3),
                          _num(last, "eval_oracle_set_goal_rate", 2),
                          _num(last, "eval_random_goal_rate", 3),
-                         f"{fixed} ({goals}/3)", f"{fall:.3f}", reached, f"{wall:.0f}"])
+                         f"{fixed} ({goals}/3)", fall, reached, f"{wall:.0f}"])
     print(markdown(head, body))
     return 0
 
@@ -387,8 +393,10 @@ def cmd_table(args) -> int:
     the final and best return and optimality on `--layout` (left, middle, right, `fixed` for
     their mean, or `random` over the evaluation oracle's 64-layout mean, an estimate of the 256
     layouts'); the fraction of the last quarter's evaluations that scored a goal there; the
-    largest fall over the last quarter relative to the return at its start (a stable learner's
-    stays under 5%); the strike's steps at the end."""
+    largest fall of the validation return over the last quarter relative to its return at the
+    quarter's start (a stable learner's stays under 5%; nan for a run without validation
+    layouts: the stability figure never reads the evaluation curve); the strike's steps at the
+    end."""
     from gdqn_jax.oracle import shipped_best_returns
 
     best = shipped_best_returns("paper", "fixed")
@@ -407,7 +415,7 @@ def cmd_table(args) -> int:
         return float(r["eval_random_goal_rate"] if layout == "random" else r[f"eval_{layout}_goal"])
 
     cols = ["run", "seed", "env_steps", "episodes", "updates", "final", "best", "final_opt",
-            "best_opt", "goal_last_quarter", "drop_last_quarter", "steps"]
+            "best_opt", "goal_last_quarter", "validation_drop_last_quarter", "steps"]
     rows = []
     for folder in sorted(Path(args.root).iterdir()):
         if not (folder / "metrics.csv").is_file():
@@ -418,7 +426,7 @@ def cmd_table(args) -> int:
                 continue
             rets = np.array([ret(r) for r in mine])
             quarter = mine[len(mine) * 3 // 4:]
-            q = np.array([ret(r) for r in quarter])
+            q = np.array([float(r.get("eval_validation_return") or "nan") for r in quarter])
             drop = float(np.max(np.maximum.accumulate(q) - q) / max(abs(q[0]), 1e-9))
             steps_col = ("eval_random_steps" if layout in ("random", "fixed")
                          else f"eval_{layout}_steps")
@@ -429,7 +437,8 @@ def cmd_table(args) -> int:
                          "final_opt": rets[-1] / ref if ref else float("nan"),
                          "best_opt": rets.max() / ref if ref else float("nan"),
                          "goal_last_quarter": float(np.mean([goal(r) for r in quarter])),
-                         "drop_last_quarter": drop, "steps": float(last[steps_col])})
+                         "validation_drop_last_quarter": drop,
+                         "steps": float(last[steps_col])})
     print(records(cols, rows, args.markdown))
     return 0
 
@@ -1311,6 +1320,87 @@ def _run_planner(env, params, xy, config, seed: int):
             "steps": np.asarray(out.steps).tolist(), "goal": np.asarray(out.goal).tolist(),
             "wall_s": time.perf_counter() - t0, "compile_s": compile_s,
             "env_steps_per_layout": config.env_steps_per_layout(planner.max_steps)}
+
+
+# the teachers whose recorded strikes can beat the oracle's: (aim search, aim margin), all with
+# the goal bonus of 100; the narrow teacher (aim_margin 0.003) is what the narrow-aim
+# controller copies
+RULER_TEACHERS = tuple((search, margin) for search in ("grid", "modes")
+                       for margin in (aimed.AIM_MARGIN, 0.003))
+
+
+def _ruler_args(p):
+    p.add_argument("--files", nargs="+", default=["fixed", "eval", "validation"],
+                   help="the paper preset's shipped oracle files (their kinds)")
+    p.add_argument("--run", action="append", default=[],
+                   help="a learned-aim run folder: its seeds' controllers' strikes too")
+    p.add_argument("--write", action="store_true",
+                   help="re-search each layout a strike beats, seeded with those strikes, and "
+                        "write the shipped file")
+
+
+def _recorded_plans(env, params, xy, act) -> tuple[np.ndarray, np.ndarray]:
+    """(returns [L], plans [L, H]): a grid policy's greedy episodes from the layouts, and its
+    recorded actions as open-loop plans (the env is deterministic: each replays its episode)."""
+    from gdqn_jax.env.rollout import NO_OP, live_actions, rollout, rollout_plan
+
+    def one(p):
+        plan = live_actions(rollout(env, params, p, act, record=True), NO_OP)
+        return rollout_plan(env, params, p, plan).ret, plan
+
+    ret, plans = jax.jit(lambda xs: jax.lax.map(one, xs, batch_size=16))(jnp.asarray(xy))
+    return np.asarray(ret), np.asarray(plans)
+
+
+@subcommand("ruler", "strikes that beat the shipped oracle, and the oracle re-searched with them")
+@arguments(_ruler_args)
+def cmd_ruler(args) -> int:
+    """The oracle is the ruler of every optimality, so no policy may beat it. On each shipped
+    oracle file's layouts, the aimed teachers of RULER_TEACHERS (and each --run's controllers)
+    play their greedy episodes; a layout where one scores above the file's best_return is
+    listed, and with --write re-searched by the file's own search with every such strike as a
+    fixed candidate (`oracle.reseed`), and the file rewritten."""
+    from gdqn_jax.oracle import reseed, shipped_oracle
+    from gdqn_jax.oracle import write_json as write_oracle_json
+    from gdqn_jax.policy import controller_policy
+
+    env, params = gdqn_jax.make(preset="paper")
+    actors = [(f"aimed teacher (goal bonus {TEACHER_BONUS:g}, aim_search={search}, "
+               f"aim_margin={margin:g})",
+               OnState(lambda s, a=search, m=margin: aimed_teacher_action(
+                   s, params, TEACHER_BONUS, search=a, margin=m)))
+              for search, margin in RULER_TEACHERS]
+    for run in args.run:
+        for seed, pol in run_policies(run):
+            actors.append((f"{run} seed {seed} controller", controller_policy(pol).grid_act))
+    rows = []
+    for kind in args.files:
+        data = shipped_oracle("paper", kind)
+        xy = np.float32([e["puck_xy"] for e in data["layouts"]])
+        names = [e["name"] for e in data["layouts"]]
+        best = np.asarray([e["best_return"] for e in data["layouts"]])
+        better: dict[str, list] = {}
+        for label, act in actors:
+            ret, plans = _recorded_plans(env, params, xy, act)
+            for i in np.flatnonzero(ret > best):
+                better.setdefault(names[i], []).append((label, plans[i]))
+                rows.append({"file": kind, "layout": names[i], "by": label,
+                             "return": float(ret[i]), "oracle": float(best[i]),
+                             "ratio": float(ret[i] / best[i])})
+        if args.write and better:
+            new = reseed(data, {n: [(lab, a.tolist()) for lab, a in v]
+                                for n, v in better.items()},
+                         progress=lambda i, n, k=kind: print(f"{k}: {i}/{n} re-searched",
+                                                             flush=True))
+            path = Path(gdqn_jax.oracle.__file__).parent / "data" / f"paper_{kind}.json"
+            write_oracle_json(new, path)
+            after = {e["name"]: e["best_return"] for e in new["layouts"]}
+            for r in rows:
+                if r["file"] == kind:
+                    r["new_oracle"] = float(after[r["layout"]])
+    cols = ["file", "layout", "by", "return", "oracle", "ratio", "new_oracle"]
+    print(records(cols, [{c: r.get(c, "") for c in cols} for r in rows], True))
+    return 0
 
 
 def _oracle_gap_args(p):

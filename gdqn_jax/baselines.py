@@ -39,12 +39,13 @@ def teacher_label(config) -> str:
 
 def teacher_scores(config, env, env_params, eval_set) -> dict[str, float]:
     """{metrics column: score} of the config's teacher alone on `eval_set`: the mean return and
-    goal rate on the random layouts and the return on each fixed one ({} for the oracle guide,
-    whose line is the oracle's)."""
+    goal rate on the random layouts (and the validation layouts, where the set has them) and
+    the return on each fixed one ({} for the oracle guide, whose line is the oracle's)."""
     if config.guidance.teacher == "oracle":
         return {}
     key = (config.preset, tuple(tuple(kv) for kv in config.env_overrides),
-           config.evaluation.num_eval_layouts, config.evaluation.eval_seed, config.guidance.teacher,
+           config.evaluation.num_eval_layouts, config.evaluation.eval_seed,
+           config.evaluation.num_validation_layouts, config.guidance.teacher,
            float(config.guidance.aim_goal_bonus), config.guidance.aim_search,
            float(config.guidance.aim_margin),
            bool(config.task.goals))
@@ -71,7 +72,9 @@ def _rollout_scores(config, env, env_params, eval_set) -> dict[str, float]:
                                       config.guidance.aim_search,
                                       float(config.guidance.aim_margin))
     max_steps = int(env_params.max_steps_in_episode)
-    layouts = jnp.concatenate([eval_set.random_layouts, eval_set.fixed_layouts])
+    val = eval_set.validation_layouts
+    layouts = jnp.concatenate([eval_set.random_layouts, eval_set.fixed_layouts]
+                              + ([] if val is None else [val]))
 
     def one(xy):
         aim = search(xy) if config.guidance.teacher == "aimed" else None
@@ -86,14 +89,23 @@ def _rollout_scores(config, env, env_params, eval_set) -> dict[str, float]:
     for i, name in enumerate(FIXED_NAMES):
         out[f"eval_{name}_return"] = float(ret[n + i])
         out[f"eval_{name}_goal"] = float(goal[n + i])
+    if val is not None:  # the validation layouts, after the fixed ones
+        f = n + len(FIXED_NAMES)
+        out["eval_validation_return"] = float(np.mean(ret[f:]))
+        out["eval_validation_goal_rate"] = float(np.mean(goal[f:]))
     return out
 
 
 def oracle_lines(spec) -> dict[str, tuple[float, str]]:
     """{panel column: (score, legend label)} of the oracle: its best return on each fixed layout,
     and on the random panel the mean of its best returns on the first K evaluation layouts (the
-    ones the shipped random-layout oracle planned)."""
+    ones the shipped random-layout oracle planned), and on the validation panel the same over
+    the run's validation layouts."""
     lines = {f"eval_{n}_return": (float(v), "oracle") for n, v in (spec.oracle or {}).items()}
+    if spec.oracle_validation:
+        count = int(spec.oracle_validation["count"])
+        lines["eval_validation_return"] = (float(spec.oracle_validation["best_return"]),
+                                           f"oracle (its first {count} layouts)")
     if spec.oracle_random:
         count = int(spec.oracle_random["count"])
         lines["eval_random_return"] = (float(spec.oracle_random["best_return"]),
@@ -108,7 +120,8 @@ def reference_lines(spec, program) -> tuple[dict, dict]:
     oracle = oracle_lines(spec)
     # the guide replays the oracle's plans: one line for both
     if config.guidance.teacher == "oracle":
-        return {k: (v, f"{lab}, the oracle teacher alone" if k != "eval_random_return" else lab)
+        return {k: (v, lab if k in ("eval_random_return", "eval_validation_return")
+                    else f"{lab}, the oracle teacher alone")
                 for k, (v, lab) in oracle.items()}, {}
     scores = teacher_scores(config, program["env"], program["env_params"], program["eval_set"])
     label = f"{teacher_label(config)} alone"

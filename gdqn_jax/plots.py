@@ -7,19 +7,28 @@ from pathlib import Path
 
 import numpy as np
 
+# The headline panel is the validation curve: settings and checkpoints are chosen on it. The
+# evaluation layouts' curve is shown beside it, for reporting, never to choose.
+HEADLINE = "eval_validation_return"
 PANELS = (
-    ("eval_random_return", "random"),
+    (HEADLINE, "validation layouts (the headline: choices read this curve)"),
+    ("eval_random_return", "random evaluation layouts (reported, not used to choose)"),
     ("eval_left_return", "left"),
     ("eval_middle_return", "middle"),
     ("eval_right_return", "right"),
     ("mean_q", "average value (mean max Q)"),
 )
+NO_VALIDATION = ("no validation curve: the run was trained without validation layouts\n"
+                 "(num_validation_layouts = 0); the evaluation curve is not shown in its place")
 
 
 def _series(rows, key, group_key):
-    """{group: (steps [T], values [S, T])} with seeds aligned on env_steps."""
+    """{group: (steps [T], values [S, T])} with seeds aligned on env_steps; rows without the
+    column (a run without validation layouts has no validation curve) are left out."""
     by = defaultdict(lambda: defaultdict(dict))
     for r in rows:
+        if r.get(key) in ("", None):
+            continue
         by[group_key(r)][int(r["seed"])][int(r["env_steps"])] = float(r[key])
     out = {}
     for g, seeds in by.items():
@@ -70,9 +79,11 @@ def plot_curves(rows, path, *, labels=None, title=None, oracle=None, teacher=Non
 
 
 def curves_figure(rows, *, labels=None, title=None, oracle=None, teacher=None):
-    """The paper's five panels (random, left, middle, right, average value) against env steps:
-    the mean over seeds as a line, the min-max over seeds as a band, one colour per group, and
-    the legend in the sixth cell.
+    """Six panels against env steps: the headline, the validation layouts' return (a note in
+    its place for a run without them: the evaluation curve never stands in), then the paper's
+    five (the random evaluation layouts, left, middle, right, average value). The mean over
+    seeds as a line, the min-max over seeds as a band, one colour per group, and the legend in
+    the seventh cell.
 
     rows: metrics rows (dicts); groups are `labels[row['point']]` or the row's 'label' column.
     oracle, teacher: optional {panel key: score or (score, label)}, drawn as horizontal lines
@@ -90,14 +101,22 @@ def curves_figure(rows, *, labels=None, title=None, oracle=None, teacher=None):
 
     styles = ((oracle, "oracle", dict(color="k", ls="--", lw=1)),
               (teacher, "teacher alone", dict(color="0.45", ls=":", lw=1.5)))
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8))
+    fig, axes = plt.subplots(2, 4, figsize=(20, 8))
     panels = list(PANELS)
     if rows and "mean_logit" in rows[0]:  # an imitation-only run's network outputs logits
         panels[-1] = ("mean_logit", "mean max logit (no values learnt)")
+    # one colour per group for every panel: groups in the order they first appear (the order of
+    # the sweep's points)
+    colours = {}
+    for r in rows:
+        colours.setdefault(group_key(r), f"C{len(colours)}")
     for ax, (key, name) in zip(axes.flat, panels, strict=False):
-        # groups in the order they first appear (the order of the sweep's points)
-        for i, (g, (steps, vals)) in enumerate(_series(rows, key, group_key).items()):
-            colour = f"C{i}"
+        series = _series(rows, key, group_key)
+        if key == HEADLINE and not series:
+            ax.text(0.5, 0.5, NO_VALIDATION, ha="center", va="center", fontsize=8,
+                    transform=ax.transAxes, wrap=True)
+        for g, (steps, vals) in series.items():
+            colour = colours[g]
             mean = vals.mean(axis=0)
             ax.plot(steps, mean, color=colour, label=f"{g} (n={len(vals)})")
             if len(vals) > 1:
@@ -112,11 +131,13 @@ def curves_figure(rows, *, labels=None, title=None, oracle=None, teacher=None):
         ax.set_ylabel({"mean_q": "mean max Q", "mean_logit": "mean max logit"}.get(key, "return"))
         ax.grid(alpha=0.3)
     handles = {}
-    for ax in axes.flat[:-1]:
+    for ax in axes.flat[:len(PANELS)]:
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
             handles.setdefault(lab, h)
-    legend = axes.flat[-1]
+    legend = axes.flat[len(PANELS)]
     legend.axis("off")
+    for ax in axes.flat[len(PANELS) + 1:]:
+        ax.axis("off")
     if handles:
         legend.legend(list(handles.values()), list(handles), loc="center", fontsize=9)
     if title:

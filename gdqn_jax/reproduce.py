@@ -329,6 +329,9 @@ SCORES = {
     "fixed_return": lambda r: _fixed(r, "return"),  # mean over the left, middle, right layouts
     "fixed_goal": lambda r: _fixed(r, "goal"),
 }
+# the curve the stability figures read: the validation layouts' return (the evaluation curve is
+# reported, never used to choose); a run without validation layouts has none
+VALIDATION_RETURN = "eval_validation_return"
 
 
 def max_drop(values) -> float:
@@ -348,11 +351,12 @@ def summarize(rows: list[dict], labels: list[str] | None = None) -> list[dict]:
     """Final and best scores per point, as mean and sample standard deviation over seeds.
 
     For each seed of a point: `final` is the score at its last evaluation, `best` its largest
-    score over all evaluations (each score on its own), `drop` the largest fall of the random-
-    layout return from its running best (`max_drop`), `q_final` the last average value and
-    `q_swing` its range (max - min) over the second half of the evaluations, and `stall` the
-    fraction of fixed-layout evaluations in that second half where the greedy policy never
-    touched the puck (the paper's collapse: the mallet dithers in place and the episode pays its
+    score over all evaluations (each score on its own), `drop` the largest fall of the
+    validation-layout return from its running best (`max_drop`; nan where the run has no
+    validation curve: the evaluation curve is not read instead), `q_final` the last average
+    value and `q_swing` its range (max - min) over the second half of the evaluations, and
+    `stall` the fraction of fixed-layout evaluations in that second half where the greedy
+    policy never touched the puck (the paper's collapse: the mallet dithers in place and the episode pays its
     whole time penalty). Evaluations at env step 0 count (the untrained network). Returns one
     dict per point (in point order) with keys label, point, seeds, env_steps and
     <score>_<final|best>_<mean|sd>, drop_<mean|sd>, q_final_<mean|sd>, q_swing_<mean|sd>,
@@ -373,7 +377,7 @@ def summarize(rows: list[dict], labels: list[str] | None = None) -> list[dict]:
             for what, xs in (("final", finals), ("best", bests)):
                 m, sd = _mean_sd(xs)
                 entry[f"{name}_{what}_mean"], entry[f"{name}_{what}_sd"] = m, sd
-        drops = [max_drop([SCORES["random_return"](r) for r in rs]) for rs in series.values()]
+        drops = [max_drop([_f(r, VALIDATION_RETURN) for r in rs]) for rs in series.values()]
         entry["drop_mean"], entry["drop_sd"] = _mean_sd(drops)
         # the average value (mean Q): where it ends, and how far it moves over the second half
         q = [[_f(r, "mean_q" if "mean_q" in r else "mean_logit") for r in rs]
@@ -532,7 +536,9 @@ def summary_markdown(results: Path | str) -> str:
         "Scores are the greedy policy's return and goal rate, on 256 random layouts and on the "
         "three fixed layouts (their mean), as mean ± sample sd over seeds. *final*: at the last "
         "evaluation; *best*: the largest value over the run (per seed, then averaged); "
-        "*largest drop*: the largest fall of the random-layout return from its running best; "
+        "*largest drop*: the largest fall of the validation-layout return from its running "
+        "best (– where a run has no validation curve; the random evaluation layouts' return is "
+        "not read instead); "
         "*fixed stalls*: the fraction of fixed-layout evaluations over the second half of the run "
         "in which the greedy policy never touched the puck. "
         "Program wall time is that of the whole vmapped batch the point belongs to (every "
@@ -551,9 +557,11 @@ def summary_markdown(results: Path | str) -> str:
 def _facts(name: str, e: dict, folder: Path) -> str:
     env = runs.read_json(folder / "config.json").get("env_params", {})
     floor = -float(env.get("time_penalty", 0.5)) * float(env.get("max_steps_in_episode", 150))
+    drop = ("no validation curve" if math.isnan(e["drop_mean"])
+            else f"largest drop on the validation layouts {e['drop_mean']:.1f}")
     return (f"- {name}: {e['label']}: random return best {e['random_return_best_mean']:.1f}, "
             f"final {e['random_return_final_mean']:.1f} (a whole episode's time penalty is "
-            f"{floor:g}), largest drop {e['drop_mean']:.1f}; fixed-layout goal rate final "
+            f"{floor:g}), {drop}; fixed-layout goal rate final "
             f"{e['fixed_goal_final_mean']:.2f}; average value final {e['q_final_mean']:.1f}, "
             f"swing over the second half {e['q_swing_mean']:.1f}; fixed-layout evaluations "
             f"without a strike over the second half {e['stall_mean']:.2f}.")

@@ -13,6 +13,7 @@ import json
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import numpy as np
 import pytest
 
 import gdqn_jax
@@ -21,8 +22,15 @@ from gdqn_jax.cli import finish
 from gdqn_jax.runner import RunSpec, build
 
 GDQN = Path(__file__).parent / "data" / "tiny_gdqn"
-RETURN_PANELS = ("eval_random_return", "eval_left_return", "eval_middle_return",
-                 "eval_right_return")
+RETURN_PANELS = ("eval_validation_return", "eval_random_return", "eval_left_return",
+                 "eval_middle_return", "eval_right_return")
+
+
+def _with_validation(rows):
+    """The tiny run's rows as a run trained with validation layouts would write them: a
+    validation curve 1000 above its evaluation curve."""
+    return [{**r, "eval_validation_return": str(float(r["eval_random_return"]) + 1000.0)}
+            for r in rows]
 
 
 def _spec(**changes) -> RunSpec:
@@ -42,22 +50,56 @@ def test_legend_names_and_title_name_the_option_set():
 
 
 def test_every_return_panel_draws_the_oracle_and_the_teacher():
-    rows = runs.read_csv(GDQN / "metrics.csv")
-    oracle = {k: (600.0 + i, "oracle (its first 64 layouts)" if i == 0 else "oracle")
+    rows = _with_validation(runs.read_csv(GDQN / "metrics.csv"))
+    oracle = {k: (600.0 + i, "oracle (its first 64 layouts)" if i < 2 else "oracle")
               for i, k in enumerate(RETURN_PANELS)}
     teacher = {k: 300.0 + i for i, k in enumerate(RETURN_PANELS)}  # plain scores work too
     fig = plots.curves_figure(rows, labels=["striker"], title="t", oracle=oracle,
                               teacher=teacher)
     try:
         axes = fig.axes
-        for i, ax in enumerate(axes[:4]):
+        for i, ax in enumerate(axes[:5]):
             flat = {tuple(line.get_ydata()) for line in ax.get_lines() if len(
                 set(line.get_ydata())) == 1}
             assert (600.0 + i, 600.0 + i) in flat and (300.0 + i, 300.0 + i) in flat, i
-        assert len(axes[4].get_lines()) == 1  # the value panel: the curve alone
-        legend = [t.get_text() for t in axes[5].get_legend().get_texts()]
+        assert len(axes[5].get_lines()) == 1  # the value panel: the curve alone
+        legend = [t.get_text() for t in axes[6].get_legend().get_texts()]
         assert legend == ["striker (n=2)", "oracle (its first 64 layouts)", "teacher alone",
                           "oracle"]
+    finally:
+        plt.close(fig)
+
+
+def _curve(ax):
+    """The panel's one curve that is not a flat reference line (its y values)."""
+    curves = [line.get_ydata() for line in ax.get_lines() if len(set(line.get_ydata())) > 1]
+    assert len(curves) == 1
+    return np.asarray(curves[0])
+
+
+def test_the_headline_panel_reads_the_validation_curve_never_the_evaluation_curve():
+    """The first panel, which the figure's reader chooses by, is the validation layouts' return;
+    the evaluation layouts' is the second, shown only. A run without validation layouts gets a
+    note in the first panel, not its evaluation curve."""
+    plain = runs.read_csv(GDQN / "metrics.csv")
+    fig = plots.curves_figure(_with_validation(plain), labels=["striker"])
+    try:
+        headline, evaluation = fig.axes[:2]
+        assert "validation" in headline.get_title()
+        assert "not used to choose" in evaluation.get_title()
+        np.testing.assert_allclose(_curve(headline), _curve(evaluation) + 1000.0)
+        ends = [int(r["env_steps"]) for r in plain if r["seed"] == "0"]
+        mean = [np.mean([float(r["eval_random_return"]) for r in plain
+                         if int(r["env_steps"]) == t]) for t in ends]
+        np.testing.assert_allclose(_curve(evaluation), mean)
+    finally:
+        plt.close(fig)
+    fig = plots.curves_figure(plain, labels=["striker"])
+    try:
+        headline = fig.axes[0]
+        assert len(headline.get_lines()) == 0 and len(headline.collections) == 0
+        assert [t.get_text() for t in headline.texts] == [plots.NO_VALIDATION]
+        assert len(fig.axes[1].get_lines()) == 1  # the evaluation curve: shown, in its panel
     finally:
         plt.close(fig)
 

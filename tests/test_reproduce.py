@@ -172,9 +172,11 @@ def test_the_shipped_experiments_are_valid():
         parse_experiment({**TWO_ALGOS, "runs": [{"algo": "ddpg", "seed": 3}]}, "bad")
 
 
-def _row(point, seed, step, rnd, fixed, goal, fixed_goal, q=0.0, strike=(1, 1, 1)):
+def _row(point, seed, step, rnd, fixed, goal, fixed_goal, q=0.0, strike=(1, 1, 1), val=None):
     row = {"point": point, "seed": seed, "env_steps": step, "eval_random_return": rnd,
            "eval_random_goal_rate": goal, "mean_q": q}
+    if val is not None:  # a run trained with validation layouts
+        row["eval_validation_return"] = val
     for name, ret, g, hit in zip(("left", "middle", "right"), fixed, fixed_goal, strike,
                                  strict=True):
         row[f"eval_{name}_return"] = ret
@@ -185,14 +187,16 @@ def _row(point, seed, step, rnd, fixed, goal, fixed_goal, q=0.0, strike=(1, 1, 1
 
 def test_summary_matches_hand_computed_values():
     rows = [
-        # point 0, seed 0: random return -75, 100, 40; seed 1: -75, 20, 60
-        _row(0, 0, 0, -75, (-75, -75, -75), 0.0, (0, 0, 0), q=0.0),
-        _row(0, 0, 50, 100, (300, 0, -60), 0.5, (1, 0, 0), q=10.0, strike=(1, 1, 0)),
-        _row(0, 0, 100, 40, (30, 60, 90), 0.25, (1, 1, 0), q=4.0),
-        _row(0, 1, 0, -75, (-75, -75, -75), 0.0, (0, 0, 0), q=0.0),
-        _row(0, 1, 50, 20, (0, 0, 0), 0.0, (0, 0, 0), q=2.0, strike=(0, 0, 0)),
-        _row(0, 1, 100, 60, (60, 60, 60), 0.75, (1, 1, 1), q=8.0),
-        # point 1, one seed (7), evaluated as strings, as read back from metrics.csv
+        # point 0, seed 0: random return -75, 100, 40 (validation 0, 90, 60); seed 1: -75, 20,
+        # 60 (validation 0, 50, 10)
+        _row(0, 0, 0, -75, (-75, -75, -75), 0.0, (0, 0, 0), q=0.0, val=0),
+        _row(0, 0, 50, 100, (300, 0, -60), 0.5, (1, 0, 0), q=10.0, strike=(1, 1, 0), val=90),
+        _row(0, 0, 100, 40, (30, 60, 90), 0.25, (1, 1, 0), q=4.0, val=60),
+        _row(0, 1, 0, -75, (-75, -75, -75), 0.0, (0, 0, 0), q=0.0, val=0),
+        _row(0, 1, 50, 20, (0, 0, 0), 0.0, (0, 0, 0), q=2.0, strike=(0, 0, 0), val=50),
+        _row(0, 1, 100, 60, (60, 60, 60), 0.75, (1, 1, 1), q=8.0, val=10),
+        # point 1, one seed (7), evaluated as strings, as read back from metrics.csv, trained
+        # without validation layouts
         *[{k: str(v) for k, v in _row(1, 7, s, r, (r, r, r), 0.0, (0, 0, 0)).items()}
           for s, r in ((0, -75), (50, -10), (100, -75))],
     ]
@@ -211,9 +215,10 @@ def test_summary_matches_hand_computed_values():
     assert e0["fixed_goal_best_mean"] == pytest.approx((2 / 3 + 1) / 2)
     assert e0["random_goal_final_mean"] == pytest.approx(0.5)
     assert e0["random_goal_best_mean"] == pytest.approx(0.625)
-    # drops: seed 0 falls 100 -> 40 (60), seed 1 never falls (0)
-    assert e0["drop_mean"] == pytest.approx(30.0)
-    assert e0["drop_sd"] == pytest.approx(np.sqrt(1800.0))
+    # drops, read off the validation curve (the evaluation curve's would be 60 and 0): seed 0
+    # falls 90 -> 60 (30), seed 1 50 -> 10 (40)
+    assert e0["drop_mean"] == pytest.approx(35.0)
+    assert e0["drop_sd"] == pytest.approx(np.sqrt(50.0))
     # average value: last 4 and 8; swing over the second half (evaluations 1 and 2): 6 and 6
     assert e0["q_final_mean"] == pytest.approx(6.0)
     assert e0["q_swing_mean"] == pytest.approx(6.0)
@@ -222,10 +227,12 @@ def test_summary_matches_hand_computed_values():
     assert e0["stall_sd"] == pytest.approx(np.std([1 / 6, 1 / 2], ddof=1))
     assert (e1["label"], e1["seeds"]) == ("B", 1)
     assert e1["random_return_final_mean"] == -75.0 and e1["random_return_final_sd"] == 0.0
-    assert e1["random_return_best_mean"] == -10.0 and e1["drop_mean"] == 65.0
+    # no validation curve: no drop (the evaluation curve's, 65, is not read instead)
+    assert e1["random_return_best_mean"] == -10.0 and np.isnan(e1["drop_mean"])
     cells = reproduce.table_cells(e0, "A", 3725.0, 5)
     assert cells[:6] == ["A", "2", "100", "1h02m (5 runs)", "50.0 ± 14.1", "80.0 ± 28.3"]
-    assert cells[-2:] == ["30.0 ± 42.4", "0.33 ± 0.24"]
+    assert cells[-2:] == ["35.0 ± 7.1", "0.33 ± 0.24"]
+    assert reproduce.table_cells(e1, "B", 60.0, 1)[-2] == "–"
 
 
 def test_max_drop_and_wall_time():
