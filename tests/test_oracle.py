@@ -366,7 +366,7 @@ def test_the_straight_shot_oracle_planned_the_direct_pairs_under_the_straight_re
         assert e["best_return"] >= e["teacher_return"] - 1e-3
 
 
-# the files of (layout, plan) entries: every one but the moving task's (tests/test_task_files.py)
+# the files of (layout, plan) entries: all but the task family's (tests/test_task_files.py)
 PLANNED_FILES = [p for p in ALL_SHIPPED if "layouts" in json.loads(p.read_text())]
 
 
@@ -374,8 +374,9 @@ def test_every_random_layout_oracle_file_is_replayed():
     stems = {p.stem for p in PLANNED_FILES}
     assert {"paper_eval", "paper_validation", "paper_goals_eval", "paper_goals_validation",
             "paper_goals_straight_eval", "paper_goals_straight_validation"} <= stems
-    assert not {p.stem for p in ALL_SHIPPED} - stems - {"paper_moving_eval",
-                                                          "paper_moving_validation"}
+    # the rest are the task family's episode files, replayed by tests/test_task_files.py
+    assert all("episodes" in json.loads(p.read_text()) for p in ALL_SHIPPED
+               if p.stem not in stems)
 
 
 @pytest.mark.parametrize("path", PLANNED_FILES, ids=lambda p: p.stem)
