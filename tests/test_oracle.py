@@ -224,7 +224,9 @@ ALL_SHIPPED = sorted((Path(oracle.__file__).parent / "data").glob("*.json"))
 # the goal-conditioned task's (layout, goal) files: PRESET_goals_SPLIT.json, checked apart
 STRAIGHT_FILES = [p for p in ALL_SHIPPED if "_goals_straight_" in p.stem]
 GOAL_FILES = [p for p in ALL_SHIPPED if "_goals_" in p.stem and p not in STRAIGHT_FILES]
-SHIPPED = [p for p in ALL_SHIPPED if p not in GOAL_FILES + STRAIGHT_FILES]
+# the task family's episode files (tests/test_task_files.py) are not layout oracle files
+TASK_FILES = [p for p in ALL_SHIPPED if "episodes" in json.loads(p.read_text())]
+SHIPPED = [p for p in ALL_SHIPPED if p not in GOAL_FILES + STRAIGHT_FILES + TASK_FILES]
 
 
 def _shipped_eval_set(preset):
@@ -367,16 +369,14 @@ def test_the_straight_shot_oracle_planned_the_direct_pairs_under_the_straight_re
 
 
 # the files of (layout, plan) entries: all but the task family's (tests/test_task_files.py)
-PLANNED_FILES = [p for p in ALL_SHIPPED if "layouts" in json.loads(p.read_text())]
+PLANNED_FILES = [p for p in ALL_SHIPPED if p not in TASK_FILES]
 
 
 def test_every_random_layout_oracle_file_is_replayed():
     stems = {p.stem for p in PLANNED_FILES}
     assert {"paper_eval", "paper_validation", "paper_goals_eval", "paper_goals_validation",
             "paper_goals_straight_eval", "paper_goals_straight_validation"} <= stems
-    # the rest are the task family's episode files, replayed by tests/test_task_files.py
-    assert all("episodes" in json.loads(p.read_text()) for p in ALL_SHIPPED
-               if p.stem not in stems)
+    assert {p.stem for p in TASK_FILES} >= {"paper_moving_eval", "paper_moving_validation"}
 
 
 @pytest.mark.parametrize("path", PLANNED_FILES, ids=lambda p: p.stem)
@@ -417,3 +417,45 @@ def test_a_layout_reseeded_with_a_better_strike_is_planned_from_it(setup):
     assert new["layouts"][1:] == data["layouts"][1:]
     with pytest.raises(ValueError, match="no layout"):
         oracle.reseed(data, {"nowhere": []})
+
+
+RULER_FILES = ("fixed", "eval", "validation")
+
+
+@pytest.mark.parametrize("kind", RULER_FILES)
+def test_a_reseeded_entry_is_at_least_every_strike_it_was_seeded_with(kind):
+    """Where a policy's strike beat the shipped oracle, the layout was re-searched from it
+    (experiments/study.py ruler --write): the entry's best_return is at least the old one and
+    every seed's."""
+    for e in oracle.shipped_oracle(PRESET, kind)["layouts"]:
+        if "reseeded" in e:
+            seeded = e["reseeded"]
+            assert e["best_return"] >= seeded["previous_best_return"], e["name"]
+            assert seeded["seeds"], e["name"]
+            for s in seeded["seeds"]:
+                assert e["best_return"] >= s["return"] - 1e-4, (e["name"], s["source"])
+
+
+@pytest.mark.slow
+def test_no_aimed_teacher_beats_the_shipped_oracle():
+    """The oracle is the ruler: on the paper preset's fixed, evaluation and validation files no
+    aimed teacher (goal bonus 100; grid or per-mode search; the default margin or the narrow
+    teacher's 0.003, which the narrow-aim controller copies) scores above a best_return."""
+    from gdqn_jax.env.rollout import NO_OP, OnState, live_actions, rollout, rollout_plan
+    from gdqn_jax.teachers import aimed
+
+    env, params = gdqn_jax.make(preset=PRESET)
+    for search in ("grid", "modes"):
+        for margin in (aimed.AIM_MARGIN, 0.003):
+            act = OnState(lambda s, a=search, m=margin: aimed.aimed_teacher_action(
+                s, params, 100.0, search=a, margin=m))
+
+            def one(p, act=act):
+                plan = live_actions(rollout(env, params, p, act, record=True), NO_OP)
+                return rollout_plan(env, params, p, plan).ret
+
+            run = jax.jit(lambda xs, one=one: jax.lax.map(one, xs, batch_size=16))
+            for kind in RULER_FILES:
+                xy, best = oracle.layout_arrays(oracle.shipped_oracle(PRESET, kind))
+                ratio = np.asarray(run(jnp.asarray(xy))) / best
+                assert ratio.max() <= 1.0 + 1e-6, (kind, search, margin, ratio.max())
