@@ -224,9 +224,7 @@ ALL_SHIPPED = sorted((Path(oracle.__file__).parent / "data").glob("*.json"))
 # the goal-conditioned task's (layout, goal) files: PRESET_goals_SPLIT.json, checked apart
 STRAIGHT_FILES = [p for p in ALL_SHIPPED if "_goals_straight_" in p.stem]
 GOAL_FILES = [p for p in ALL_SHIPPED if "_goals_" in p.stem and p not in STRAIGHT_FILES]
-# the task family's episode files (tests/test_task_files.py) are not layout oracle files
-TASK_FILES = [p for p in ALL_SHIPPED if "episodes" in json.loads(p.read_text())]
-SHIPPED = [p for p in ALL_SHIPPED if p not in GOAL_FILES + STRAIGHT_FILES + TASK_FILES]
+SHIPPED = [p for p in ALL_SHIPPED if p not in GOAL_FILES + STRAIGHT_FILES]
 
 
 def _shipped_eval_set(preset):
@@ -368,15 +366,16 @@ def test_the_straight_shot_oracle_planned_the_direct_pairs_under_the_straight_re
         assert e["best_return"] >= e["teacher_return"] - 1e-3
 
 
-# the files of (layout, plan) entries: all but the task family's (tests/test_task_files.py)
-PLANNED_FILES = [p for p in ALL_SHIPPED if p not in TASK_FILES]
+# the files of (layout, plan) entries: all of data/ (the task family's episode files, in
+# data/tasks/, are replayed by tests/test_task_files.py)
+PLANNED_FILES = ALL_SHIPPED
 
 
 def test_every_random_layout_oracle_file_is_replayed():
     stems = {p.stem for p in PLANNED_FILES}
     assert {"paper_eval", "paper_validation", "paper_goals_eval", "paper_goals_validation",
             "paper_goals_straight_eval", "paper_goals_straight_validation"} <= stems
-    assert {p.stem for p in TASK_FILES} >= {"paper_moving_eval", "paper_moving_validation"}
+    assert all("layouts" in json.loads(p.read_text()) for p in PLANNED_FILES)
 
 
 @pytest.mark.parametrize("path", PLANNED_FILES, ids=lambda p: p.stem)
