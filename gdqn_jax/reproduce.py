@@ -356,9 +356,10 @@ def summarize(rows: list[dict], labels: list[str] | None = None) -> list[dict]:
     validation curve: the evaluation curve is not read instead), `q_final` the last average
     value and `q_swing` its range (max - min) over the second half of the evaluations, and
     `stall` the fraction of fixed-layout evaluations in that second half where the greedy
-    policy never touched the puck (the paper's collapse: the mallet dithers in place and the episode pays its
-    whole time penalty). Evaluations at env step 0 count (the untrained network). Returns one
-    dict per point (in point order) with keys label, point, seeds, env_steps and
+    policy never touched the puck (the paper's collapse: the mallet dithers in place and the
+    episode pays its whole time penalty). Evaluations at env step 0 count (the untrained
+    network). Returns one dict per point (in point order) with keys label, point, seeds,
+    env_steps and
     <score>_<final|best>_<mean|sd>, drop_<mean|sd>, q_final_<mean|sd>, q_swing_<mean|sd>,
     stall_<mean|sd>."""
     by_point: dict[int, dict[int, list[dict]]] = {}
