@@ -379,6 +379,9 @@ def summarize(rows: list[dict], labels: list[str] | None = None) -> list[dict]:
                 m, sd = _mean_sd(xs)
                 entry[f"{name}_{what}_mean"], entry[f"{name}_{what}_sd"] = m, sd
         drops = [max_drop([_f(r, VALIDATION_RETURN) for r in rs]) for rs in series.values()]
+        # what a sweep's points are ranked by (nan without a validation curve)
+        entry["validation_return_final_mean"], _ = _mean_sd(
+            [_f(rs[-1], VALIDATION_RETURN) for rs in series.values()])
         entry["drop_mean"], entry["drop_sd"] = _mean_sd(drops)
         # the average value (mean Q): where it ends, and how far it moves over the second half
         q = [[_f(r, "mean_q" if "mean_q" in r else "mean_logit") for r in rs]
@@ -487,11 +490,16 @@ def run_table(folder: Path, labels: list[str], prefix: str = "") -> tuple[list[d
 
 def sweep_table(folder: Path, labels: list[str]) -> tuple[str, list[dict]]:
     """A sweep's table (markdown) and CSV rows: one per point, its hyper-parameters as columns,
-    sorted by the final random-layout return (best first)."""
+    ranked by the final validation-layout return (best first); a sweep without a validation
+    curve keeps its points' order (the evaluation layouts' return is reported, never used to
+    choose)."""
     spec = RunSpec.from_json(runs.read_json(folder / "config.json"))
     entries, body = run_table(folder, labels)
     names = sorted({k for p in spec.points for k in p})
-    order = sorted(range(len(entries)), key=lambda i: -entries[i]["random_return_final_mean"])
+    validation = [e["validation_return_final_mean"] for e in entries]
+    order = list(range(len(entries)))
+    if not any(math.isnan(v) for v in validation):
+        order.sort(key=lambda i: -validation[i])
     head = names + TABLE_HEAD
     md_body = [[f"{spec.points[entries[i]['point']].get(n, float('nan')):g}" for n in names]
                + body[i] for i in order]

@@ -243,23 +243,27 @@ def test_max_drop_and_wall_time():
     assert reproduce.wall_seconds(timings) == 16.0
 
 
-def test_sweep_table_is_sorted_by_final_score(tmp_path):
+@pytest.mark.parametrize("validation", [True, False])
+def test_sweep_table_is_ranked_by_the_validation_curve_never_the_evaluation_curve(tmp_path,
+                                                                                 validation):
+    """Point 1 has the better evaluation return, point 0 the better validation return: the
+    table ranks by validation; a sweep without a validation curve keeps the points' order."""
     from gdqn_jax.agents.gdqn import TrainConfig
 
     points = [{"learning_rate": 1e-4}, {"learning_rate": 1e-3}]
     spec = runner.RunSpec(TrainConfig.from_settings(total_steps=100, chunk_steps=50), points, [0])
     runs.write_json(tmp_path / "config.json", spec.to_json())
-    rows = [_row(0, 0, 100, -20, (0, 0, 0), 0, (0, 0, 0)),
-            _row(1, 0, 100, 35, (0, 0, 0), 0, (0, 0, 0))]
+    rows = [_row(0, 0, 100, -20, (0, 0, 0), 0, (0, 0, 0), val=50 if validation else None),
+            _row(1, 0, 100, 35, (0, 0, 0), 0, (0, 0, 0), val=10 if validation else None)]
     runs.write_csv(tmp_path / "metrics.csv", rows, list(rows[0]))
     runs.write_csv(tmp_path / "timings.csv", [{"chunk_seconds": 3, "eval_seconds": 1}],
                  ["chunk_seconds", "eval_seconds"])
     path = reproduce.write_sweep_summary(tmp_path, ["lr=1e-4", "lr=1e-3"])
     lines = path.read_text().splitlines()
     assert lines[0].startswith("| learning_rate | run |")
-    assert lines[2].startswith("| 0.001 | lr=1e-3 |") and lines[3].startswith("| 0.0001 |")
+    assert lines[2].startswith("| 0.0001 | lr=1e-4 |") and lines[3].startswith("| 0.001 |")
     table = runs.read_csv(tmp_path / "summary.csv")
-    assert [r["label"] for r in table] == ["lr=1e-3", "lr=1e-4"]
+    assert [r["label"] for r in table] == ["lr=1e-4", "lr=1e-3"]
 
 
 def test_records_print_named_values_as_lines_or_a_markdown_table():
