@@ -1371,8 +1371,10 @@ def cmd_ruler(args) -> int:
                    s, params, TEACHER_BONUS, search=a, margin=m)))
               for search, margin in RULER_TEACHERS]
     for run in args.run:
+        option_set = run_config(run).get("option_set") or "a learned-aim run"
         for seed, pol in run_policies(run):
-            actors.append((f"{run} seed {seed} controller", controller_policy(pol).grid_act))
+            actors.append((f"{option_set} controller (play --controller), seed {seed}",
+                           controller_policy(pol).grid_act))
     rows = []
     for kind in args.files:
         data = shipped_oracle("paper", kind)
