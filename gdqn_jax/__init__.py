@@ -19,7 +19,7 @@ from gdqn_jax.env import (
     step_autoreset,
 )
 from gdqn_jax.env import goals as goals_lib
-from gdqn_jax.env.tasks import TASKS, task_of_id, task_params
+from gdqn_jax.env.tasks import TASKS, is_stationary, task_of_id, task_params
 
 __version__ = "0.1.0"
 
@@ -50,7 +50,8 @@ def make(name: str = "AirHockeyStrike-v0", preset: str = "paper", goals: Any = N
         raise ValueError(f"goals= is for AirHockeyGoal-v0; {name!r} has one fixed goal "
                          f"(EnvParams.target_y and bank)")
     task = task_of_id(bare)
-    return StrikeEnv(preset, task), task_params(task, preset, **overrides)
+    params = task_params(task, preset, **overrides)
+    return StrikeEnv(preset, task, draws=not is_stationary(params)), params
 
 
 def as_gymnax(env):

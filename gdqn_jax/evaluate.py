@@ -15,7 +15,13 @@ import numpy as np
 from gdqn_jax.env import EnvParams, StrikeEnv, fixed_layouts
 from gdqn_jax.env.params import FIXED_NAMES
 from gdqn_jax.env.rollout import OnState, Rollout, rollout
-from gdqn_jax.env.state import observation, sample_layout, sample_state, state_at
+from gdqn_jax.env.state import (
+    nominal_world,
+    observation,
+    sample_layout,
+    sample_state,
+    state_at,
+)
 from gdqn_jax.env.tasks import is_stationary
 from gdqn_jax.oracle.results import VALIDATION_SEED, validation_layouts
 from gdqn_jax.teachers import teacher_for
@@ -99,7 +105,8 @@ def make_evaluate(env: StrikeEnv, params: EnvParams, eval_set: EvalSet, policy, 
             roll = jax.vmap(lambda xy: rollout(env, params, xy, act, max_steps, continuous))
             both = roll(jnp.concatenate(sets))
         else:  # a task that draws: each episode's puck velocity and world
-            fixed = jax.vmap(state_at, in_axes=(None, 0))(params, eval_set.fixed_layouts)
+            fixed = jax.vmap(lambda xy: state_at(params, xy, world=nominal_world(params)))(
+                eval_set.fixed_layouts)
             parts = [eval_set.random_starts, fixed] + (
                 [] if val is None else [eval_set.validation_starts])
             starts = jax.tree.map(lambda *xs: jnp.concatenate(xs), *parts)

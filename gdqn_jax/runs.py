@@ -29,7 +29,6 @@ import numpy as np
 from flax import serialization
 
 from gdqn_jax.agents.config import TrainConfig, read_distill_steps
-from gdqn_jax.env.params import MAX_DELAY, PRESETS
 from gdqn_jax.files import atomic_write_bytes, atomic_write_text  # noqa: F401  (re-exported)
 
 CHECKPOINT = "checkpoint.msgpack"
@@ -48,9 +47,9 @@ MAGIC = b"GDQNJAX1"
 #   5  GDQN's train state nests the learner (networks, optimiser, target schedule, updates) and
 #      the tables (env state, obs, OU noise, guided flag, return, plan, aim) as named pytrees,
 #      and holds the jump start's curriculum (None unless jump_start)
-#   6  every env state holds its episode's world (env.state.World: gain, restitution, delay,
-#      noise, command queue); a format-5 state's episodes are in the nominal world of the run's
-#      params (its restitution is read from the run folder's config.json)
+#   6  the env states of the task family's runs hold their episode's world (env.state.World:
+#      gain, restitution, delay, noise, command queue); a stationary run's hold none, so a
+#      format-5 state is read as it is
 #   7  GDQN's train state no longer holds the jump start's curriculum (the option was retired):
 #      a format-6 state's empty field is dropped; a jump-start run's is refused by name
 CHECKPOINT_FORMAT = 7
@@ -165,19 +164,9 @@ _ENV_STATE_FIELDS = {"mallet_pos", "mallet_vel", "puck_pos", "puck_vel", "time"}
 
 
 def _format_5_to_6(state: dict, folder=None) -> dict:
-    # Each env state (leading axes those of its `time` leaf) in the nominal world.
-    restitution = _run_restitution(folder)
-    def fix(d):
-        if set(d) != _ENV_STATE_FIELDS:
-            return d
-        lead = np.shape(d["time"])
-        zeros = lambda *shape: np.zeros(lead + shape, np.float32)
-        world = {"gain": zeros() + 1.0, "restitution": zeros() + np.float32(restitution),
-                 "delay": np.zeros(lead, np.int32), "pos_noise": zeros(), "vel_noise": zeros(),
-                 "seed": np.zeros(lead, np.uint32), "queue": zeros(MAX_DELAY, 2)}
-        return {**d, "world": world}
-
-    return _map_dicts(state, fix)
+    # A format-5 run is of today's stationary task: each env state holds no world (None).
+    return _map_dicts(state, lambda d: {**d, "world": None} if set(d) == _ENV_STATE_FIELDS
+                      else d)
 
 
 def _format_6_to_7(state: dict, folder=None) -> dict:
@@ -185,7 +174,8 @@ def _format_6_to_7(state: dict, folder=None) -> dict:
         return state
     if state["jump"] not in (None, {}):
         raise RunFolderError(f"{folder}: a jump_start run; the jump start was retired (its "
-                             "figures: docs/learning-study.md, round 4), so it cannot resume")
+                             "figures: docs/notes/learning-study.md, round 4), so it cannot "
+                             "resume")
     return {k: v for k, v in state.items() if k != "jump"}
 
 
@@ -218,17 +208,6 @@ def format_refusal(path: Path, version: int) -> str | None:
                 f"{CHECKPOINT_FORMAT} and has no migration from format {missing[0]}: resume it "
                 f"with the gdqn_jax that wrote it, or train into a new folder")
     return None
-
-
-def _run_restitution(folder: Path | str | None) -> float:
-    """The restitution of a run folder's env (config.json), for the format-6 migration; the
-    paper preset's where the folder records none."""
-    config = None if folder is None else Path(folder) / "config.json"
-    if config is not None and config.is_file():
-        value = json.loads(config.read_text()).get("env_params", {}).get("restitution")
-        if value is not None:
-            return float(value)
-    return float(PRESETS["paper"]["restitution"])
 
 
 def migrate_state(state: Any, version: int, folder: Path | str | None = None) -> Any:

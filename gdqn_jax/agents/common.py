@@ -32,10 +32,11 @@ def make_env(config: TrainConfig):
     from gdqn_jax.env.goals import GoalParams, GoalStrikeEnv, parse_goals
     from gdqn_jax.env.params import make_params
     from gdqn_jax.env.strike import StrikeEnv
+    from gdqn_jax.env.tasks import is_stationary
 
     params = make_params(config.preset, **dict(config.env_overrides))
     if not config.task.goals:
-        return StrikeEnv(config.preset), params
+        return StrikeEnv(config.preset, draws=not is_stationary(params)), params
     try:
         goals = parse_goals(config.task.goals, params)
     except ValueError as err:

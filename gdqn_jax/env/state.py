@@ -35,7 +35,8 @@ class EnvState:
     puck_pos: jnp.ndarray  # [2]
     puck_vel: jnp.ndarray  # [2]
     time: jnp.ndarray  # int32 steps taken this episode
-    # The episode's world; None (a state built by hand) is the nominal world of the params.
+    # The episode's world. None: the nominal world of the params with the puck at rest until
+    # the strike (today's task), stepped by the stationary program.
     world: World | None = None
 
 
@@ -113,10 +114,13 @@ def true_observation(state: EnvState) -> jnp.ndarray:
 
 def state_at(params: EnvParams, puck_xy, puck_vel=None, world: World | None = None) -> EnvState:
     """The puck at puck_xy (at rest, or moving at puck_vel), the mallet at home at rest, in the
-    given world (default: the nominal one)."""
+    given world. A puck at rest with no world given is today's stationary task: a state with no
+    world, which steps the nominal world with the stationary program (`strike.transition`); a
+    moving puck with no world given is in the nominal world."""
     puck_xy = jnp.asarray(puck_xy, jnp.float32)
     chex.assert_shape(puck_xy, (2,))
     zero = jnp.zeros(2, jnp.float32)
+    moving = puck_vel is not None
     puck_vel = zero if puck_vel is None else jnp.asarray(puck_vel, jnp.float32)
     chex.assert_shape(puck_vel, (2,))
     return EnvState(
@@ -125,7 +129,7 @@ def state_at(params: EnvParams, puck_xy, puck_vel=None, world: World | None = No
         puck_pos=puck_xy,
         puck_vel=puck_vel,
         time=jnp.zeros((), jnp.int32),
-        world=nominal_world(params) if world is None else world,
+        world=nominal_world(params) if world is None and moving else world,
     )
 
 

@@ -27,7 +27,7 @@ from gdqn_jax.env.state import (  # noqa: F401
     sample_state,
     state_at,
 )
-from gdqn_jax.env.tasks import task_overrides, task_params
+from gdqn_jax.env.tasks import is_stationary, task_overrides, task_params
 
 
 # Jitted so that every program of a process traces the step once and reuses its jaxpr (a trainer
@@ -76,27 +76,36 @@ def transition(state: EnvState, accel, params: EnvParams):
     Returns (state', reward, terminated, truncated, info).
     """
     dt = params.dt
+    # Static: a state with a world is the task family's (a moving puck, a drawn world); one
+    # without is today's task, whose puck rests until the strike, stepped by the program the
+    # task always had (a fifth of the general one's cost: docs/performance.md).
+    general = state.world is not None
     accel, gain, world = _command(state, accel)
-    if world is not None:
-        params_world = params.replace(restitution=world.restitution)
-    else:
-        params_world = params
+    params_world = params.replace(restitution=world.restitution) if general else params
     m_pos, m_vel = state.mallet_pos, state.mallet_vel
     new_m_pos, new_m_vel = physics.integrate(m_pos, m_vel, accel, params, gain)
 
     lo, hi = params.mallet_box
     left_box, tau_wall = physics.wall_time(m_pos, m_vel, new_m_pos, lo, hi, dt)
     contact = params.puck_radius + params.mallet_radius
-    hit, tau_hit, puck_at, puck_vel_at = physics.first_contact(
-        m_pos, m_vel, state.puck_pos, state.puck_vel, contact, dt, params
-    )
     # The puck: in flight until the impact (at rest in the stationary task), then the impulse,
     # then a free flight with wall bounces for the rest of the step. Without a strike it flies
     # (with bounces) for the whole step.
+    if general:
+        hit, tau_hit, puck_at, puck_vel_at = physics.first_contact(
+            m_pos, m_vel, state.puck_pos, state.puck_vel, contact, dt, params
+        )
+    else:
+        hit, tau_hit = physics.time_of_impact(
+            state.puck_pos - m_pos, state.puck_vel - m_vel, contact, dt
+        )
+        puck_at, puck_vel_at = state.puck_pos + state.puck_vel * tau_hit, state.puck_vel
     mallet_at = m_pos + m_vel * tau_hit
-    own_goal_at = _own_goal_time(state.puck_pos, state.puck_vel, dt, params)
     pushes = physics.closing_speed(m_vel, puck_vel_at, puck_at - mallet_at) > 0.0
-    strike = hit & pushes & (tau_hit <= tau_wall) & (tau_hit <= own_goal_at)
+    strike = hit & pushes & (tau_hit <= tau_wall)
+    if general:
+        own_goal_at = _own_goal_time(state.puck_pos, state.puck_vel, dt, params)
+        strike = strike & (tau_hit <= own_goal_at)
     wall = left_box & ~strike
     v_after = physics.impact(m_vel, puck_vel_at, puck_at - mallet_at, params_world)
     puck_pos, puck_vel = physics.fly(
@@ -105,8 +114,11 @@ def transition(state: EnvState, accel, params: EnvParams):
         jnp.where(strike, dt - tau_hit, dt),
         params,
     )
-    own_goal = ~strike & ~wall & (own_goal_at <= dt)
-    escaped = ~strike & ~wall & ~own_goal & (puck_pos[0] > params.puck_radius)
+    if general:
+        own_goal = ~strike & ~wall & (own_goal_at <= dt)
+        escaped = ~strike & ~wall & ~own_goal & (puck_pos[0] > params.puck_radius)
+    else:  # a puck at rest never gets away unstruck
+        own_goal = escaped = jnp.zeros((), jnp.bool_)
 
     cross = physics.goal_crossing(puck_at, v_after, params)
     reward = rewards.step_reward(strike, v_after, puck_at, cross, params)
@@ -139,6 +151,18 @@ def transition(state: EnvState, accel, params: EnvParams):
     return new_state, reward, terminated, truncated, info
 
 
+def check_stationary(params: EnvParams) -> None:
+    """ValueError where concrete params draw (a moving puck, a world) but the env does not:
+    its resets would silently leave the draws out. Traced params cannot be read: make the env
+    with `draws=True` (or through `gdqn_jax.make`) for a task that draws."""
+    if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(params)):
+        return
+    if not is_stationary(params):
+        raise ValueError("these EnvParams draw a moving puck or a world (env.tasks), but the "
+                         "env was made without draws: use gdqn_jax.make(...) or "
+                         "StrikeEnv(preset, draws=True)")
+
+
 class StrikeEnv:
     """The striking env as a bundle of pure functions (gymnax style, explicit params).
 
@@ -150,10 +174,14 @@ class StrikeEnv:
     num_actions = NUM_ACTIONS
     obs_size = OBS_SIZE
 
-    def __init__(self, preset: str = "paper", task: str = "strike"):
+    def __init__(self, preset: str = "paper", task: str = "strike", draws: bool | None = None):
         task_overrides(task, preset)  # ValueError naming an unknown task or preset
         self.preset = preset
         self.task = task
+        # Static: whether `reset` draws the task family's episodes (a moving puck, a world).
+        # Off, a reset is today's stationary layout with no world, which the stationary step
+        # program serves; `gdqn_jax.make` turns it on for any params that draw.
+        self.draws = task != "strike" if draws is None else bool(draws)
 
     @property
     def default_params(self) -> EnvParams:
@@ -161,10 +189,14 @@ class StrikeEnv:
         return task_params(self.task, self.preset)
 
     def reset(self, key, params: EnvParams):
-        """A random episode: the puck in the spawn box (at rest in the stationary task, else at
-        a drawn speed and heading), the mallet at home at rest, and a world drawn from the
-        params' ranges. All of it is a function of the key."""
-        state = sample_state(key, params)
+        """A random episode: the puck in the spawn box, the mallet at home at rest; with `draws`,
+        the puck at a drawn speed and heading and a world drawn from the params' ranges. All of
+        it is a function of the key, and the layout is the same either way."""
+        if self.draws:
+            state = sample_state(key, params)
+        else:
+            check_stationary(params)
+            state = state_at(params, sample_layout(key, params))
         return observation(state), state
 
     def reset_at(self, params: EnvParams, puck_xy, puck_vel=None, world: World | None = None):
@@ -199,9 +231,9 @@ class StrikeEnv:
         return observation(state)
 
     def __repr__(self) -> str:
-        if self.task == "strike":
-            return f"StrikeEnv(preset={self.preset!r})"
-        return f"StrikeEnv(preset={self.preset!r}, task={self.task!r})"
+        task = "" if self.task == "strike" else f", task={self.task!r}"
+        draws = "" if self.draws == (self.task != "strike") else f", draws={self.draws}"
+        return f"StrikeEnv(preset={self.preset!r}{task}{draws})"
 
 
 def step_autoreset(env: StrikeEnv, key, state: EnvState, action, params: EnvParams,
@@ -210,10 +242,10 @@ def step_autoreset(env: StrikeEnv, key, state: EnvState, action, params: EnvPara
 
     Returns (obs, state, reward, terminated, truncated, info) where obs and state are the new
     episode's after an end, and info["final_obs"] is always the true next observation of this
-    transition, the one a replay buffer must store. A state built by hand (no world) steps in the
-    nominal world, so that it merges with the reset's state.
+    transition, the one a replay buffer must store. Where the env draws, a state with no world
+    steps in the nominal world, so that it merges with the reset's state.
     """
-    if isinstance(state, EnvState) and state.world is None:
+    if isinstance(state, EnvState) and getattr(env, "draws", False) and state.world is None:
         state = state.replace(world=nominal_world(params))
     if accel is None:
         obs, new_state, reward, terminated, truncated, info = env.step(key, state, action, params)

@@ -198,7 +198,7 @@ class AirHockeyStrikeGym(gymnasium.Env):
             obs, state = reset_at_jit(self.params, check_puck_xy(options["puck_xy"], self.params),
                                       vel)
         else:
-            obs, state = reset_jit(key_seed, self.params)
+            obs, state = reset_jit(key_seed, self.params, draws=self.env.draws)
         self._state = state
         self._done = False
         obs = np.asarray(obs, np.float32)

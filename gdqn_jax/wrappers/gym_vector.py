@@ -12,6 +12,7 @@ its step infos masked out). With the same seed it returns what `SyncVectorEnv` o
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any
 
 import gymnasium
@@ -25,6 +26,7 @@ from gymnasium.vector.utils import batch_space
 
 from gdqn_jax import make
 from gdqn_jax.env.params import NUM_ACTIONS
+from gdqn_jax.env.state import nominal_world
 from gdqn_jax.env.strike import StrikeEnv
 from gdqn_jax.env.tasks import TASK_IDS
 from gdqn_jax.wrappers.gym import check_puck_xy, check_task, draw_key_seed, observation_space
@@ -32,6 +34,7 @@ from gdqn_jax.wrappers.gym import check_puck_xy, check_task, draw_key_seed, obse
 RESET_OPTIONS = ("puck_xy",)
 
 _ENV = StrikeEnv()
+_DRAWING = StrikeEnv(draws=True)  # the task family's resets (a moving puck, a drawn world)
 
 
 def _select(mask, a, b):
@@ -39,28 +42,33 @@ def _select(mask, a, b):
                                                x, y), a, b)
 
 
-def _reset_one(key_seed, puck_xy, use_xy, params):
-    _, random_state = _ENV.reset(jax.random.key(key_seed), params)
-    _, fixed_state = _ENV.reset_at(params, puck_xy)
+def _reset_one(key_seed, puck_xy, use_xy, params, draws):
+    env = _DRAWING if draws else _ENV
+    _, random_state = env.reset(jax.random.key(key_seed), params)
+    _, fixed_state = env.reset_at(params, puck_xy)
+    if draws:  # a fixed layout in the nominal world, so that it merges with the drawn one
+        fixed_state = fixed_state.replace(world=nominal_world(params))
     state = jax.tree.map(lambda f, r: jnp.where(use_xy, f, r), fixed_state, random_state)
     return _ENV.observation(state), state
 
 
-@jax.jit
-def _vec_reset(states, mask, key_seeds, puck_xy, use_xy, params):
+@partial(jax.jit, static_argnames="draws")
+def _vec_reset(states, mask, key_seeds, puck_xy, use_xy, params, draws=False):
     """Reset the envs where `mask`, keep the others."""
-    obs, fresh = jax.vmap(_reset_one, in_axes=(0, 0, 0, None))(key_seeds, puck_xy, use_xy, params)
+    obs, fresh = jax.vmap(_reset_one, in_axes=(0, 0, 0, None, None))(key_seeds, puck_xy, use_xy,
+                                                                      params, draws)
     states = fresh if states is None else _select(mask, fresh, states)
     return jax.vmap(_ENV.observation)(states), states
 
 
-@jax.jit
-def _vec_step(states, actions, autoreset, key_seeds, params):
+@partial(jax.jit, static_argnames="draws")
+def _vec_step(states, actions, autoreset, key_seeds, params, draws=False):
     """Step every env; the ones in `autoreset` (they ended last step) start a new episode."""
     obs, stepped, reward, terminated, truncated, info = jax.vmap(
         _ENV.step, in_axes=(None, 0, 0, None)
     )(None, states, actions, params)
-    reset_obs, fresh = jax.vmap(lambda k: _ENV.reset(jax.random.key(k), params))(key_seeds)
+    env = _DRAWING if draws else _ENV
+    reset_obs, fresh = jax.vmap(lambda k: env.reset(jax.random.key(k), params))(key_seeds)
     states = _select(autoreset, fresh, stepped)
     obs = jnp.where(autoreset[:, None], reset_obs, obs)
     reward = jnp.where(autoreset, 0.0, reward)
@@ -158,7 +166,7 @@ class AirHockeyStrikeVectorGym(VectorEnv):
                 self._rngs[i], _ = seeding.np_random(s)
             key_seeds[i] = draw_key_seed(self._rngs[i])
         obs, self._states = _vec_reset(self._states, jnp.asarray(mask), key_seeds, puck_xy,
-                                       use_xy, self.params)
+                                       use_xy, self.params, draws=self.env.draws)
         self._autoreset = np.where(mask, False, self._autoreset)
         return np.asarray(obs, np.float32), {}
 
@@ -177,8 +185,8 @@ class AirHockeyStrikeVectorGym(VectorEnv):
             key_seeds[i] = draw_key_seed(self._rngs[i])
         autoreset = self._autoreset.copy()
         obs, self._states, reward, terminated, truncated, info = _vec_step(
-            self._states, a.astype(np.int32), autoreset, key_seeds, self.params
-        )
+            self._states, a.astype(np.int32), autoreset, key_seeds, self.params,
+            draws=self.env.draws)
         obs, reward, terminated, truncated, info = jax.device_get(
             (obs, reward, terminated, truncated, info)
         )

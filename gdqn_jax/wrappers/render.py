@@ -50,7 +50,9 @@ _TEXT = (230, 230, 235)
 # per process, shared by every preset and instance: the params are arguments.
 _ENV = StrikeEnv()
 step_jit = jax.jit(lambda state, action, params: _ENV.step(None, state, action, params))
-reset_jit = jax.jit(lambda key_seed, params: _ENV.reset(jax.random.key(key_seed), params))
+_DRAWING = StrikeEnv(draws=True)  # the task family's resets (a moving puck, a drawn world)
+reset_jit = jax.jit(lambda key_seed, params, draws=False: (_DRAWING if draws else _ENV).reset(
+    jax.random.key(key_seed), params), static_argnames="draws")
 reset_at_jit = jax.jit(lambda params, puck_xy, puck_vel=None: _ENV.reset_at(params, puck_xy,
                                                                             puck_vel))
 teacher_jit = jax.jit(teacher_action)

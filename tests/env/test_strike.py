@@ -13,7 +13,6 @@ from hypothesis import strategies as st
 
 import gdqn_jax
 from gdqn_jax import EnvState, step_autoreset
-from gdqn_jax.env.state import nominal_world
 from gdqn_jax.teachers import teacher_action
 
 ENV, PAPER = gdqn_jax.make(preset="paper")
@@ -340,10 +339,7 @@ def test_vmap_over_keys_states_actions_and_params_at_once():
     states = _index(_random_states(jax.random.key(8)), slice(0, n))
     acts = jnp.arange(n) * 3
     params = jax.tree.map(lambda x: jnp.stack([x] * n), PAPER)
-    # the world's restitution is the episode's (drawn at reset); `restitution` is the model's
-    e = jnp.linspace(0.0, 1.0, n, dtype=F32)
-    params = params.replace(restitution=e)
-    states = states.replace(world=states.world.replace(restitution=e))
+    params = params.replace(restitution=jnp.linspace(0.0, 1.0, n, dtype=F32))
     keys = jax.random.split(KEY, n)
     batched = _numpy_tree(jax.jit(jax.vmap(ENV.step))(keys, states, acts, params))
     states, params_np = _numpy_tree(states), _numpy_tree(params)
@@ -385,14 +381,9 @@ def test_the_same_key_gives_the_same_rollout():
 # ----------------------------------------------------------------------------- auto-reset
 
 
-def _worldly(state, params=PAPER):
-    """A hand-built state in the params' nominal world (the world a reset_at gives)."""
-    return state.replace(world=nominal_world(params))
-
-
 def test_step_autoreset_keeps_the_true_final_obs_and_resets_when_done():
     key = jax.random.key(21)
-    strike = _worldly(_state((-8.25, 0.0), (10.0, 0.0), (-5.0, 0.0), time=7))
+    strike = _state((-8.25, 0.0), (10.0, 0.0), (-5.0, 0.0), time=7)
     obs, state, reward, terminated, truncated, info = AUTORESET(key, strike, ZERO, PAPER)
     true_obs, *_ = STEP(key, strike, ZERO, PAPER)
     reset_obs, reset_state = RESET(key, PAPER)
@@ -402,7 +393,7 @@ def test_step_autoreset_keeps_the_true_final_obs_and_resets_when_done():
     _tree_allclose(state, reset_state, rtol=0, atol=0)
     assert int(state.time) == 0
     # not done: the plain step
-    moving = _worldly(_state((-15.0, 0.0), (1.0, 0.0), (-5.0, 0.0), time=7))
+    moving = _state((-15.0, 0.0), (1.0, 0.0), (-5.0, 0.0), time=7)
     obs, state, reward, terminated, truncated, info = AUTORESET(key, moving, RIGHT, PAPER)
     step_out = STEP(key, moving, RIGHT, PAPER)
     assert not bool(terminated | truncated)

@@ -25,7 +25,7 @@ from gdqn_jax.env.tasks import TASK_IDS, TASKS, task_of_id, task_params
 
 F32 = jnp.float32
 PAPER = make_params("paper")
-ENV = StrikeEnv("paper")
+ENV = StrikeEnv("paper", draws=True)  # its resets draw the task family's episodes
 ZERO = 12  # the grid's (0, 0)
 MAX = 24  # the grid's (+a, +a)
 STEP = jax.jit(ENV.step)
@@ -227,7 +227,10 @@ def test_the_default_reset_is_todays_layout_with_the_puck_at_rest_in_the_nominal
         assert np.asarray(w.restitution) == np.asarray(PAPER.restitution)
 
 
-def test_the_nominal_world_steps_bit_for_bit_as_a_state_with_no_world():
+def test_the_general_program_steps_a_puck_at_rest_as_the_stationary_one():
+    # A state with no world is stepped by today's program (today's bits: the golden tests);
+    # the task family's program, in the nominal world, must give the same steps. XLA fuses the
+    # two programs differently, so they agree to float32 rounding, not bit for bit.
     keys = jax.random.split(jax.random.key(9), 64)
     k1, k2, k3 = jax.random.split(jax.random.key(10), 3)
     _, states = RESETS(keys, PAPER)
@@ -238,15 +241,15 @@ def test_the_nominal_world_steps_bit_for_bit_as_a_state_with_no_world():
     states = states.replace(mallet_pos=m, mallet_vel=v)
     grid = ENV.action_grid(PAPER)
     step = jax.jit(jax.vmap(lambda s, a: transition(s, grid[a], PAPER)))
-    with_world = step(states, acts)
-    without = step(states.replace(world=None), acts)
-    assert bool(with_world[4]["strike"].any())
-    for a, b in zip(jax.tree.leaves(with_world[1:]), jax.tree.leaves(without[1:]), strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    state_fields = ("mallet_pos", "mallet_vel", "puck_pos", "puck_vel", "time")
-    for name in state_fields:
-        np.testing.assert_array_equal(np.asarray(getattr(with_world[0], name)),
-                                      np.asarray(getattr(without[0], name)))
+    general = step(states, acts)
+    stationary = step(states.replace(world=None), acts)
+    assert bool(general[4]["strike"].any()) and bool(general[4]["wall"].any())
+    for a, b in zip(jax.tree.leaves(general[1:]), jax.tree.leaves(stationary[1:]), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-5)
+    for name in ("mallet_pos", "mallet_vel", "puck_pos", "puck_vel", "time"):
+        np.testing.assert_allclose(np.asarray(getattr(general[0], name)),
+                                   np.asarray(getattr(stationary[0], name)), rtol=1e-5,
+                                   atol=1e-5)
 
 
 # ------------------------------------------------------------------------ named tasks
@@ -294,7 +297,11 @@ def test_an_unknown_task_is_refused_by_name():
         gdqn_jax.make("AirHockeyStrikeFast-v0")
 
 
-def test_state_at_defaults_to_the_nominal_world():
-    state = state_at(PAPER, (-5.0, 0.0))
+def test_state_at_is_todays_state_at_rest_and_in_the_nominal_world_when_moving():
+    assert state_at(PAPER, (-5.0, 0.0)).world is None  # the stationary program steps it
+    state = state_at(PAPER, (-5.0, 0.0), puck_vel=(1.0, 0.0))
     assert float(state.world.restitution) == pytest.approx(0.99)
     np.testing.assert_array_equal(np.asarray(state.world.queue), np.zeros((MAX_DELAY, 2)))
+    # a stationary env refuses params that draw, rather than leave the draws out
+    with pytest.raises(ValueError, match="the env was made without draws"):
+        StrikeEnv("paper").reset(jax.random.key(0), task_params("moving"))
