@@ -159,7 +159,7 @@ striker: train-advice  # the earlier name of the advice recipe's target
 # core). task-table scores the nominal-model teachers (and runs/train's copy, where one is) on
 # every task's shipped episodes of SPLIT; robustness draws their curves (docs/robustness.png).
 SPLIT ?= eval
-COPY := $(if $(wildcard runs/train/checkpoint.msgpack),--policy runs/train)
+COPY := $(if $(wildcard runs/train/checkpoint.msgpack),--policy dagger=runs/train)
 oracle-tasks: $(STAMP)
 	for t in moving randomized; do for s in validation eval; do \
 		$(BIN)/python -m gdqn_jax.oracle.episodes --task $$t --split $$s --num 64 || exit 1; \
@@ -180,7 +180,7 @@ train-robust: $(STAMP)
 		$(BIN)/gdqn-jax train --task randomized --out runs/train-robust --no-gif $(ARGS); \
 	fi
 	$(BIN)/python -m gdqn_jax.robustness --table $(SPLIT) --policy aimed --policy intercept \
-		$(COPY) --policy runs/train-robust --out runs/train-robust/task-table-$(SPLIT).json
+		$(COPY) --policy gdqn=runs/train-robust --out runs/train-robust/task-table-$(SPLIT).json
 
 robustness: $(STAMP)
 	$(BIN)/python -m gdqn_jax.robustness --num 16 --policy aimed --policy intercept $(COPY) \

@@ -138,7 +138,8 @@ def task_table(policies: Sequence[str], split: str = "eval", preset: str = "pape
                      "return": float(best.mean()), "ratio": 1.0, "goal_rate": float(goals.mean())})
         for spec in policies:
             ret, goal = play(spec, params, jnp.asarray(xy), vel, world, preset)
-            rows.append({"task": task, "policy": spec, "episodes": n, "return": float(ret.mean()),
+            rows.append({"task": task, "policy": label(spec), "episodes": n,
+                         "return": float(ret.mean()),
                          "ratio": float(ret.mean() / best.mean()),
                          "goal_rate": float(goal.mean())})
     return rows
@@ -165,9 +166,15 @@ def oracle_returns(name: str, size, num: int, preset: str = "paper") -> list[flo
     return [float(x) for x in np.asarray(out.best_return)]
 
 
+def label(spec: str) -> str:
+    """A policy's name in tables and figures: LABEL of LABEL=RUN, else the spec itself."""
+    return spec.split("=", 1)[0] if "=" in spec else spec
+
+
 def _policy_maker(spec: str) -> Callable:
     """params -> the policy of the observation: a teacher of `teacher_policies`, or the greedy
-    policy of a run folder (which ignores the params)."""
+    policy of a run folder (RUN or LABEL=RUN; it ignores the params)."""
+    spec = spec.split("=", 1)[1] if "=" in spec else spec
     if spec in ("aimed", "intercept"):
         return lambda params: teacher_policies(params)[spec]
     act = load_policy(spec).act
@@ -191,7 +198,7 @@ def curves(policies: Sequence[str], num: int, preset: str = "paper", oracle: dic
             row = {"perturbation": name, "size": size, "oracle": best, "policies": {}}
             for spec in policies:
                 ret = score(spec, params, starts, preset)
-                row["policies"][spec] = {"return": float(ret.mean()),
+                row["policies"][label(spec)] = {"return": float(ret.mean()),
                                          "ratio": float(ret.mean() / best)}
             points.append(row)
             if progress:
@@ -218,7 +225,7 @@ def plot(data: dict, path) -> Path:
                       key=lambda p: p["size"])
         for spec in rows[0]["policies"]:
             ax.plot([p["size"] for p in rows], [p["policies"][spec]["ratio"] for p in rows],
-                    marker="o", label=Path(spec).name)
+                    marker="o", label=spec)
         ax.set_xlabel(labels[name])
         ax.axhline(1.0, color="0.7", lw=0.8)
         ax.grid(alpha=0.3)
@@ -239,7 +246,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 description=__doc__.splitlines()[0])
     p.add_argument("--num", type=int, default=16, help="evaluation episodes per point")
     p.add_argument("--policy", action="append", default=[],
-                   help="aimed, intercept (the nominal-model teachers) or a run folder")
+                   help="aimed, intercept (the nominal-model teachers), or a run folder "
+                        "(RUN or LABEL=RUN)")
     p.add_argument("--oracle", default=None, help="a robustness JSON whose oracle plans to reuse")
     p.add_argument("--out", required=True, help="the JSON of every point (or of the table)")
     p.add_argument("--figure", default=None, help="the PNG of the curves")

@@ -30,6 +30,7 @@ def test_every_step_stores_the_teachers_action_in_its_state():
     assert (teacher != action).any()  # labels of states the teacher did not act in
 
 
+@pytest.mark.same_bits  # two programs compared bit for bit: at -O1 (tests/conftest.py)
 def test_a_zero_weight_is_the_plain_program_and_a_positive_one_is_not():
     plain = make_train(CFG.with_settings(imitation=0), ENV, PARAMS)
     every = make_train(CFG, ENV, PARAMS)
