@@ -240,8 +240,11 @@ def checkpoint_steps(folder: Path | str) -> int | None:
 
 
 def _comparable(spec_json: dict) -> dict:
+    """A run's spec less its length (a longer run of the same spec resumes it)."""
     cfg = dict(spec_json["config"])
     cfg.pop("total_steps", None)
+    if isinstance(cfg.get("loop"), dict):  # the nested settings: the length is loop's
+        cfg["loop"] = {k: v for k, v in cfg["loop"].items() if k != "total_steps"}
     return {"config": cfg, "points": spec_json["points"], "seeds": spec_json["seeds"]}
 
 
@@ -254,8 +257,15 @@ def run_state(run: Run, folder: Path) -> tuple[str, int]:
     wanted = run.spec().to_json()
     if _comparable(stored) != _comparable(wanted):
         diff = [k for k in ("points", "seeds") if stored[k] != wanted[k]]
-        diff += [f"config.{k}" for k in wanted["config"]
-                 if k != "total_steps" and stored["config"].get(k) != wanted["config"][k]]
+        for k, want in wanted["config"].items():  # a settings group: the names within it
+            have = stored["config"].get(k)
+            if k == "total_steps" or have == want:
+                continue
+            if isinstance(want, dict) and isinstance(have, dict):
+                diff += [f"config.{k}.{n}" for n in want
+                         if not (k == "loop" and n == "total_steps") and have.get(n) != want[n]]
+            else:
+                diff.append(f"config.{k}")
         raise ExperimentError(
             f"{folder} holds a different run (it differs in {', '.join(diff)}); move it away, "
             "or write to another results folder")

@@ -40,6 +40,7 @@ class BenchConfig:
     batch_size: int = 64
     buffer_size: int = 200_000
     preset: str = "paper"
+    task: str = "strike"  # the env part's task (env.tasks): strike, moving, randomized
     repeats: int = 3
     env_batches: tuple[int, ...] = (1, 64, 1_024, 16_384, 65_536)
     env_step_budget: int = 2_000_000  # env steps per timed call; steps = budget / layouts
@@ -113,6 +114,8 @@ class BenchConfig:
         need(self.tables_min_scan_steps <= self.tables_max_scan_steps, "tables_min_scan_steps",
              f"must be <= tables_max_scan_steps ({self.tables_max_scan_steps})")
         need(self.preset in ("paper", "si"), "preset", "choose 'paper' or 'si'")
+        need(self.task in ("strike", "moving", "randomized"), "task",
+             "choose 'strike', 'moving' or 'randomized'")
         need(self.worker_timeout > 0, "worker_timeout", "must be positive")
         return self
 

@@ -17,6 +17,7 @@ from gdqn_jax.bench.common import (
     timed_calls,
 )
 from gdqn_jax.env import step_autoreset
+from gdqn_jax.env.tasks import TASK_IDS
 from gdqn_jax.wrappers.gym import ENV_ID
 
 
@@ -27,7 +28,7 @@ def env_steps_for(cfg: BenchConfig, batch: int) -> int:
 def bench_env_vmapped(cfg: BenchConfig, batch: int) -> dict:
     """The pure env at `batch` layouts, jit(vmap(step_autoreset)) in a lax.scan; uniformly random
     grid actions, so every step is a real transition and episodes auto-reset."""
-    env, params = gdqn_jax.make(preset=cfg.preset)
+    env, params = gdqn_jax.make(TASK_IDS[cfg.task], preset=cfg.preset)
     steps = env_steps_for(cfg, batch)
 
     def rollout(carry):
