@@ -57,7 +57,7 @@ WALL_FILE = "wall.csv"  # the driver's wall-clock time per session of a run fold
 QUICK = dict(total_steps=3000, chunk_steps=1000, buffer_size=10_000, learning_starts=500,
              num_eval_layouts=32, max_seeds=2)
 FIXED = ("left", "middle", "right")
-# what experiments/plot_results.py can draw for an experiment
+# what experiments/figures.py can draw for an experiment
 FIGURES = ("curves", "finals", "profiles", "gifs")
 
 

@@ -259,27 +259,25 @@ SETTINGS = {f.name: group for group, cls in GROUPS.items() for f in dataclasses.
 # The options retired from the trainer, each refused by name where it is set (--set, an option
 # set's JSON): where its figures are, and the commit whose code last ran them. An older
 # run folder's config.json that holds one at its off value (RETIRED_OFF) still loads.
+_STUDY = "docs/notes/learning-study.md"
+
+
+def _why(what: str, verdict: str, round_: int, commit: str) -> str:
+    return f"{what}: {verdict} ({_STUDY}, round {round_}; last run at commit {commit})"
+
+
 RETIRED = {
-    "q_filter": "the Q-filter on the margin loss: refuted (docs/learning-study.md, round 4; "
-                "last run at commit 11fd2a6)",
-    "demo_fade_steps": "the fading margin weight: refuted (docs/learning-study.md, round 4; "
-                       "last run at commit 11fd2a6)",
-    "jump_start": "the jump start: refuted (docs/learning-study.md, round 4; last run at "
-                  "commit 11fd2a6)",
-    "jump_horizon": "the jump start's horizon: refuted (docs/learning-study.md, round 4; last "
-                    "run at commit 11fd2a6)",
-    "jump_step": "the jump start's step: refuted (docs/learning-study.md, round 4; last run at "
-                 "commit 11fd2a6)",
-    "jump_tolerance": "the jump start's tolerance: refuted (docs/learning-study.md, round 4; "
-                      "last run at commit 11fd2a6)",
-    "distill_steps": "a distillation phase before TD: refuted (docs/learning-study.md, round 5; "
-                     "last run at commit 8579055); a whole run without TD is loss=imitation",
-    "aim_refine": "the learned aim refined by its flown strikes: refuted (docs/learning-study"
-                  ".md, round 7; last run at commit 592db4e)",
-    "layer_norm": "LayerNorm in the Q-network: in no option set (docs/learning-study.md, round "
-                  "2; last run at commit 9c83805)",
-    "huber_delta": "the Huber TD loss: in no option set (docs/learning-study.md, round 2; last "
-                   "run at commit 9c83805)",
+    "q_filter": _why("the Q-filter on the margin loss", "refuted", 4, "11fd2a6"),
+    "demo_fade_steps": _why("the fading margin weight", "refuted", 4, "11fd2a6"),
+    "jump_start": _why("the jump start", "refuted", 4, "11fd2a6"),
+    "jump_horizon": _why("the jump start's horizon", "refuted", 4, "11fd2a6"),
+    "jump_step": _why("the jump start's step", "refuted", 4, "11fd2a6"),
+    "jump_tolerance": _why("the jump start's tolerance", "refuted", 4, "11fd2a6"),
+    "distill_steps": _why("a distillation phase before TD", "refuted", 5, "8579055")
+    + "; a whole run without TD is loss=imitation",
+    "aim_refine": _why("the learned aim refined by its flown strikes", "refuted", 7, "592db4e"),
+    "layer_norm": _why("LayerNorm in the Q-network", "in no option set", 2, "9c83805"),
+    "huber_delta": _why("the Huber TD loss", "in no option set", 2, "9c83805"),
     "explore_spread": "Ape-X-style per-table exploration: never studied (added at commit "
                       "558a84c)",
     "her_prob": "hindsight relabelling: built and tested, never studied (docs/skills.md; added "

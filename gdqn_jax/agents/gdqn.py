@@ -103,7 +103,7 @@ class HParams:
 # Defaults. discount 0.99 rather than the authors' 0.999: with 150-step episodes and a strike
 # worth ~500 against a time penalty of 0.5 a step, 0.99 keeps Q-targets within a few hundred and
 # learned markedly faster in our runs, while still valuing a strike 50 steps away at 0.6 of its
-# worth, so striking early still pays (docs/learning-study.md records the comparison).
+# worth, so striking early still pays (docs/notes/learning-study.md records the comparison).
 HPARAM_DEFAULTS: dict[str, dict[str, float]] = {
     "gdqn": dict(
         learning_rate=2.5e-4, discount=0.99, epsilon_start=1.0, epsilon_end=0.1,

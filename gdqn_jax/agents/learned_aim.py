@@ -39,16 +39,16 @@ from gdqn_jax.teachers import aimed
 NUM_MODES = 3  # aimed.strike_mode: direct, off +y, off -y
 AIM_HIDDEN = (64, 64, 64)
 # The fit, measured against the per-mode search on the paper table's validation and beyond
-# layouts (docs/learning-study.md, round 6; experiments/aim_map.py): a median aim error of
-# 0.07-0.09 degrees, 0-2.3% of pucks in the other mode (next to a mode border, where both modes
-# score alike), and the teacher's own controller flying the learned aim scores what it scores
-# with the searched one.
+# layouts (docs/notes/learning-study.md, round 6; experiments/study.py aim-map): a median aim
+# error of 0.07-0.09 degrees, 0-2.3% of pucks in the other mode (next to a mode border, where
+# both modes score alike), and the teacher's own controller flying the learned aim scores what
+# it scores with the searched one.
 FIT_PUCKS = 16384
 FIT_STEPS = 4000
 FIT_BATCH = 512
 FIT_LR = 3e-3
 ANGLE_WEIGHT = 100.0  # rad^2 against the mode's cross-entropy: 0.1 rad of error costs 1 nat
-# The refinement by returns (`fit_offset`, docs/learning-study.md, round 7): on REFINE_PUCKS
+# The refinement by returns (`fit_offset`, docs/notes/learning-study.md, round 7): on REFINE_PUCKS
 # pucks, the fitted aim turned by each of REFINE_OFFSETS is flown by the aimed teacher's
 # controller through the env, and a small network learns the offset that maximises those
 # flown returns (each offset scored by its worst return within +-REFINE_WINDOW grid steps).
@@ -96,7 +96,7 @@ class AimNet(nn.Module):
     goal and the physics are symmetric in y, and so is the teacher's aim): the mean of the
     network's outputs at the puck and, mirrored back, at its mirror image. At y = 0 the two bank
     modes then tie exactly and their angles are opposite; each bank angle learns from the
-    pucks of both halves, the mode border included (docs/learning-study.md, round 9)."""
+    pucks of both halves, the mode border included (docs/notes/learning-study.md, round 9)."""
 
     hidden: Sequence[int] = AIM_HIDDEN
     symmetric: bool = False
