@@ -20,7 +20,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-TEACHERS = ("paper", "aimed", "oracle")
+TEACHERS = ("paper", "aimed", "oracle", "intercept")
 # Which rows carry the teacher's label for the imitation loss: none ("off"), the teacher's own
 # steps ("guided"), or every step, by its label of the learner's own states too ("every", as in
 # DAgger). Old config files and `--set` give them as 0, 1 and 2.
@@ -189,7 +189,9 @@ class GuidanceConfig:
     """Who guides the guided episodes, and what the learner learns from it."""
 
     teacher: str = _s("paper", "the guide of the guided episodes: 'paper' (Section 4.5), "
-                               "'aimed' or 'oracle' (the shipped plans of the fixed layouts)")
+                               "'aimed', 'oracle' (the shipped plans of the fixed layouts) or "
+                               "'intercept' (the aimed strike where a moving puck will be, "
+                               "planned from what the learner sees)")
     loss: str = _s("td", "what a gradient step minimises: 'td' (the double-DQN loss), "
                          "'imitation' (the imitation loss alone: a DAgger copy, no TD term) "
                          "or 'td+imitation'")

@@ -70,7 +70,8 @@ from gdqn_jax.env import EnvParams, StrikeEnv, step_autoreset
 from gdqn_jax.env.goals import GoalParams
 from gdqn_jax.env.params import FIXED_NAMES, NUM_ACTIONS
 from gdqn_jax.env.rollout import NO_OP
-from gdqn_jax.teachers import aimed, teacher_for
+from gdqn_jax.env.state import observation, state_from_obs
+from gdqn_jax.teachers import aimed, intercept, teacher_for
 
 
 @struct.dataclass
@@ -261,8 +262,10 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
                oracle_plans=None) -> Guide:
     """"paper": the Section 4.5 teacher (head for the puck at top speed). "aimed": the aimed
     teacher of `gdqn_jax.teachers.aimed` (comes round onto the puck-goal line at full diagonal
-    speed). "oracle": the shipped oracle plans of the preset's fixed layouts, replayed open
-    loop; a guided episode then starts on one of those layouts (`plan` is its index). The plans
+    speed). "intercept": `gdqn_jax.teachers.intercept`, the aimed strike where the nominal model
+    predicts a moving puck will be, planned from the observation the learner sees. "oracle": the
+    shipped oracle plans of the preset's fixed layouts, replayed open loop; a guided episode
+    then starts on one of those layouts (`plan` is its index). The plans
     are passed in (`oracle_plans`: {fixed layout: {"actions", "puck_xy"}}, as
     `oracle.shipped_oracle_plans(preset)` reads them; `registry.make_train` passes them)."""
     if config.guidance.teacher == "paper":
@@ -274,6 +277,11 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
         margin = float(config.guidance.aim_margin)
         return Guide(lambda state, plan, aim=None: aimed.aimed_teacher_action(
             state, env_params, bonus, aim, search, margin), _start_anywhere, _restart_anywhere)
+    if config.guidance.teacher == "intercept":  # it plans from the (noisy) observation
+        bonus = float(config.guidance.aim_goal_bonus)
+        return Guide(lambda state, plan, aim=None: intercept.intercept_teacher_action(
+            state_from_obs(observation(state)), env_params, bonus), _start_anywhere,
+            _restart_anywhere)
     if oracle_plans is None:
         raise ValueError("teacher='oracle': the guide needs the oracle's plans (oracle_plans="
                          "gdqn_jax.oracle.shipped_oracle_plans(preset))")
