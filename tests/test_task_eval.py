@@ -45,3 +45,24 @@ def test_a_moving_tasks_evaluation_plays_its_episodes():
     _, starts = episodes.task_episodes("moving", "paper", "validation", 4)
     np.testing.assert_array_equal(np.asarray(ev_moving.validation_starts.puck_vel),
                                   np.asarray(starts.puck_vel))
+
+
+def test_the_intercepting_guide_plans_from_what_the_learner_sees():
+    from gdqn_jax.agents.config import TrainConfig
+    from gdqn_jax.agents.gdqn import make_guide
+    from gdqn_jax.env.state import observation, state_from_obs
+    from gdqn_jax.teachers.intercept import intercept_teacher_action
+
+    params = task_params("randomized")
+    env = StrikeEnv("paper", "randomized")
+    config = TrainConfig.from_settings(teacher="intercept", aim_goal_bonus=100.0).validate()
+    guide = make_guide(config, env, params)
+    _, states = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.key(3), 16),
+                                                       params)
+    states = states.replace(world=states.world.replace(pos_noise=jnp.full(16, 1.0)))
+    seen = jax.vmap(lambda s: state_from_obs(observation(s)))(states)
+    teacher = jax.vmap(lambda s: intercept_teacher_action(s, params, 100.0))
+    act = jax.jit(jax.vmap(lambda s: guide.action(s, None)))(states)
+    np.testing.assert_array_equal(np.asarray(act), np.asarray(jax.jit(teacher)(seen)))
+    # the true state would have given other actions: the guide does not see it
+    assert np.any(np.asarray(act) != np.asarray(jax.jit(teacher)(states)))
