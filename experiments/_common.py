@@ -9,6 +9,7 @@ The drivers (study.py, skills.py, perf.py, reproduce.py) import this module from
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -168,3 +169,18 @@ def fly(pucks, thetas, params) -> tuple[np.ndarray, np.ndarray]:
                                                    (ps, th), batch_size=16))(
         jnp.asarray(pucks), jnp.asarray(thetas))
     return np.asarray(ret), np.asarray(goal)
+
+
+def run_driver(doc: str, subcommands: dict, argv=None) -> int:
+    """A driver's command line: one subcommand of `subcommands` (name -> (add its arguments,
+    run it, help)), its description the driver's docstring `doc`."""
+    p = argparse.ArgumentParser(description=doc.splitlines()[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="\n".join(doc.splitlines()[1:]))
+    sub = p.add_subparsers(dest="command", required=True, metavar="SUBCOMMAND")
+    for name, (add, run, help) in subcommands.items():
+        sp = sub.add_parser(name, help=help, description=run.__doc__)
+        add(sp)
+        sp.set_defaults(cmd=run)
+    args = p.parse_args(argv)
+    return args.cmd(args) or 0

@@ -17,7 +17,6 @@ skill, and the median |y* - y_g| over the pairs the oracle scores a goal on.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -26,7 +25,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import TEACHER_BONUS, markdown, oracle_layouts
+from _common import TEACHER_BONUS, markdown, oracle_layouts, run_driver
 
 import gdqn_jax
 from gdqn_jax import goal_eval
@@ -721,21 +720,8 @@ def cmd_aim(args) -> int:
 # ==============================================================================================
 
 
-def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="\n".join(__doc__.splitlines()[1:]))
-    sub = p.add_subparsers(dest="command", required=True, metavar="SUBCOMMAND")
-    for name, (add, run, help) in SUBCOMMANDS.items():
-        sp = sub.add_parser(name, help=help, description=run.__doc__)
-        add(sp)
-        sp.set_defaults(cmd=run)
-    return p
-
-
 def main(argv=None) -> int:
-    args = parser().parse_args(argv)
-    return args.cmd(args) or 0
+    return run_driver(__doc__, SUBCOMMANDS, argv)
 
 
 if __name__ == "__main__":

@@ -25,7 +25,6 @@ evaluation layouts are for reporting after the choice.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
@@ -50,6 +49,7 @@ from _common import (
     records,
     rollouts,
     run_config,
+    run_driver,
     run_policies,
     seed_metrics,
     set_oracles,
@@ -1541,21 +1541,8 @@ def cmd_oracle_gap(args) -> int:
 # ==============================================================================================
 
 
-def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="\n".join(__doc__.splitlines()[1:]))
-    sub = p.add_subparsers(dest="command", required=True, metavar="SUBCOMMAND")
-    for name, (add, run, help) in SUBCOMMANDS.items():
-        sp = sub.add_parser(name, help=help, description=run.__doc__)
-        add(sp)
-        sp.set_defaults(cmd=run)
-    return p
-
-
 def main(argv=None) -> int:
-    args = parser().parse_args(argv)
-    return args.cmd(args) or 0
+    return run_driver(__doc__, SUBCOMMANDS, argv)
 
 
 if __name__ == "__main__":
