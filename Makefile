@@ -43,7 +43,7 @@ help:
 	@echo "                tasks' episodes, against their oracle (SPLIT=eval or validation)"
 	@echo "make robustness the same strikers' return over the oracle's as each perturbation grows"
 	@echo "make oracle-tasks  re-plan the task family's shipped oracle files (~30 min)"
-	@echo "make train-robust  the paper's GDQN on the randomized task, and the task table"
+	@echo "make train-robust  GDQN (5-step targets) on the randomized task, and the task table"
 	@echo "make bench      the speed benchmarks -> results/bench.json (SB3 peer: pip install -e .[bench])"
 	@echo "make fig-ddqn   DDQN with target periods 200/1000/5000, 5 seeds, and its figure"
 	@echo "make fig-all    GDQN vs DDQN_1000 vs DDPG, 5 seeds; figures, profiles, GIFs"
@@ -169,15 +169,16 @@ task-table: $(STAMP)
 	$(BIN)/python -m gdqn_jax.robustness --table $(SPLIT) --policy aimed --policy intercept \
 		$(COPY) --out results/task-table-$(SPLIT).json
 
-# The RL striker of the randomized task: today, the paper's GDQN learning from the reward (its
-# defaults, 300,000 env steps) on the randomized task, then the task table with the teachers,
-# runs/train's DAgger copy (where one is) and the oracle as rows. docs/tasks-results.md says
-# how far it is from the issue's targets.
+# The RL striker of the randomized task: the paper's GDQN learning from the reward with 5-step
+# targets (chosen on the validation episodes; its defaults otherwise, 300,000 env steps, about
+# 2 minutes), then the task table with the teachers, runs/train's DAgger copy (where one is)
+# and the oracle as rows. docs/tasks-results.md says how far it is from the targets.
 train-robust: $(STAMP)
 	@if [ -f runs/train-robust/checkpoint.msgpack ]; then \
 		$(BIN)/gdqn-jax train --resume runs/train-robust $(ARGS); \
 	else \
-		$(BIN)/gdqn-jax train --task randomized --out runs/train-robust --no-gif $(ARGS); \
+		$(BIN)/gdqn-jax train --task randomized --set n_step=5 --out runs/train-robust \
+			--no-gif $(ARGS); \
 	fi
 	$(BIN)/python -m gdqn_jax.robustness --table $(SPLIT) --policy aimed --policy intercept \
 		$(COPY) --policy gdqn=runs/train-robust --out runs/train-robust/task-table-$(SPLIT).json
