@@ -23,7 +23,8 @@ from gdqn_jax.env.state import (
     state_at,
 )
 from gdqn_jax.env.tasks import is_stationary
-from gdqn_jax.oracle.results import VALIDATION_SEED, validation_layouts
+from gdqn_jax.oracle.episodes import split_keys
+from gdqn_jax.oracle.results import validation_layouts
 from gdqn_jax.teachers import teacher_for
 
 
@@ -71,7 +72,7 @@ def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: i
     if num_validation:
         val = jnp.asarray(list(validation_layouts(params, num_validation).values()), jnp.float32)
         if draws:  # the validation layouts' keys (oracle.results.validation_layouts)
-            val_keys = jax.random.split(jax.random.key(VALIDATION_SEED), 256)[:num_validation]
+            val_keys = split_keys("validation", num_validation)
             val_starts = jax.vmap(sample_state, in_axes=(0, None))(val_keys, params)
     return EvalSet(random_layouts=layouts, fixed_layouts=fixed, q_states=jnp.asarray(obs[keep]),
                    validation_layouts=val, random_starts=starts, validation_starts=val_starts)

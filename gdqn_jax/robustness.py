@@ -36,11 +36,10 @@ from gdqn_jax.env.strike import StrikeEnv
 from gdqn_jax.env.tasks import task_params
 from gdqn_jax.files import atomic_write_text
 from gdqn_jax.oracle.episodes import (
-    DRAWS,
-    EVAL_SEED,
     TASK_SEARCH,
     episode_arrays,
     shipped_episodes,
+    split_keys,
 )
 from gdqn_jax.oracle.planner import make_planner
 from gdqn_jax.oracle.results import layout_arrays, shipped_oracle
@@ -67,7 +66,7 @@ def perturbed_params(name: str, size, preset: str = "paper"):
 def episodes(name: str, size, num: int, preset: str = "paper"):
     """The `num` evaluation episodes of one point: (params, starts [num])."""
     params = perturbed_params(name, size, preset)
-    keys = jax.random.split(jax.random.key(EVAL_SEED), DRAWS)[:num]  # the task files' keys
+    keys = split_keys("eval", num)  # the task files' keys
     return params, jax.vmap(sample_state, in_axes=(0, None))(keys, params)
 
 

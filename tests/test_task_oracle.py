@@ -84,7 +84,7 @@ def test_the_episode_planner_beats_its_teachers_and_its_plans_replay():
     assert np.all(best >= np.asarray(out.teacher_return) - 1e-4)
     assert np.all(best >= np.asarray(intercepting) - 1e-3)
     data = {"task": "randomized", "preset": "paper", "split": "validation", "episodes": [
-        episodes._entry(names[i], episodes._rows(starts, i),
+        episodes.episode_entry(names[i], episodes.take_rows(starts, i),
                         {k: getattr(out, k)[i] for k in ("best_return", "actions", "steps",
                                                         "goal", "strike", "teacher_return")})
         for i in range(2)]}

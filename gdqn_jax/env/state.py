@@ -106,12 +106,6 @@ def observation(state: EnvState) -> jnp.ndarray:
     return obs + _noise(state)
 
 
-@jax.jit
-def true_observation(state: EnvState) -> jnp.ndarray:
-    """The state vector without the observation noise (what an oracle or a recorder reads)."""
-    return observation(state.replace(world=None))
-
-
 def state_at(params: EnvParams, puck_xy, puck_vel=None, world: World | None = None) -> EnvState:
     """The puck at puck_xy (at rest, or moving at puck_vel), the mallet at home at rest, in the
     given world. A puck at rest with no world given is today's stationary task: a state with no

@@ -49,7 +49,15 @@ TASK_SEARCH = OracleConfig(restarts=3, profile_iterations=20, polish=40)
 WORLD_FIELDS = ("gain", "restitution", "delay", "pos_noise", "vel_noise", "seed")
 
 
-def _rows(tree, index):
+def split_keys(split: str, num: int):
+    """The first `num` episode keys of a split: split(key(seed), DRAWS)[:num], as the trainer's
+    evaluation and validation layouts are drawn (so a task's episodes start from them)."""
+    if split not in SPLIT_SEEDS:
+        raise ValueError(f"split {split!r}: choose one of {sorted(SPLIT_SEEDS)}")
+    return jax.random.split(jax.random.key(SPLIT_SEEDS[split]), DRAWS)[:num]
+
+
+def take_rows(tree, index):
     """The rows `index` (an int or a slice) of every leaf of a batched pytree."""
     return jax.tree.map(lambda x: x[index], tree)
 
@@ -61,12 +69,10 @@ def data_path(preset: str, task: str, split: str) -> Path:
 def task_episodes(task: str, preset: str, split: str, num: int):
     """The first `num` episodes of a split: (names, starts), starts an EnvState batch [num] (the
     layout, the puck's velocity and the world of each, at time 0)."""
-    if split not in SPLIT_SEEDS:
-        raise ValueError(f"split {split!r}: choose one of {sorted(SPLIT_SEEDS)}")
     if not isinstance(num, int) or not 1 <= num <= DRAWS:
         raise ValueError(f"num = {num!r}: must be an integer in [1, {DRAWS}]")
     params = task_params(task, preset)
-    keys = jax.random.split(jax.random.key(SPLIT_SEEDS[split]), DRAWS)[:num]
+    keys = split_keys(split, num)
     starts = jax.vmap(sample_state, in_axes=(0, None))(keys, params)
     prefix = "eval" if split == "eval" else "val"
     return [f"{prefix}_{i:03d}" for i in range(num)], starts
@@ -83,7 +89,8 @@ def world_of(entry: dict) -> World:
     )
 
 
-def _entry(name, start, plan_i) -> dict:
+def episode_draw(name, start) -> dict:
+    """One episode's draw as a file holds it: its name, layout, velocity and world."""
     w = start.world
     return {
         "name": name,
@@ -92,6 +99,13 @@ def _entry(name, start, plan_i) -> dict:
         "world": {"gain": float(w.gain), "restitution": float(w.restitution),
                   "delay": int(w.delay), "pos_noise": float(w.pos_noise),
                   "vel_noise": float(w.vel_noise), "seed": int(w.seed)},
+    }
+
+
+def episode_entry(name, start, plan_i) -> dict:
+    """One episode of a file: its draw and the oracle's plan (`plan_i`: one OraclePlan row)."""
+    return {
+        **episode_draw(name, start),
         "best_return": float(plan_i["best_return"]),
         "actions": [int(a) for a in np.asarray(plan_i["actions"])[: int(plan_i["steps"])]],
         "steps": int(plan_i["steps"]),
@@ -113,14 +127,14 @@ def plan_task_episodes(task: str, preset: str, split: str, num: int,
     entries, t0 = [], time.time()
     for lo in range(0, num, per_call):
         hi = min(lo + per_call, num)
-        part = _rows(starts, slice(lo, hi))
+        part = take_rows(starts, slice(lo, hi))
         out = planner.plan_episodes(keys[lo:hi], params, part.puck_pos, part.puck_vel,
                                     part.world)
         out = jax.device_get(out)
         for i in range(hi - lo):
             plan_i = {k: getattr(out, k)[i] for k in ("best_return", "actions", "steps", "goal",
                                                       "strike", "teacher_return")}
-            entries.append(_entry(names[lo + i], _rows(part, i), plan_i))
+            entries.append(episode_entry(names[lo + i], take_rows(part, i), plan_i))
         if progress:
             print(f"{task} {split}: {hi}/{num} episodes planned, {time.time() - t0:.0f} s",
                   file=sys.stderr, flush=True)
@@ -188,10 +202,8 @@ def check_draws(data: dict) -> list[str]:
                                   len(data["episodes"]))
     bad = []
     for i, e in enumerate(data["episodes"]):
-        s = jax.tree.map(np.asarray, _rows(starts, i))
-        want = _entry(names[i], s, {"best_return": 0, "actions": [], "steps": 0, "goal": False,
-                                    "strike": False, "teacher_return": 0})
-        if any(want[k] != e[k] for k in ("name", "puck_xy", "puck_vel", "world")):
+        want = episode_draw(names[i], take_rows(starts, i))
+        if any(want[k] != e[k] for k in want):
             bad.append(e["name"])
     return bad
 

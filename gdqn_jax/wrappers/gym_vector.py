@@ -45,9 +45,8 @@ def _select(mask, a, b):
 def _reset_one(key_seed, puck_xy, use_xy, params, draws):
     env = _DRAWING if draws else _ENV
     _, random_state = env.reset(jax.random.key(key_seed), params)
-    _, fixed_state = env.reset_at(params, puck_xy)
-    if draws:  # a fixed layout in the nominal world, so that it merges with the drawn one
-        fixed_state = fixed_state.replace(world=nominal_world(params))
+    # with draws, a fixed layout in the nominal world, so that it merges with the drawn one
+    _, fixed_state = env.reset_at(params, puck_xy, world=nominal_world(params) if draws else None)
     state = jax.tree.map(lambda f, r: jnp.where(use_xy, f, r), fixed_state, random_state)
     return _ENV.observation(state), state
 
