@@ -1,11 +1,10 @@
 """The reference lines of a run's figure: the oracle's best returns and the teacher alone.
 
 The teacher's line is the teacher of the run's config (`TrainConfig.teacher`) playing every
-episode greedily on the run's own evaluation layouts, through the evaluation's rollout
-(`evaluate.greedy_rollout`), so it is the same measurement as the learner's curves. The aimed
-teacher's aim (a function of the puck at rest alone, which stays at rest until the strike that
-ends the episode) is searched once per layout rather than at every step, as the trainer carries
-it. The scores are computed once per process for each (preset, env overrides, evaluation set,
+episode greedily on the run's own evaluation episodes (a task that draws: its moving pucks and
+worlds, `evaluate.episode_starts`), through the evaluation's rollout, so it is the same
+measurement as the learner's curves. The aimed teacher's aim (a function of the puck's place
+alone) is searched once per episode rather than at every step, as the trainer carries it. The scores are computed once per process for each (preset, env overrides, evaluation set,
 teacher): a compile of one rollout program, a few seconds, paid when the figure is drawn.
 
 The oracle guide (teacher="oracle") replays the oracle's plans of the fixed layouts: its line is
@@ -20,9 +19,10 @@ import numpy as np
 
 from gdqn_jax.agents.gdqn import Guide, make_guide
 from gdqn_jax.env.params import FIXED_NAMES
-from gdqn_jax.env.state import state_from_obs
+from gdqn_jax.env.rollout import rollout
+from gdqn_jax.env.state import state_at, state_from_obs
 from gdqn_jax.env.strike import StrikeEnv
-from gdqn_jax.evaluate import greedy_rollout
+from gdqn_jax.evaluate import episode_starts
 from gdqn_jax.teachers import aimed, skill_teacher_action, teacher_action
 from gdqn_jax.teachers.aimed import AIM_MARGIN
 
@@ -76,12 +76,20 @@ def _rollout_scores(config, env, env_params, eval_set) -> dict[str, float]:
     layouts = jnp.concatenate([eval_set.random_layouts, eval_set.fixed_layouts]
                               + ([] if val is None else [val]))
 
-    def one(xy):
-        aim = search(xy) if config.guidance.teacher == "aimed" else None
-        act = lambda obs: guide.action(state_from_obs(obs), None, aim)
-        return greedy_rollout(env, env_params, act, max_steps, xy)
+    # A task that draws plays its own episodes (the trainer's evaluation's); the stationary task
+    # its layouts.
+    starts = episode_starts(eval_set, env_params)
+    if starts is None:
+        starts = jax.vmap(lambda xy: state_at(env_params, xy))(layouts)
+    drawn = starts.world is not None
 
-    roll = jax.device_get(jax.jit(jax.vmap(one))(layouts))
+    def one(start):
+        aim = search(start.puck_pos) if config.guidance.teacher == "aimed" else None
+        act = lambda obs: guide.action(state_from_obs(obs), None, aim)
+        episode = dict(puck_vel=start.puck_vel, world=start.world) if drawn else {}
+        return rollout(env, env_params, start.puck_pos, act, max_steps, **episode)
+
+    roll = jax.device_get(jax.jit(jax.vmap(one))(starts))
     n = eval_set.random_layouts.shape[0]
     ret, goal = np.asarray(roll.ret), np.asarray(roll.goal, np.float32)
     out = {"eval_random_return": float(np.mean(ret[:n])),

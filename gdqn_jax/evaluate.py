@@ -78,6 +78,20 @@ def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: i
                    validation_layouts=val, random_starts=starts, validation_starts=val_starts)
 
 
+def episode_starts(eval_set: EvalSet, params: EnvParams):
+    """The random, fixed and validation episodes of a task that draws, in that order, as one
+    EnvState batch (the fixed layouts at rest in the nominal world); None for the stationary
+    task, whose episodes are its layouts alone."""
+    if eval_set.random_starts is None:
+        return None
+    fixed = jax.vmap(lambda xy: state_at(params, xy, world=nominal_world(params)))(
+        eval_set.fixed_layouts)
+    parts = [eval_set.random_starts, fixed]
+    if eval_set.validation_starts is not None:
+        parts.append(eval_set.validation_starts)
+    return jax.tree.map(lambda *xs: jnp.concatenate(xs), *parts)
+
+
 def greedy_rollout(env: StrikeEnv, params: EnvParams, policy, max_steps: int, puck_xy,
                    continuous: bool = False) -> Rollout:
     """`env.rollout.rollout` in this module's argument order: one episode of `policy(obs)` from
@@ -102,15 +116,11 @@ def make_evaluate(env: StrikeEnv, params: EnvParams, eval_set: EvalSet, policy, 
         # trace and compile, not two; each layout's episode is its own, whatever the batch.
         val = eval_set.validation_layouts
         sets = [eval_set.random_layouts, eval_set.fixed_layouts] + ([] if val is None else [val])
-        if eval_set.random_starts is None:
+        starts = episode_starts(eval_set, params)
+        if starts is None:
             roll = jax.vmap(lambda xy: rollout(env, params, xy, act, max_steps, continuous))
             both = roll(jnp.concatenate(sets))
         else:  # a task that draws: each episode's puck velocity and world
-            fixed = jax.vmap(lambda xy: state_at(params, xy, world=nominal_world(params)))(
-                eval_set.fixed_layouts)
-            parts = [eval_set.random_starts, fixed] + (
-                [] if val is None else [eval_set.validation_starts])
-            starts = jax.tree.map(lambda *xs: jnp.concatenate(xs), *parts)
             both = jax.vmap(lambda s: rollout(env, params, s.puck_pos, act, max_steps, continuous,
                                               puck_vel=s.puck_vel, world=s.world))(starts)
         n = eval_set.random_layouts.shape[0]

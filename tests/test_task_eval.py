@@ -66,3 +66,24 @@ def test_the_intercepting_guide_plans_from_what_the_learner_sees():
     np.testing.assert_array_equal(np.asarray(act), np.asarray(jax.jit(teacher)(seen)))
     # the true state would have given other actions: the guide does not see it
     assert np.any(np.asarray(act) != np.asarray(jax.jit(teacher)(states)))
+
+
+def test_a_task_runs_teacher_line_is_measured_on_the_tasks_episodes():
+    from gdqn_jax.agents.config import TrainConfig
+    from gdqn_jax.baselines import teacher_scores
+    from gdqn_jax.env.rollout import rollout
+    from gdqn_jax.env.state import state_from_obs
+    from gdqn_jax.teachers import teacher_action
+
+    params = task_params("moving")
+    env = StrikeEnv("paper", "moving")
+    ev = make_eval_set(env, params, "paper", 8, 2024)
+    config = TrainConfig.from_settings(num_eval_layouts=8,
+                                       env_overrides=tuple(sorted(
+                                           {"puck_speed_hi": 3.0}.items())))
+    line = teacher_scores(config, env, params, ev)
+    s = ev.random_starts
+    direct = jax.jit(jax.vmap(lambda x, v, w: rollout(
+        env, params, x, lambda o: teacher_action(state_from_obs(o), params), puck_vel=v,
+        world=w).ret))(s.puck_pos, s.puck_vel, s.world)
+    np.testing.assert_allclose(line["eval_random_return"], float(np.mean(direct)), rtol=1e-5)
