@@ -14,8 +14,9 @@ from gdqn_jax.env.strike import StrikeEnv
 from gdqn_jax.env.tasks import task_params
 from gdqn_jax.oracle import episodes
 from gdqn_jax.oracle.planner import OracleConfig, make_planner
-from gdqn_jax.teachers.aimed import aim, aimed_teacher_action, time_to_go
-from gdqn_jax.teachers.intercept import intercept, intercept_teacher_action
+from gdqn_jax.teachers.aimed import aim, aimed_teacher_action, coarse_aim, time_to_go
+from gdqn_jax.teachers.intercept import SLACK, intercept, intercept_teacher_action
+from gdqn_jax.teachers.privileged import privileged_action
 
 MOVING = task_params("moving")
 ENV = StrikeEnv("paper", "moving")
@@ -45,10 +46,9 @@ def test_at_rest_the_intercepting_teacher_is_the_aimed_teacher():
 def test_the_intercepting_teacher_scores_from_hand_placed_moving_pucks():
     # A puck crossing the table at 1.5 per s: the aimed teacher, planning for where the puck
     # is, misses the goal; the intercepting one strikes where it will be and scores. A puck
-    # heading for the centre line at 2 per s gets away before the best aim can be flown: the
-    # intercepting teacher chases it with the straight strike.
+    # heading for the centre line at 1 per s is met before it gets away, and scores too.
     xy = jnp.asarray([[-5.0, 0.0], [-5.0, 0.0]])
-    vel = jnp.asarray([[0.0, 1.5], [2.0, 0.0]])
+    vel = jnp.asarray([[0.0, 1.5], [1.0, 0.0]])
     ours = jax.jit(jax.vmap(lambda x, v: rollout(
         ENV, MOVING, x, lambda o: intercept_teacher_action(state_from_obs(o), MOVING, 100.0),
         puck_vel=v)))(xy, vel)
@@ -56,17 +56,42 @@ def test_the_intercepting_teacher_scores_from_hand_placed_moving_pucks():
                      xy[0], vel[0])
     assert bool(ours.strike[0]) and bool(ours.goal[0])
     assert not bool(aimed.goal) and float(ours.ret[0]) > float(aimed.ret) + 100.0
-    assert bool(ours.strike[1])
+    assert bool(ours.strike[1]) and bool(ours.goal[1])
 
 
-def test_the_predicted_strike_is_the_plans_fixed_point():
-    # T = E(p(T)): the plan flown at the predicted place takes the predicted time, to a step.
+def test_the_predicted_strike_is_the_earliest_the_plan_can_make():
+    # The chosen T: the plan flown at p(T), aimed (coarsely) with the puck's velocity there,
+    # takes no more than T plus the slack; a step earlier it cannot be made. The angle flown is
+    # the whole search's there.
     state = state_at(MOVING, jnp.asarray([-6.0, 2.0]), jnp.asarray([0.5, -1.0]))
     p, theta, t = jax.jit(lambda s: intercept(s, MOVING, 100.0))(state)
     fly_p = state.puck_pos + state.puck_vel * t  # no bounce in this flight
-    np.testing.assert_allclose(np.asarray(p), np.asarray(fly_p), atol=0.05 * 1.0)
-    t_again = time_to_go(state.replace(puck_pos=p), MOVING, aim(p, MOVING, 100.0))
-    assert abs(float(t_again) - float(t)) < float(MOVING.dt)
+    np.testing.assert_allclose(np.asarray(p), np.asarray(fly_p), atol=1e-4)
+    vel = state.puck_vel
+    np.testing.assert_allclose(float(theta), float(aim(p, MOVING, 100.0, puck_vel=vel)),
+                               atol=1e-6)
+
+    def to_go(t):
+        q = state.puck_pos + state.puck_vel * t
+        return float(time_to_go(state.replace(puck_pos=q), MOVING,
+                                coarse_aim(q, MOVING, 100.0, puck_vel=vel)))
+
+    dt = float(MOVING.dt)
+    assert float(t) > 0.0
+    assert to_go(float(t)) <= float(t) + SLACK * dt + 1e-6
+    assert to_go(float(t) - dt) > float(t) - dt + SLACK * dt
+
+
+def test_the_moving_aim_adds_the_pucks_velocity_to_the_impact():
+    # A puck moving across the shot (+y) leaves with that velocity added: the moving aim turns
+    # the normal against it (towards -y), the aim at rest does not know to.
+    p = jnp.asarray([-5.0, 0.0])
+    at_rest = float(aim(p, MOVING, 100.0))
+    moving = float(aim(p, MOVING, 100.0, puck_vel=jnp.asarray([0.0, 3.0])))
+    assert moving < at_rest - np.deg2rad(2.0)
+    # None and a zero velocity are the same aim
+    np.testing.assert_allclose(float(aim(p, MOVING, 100.0, puck_vel=jnp.zeros(2))), at_rest,
+                               atol=1e-6)
 
 
 @pytest.mark.integration  # a (small) search over two episodes: ~60 s of compile
@@ -77,12 +102,14 @@ def test_the_episode_planner_beats_its_teachers_and_its_plans_replay():
     planner = make_planner(StrikeEnv("paper", "randomized"), params, config)
     out = planner.plan_episodes(jax.random.split(jax.random.key(0), 2), params,
                                 starts.puck_pos, starts.puck_vel, starts.world)
-    intercepting = jax.vmap(lambda x, v, w: rollout(
-        ENV, params, x, lambda o: intercept_teacher_action(state_from_obs(o), params, 100.0),
-        puck_vel=v, world=w).ret)(starts.puck_pos, starts.puck_vel, starts.world)
+    # the privileged teacher's plan is a fixed candidate (its mean: a closed loop's discrete
+    # choices may flip with the last bits of another program)
+    told = jax.vmap(lambda x, v, w: rollout(
+        ENV, params, x, lambda s: privileged_action(s, params, 100.0), puck_vel=v, world=w,
+        on_state=True).ret)(starts.puck_pos, starts.puck_vel, starts.world)
     best = np.asarray(out.best_return)
     assert np.all(best >= np.asarray(out.teacher_return) - 1e-4)
-    assert np.all(best >= np.asarray(intercepting) - 1e-3)
+    assert best.mean() >= float(np.mean(told)) - 1e-3
     data = {"task": "randomized", "preset": "paper", "split": "validation", "episodes": [
         episodes.episode_entry(names[i], episodes.take_rows(starts, i),
                         {k: getattr(out, k)[i] for k in ("best_return", "actions", "steps",

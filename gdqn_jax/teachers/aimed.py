@@ -149,14 +149,17 @@ def plan_axes(puck_pos, theta, params: EnvParams):
     return n, c, sign, start, room, inside
 
 
-def _aim_score(puck_pos, theta, params: EnvParams, goal_bonus=0.0, precision=0.0):
+def _aim_score(puck_pos, theta, params: EnvParams, goal_bonus=0.0, precision=0.0,
+               puck_vel=None):
     """Reward of the strike along normal angle theta at the speed its run-up room allows, minus
     the time penalty of the estimated steps from home; -_BIG if infeasible. `goal_bonus` is
-    added where it is a goal (0: the env's reward alone)."""
+    added where it is a goal (0: the env's reward alone). `puck_vel`: the puck's velocity at
+    the contact (None: at rest), which the impulse law adds to the puck's departure."""
     n, c, sign, start, room, inside = plan_axes(puck_pos, theta, params)
     amax, vmax = params.max_accel, params.max_speed
     speed = jnp.minimum(vmax, jnp.sqrt(2.0 * amax * room))
-    v_after = physics.impact(sign * speed, jnp.zeros(2), n, params)
+    v_puck = jnp.zeros(2) if puck_vel is None else puck_vel
+    v_after = physics.impact(sign * speed, v_puck, n, params)
     cross = physics.goal_crossing(puck_pos, v_after, params)
     # A goal by the aimed skill: for a bank shot (params.bank != 0), off that wall first.
     bonus = jnp.where(rewards.is_goal(cross, params) & rewards.path_ok(cross, params),
@@ -176,22 +179,35 @@ def _aim_score(puck_pos, theta, params: EnvParams, goal_bonus=0.0, precision=0.0
 
 
 def _robust_scores(thetas, spacing, puck_pos, params: EnvParams, goal_bonus, precision=0.0,
-                   margin=None):
+                   margin=None, puck_vel=None):
     """Each angle's worst score within +-margin rad (a Python float; None: AIM_MARGIN, read when
-    traced), `thetas` evenly spaced by `spacing`."""
-    score = jax.vmap(_aim_score, in_axes=(None, 0, None, None, None))(puck_pos, thetas, params,
-                                                                      goal_bonus, precision)
+    traced), `thetas` evenly spaced by `spacing`; `puck_vel` as `_aim_score`'s."""
+    score = jax.vmap(_aim_score, in_axes=(None, 0, None, None, None, None))(
+        puck_pos, thetas, params, goal_bonus, precision, puck_vel)
     half = max(1, int(round((AIM_MARGIN if margin is None else margin) / spacing)))
     return jax.lax.reduce_window(score, jnp.inf, jax.lax.min, (2 * half + 1,), (1,),
                                  [(half, half)])
 
 
-def _robust_best(thetas, spacing, puck_pos, params: EnvParams, goal_bonus, margin=None):
+def _robust_best(thetas, spacing, puck_pos, params: EnvParams, goal_bonus, margin=None,
+                 puck_vel=None):
     """The angle of `thetas` (evenly spaced by `spacing` rad) whose worst score within
     +-margin is the highest: a strike that still pays off with the normal turned a little."""
     thetas = jnp.asarray(thetas, jnp.float32)
     return thetas[jnp.argmax(_robust_scores(thetas, spacing, puck_pos, params, goal_bonus,
-                                            margin=margin))]
+                                            margin=margin, puck_vel=puck_vel))]
+
+
+def coarse_aim(puck_pos, params: EnvParams, goal_bonus=0.0, margin=None, puck_vel=None):
+    """`aim`'s first pass ("grid" search): the best angle on the 1-degree grid."""
+    return _robust_best(jnp.asarray(AIM_COARSE), AIM_COARSE_STEP, puck_pos, params, goal_bonus,
+                        margin, puck_vel)
+
+
+def refine_aim(theta, puck_pos, params: EnvParams, goal_bonus=0.0, margin=None, puck_vel=None):
+    """`aim`'s second pass: the best angle within +-2 degrees of theta, 0.05 degrees apart."""
+    return _robust_best(theta + jnp.asarray(AIM_FINE), AIM_FINE_STEP, puck_pos, params,
+                        goal_bonus, margin, puck_vel)
 
 
 def strike_mode(puck_pos, theta, params: EnvParams):
@@ -230,7 +246,8 @@ def check_margin(margin) -> None:
 # and every program of a process, trace each once and reuse its jaxpr, rather than re-tracing
 # some thousand jnp operations per call site (XLA inlines the calls).
 @partial(jax.jit, static_argnames=("search", "margin"))
-def aim(puck_pos, params: EnvParams, goal_bonus=0.0, search="grid", margin=None):
+def aim(puck_pos, params: EnvParams, goal_bonus=0.0, search="grid", margin=None,
+        puck_vel=None):
     """The chosen contact normal angle for a puck at rest at puck_pos (coarse then fine search).
     A positive `goal_bonus` prefers a goal to a harder near miss worth up to that much more.
 
@@ -244,21 +261,26 @@ def aim(puck_pos, params: EnvParams, goal_bonus=0.0, search="grid", margin=None)
 
     `margin` (rad, a Python float; None: AIM_MARGIN): each candidate is scored by its worst
     score within +-margin, a margin against the impact model's error. The controller flies its
-    aim more precisely than the default allows for (docs/notes/learning-study.md, round 8)."""
+    aim more precisely than the default allows for (docs/notes/learning-study.md, round 8).
+
+    `puck_vel`: the puck's velocity at the contact, for a moving puck met on its path (the
+    intercepting teacher's; None: at rest, and the program is the one the aim always had)."""
     if search not in AIM_SEARCHES:
         raise ValueError(f"aim search must be one of {AIM_SEARCHES}, got {search!r}")
     check_margin(margin)
     coarse = jnp.asarray(AIM_COARSE)
     if search == "grid":
-        best = _robust_best(coarse, AIM_COARSE_STEP, puck_pos, params, goal_bonus, margin)
-        return _robust_best(best + AIM_FINE, AIM_FINE_STEP, puck_pos, params, goal_bonus, margin)
-    worst = _robust_scores(coarse, AIM_COARSE_STEP, puck_pos, params, goal_bonus, margin=margin)
+        best = coarse_aim(puck_pos, params, goal_bonus, margin, puck_vel)
+        return refine_aim(best, puck_pos, params, goal_bonus, margin, puck_vel)
+    worst = _robust_scores(coarse, AIM_COARSE_STEP, puck_pos, params, goal_bonus, margin=margin,
+                           puck_vel=puck_vel)
     mode = strike_mode(puck_pos, coarse, params)
 
     def refine(k):  # a mode with no feasible coarse angle refines the -_BIG one and loses
         start = coarse[jnp.argmax(jnp.where(mode == k, worst, -jnp.inf))]
         fine = start + jnp.asarray(AIM_FINE)
-        score = _robust_scores(fine, AIM_FINE_STEP, puck_pos, params, goal_bonus, margin=margin)
+        score = _robust_scores(fine, AIM_FINE_STEP, puck_pos, params, goal_bonus, margin=margin,
+                               puck_vel=puck_vel)
         i = jnp.argmax(score)
         return fine[i], score[i]
 

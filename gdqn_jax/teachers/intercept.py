@@ -2,22 +2,29 @@
 
 The aimed teacher (`teachers.aimed`) plans for a puck at rest. For a moving puck this one
 predicts the puck's free flight with the nominal model, its wall bounces included
-(`physics.fly`), and looks for the strike time T at which the aimed plan for a puck at rest at
-p(T) takes T to fly: T_{k+1} = E(p(T_k)) from T_0 = 0, `ITERATIONS` times (E: the plan's time to
-go, `aimed.time_to_go`). It then flies the aimed controller at p(T), re-planning every step
-from what it sees, so the prediction shortens as the strike nears. A puck at rest has
-p(T) = p: the intercepting teacher is the aimed teacher.
+(`physics.fly`), and chooses the strike time T among the next `CANDIDATES` steps: at each
+candidate the puck is at p(T) moving at v(T), the aim there adds v(T) to the impact
+(`aimed.aim(..., puck_vel=)`), and the aimed plan's time to go from the mallet's state is E(T)
+(`aimed.time_to_go`). The strike is the earliest candidate the mallet can make, E(T) <= T plus
+`SLACK` steps; where none can be made, the one it misses by least. It then flies the aimed
+controller at p(T), re-planning every step from what it sees, so the prediction shortens as
+the strike nears. A puck at rest has the same p, v and aim at every candidate: the
+intercepting teacher is then the aimed teacher, action for action.
+
+The earliest strike it can make, not the best-paying one: a later strike pays a larger time
+penalty and gives a moving puck longer to get away or bounce where the nominal prediction
+drifts. On the moving task's validation episodes the earliest feasible rule scores 0.85 of the
+oracle and the best-paying one 0.79; the first version of this teacher (a fixed point
+T = E(p(T)), aiming as at rest) scored 0.69 (docs/tasks-results.md).
 
 What it does not model, by design (it is the nominal-model baseline the learned strikers must
-beat): the puck's own velocity in the impact (the aim assumes a puck at rest), the world's motor
-gain, restitution and command delay, and the observation noise (it plans from the observation).
-A prediction past the puck's escape over the centre line is cut at the last moment it is still
-in the agent's half.
+beat): the world's motor gain, restitution and command delay, and the observation noise (it
+plans from the observation). `teachers.privileged` is the same teacher told the episode's
+world. A prediction past the puck's escape over the centre line is cut at the last moment it
+is still in the agent's half.
 """
 
 from __future__ import annotations
-
-from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -25,9 +32,10 @@ import jax.numpy as jnp
 from gdqn_jax.env import physics
 from gdqn_jax.env.params import GRID_LEVELS, EnvParams
 from gdqn_jax.env.state import state_from_obs
-from gdqn_jax.teachers.aimed import aim, aimed_accel_levels, time_to_go
+from gdqn_jax.teachers.aimed import aimed_accel_levels, coarse_aim, refine_aim, time_to_go
 
-ITERATIONS = 3  # fixed-point steps T <- E(p(T)); the third moves T by under a step (tests)
+CANDIDATES = 60  # strike times 0, 1, ..., 59 steps ahead (3 s at T = 0.05: any puck's run-up)
+SLACK = 1.0  # steps a candidate's time to go may exceed its strike time and still be made
 
 
 def escape_time(puck_pos, puck_vel, params: EnvParams) -> jnp.ndarray:
@@ -38,30 +46,30 @@ def escape_time(puck_pos, puck_vel, params: EnvParams) -> jnp.ndarray:
     return jnp.where(toward, jnp.maximum(t, 0.0), jnp.inf)
 
 
-def intercept(state, params: EnvParams, goal_bonus=0.0, iterations: int = ITERATIONS,
-              search: str = "grid"):
+def intercept(state, params: EnvParams, goal_bonus=0.0):
     """(p, theta, T): where the teacher will meet the puck, the aim there and when."""
     t_max = escape_time(state.puck_pos, state.puck_vel, params)
-    t = jnp.zeros((), jnp.float32)
-    p, theta = state.puck_pos, None
-    for _ in range(iterations):
-        p, _ = physics.fly(state.puck_pos, state.puck_vel, jnp.minimum(t, t_max), params)
-        theta = aim(p, params, goal_bonus, search)
-        t = time_to_go(state.replace(puck_pos=p), params, theta)
-    # A puck that gets away before the chosen strike can be flown: chase it with the straight
-    # strike along +x (the shortest run-up behind a receding puck) at its last reachable place.
-    late = t > t_max
-    p_last, _ = physics.fly(state.puck_pos, state.puck_vel, jnp.minimum(t_max, 1e3), params)
-    p = jnp.where(late, p_last, p)
-    theta = jnp.where(late, 0.0, theta)
-    return p, theta, jnp.minimum(t, t_max)
+    times = jnp.minimum(jnp.arange(CANDIDATES, dtype=jnp.float32) * params.dt, t_max)
+
+    # Each candidate is judged by the coarse search's aim (`aimed.aim`'s first pass); only the
+    # chosen one is refined (its second pass): `aim`'s angle there, at 0.6 of the cost.
+    def candidate(t):
+        p, v = physics.fly(state.puck_pos, state.puck_vel, t, params)
+        theta = coarse_aim(p, params, goal_bonus, puck_vel=v)
+        return p, v, theta, time_to_go(state.replace(puck_pos=p), params, theta)
+
+    p, v, theta, to_go = jax.vmap(candidate)(times)
+    late = to_go - times
+    made = late <= SLACK * params.dt
+    k = jnp.where(jnp.any(made), jnp.argmax(made), jnp.argmin(late))
+    fine = refine_aim(theta[k], p[k], params, goal_bonus, puck_vel=v[k])
+    return p[k], fine, times[k]
 
 
-@partial(jax.jit, static_argnames=("iterations", "search"))
-def intercept_teacher_action(state, params: EnvParams, goal_bonus=0.0,
-                             iterations: int = ITERATIONS, search: str = "grid") -> jnp.ndarray:
+@jax.jit
+def intercept_teacher_action(state, params: EnvParams, goal_bonus=0.0) -> jnp.ndarray:
     """The intercepting teacher's grid action (int32 in [0, 25)) for an env state."""
-    p, theta, _ = intercept(state, params, goal_bonus, iterations, search)
+    p, theta, _ = intercept(state, params, goal_bonus)
     at_rest = state.replace(puck_pos=p, puck_vel=jnp.zeros(2, jnp.float32))
     ix, iy, _ = aimed_accel_levels(at_rest, params, goal_bonus, theta)
     return (ix * GRID_LEVELS + iy).astype(jnp.int32)
