@@ -85,9 +85,13 @@ def _rollout_scores(config, env, env_params, eval_set) -> dict[str, float]:
 
     def one(start):
         aim = search(start.puck_pos) if config.guidance.teacher == "aimed" else None
-        act = lambda obs: guide.action(state_from_obs(obs), None, aim)
+        # the privileged teacher plays on the true state; the others on what the learner sees
+        on_state = config.guidance.teacher == "privileged"
+        act = (lambda s: guide.action(s, None, aim)) if on_state else (
+            lambda obs: guide.action(state_from_obs(obs), None, aim))
         episode = dict(puck_vel=start.puck_vel, world=start.world) if drawn else {}
-        return rollout(env, env_params, start.puck_pos, act, max_steps, **episode)
+        return rollout(env, env_params, start.puck_pos, act, max_steps, on_state=on_state,
+                       **episode)
 
     roll = jax.device_get(jax.jit(jax.vmap(one))(starts))
     n = eval_set.random_layouts.shape[0]

@@ -63,7 +63,7 @@ from gdqn_jax.agents.common import (  # noqa: F401  (re-exported: their home was
     tree_select,
     whole_run,
 )
-from gdqn_jax.agents.features import make_features, obs_scale
+from gdqn_jax.agents.features import history_scale, make_features, obs_scale
 from gdqn_jax.agents.hyper import build_hparams, checker
 from gdqn_jax.agents.networks import QNetwork
 from gdqn_jax.env import EnvParams, StrikeEnv, step_autoreset
@@ -71,7 +71,7 @@ from gdqn_jax.env.goals import GoalParams
 from gdqn_jax.env.params import FIXED_NAMES, NUM_ACTIONS
 from gdqn_jax.env.rollout import NO_OP
 from gdqn_jax.env.state import observation, state_from_obs
-from gdqn_jax.teachers import aimed, intercept, teacher_for
+from gdqn_jax.teachers import aimed, intercept, privileged, teacher_for
 
 
 @struct.dataclass
@@ -210,6 +210,8 @@ def make_q_network(config: TrainConfig, env_params: EnvParams):
     net = QNetwork(hidden=tuple(config.network.hidden), num_actions=NUM_ACTIONS)
     if config.network.features == "raw":  # the paper's input, scaled inside the network (as always)
         scale = obs_scale(env_params)
+        if config.task.history:  # the observation's history after it
+            scale = jnp.concatenate([scale, history_scale(env_params)])
 
         def q_values(params, obs):
             return net.apply(params, obs, scale)
@@ -263,7 +265,10 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
     """"paper": the Section 4.5 teacher (head for the puck at top speed). "aimed": the aimed
     teacher of `gdqn_jax.teachers.aimed` (comes round onto the puck-goal line at full diagonal
     speed). "intercept": `gdqn_jax.teachers.intercept`, the aimed strike where the nominal model
-    predicts a moving puck will be, planned from the observation the learner sees. "oracle": the
+    predicts a moving puck will be, planned from the observation the learner sees. "privileged":
+    `gdqn_jax.teachers.privileged`, the same teacher told the true state and the episode's
+    world (a teacher for training: its copy is imitation of a planner with the right model).
+    "oracle": the
     shipped oracle plans of the preset's fixed layouts, replayed open loop; a guided episode
     then starts on one of those layouts (`plan` is its index). The plans
     are passed in (`oracle_plans`: {fixed layout: {"actions", "puck_xy"}}, as
@@ -282,6 +287,10 @@ def make_guide(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
         return Guide(lambda state, plan, aim=None: intercept.intercept_teacher_action(
             state_from_obs(observation(state)), env_params, bonus), _start_anywhere,
             _restart_anywhere)
+    if config.guidance.teacher == "privileged":  # the true state and the episode's world
+        bonus = float(config.guidance.aim_goal_bonus)
+        return Guide(lambda state, plan, aim=None: privileged.privileged_action(
+            state, env_params, bonus), _start_anywhere, _restart_anywhere)
     if oracle_plans is None:
         raise ValueError("teacher='oracle': the guide needs the oracle's plans (oracle_plans="
                          "gdqn_jax.oracle.shipped_oracle_plans(preset))")

@@ -59,14 +59,19 @@ class Rollout(NamedTuple):
 
 
 def _unroll(env: StrikeEnv, params: EnvParams, puck_xy, act, xs, length, continuous: bool,
-            record: bool, limit, puck_vel=None, world=None) -> Rollout:
-    """The one loop: `act(obs, x)` per step, x the scan's input (None, or a plan's action)."""
-    state = state_at(params, puck_xy, puck_vel, world)
+            record: bool, limit, puck_vel=None, world=None, on_state: bool = False) -> Rollout:
+    """The one loop: `act(obs, x)` per step, x the scan's input (None, or a plan's action);
+    with `on_state`, `act(state, x)` on the true env state (a privileged teacher's)."""
+    if getattr(env, "history", False):  # its observation holds the state's history
+        obs0, state = env.reset_at(params, puck_xy, puck_vel, world)
+    else:
+        state = state_at(params, puck_xy, puck_vel, world)
+        obs0 = observation(state)
     env_step = env.step_accel if continuous else env.step
 
     def body(carry, x):
         s, obs, done, ret, goal, strike, steps = carry
-        a = act(obs, x)
+        a = act(s if on_state else obs, x)
         obs2, s2, r, term, trunc, info = env_step(None, s, a, params)
         live = ~done if limit is None else ~done & (steps < limit)
         ret = ret + jnp.where(live, r, 0.0)
@@ -76,7 +81,7 @@ def _unroll(env: StrikeEnv, params: EnvParams, puck_xy, act, xs, length, continu
         out = Trajectory(s2, a, r, term, trunc, live, info) if record else None
         return (s2, obs2, done | term | trunc, ret, goal, strike, steps), out
 
-    init = (state, observation(state), jnp.bool_(False), jnp.float32(0), jnp.bool_(False),
+    init = (state, obs0, jnp.bool_(False), jnp.float32(0), jnp.bool_(False),
             jnp.bool_(False), jnp.int32(0))
     (_, _, _, ret, goal, strike, steps), out = jax.lax.scan(body, init, xs, length=length)
     if record:
@@ -88,17 +93,19 @@ def _unroll(env: StrikeEnv, params: EnvParams, puck_xy, act, xs, length, continu
 
 def rollout(env: StrikeEnv, params: EnvParams, puck_xy, policy: Callable, max_steps=None,
             continuous: bool = False, *, record: bool = False, limit=None, puck_vel=None,
-            world=None) -> Rollout:
+            world=None, on_state: bool = False) -> Rollout:
     """One episode of `policy(obs)` from the layout puck_xy, over `max_steps` steps (static;
     default: the params' episode cap, read on the host, so pass it when the params are traced).
 
     The policy returns a grid action, or with `continuous` an acceleration [2] (the env clips
     it to the limits). `limit` (traced, optional) ends the episode after that many steps.
     With `record` the result holds the `Trajectory`. `puck_vel` and `world`: the episode's
-    initial puck velocity and its world (`env.state.World`; default: at rest, nominal)."""
+    initial puck velocity and its world (`env.state.World`; default: at rest, nominal).
+    `on_state` (static): the policy is one of the true env state, world included, not of the
+    observation (a teacher for training, such as `teachers.privileged`)."""
     horizon = int(params.max_steps_in_episode) if max_steps is None else int(max_steps)
     return _unroll(env, params, puck_xy, lambda obs, _: policy(obs), None, horizon, continuous,
-                   record, limit, puck_vel, world)
+                   record, limit, puck_vel, world, on_state)
 
 
 def rollout_plan(env: StrikeEnv, params: EnvParams, puck_xy, plan, continuous: bool = False,
