@@ -61,7 +61,9 @@ def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: i
     def teacher_states(puck_xy):
         traj = rollout(env, params, puck_xy, teacher, 32, record=True).trajectory
         before = jax.tree.map(lambda x: x[:-1:8], traj.states)  # the states the steps start from
-        return jax.vmap(observation)(before), ~traj.live[::8]
+        # a history env's observation holds the history too
+        seen = env.observation if getattr(env, "history", False) else observation
+        return jax.vmap(seen)(before), ~traj.live[::8]
 
     # jitted: one compile (a cache hit for the next run of that size), not an eager rollout's
     # many small ones; the same states

@@ -96,7 +96,7 @@ def build(spec: RunSpec):
     trainer = make_train(config, env, env_params)
     eval_set = _eval_set(config.preset, tuple(tuple(kv) for kv in config.env_overrides),
                          config.evaluation.num_eval_layouts, config.evaluation.eval_seed,
-                         config.evaluation.num_validation_layouts)
+                         config.evaluation.num_validation_layouts, config.task.history)
     oracle_count = int(spec.oracle_random["count"]) if spec.oracle_random else 0
     if config.task.goals:
         evaluate = _goal_run_evaluate(config, env_params, eval_set, trainer, oracle_count)
@@ -159,11 +159,13 @@ def _goal_run_evaluate(config, params, eval_set, trainer, oracle_count: int):
 
 @functools.lru_cache(maxsize=8)
 def _eval_set(preset: str, env_overrides: tuple, num_layouts: int, seed: int,
-              num_validation: int = 0):
+              num_validation: int = 0, history: bool = False):
     """The evaluation set of a run, made once per process for each (preset, env, size, seed,
-    validation size): the runs one process builds (a sweep's resumed parts, a test session)
-    share it. Its arrays are never written to."""
+    validation size, history): the runs one process builds (a sweep's resumed parts, a test
+    session) share it. Its arrays are never written to."""
     env, env_params = gdqn_jax.make(preset=preset, **dict(env_overrides))
+    if history:  # its value sample is of the observations with their history
+        env = StrikeEnv(env.preset, env.task, env.draws, history=True)
     return make_eval_set(env, env_params, preset, num_layouts, seed, num_validation)
 
 

@@ -52,7 +52,9 @@ MAGIC = b"GDQNJAX1"
 #      format-5 state is read as it is
 #   7  GDQN's train state no longer holds the jump start's curriculum (the option was retired):
 #      a format-6 state's empty field is dropped; a jump-start run's is refused by name
-CHECKPOINT_FORMAT = 7
+#   8  a world holds the mallet's previous velocity (World.prev_vel, the history env's input):
+#      a format-7 world gets zeros, as at a reset
+CHECKPOINT_FORMAT = 8
 
 
 class RunFolderError(ValueError):
@@ -179,9 +181,24 @@ def _format_6_to_7(state: dict, folder=None) -> dict:
     return {k: v for k, v in state.items() if k != "jump"}
 
 
+_WORLD_FIELDS = {"gain", "restitution", "delay", "pos_noise", "vel_noise", "seed", "queue"}
+
+
+def _format_7_to_8(state: dict, folder=None) -> dict:
+    # A world's previous mallet velocity, zeros (its leading axes: the queue's, less [D, 2]).
+    def world(d):
+        if set(d) != _WORLD_FIELDS:
+            return d
+        queue = np.asarray(d["queue"])
+        return {**d, "prev_vel": np.zeros(queue.shape[:-2] + (2,), np.float32)}
+
+    return _map_dicts(state, world)
+
+
 # Each takes the raw state dict and the run folder it was read from (None if unknown).
 MIGRATIONS = {1: _format_1_to_2, 2: _format_2_to_3, 3: _format_3_to_4,
-              4: _format_4_to_5, 5: _format_5_to_6, 6: _format_6_to_7}  # format n -> n + 1
+              4: _format_4_to_5, 5: _format_5_to_6, 6: _format_6_to_7,
+              7: _format_7_to_8}  # format n -> n + 1
 
 
 def state_format(record: dict, state: Any) -> int:

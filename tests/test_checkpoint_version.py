@@ -62,7 +62,7 @@ def _copy(src, dst):
 
 
 def test_a_new_checkpoint_records_the_current_format(tmp_path):
-    assert runs.CHECKPOINT_FORMAT == 7
+    assert runs.CHECKPOINT_FORMAT == 8
     runs.save_checkpoint(tmp_path, {"x": jnp.arange(3)}, {"env_steps": 5})
     record = _record(tmp_path)
     assert record["format"] == CUR
@@ -115,6 +115,20 @@ def test_format_6_to_7_drops_the_retired_jump_start_and_refuses_a_jump_start_run
     assert runs.MIGRATIONS[6]({"params": {}, "buffer": {}}) == {"params": {}, "buffer": {}}
     with pytest.raises(runs.RunFolderError, match="jump start was retired"):
         runs.MIGRATIONS[6]({**state, "jump": {"horizon": np.int32(60)}})
+
+
+def test_format_7_to_8_gives_each_world_a_resting_previous_velocity():
+    world = {"gain": np.float32([1.0, 0.9]), "restitution": np.float32([0.9, 0.8]),
+             "delay": np.int32([0, 1]), "pos_noise": np.float32([0, 0.1]),
+             "vel_noise": np.float32([0, 0]), "seed": np.uint32([1, 2]),
+             "queue": np.zeros((2, 3, 2), np.float32)}
+    state = {"tables": {"env_state": {"mallet_pos": np.zeros((2, 2)), "world": world}}}
+    new = runs.MIGRATIONS[7](state)
+    got = new["tables"]["env_state"]["world"]["prev_vel"]
+    assert got.shape == (2, 2) and got.dtype == np.float32 and not got.any()
+    # a state with no world is left as it is
+    plain = {"tables": {"env_state": {"mallet_pos": np.zeros(2), "world": None}}}
+    assert runs.MIGRATIONS[7](plain) == plain
 
 
 def test_format_4_to_5_nests_the_learner_and_the_tables_leaf_for_leaf():

@@ -36,7 +36,8 @@ def make_env(config: TrainConfig):
 
     params = make_params(config.preset, **dict(config.env_overrides))
     if not config.task.goals:
-        return StrikeEnv(config.preset, draws=not is_stationary(params)), params
+        return StrikeEnv(config.preset, draws=not is_stationary(params),
+                         history=config.task.history), params
     try:
         goals = parse_goals(config.task.goals, params)
     except ValueError as err:

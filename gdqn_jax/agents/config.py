@@ -20,7 +20,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-TEACHERS = ("paper", "aimed", "oracle", "intercept")
+TEACHERS = ("paper", "aimed", "oracle", "intercept", "privileged")
 # Which rows carry the teacher's label for the imitation loss: none ("off"), the teacher's own
 # steps ("guided"), or every step, by its label of the learner's own states too ("every", as in
 # DAgger). Old config files and `--set` give them as 0, 1 and 2.
@@ -90,10 +90,14 @@ class TaskConfig:
                         "'skill:bank_plus')")
     mirror_prob: float = _s(0.0, "a goal run's mirror augmentation: the fraction of sampled "
                                  "rows turned over y -> -y (agents.skills.mirror_rows)")
+    history: bool = _s(False, "the observation ends with the last two commands chosen and the "
+                              "mallet's previous velocity (StrikeEnv(history=True)), from which "
+                              "the learner can tell the world's delay and gain")
 
     def validate(self) -> TaskConfig:
         check = _Checks(self, "task")
         check.need(isinstance(self.goals, str), "goals", "must be a goal distribution's spelling")
+        check.need(isinstance(self.history, bool), "history", "must be true or false")
         check.fraction("mirror_prob")
         check.need(not self.mirror_prob or bool(self.goals), "mirror_prob",
                    "needs a goal-conditioned run (set goals too)")
@@ -191,7 +195,9 @@ class GuidanceConfig:
     teacher: str = _s("paper", "the guide of the guided episodes: 'paper' (Section 4.5), "
                                "'aimed', 'oracle' (the shipped plans of the fixed layouts) or "
                                "'intercept' (the aimed strike where a moving puck will be, "
-                               "planned from what the learner sees)")
+                               "planned from what the learner sees) or 'privileged' (the "
+                               "intercepting teacher told the true state and the episode's "
+                               "world: for training only)")
     loss: str = _s("td", "what a gradient step minimises: 'td' (the double-DQN loss), "
                          "'imitation' (the imitation loss alone: a DAgger copy, no TD term) "
                          "or 'td+imitation'")
@@ -446,6 +452,10 @@ class TrainConfig:
                                 ("aim_fit_steps", FIT_STEPS), ("policy", "greedy")):
                 need(getattr(net, name) == plain, f"network.{name}",
                      "shapes the learned aim of the striking env (not a goal run's)")
+        if self.task.history:
+            need(net.features == "raw" and not self.task.goals and self.algo != "ddpg",
+                 "task.history", "takes GDQN or DDQN on the striking env with features='raw' "
+                 "(the history is scaled as raw inputs)")
         if self.algo == "ddpg":  # continuous actions: no grid, no teacher, one table
             plain = TrainConfig()
             for where in ("loop.num_envs", "loop.updates_per_step", "replay.n_step",

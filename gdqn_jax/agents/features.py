@@ -54,6 +54,13 @@ def obs_scale(params: EnvParams) -> jax.Array:
     return jnp.stack([pos, vel, pos, vel, pos, vel, pos, vel]).astype(jnp.float32)
 
 
+def history_scale(params: EnvParams) -> jax.Array:
+    """Input scaling of the history (`env.state.history`): commands by max_accel, the previous
+    velocity as the observation's velocities."""
+    acc, vel = params.max_accel, 2.0 * params.max_speed
+    return jnp.stack([acc, acc, acc, acc, vel, vel]).astype(jnp.float32)
+
+
 def _to_target(puck_pos, params: EnvParams) -> jax.Array:
     """The vector from the puck to the target point on the opponent's goal line (for a bank
     shot its mirror image across the chosen wall, `rewards.target_point`: the unfolded path)."""

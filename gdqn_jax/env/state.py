@@ -26,6 +26,7 @@ class World:
     vel_noise: jnp.ndarray  # float32: sd of the noise on the observed puck velocity
     seed: jnp.ndarray  # uint32: the observation noise at step t is drawn from key(seed), t
     queue: jnp.ndarray  # [MAX_DELAY, 2]: queue[i] is the command chosen i + 1 steps ago
+    prev_vel: jnp.ndarray  # [2]: the mallet's velocity before the last step (0 at reset)
 
 
 @struct.dataclass
@@ -51,6 +52,7 @@ def nominal_world(params: EnvParams, seed=0) -> World:
         vel_noise=zero,
         seed=jnp.asarray(seed, jnp.uint32),
         queue=jnp.zeros((MAX_DELAY, 2), jnp.float32),
+        prev_vel=jnp.zeros(2, jnp.float32),
     )
 
 
@@ -71,6 +73,7 @@ def sample_world(key, params: EnvParams) -> World:
         vel_noise=_between(k_vel, params.vel_noise_lo, params.vel_noise_hi),
         seed=jax.random.bits(k_seed, (), jnp.uint32),
         queue=jnp.zeros((MAX_DELAY, 2), jnp.float32),
+        prev_vel=jnp.zeros(2, jnp.float32),
     )
 
 
@@ -104,6 +107,21 @@ def observation(state: EnvState) -> jnp.ndarray:
     if state.world is None:
         return obs
     return obs + _noise(state)
+
+
+HISTORY_SIZE = 6  # `history`'s length
+
+
+def history(state: EnvState) -> jnp.ndarray:
+    """What a learner needs to tell the world's delay and gain from its own past, [6]: the last
+    two commands it chose (queue[0], queue[1]) and the mallet's velocity before the last step.
+    The velocity's change over the step is gain times the command applied, which is the last
+    one chosen (no delay) or the one before (a step of delay). Zeros for a state with no world
+    (a history env gives every state one: `StrikeEnv(history=True)`)."""
+    w = state.world
+    if w is None:
+        return jnp.zeros(HISTORY_SIZE, jnp.float32)
+    return jnp.concatenate([w.queue[0], w.queue[1], w.prev_vel]).astype(jnp.float32)
 
 
 def state_at(params: EnvParams, puck_xy, puck_vel=None, world: World | None = None) -> EnvState:

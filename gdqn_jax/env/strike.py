@@ -19,8 +19,10 @@ import jax.numpy as jnp
 from gdqn_jax.env import actions, physics, rewards
 from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams
 from gdqn_jax.env.state import (  # noqa: F401
+    HISTORY_SIZE,
     EnvState,
     World,
+    history,
     nominal_world,
     observation,
     sample_layout,
@@ -40,7 +42,7 @@ def _command(state: EnvState, accel):
         return accel, None, None
     applied = jnp.where(w.delay == 0, accel, w.queue[jnp.maximum(w.delay - 1, 0)])
     queue = jnp.concatenate([accel[None], w.queue[:-1]])
-    return applied, w.gain, w.replace(queue=queue)
+    return applied, w.gain, w.replace(queue=queue, prev_vel=state.mallet_vel)
 
 
 def _own_goal_time(pos, vel, horizon, params: EnvParams):
@@ -172,9 +174,9 @@ class StrikeEnv:
     """
 
     num_actions = NUM_ACTIONS
-    obs_size = OBS_SIZE
 
-    def __init__(self, preset: str = "paper", task: str = "strike", draws: bool | None = None):
+    def __init__(self, preset: str = "paper", task: str = "strike", draws: bool | None = None,
+                 history: bool = False):
         task_overrides(task, preset)  # ValueError naming an unknown task or preset
         self.preset = preset
         self.task = task
@@ -182,6 +184,17 @@ class StrikeEnv:
         # Off, a reset is today's stationary layout with no world, which the stationary step
         # program serves; `gdqn_jax.make` turns it on for any params that draw.
         self.draws = task != "strike" if draws is None else bool(draws)
+        # Static: the observation ends with `state.history` (the last two commands chosen and
+        # the mallet's previous velocity), from which a learner can tell the world's delay and
+        # gain. Every state of a history env holds a world (the nominal one where nothing is
+        # drawn), so its history is live on the stationary task too.
+        self.history = bool(history)
+        self.obs_size = OBS_SIZE + (HISTORY_SIZE if self.history else 0)
+
+    def _with_world(self, state: EnvState, params: EnvParams) -> EnvState:
+        if self.history and state.world is None:
+            return state.replace(world=nominal_world(params))
+        return state
 
     @property
     def default_params(self) -> EnvParams:
@@ -196,14 +209,14 @@ class StrikeEnv:
             state = sample_state(key, params)
         else:
             check_stationary(params)
-            state = state_at(params, sample_layout(key, params))
-        return observation(state), state
+            state = self._with_world(state_at(params, sample_layout(key, params)), params)
+        return self.observation(state), state
 
     def reset_at(self, params: EnvParams, puck_xy, puck_vel=None, world: World | None = None):
         """A given episode: the puck at puck_xy (at rest unless puck_vel is given), the mallet at
         home at rest, in the given world (default: the nominal one, what the params model)."""
-        state = state_at(params, puck_xy, puck_vel, world)
-        return observation(state), state
+        state = self._with_world(state_at(params, puck_xy, puck_vel, world), params)
+        return self.observation(state), state
 
     def step(self, key, state: EnvState, action, params: EnvParams):
         """One step under grid action `action` (int in [0, 25)). The key is unused (the physics is
@@ -218,8 +231,9 @@ class StrikeEnv:
         del key
         accel = jnp.asarray(accel, jnp.float32)
         chex.assert_shape(accel, (2,))
+        state = self._with_world(state, params)
         new_state, reward, terminated, truncated, info = transition(state, accel, params)
-        return observation(new_state), new_state, reward, terminated, truncated, info
+        return self.observation(new_state), new_state, reward, terminated, truncated, info
 
     def action_grid(self, params: EnvParams) -> jnp.ndarray:
         return actions.action_grid(params)
@@ -228,12 +242,16 @@ class StrikeEnv:
         return actions.project(accel, params)
 
     def observation(self, state: EnvState) -> jnp.ndarray:
+        """The paper's observation [8], and with `history` the state's history after it [14]."""
+        if self.history:
+            return jnp.concatenate([observation(state), history(state)])
         return observation(state)
 
     def __repr__(self) -> str:
         task = "" if self.task == "strike" else f", task={self.task!r}"
         draws = "" if self.draws == (self.task != "strike") else f", draws={self.draws}"
-        return f"StrikeEnv(preset={self.preset!r}{task}{draws})"
+        hist = ", history=True" if self.history else ""
+        return f"StrikeEnv(preset={self.preset!r}{task}{draws}{hist})"
 
 
 def step_autoreset(env: StrikeEnv, key, state: EnvState, action, params: EnvParams,
@@ -245,7 +263,8 @@ def step_autoreset(env: StrikeEnv, key, state: EnvState, action, params: EnvPara
     transition, the one a replay buffer must store. Where the env draws, a state with no world
     steps in the nominal world, so that it merges with the reset's state.
     """
-    if isinstance(state, EnvState) and getattr(env, "draws", False) and state.world is None:
+    if isinstance(state, EnvState) and (getattr(env, "draws", False) or getattr(
+            env, "history", False)) and state.world is None:
         state = state.replace(world=nominal_world(params))
     if accel is None:
         obs, new_state, reward, terminated, truncated, info = env.step(key, state, action, params)
