@@ -162,11 +162,12 @@ SPLIT ?= eval
 COPY := $(if $(wildcard runs/train/checkpoint.msgpack),--policy dagger=runs/train)
 oracle-tasks: $(STAMP)
 	for t in moving randomized; do for s in validation eval; do \
-		$(BIN)/python -m gdqn_jax.oracle.episodes --task $$t --split $$s --num 64 || exit 1; \
+		$(BIN)/python -m gdqn_jax.oracle.episodes --task $$t --split $$s --num 64 \
+			--keep-better gdqn_jax/oracle/data/tasks/paper_$${t}_$${s}.json || exit 1; \
 	done; done
 
 task-table: $(STAMP)
-	$(BIN)/python -m gdqn_jax.robustness --table $(SPLIT) --policy aimed --policy intercept \
+	$(BIN)/python -m gdqn_jax.robustness --table $(SPLIT) --policy aimed --policy intercept --policy privileged \
 		$(COPY) --out results/task-table-$(SPLIT).json
 
 # The RL striker of the randomized task: the paper's GDQN learning from the reward with 5-step
@@ -180,11 +181,11 @@ train-robust: $(STAMP)
 		$(BIN)/gdqn-jax train --task randomized --set n_step=5 --out runs/train-robust \
 			--no-gif $(ARGS); \
 	fi
-	$(BIN)/python -m gdqn_jax.robustness --table $(SPLIT) --policy aimed --policy intercept \
+	$(BIN)/python -m gdqn_jax.robustness --table $(SPLIT) --policy aimed --policy intercept --policy privileged \
 		$(COPY) --policy gdqn=runs/train-robust --out runs/train-robust/task-table-$(SPLIT).json
 
 robustness: $(STAMP)
-	$(BIN)/python -m gdqn_jax.robustness --num 16 --policy aimed --policy intercept $(COPY) \
+	$(BIN)/python -m gdqn_jax.robustness --num 16 --policy aimed --policy intercept --policy privileged $(COPY) \
 		--out results/robustness.json --figure docs/robustness.png
 
 demo: $(STAMP)

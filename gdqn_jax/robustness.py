@@ -5,8 +5,9 @@ the motor gain, the command delay, the sd of the noise on the observed puck posi
 puck's initial speed (any heading). Each point scores `num` evaluation episodes (the trainer's
 evaluation layouts, drawn from `EVAL_SEED` as the task files are) and divides the mean return by
 the mean of the oracle's best returns on the same episodes; the oracle knows the world (an
-open-loop plan of the true dynamics), so noise does not move it: the noise points share the
-nominal oracle.
+open-loop plan of the true dynamics), so noise does not move its search: the noise points
+share the nominal oracle's. Each episode's oracle is the better of that search and the
+teachers' own episodes (`teachers_best`), so no teacher is above it.
 
     python -m gdqn_jax.robustness --num 16 --out results/robustness.json \\
         --policy aimed --policy intercept --policy runs/train --figure docs/robustness.png
@@ -46,6 +47,9 @@ from gdqn_jax.oracle.results import layout_arrays, shipped_oracle
 from gdqn_jax.policy import load_policy
 from gdqn_jax.teachers.aimed import aimed_teacher_action
 from gdqn_jax.teachers.intercept import intercept_teacher_action
+from gdqn_jax.teachers.privileged import privileged_action
+
+TEACHERS = ("aimed", "intercept", "privileged")  # the teachers a --policy names
 
 # Each perturbation: the EnvParams range it pins, and the sizes of its curve (the nominal first).
 PERTURBATIONS: dict[str, tuple[str, tuple[float, ...]]] = {
@@ -78,6 +82,8 @@ def teacher_policies(params) -> dict[str, Callable]:
                                                   TEACHER_GOAL_BONUS),
         "intercept": lambda obs: intercept_teacher_action(state_from_obs(obs), params,
                                                           TEACHER_GOAL_BONUS),
+        # of the true state, world included (it plays with on_state)
+        "privileged": lambda state: privileged_action(state, params, TEACHER_GOAL_BONUS),
     }
 
 
@@ -89,12 +95,15 @@ def _player(spec: str, preset: str, horizon: int):
     (a teacher's policy is built inside the trace from the traced model)."""
     key = (spec, preset, horizon)
     if key not in _PLAYERS:
-        make, env = _policy_maker(spec), StrikeEnv(preset)
+        make = _policy_maker(spec)
+        # a run's policy may read the history of its observations (StrikeEnv(history=True))
+        env = StrikeEnv(preset, history=_reads_history(spec))
+        on_state = _bare(spec) == "privileged"
 
         def run(params, xy, vel, world):
             policy = make(params)
             return jax.vmap(lambda x, v, w: rollout(env, params, x, policy, horizon, puck_vel=v,
-                                                    world=w))(xy, vel, world)
+                                                    world=w, on_state=on_state))(xy, vel, world)
 
         _PLAYERS[key] = jax.jit(run)
     return _PLAYERS[key]
@@ -165,16 +174,37 @@ def oracle_returns(name: str, size, num: int, preset: str = "paper") -> list[flo
     return [float(x) for x in np.asarray(out.best_return)]
 
 
+def teachers_best(params, starts, preset: str = "paper") -> np.ndarray:
+    """Per episode, the better return of the intercepting teacher (from what it sees) and the
+    privileged one (told the world): both closed-loop episodes are open-loop plans of the
+    deterministic env, so the oracle of a point takes them as candidates."""
+    return np.maximum(score("privileged", params, starts, preset),
+                      score("intercept", params, starts, preset))
+
+
 def label(spec: str) -> str:
     """A policy's name in tables and figures: LABEL of LABEL=RUN, else the spec itself."""
     return spec.split("=", 1)[0] if "=" in spec else spec
 
 
+def _bare(spec: str) -> str:
+    """RUN of LABEL=RUN, else the spec itself."""
+    return spec.split("=", 1)[1] if "=" in spec else spec
+
+
+def _reads_history(spec: str) -> bool:
+    """Whether the policy `spec` observes the history (a run trained with task.history)."""
+    spec = _bare(spec)
+    if spec in TEACHERS:
+        return False
+    return bool(getattr(load_policy(spec).env, "history", False))
+
+
 def _policy_maker(spec: str) -> Callable:
     """params -> the policy of the observation: a teacher of `teacher_policies`, or the greedy
     policy of a run folder (RUN or LABEL=RUN; it ignores the params)."""
-    spec = spec.split("=", 1)[1] if "=" in spec else spec
-    if spec in ("aimed", "intercept"):
+    spec = _bare(spec)
+    if spec in TEACHERS:
         return lambda params: teacher_policies(params)[spec]
     act = load_policy(spec).act
     return lambda params: act
@@ -192,8 +222,10 @@ def curves(policies: Sequence[str], num: int, preset: str = "paper", oracle: dic
             key = f"{name}={size}"
             if key not in oracle or len(oracle[key]) < num:
                 oracle[key] = oracle_returns(name, size, num, preset)
-            best = float(np.mean(oracle[key][:num]))
             params, starts = episodes(name, size, num, preset)
+            # the oracle is never below the teachers' plans (each a plan of the episode)
+            best = float(np.mean(np.maximum(np.asarray(oracle[key][:num]),
+                                            teachers_best(params, starts, preset))))
             row = {"perturbation": name, "size": size, "oracle": best, "policies": {}}
             for spec in policies:
                 ret = score(spec, params, starts, preset)
@@ -245,8 +277,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 description=__doc__.splitlines()[0])
     p.add_argument("--num", type=int, default=16, help="evaluation episodes per point")
     p.add_argument("--policy", action="append", default=[],
-                   help="aimed, intercept (the nominal-model teachers), or a run folder "
-                        "(RUN or LABEL=RUN)")
+                   help="aimed, intercept (the nominal-model teachers), privileged (the "
+                        "intercepting teacher told the world), or a run folder (RUN or "
+                        "LABEL=RUN)")
     p.add_argument("--oracle", default=None, help="a robustness JSON whose oracle plans to reuse")
     p.add_argument("--out", required=True, help="the JSON of every point (or of the table)")
     p.add_argument("--figure", default=None, help="the PNG of the curves")
@@ -256,7 +289,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.num < 1:
         p.error(f"--num {args.num}: must be at least 1")
     if not args.policy:
-        p.error("--policy: give at least one (aimed, intercept or a run folder)")
+        p.error("--policy: give at least one (aimed, intercept, privileged or a run folder)")
     if args.table:
         rows = task_table(args.policy, args.table)
         atomic_write_text(args.out, json.dumps(rows, indent=1) + "\n")

@@ -35,14 +35,19 @@ def test_curves_divide_by_the_oracle_of_each_point_and_noise_shares_the_nominal(
                         or [100.0] * num)
     noop = lambda obs: jnp.int32(12)  # the mallet stays home: -0.5 a step for 150 steps
     monkeypatch.setattr(robustness, "_policy_maker", lambda spec: lambda params: noop)
+    monkeypatch.setattr(robustness, "_reads_history", lambda spec: False)
+    # the teachers' own episodes: the second beats the search, and each episode's oracle is
+    # the better of the two
+    monkeypatch.setattr(robustness, "teachers_best",
+                        lambda params, starts, preset="paper": np.array([-75.0, 130.0]))
     data = robustness.curves(["noop"], 2, oracle={"pos_noise=0.1": [50.0, 50.0]},
                              progress=False)
     assert planned == [("gain", 1.0), ("gain", 0.8)]  # the cached point is not searched again
     ratios = {(p["perturbation"], p["size"]): p["policies"]["noop"]["ratio"]
               for p in data["points"]}
-    assert ratios[("gain", 1.0)] == pytest.approx(-75.0 / 100.0)
-    assert ratios[("pos_noise", 0.1)] == pytest.approx(-75.0 / 50.0)
-    assert data["oracle"]["gain=0.8"] == [100.0, 100.0]
+    assert ratios[("gain", 1.0)] == pytest.approx(-75.0 / 115.0)
+    assert ratios[("pos_noise", 0.1)] == pytest.approx(-75.0 / 90.0)
+    assert data["oracle"]["gain=0.8"] == [100.0, 100.0]  # the cache holds the search's
 
 
 def test_the_table_reads_as_markdown():

@@ -34,3 +34,35 @@ def test_a_damaged_task_file_is_refused_by_name(tmp_path):
     path.write_text('{"format": 2}')
     with pytest.raises(ValueError, match="not a task oracle file"):
         episodes.read_episodes(path)
+
+
+@pytest.mark.integration  # two teachers over every shipped episode: ~40 s
+@pytest.mark.parametrize("task, split", SHIPPED, ids=[f"{t}-{s}" for t, s in SHIPPED])
+def test_no_teacher_is_above_a_shipped_task_oracle(task, split):
+    # The teachers' plans are candidates of the file (`keep_teachers`). A teacher is a closed
+    # loop whose discrete choices can flip with a float's last bits (another processor, another
+    # thread count), so an episode may differ from the one kept; its mean may not.
+    data = episodes.shipped_episodes("paper", task, split)
+    best = np.array([e["best_return"] for e in data["episodes"]])
+    for name, (_, returns) in episodes.teacher_plans(data).items():
+        assert returns.mean() <= best.mean(), name
+        assert np.mean(returns <= best + 1e-3) >= 0.95, name
+
+
+def _entry(name, ret, x=0.0):
+    return {"name": name, "puck_xy": [x, 0.0], "puck_vel": [0.0, 0.0], "world": {"gain": 1.0},
+            "best_return": ret, "goal": ret > 100}
+
+
+def test_keep_better_takes_each_episodes_better_plan_and_refuses_other_draws():
+    new = {"settings": {}, "summary": {"teacher_mean_return": 1.0},
+           "episodes": [_entry("a", 300.0), _entry("b", 50.0)]}
+    old = {"episodes": [_entry("a", 200.0), _entry("b", 250.0)]}
+    out = episodes.keep_better(new, old)
+    assert [e["best_return"] for e in out["episodes"]] == [300.0, 250.0]
+    assert out["settings"]["kept"] == 1
+    assert out["summary"]["mean_return"] == 275.0 and out["summary"]["goal_rate"] == 1.0
+    with pytest.raises(ValueError, match="episode b: the files' draws differ"):
+        episodes.keep_better(new, {"episodes": [_entry("a", 1.0), _entry("b", 1.0, x=1.0)]})
+    with pytest.raises(ValueError, match="different episodes"):
+        episodes.keep_better(new, {"episodes": [_entry("a", 1.0)]})

@@ -47,6 +47,8 @@ PLANNER_SEED = 11
 # hour on one core. The per-episode gap to the default search is measured in docs/tasks.md.
 TASK_SEARCH = OracleConfig(restarts=3, profile_iterations=20, polish=40)
 WORLD_FIELDS = ("gain", "restitution", "delay", "pos_noise", "vel_noise", "seed")
+TEACHER_GOAL_BONUS = 100.0  # the teachers as the tables score them (robustness.py)
+NO_OP = 12  # grid action (0, 0)
 
 
 def split_keys(split: str, num: int):
@@ -85,7 +87,7 @@ def world_of(entry: dict) -> World:
         gain=jnp.float32(w["gain"]), restitution=jnp.float32(w["restitution"]),
         delay=jnp.int32(w["delay"]), pos_noise=jnp.float32(w["pos_noise"]),
         vel_noise=jnp.float32(w["vel_noise"]), seed=jnp.uint32(w["seed"]),
-        queue=jnp.zeros((MAX_DELAY, 2), jnp.float32),
+        queue=jnp.zeros((MAX_DELAY, 2), jnp.float32), prev_vel=jnp.zeros(2, jnp.float32),
     )
 
 
@@ -181,19 +183,26 @@ def episode_arrays(data: dict):
             jnp.asarray([e["puck_vel"] for e in eps], jnp.float32), world)
 
 
-def replay(data: dict) -> np.ndarray:
-    """Each episode's plan replayed in its world: the returns (float32), to compare with the
-    file's best_return."""
+def _replay_outcomes(data: dict) -> list[tuple]:
+    """(return, goal, strike, steps) of each episode's plan replayed in its world."""
     params = task_params(data["task"], data["preset"])
     env = StrikeEnv(data["preset"], data["task"])
     horizon = int(params.max_steps_in_episode)
     xy, vel, world = episode_arrays(data)
-    plans = np.full((len(data["episodes"]), horizon), 12, np.int32)
+    plans = np.full((len(data["episodes"]), horizon), NO_OP, np.int32)
     for i, e in enumerate(data["episodes"]):
-        plans[i, : len(e["actions"])] = e["actions"]
+        plans[i, : len(e["actions"])] = e["actions"][:horizon]
     run = jax.jit(jax.vmap(lambda x, v, w, p: rollout_plan(env, params, x, p, puck_vel=v,
-                                                           world=w).ret))
-    return np.asarray(run(xy, vel, world, jnp.asarray(plans)))
+                                                           world=w)))
+    out = jax.device_get(run(xy, vel, world, jnp.asarray(plans)))
+    return list(zip(np.asarray(out.ret), np.asarray(out.goal), np.asarray(out.strike),
+                    np.asarray(out.steps), strict=True))
+
+
+def replay(data: dict) -> np.ndarray:
+    """Each episode's plan replayed in its world: the returns (float32), to compare with the
+    file's best_return."""
+    return np.array([o[0] for o in _replay_outcomes(data)], np.float32)
 
 
 def check_draws(data: dict) -> list[str]:
@@ -208,6 +217,79 @@ def check_draws(data: dict) -> list[str]:
     return bad
 
 
+def keep_better(new: dict, old: dict) -> dict:
+    """`new` with each episode's entry taken from `old` where old's plan returns more (the same
+    split's draws, checked by name and draw): a re-plan never makes a shipped file worse. The
+    summary is recomputed, and `settings["kept"]` counts the episodes kept from old."""
+    if [e["name"] for e in new["episodes"]] != [e["name"] for e in old["episodes"]]:
+        raise ValueError("keep_better: the two files hold different episodes")
+    keys = ("name", "puck_xy", "puck_vel", "world")
+    entries, kept = [], 0
+    for a, b in zip(new["episodes"], old["episodes"], strict=True):
+        if {k: a[k] for k in keys} != {k: b[k] for k in keys}:
+            raise ValueError(f"keep_better: episode {a['name']}: the files' draws differ")
+        better = b["best_return"] > a["best_return"]
+        kept += int(better)
+        entries.append(b if better else a)
+    returns = np.array([e["best_return"] for e in entries])
+    summary = {"mean_return": float(returns.mean()),
+               "goal_rate": float(np.mean([e["goal"] for e in entries])),
+               "teacher_mean_return": new["summary"]["teacher_mean_return"]}
+    return {**new, "settings": {**new["settings"], "kept": kept}, "summary": summary,
+            "episodes": entries}
+
+
+def teacher_plans(data: dict) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """{teacher: (actions [L, H], returns [L])}: the intercepting teacher (from what it sees)
+    and the privileged one (told the world) played on each of a file's episodes, their
+    closed-loop actions as open-loop plans (the env is deterministic, noise included)."""
+    from gdqn_jax.env.rollout import live_actions, rollout
+    from gdqn_jax.env.state import state_from_obs
+    from gdqn_jax.teachers.intercept import intercept_teacher_action
+    from gdqn_jax.teachers.privileged import privileged_action
+
+    params = task_params(data["task"], data["preset"])
+    env = StrikeEnv(data["preset"], data["task"])
+    xy, vel, world = episode_arrays(data)
+    bonus = TEACHER_GOAL_BONUS
+    policies = {
+        "intercept": (lambda o: intercept_teacher_action(state_from_obs(o), params, bonus),
+                      False),
+        "privileged": (lambda s: privileged_action(s, params, bonus), True),
+    }
+    out = {}
+    for name, (policy, on_state) in policies.items():
+        run = jax.jit(jax.vmap(lambda x, v, w, pol=policy, st=on_state: rollout(
+            env, params, x, pol, record=True, puck_vel=v, world=w, on_state=st)))
+        r = run(xy, vel, world)
+        out[name] = (np.asarray(jax.vmap(lambda o: live_actions(o, NO_OP))(r)),
+                     np.asarray(r.ret))
+    return out
+
+
+def keep_teachers(data: dict) -> dict:
+    """`data` with each episode's plan replaced by a teacher's (`teacher_plans`) where the
+    teacher's episode returns more: the oracle is then never below a teacher that is scored
+    against it. `settings["teacher_kept"]` counts the episodes replaced."""
+    entries = [dict(e) for e in data["episodes"]]
+    kept = 0
+    for actions, returns in teacher_plans(data).values():
+        for i, e in enumerate(entries):
+            if returns[i] > e["best_return"]:
+                e.update(best_return=float(returns[i]), actions=[int(a) for a in actions[i]])
+                kept += 1
+    # the goal and strike flags of a replaced plan, from its replay
+    outcome = _replay_outcomes({**data, "episodes": entries})
+    for e, (ret, goal, strike, steps) in zip(entries, outcome, strict=True):
+        e.update(goal=bool(goal), strike=bool(strike), steps=int(steps),
+                 actions=e["actions"][:int(steps)])
+    returns = np.array([e["best_return"] for e in entries])
+    summary = {**data["summary"], "mean_return": float(returns.mean()),
+               "goal_rate": float(np.mean([e["goal"] for e in entries]))}
+    return {**data, "settings": {**data["settings"], "teacher_kept": kept}, "summary": summary,
+            "episodes": entries}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m gdqn_jax.oracle.episodes",
                                 description="plan a task's validation or evaluation episodes")
@@ -216,11 +298,38 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--split", required=True, choices=sorted(SPLIT_SEEDS))
     p.add_argument("--num", type=int, default=64)
     p.add_argument("--out", default=None, help="default: the shipped file's path")
+    p.add_argument("--teachers-only", action="store_true",
+                   help="no search: read the shipped file and keep the teachers' plans where "
+                        "they return more (what every search does last)")
+    p.add_argument("--keep-better", default=None, metavar="FILE",
+                   help="an oracle file of the same episodes: keep its plan wherever it "
+                        "returns more than the new search's (a re-plan never gets worse)")
     args = p.parse_args(argv)
     if not 1 <= args.num <= DRAWS:
         p.error(f"--num {args.num}: must lie in [1, {DRAWS}]")
-    data = plan_task_episodes(args.task, args.preset, args.split, args.num)
     out = Path(args.out) if args.out else data_path(args.preset, args.task, args.split)
+    if args.teachers_only:
+        data = keep_teachers(read_episodes(data_path(args.preset, args.task, args.split)))
+        atomic_write_text(out, json.dumps(data, indent=1) + "\n")
+        print(f"{out}: {data['settings']['teacher_kept']} plans taken from the teachers, "
+              f"oracle mean return {data['summary']['mean_return']:.1f}")
+        return 0
+    previous = None
+    if args.keep_better:
+        try:
+            previous = read_episodes(args.keep_better)
+        except (OSError, ValueError) as err:
+            p.error(f"--keep-better {args.keep_better}: {err}")
+        if len(previous["episodes"]) != args.num:
+            p.error(f"--keep-better {args.keep_better}: it holds "
+                    f"{len(previous['episodes'])} episodes, not --num {args.num}")
+    data = plan_task_episodes(args.task, args.preset, args.split, args.num)
+    if previous is not None:
+        try:
+            data = keep_better(data, previous)
+        except ValueError as err:
+            p.error(f"--keep-better {args.keep_better}: {err}")
+    data = keep_teachers(data)
     atomic_write_text(out, json.dumps(data, indent=1) + "\n")
     s = data["summary"]
     print(f"{out}: {args.num} episodes, oracle mean return {s['mean_return']:.1f} "

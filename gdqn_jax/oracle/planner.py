@@ -40,7 +40,7 @@ from gdqn_jax.env import actions as actions_lib
 from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS, EnvParams
 from gdqn_jax.env.rollout import NO_OP, OnState, Rollout, live_actions, rollout, rollout_plan
 from gdqn_jax.env.strike import StrikeEnv
-from gdqn_jax.teachers import intercept, paper, teacher_for
+from gdqn_jax.teachers import paper, privileged, teacher_for
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,29 +143,33 @@ episode = rollout_plan
 
 def teacher_plan(env: StrikeEnv, params: EnvParams, puck_xy, max_steps: int,
                  continuous: bool = False, puck_vel=None, world=None,
-                 teacher=None) -> jnp.ndarray:
+                 teacher=None, on_state: bool = False) -> jnp.ndarray:
     """The teacher's closed-loop actions from reset_at, as an open-loop plan of length max_steps
     (the zero action after the episode ends). The env is deterministic, so replaying the plan
     reproduces the teacher's episode. continuous: the unprojected accelerations [H, 2].
     `puck_vel`, `world`: the episode's (a moving puck, a drawn world); `teacher`: a grid
-    teacher (state, params) -> action in place of the env's default one."""
+    teacher (state, params) -> action in place of the env's default one, which sees the state
+    rebuilt from the observation, or with `on_state` the true state (world included)."""
     if continuous:
         policy = OnState(lambda s: paper.teacher_accel(s.mallet_pos, s.mallet_vel,
                                                         s.puck_pos, params))
     else:
         teacher = teacher_for(env) if teacher is None else teacher
-        policy = OnState(lambda s: teacher(s, params))
+        policy = (lambda s: teacher(s, params)) if on_state else OnState(
+            lambda s: teacher(s, params))
     out = rollout(env, params, puck_xy, policy, max_steps, continuous, record=True,
-                  puck_vel=puck_vel, world=world)
+                  puck_vel=puck_vel, world=world, on_state=on_state)
     return live_actions(out, 0.0 if continuous else NO_OP)
 
 
-# The intercepting teacher's goal bonus as a fixed candidate of a moving puck's search.
+# The privileged teacher's goal bonus as a fixed candidate of a moving puck's search.
 INTERCEPT_GOAL_BONUS = 100.0
 
 
 def _intercept_teacher(state, params):
-    return intercept.intercept_teacher_action(state, params, INTERCEPT_GOAL_BONUS)
+    """The intercepting teacher told the episode's world (`teachers.privileged`): the oracle
+    knows the world, and its plan is a fixed candidate, so the oracle is never below it."""
+    return privileged.privileged_action(state, params, INTERCEPT_GOAL_BONUS)
 
 
 def _expand(decisions, config: OracleConfig, max_steps: int, fill):
@@ -316,7 +320,7 @@ def _search(key, stratum, env: StrikeEnv, params: EnvParams, puck_xy, config: Or
     scoring them with the fixed candidates (the teachers) and the best so far, and refitting its
     sampler to the top `elites`. One rollout function serves every round (one compile).
     `puck_vel` and `world`: the episode's moving puck and drawn world (the oracle knows them);
-    with a moving puck the intercepting teacher's plan is a fixed candidate too. `seeds`: None,
+    with a moving puck the privileged teacher's plan is a fixed candidate too. `seeds`: None,
     or plans [S, H] (or [S, H, 2]) of better strikes found elsewhere (a policy's recorded
     actions), fixed candidates after the teachers' in every round, so the plan found is never
     worse than any of them; None leaves the default search's program as it is."""
@@ -340,7 +344,8 @@ def _search(key, stratum, env: StrikeEnv, params: EnvParams, puck_xy, config: Or
                                         **episode)])
     elif puck_vel is not None:
         fixed = jnp.stack([grid_teacher, teacher_plan(env, params, puck_xy, max_steps, **episode,
-                                                      teacher=_intercept_teacher)])
+                                                      teacher=_intercept_teacher,
+                                                      on_state=True)])
     else:
         fixed = grid_teacher[None]
     if seeds is not None:
