@@ -453,9 +453,10 @@ class TrainConfig:
                 need(getattr(net, name) == plain, f"network.{name}",
                      "shapes the learned aim of the striking env (not a goal run's)")
         if self.task.history:
-            need(net.features == "raw" and not self.task.goals and self.algo != "ddpg",
-                 "task.history", "takes GDQN or DDQN on the striking env with features='raw' "
-                 "(the history is scaled as raw inputs)")
+            need(net.features in ("raw", "geom", "line") and not self.task.goals
+                 and self.algo != "ddpg", "task.history",
+                 "takes GDQN or DDQN on the striking env with features 'raw', 'geom' or 'line' "
+                 "(the history goes in after them)")
         if self.algo == "ddpg":  # continuous actions: no grid, no teacher, one table
             plain = TrainConfig()
             for where in ("loop.num_envs", "loop.updates_per_step", "replay.n_step",

@@ -115,11 +115,16 @@ def _plan_features(m, p, theta, params: EnvParams, advised=None) -> jax.Array:
 @partial(jax.jit, static_argnames=("kind", "goal_bonus", "search", "margin"))
 def _one(obs, theta, params: EnvParams, kind: str, goal_bonus: float, search: str,
          margin=None) -> jax.Array:
-    """The `kind` features of one observation [8] (`theta`: its aim, or None to search it).
+    """The `kind` features of one observation [8] (`theta`: its aim, or None to search it), or
+    of a history env's [14], its history after them.
     One jitted function for every feature set and params: a program that computes features
     in several places (acting, storing, evaluating) traces them once and reuses the jaxpr."""
     obs = jnp.asarray(obs, jnp.float32)
+    # a history env's observation: its history (`env.state.history`) goes in scaled, after
+    # the features of the paper's observation
+    obs, hist = obs[:OBS_SIZE], obs[OBS_SIZE:]
     parts = [obs / obs_scale(params)]
+    tail = [hist / history_scale(params)] if hist.shape[0] else []
     if kind != "raw":
         parts.append(_geom(obs, params))
     if kind == "line":
@@ -130,7 +135,7 @@ def _one(obs, theta, params: EnvParams, kind: str, goal_bonus: float, search: st
     if kind in ("aim", "advice"):
         parts.append(_aim(obs, params, goal_bonus, advice=kind == "advice", theta=theta,
                           search=search, margin=margin))
-    return jnp.concatenate(parts).astype(jnp.float32)
+    return jnp.concatenate(parts + tail).astype(jnp.float32)
 
 
 def feature_size(kind: str) -> int:

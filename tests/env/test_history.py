@@ -53,3 +53,25 @@ def test_a_history_env_gives_the_stationary_task_a_world():
     assert s.world is not None and o.shape == (OBS_SIZE + HISTORY_SIZE,)
     np.testing.assert_array_equal(np.asarray(o[OBS_SIZE:OBS_SIZE + 2]),
                                   np.asarray(hist.action_grid(params)[24]))
+
+
+def test_the_features_of_a_history_observation_end_with_its_scaled_history():
+    from gdqn_jax.agents.features import history_scale, make_features
+
+    obs = jnp.arange(OBS_SIZE + HISTORY_SIZE, dtype=jnp.float32) / 7.0 - 0.5
+    for kind in ("raw", "line"):
+        f = make_features(kind, PARAMS)
+        got, plain = np.asarray(f(obs)), np.asarray(f(obs[:OBS_SIZE]))
+        np.testing.assert_array_equal(got[:plain.shape[0]], plain)
+        np.testing.assert_allclose(got[plain.shape[0]:],
+                                   np.asarray(obs[OBS_SIZE:] / history_scale(PARAMS)), rtol=1e-6)
+
+
+def test_history_refuses_the_feature_sets_that_search_an_aim():
+    import pytest
+
+    from gdqn_jax.agents.config import TrainConfig
+
+    TrainConfig.from_settings(history=True, features="line").validate()
+    with pytest.raises(ValueError, match="task.history"):
+        TrainConfig.from_settings(history=True, features="aim").validate()
