@@ -13,9 +13,10 @@ intercepting teacher is then the aimed teacher, action for action.
 
 The earliest strike it can make, not the best-paying one: a later strike pays a larger time
 penalty and gives a moving puck longer to get away or bounce where the nominal prediction
-drifts. On the moving task's validation episodes the earliest feasible rule scores 0.85 of the
-oracle and the best-paying one 0.79; the first version of this teacher (a fixed point
-T = E(p(T)), aiming as at rest) scored 0.69 (docs/tasks-results.md).
+drifts. On the moving task's validation episodes, against the first oracle files, the
+earliest feasible rule scored 0.85 of the oracle and the best-paying one 0.79; the first
+version of this teacher (a fixed point T = E(p(T)), aiming as at rest) scored 0.69
+(docs/tasks.md).
 
 What it does not model, by design (it is the nominal-model baseline the learned strikers must
 beat): the world's motor gain, restitution and command delay, and the observation noise (it
