@@ -4,8 +4,10 @@ The teacher's line is the teacher of the run's config (`TrainConfig.teacher`) pl
 episode greedily on the run's own evaluation episodes (a task that draws: its moving pucks and
 worlds, `evaluate.episode_starts`), through the evaluation's rollout, so it is the same
 measurement as the learner's curves. The aimed teacher's aim (a function of the puck's place
-alone) is searched once per episode rather than at every step, as the trainer carries it. The scores are computed once per process for each (preset, env overrides, evaluation set,
-teacher): a compile of one rollout program, a few seconds, paid when the figure is drawn.
+alone) is searched once per episode rather than at every step, as the trainer carries it. The
+privileged teacher plays on the true state (`rollout(on_state=True)`). The scores are computed
+once per process for each (preset, env overrides, evaluation set, teacher): a compile of one
+rollout program, a few seconds, paid when the figure is drawn.
 
 The oracle guide (teacher="oracle") replays the oracle's plans of the fixed layouts: its line is
 the oracle's own there (drawn once, named for both), and it has none on the random layouts.

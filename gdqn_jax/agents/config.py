@@ -30,7 +30,8 @@ IMITATION = ("off", "guided", "every")
 LOSSES = ("td", "imitation", "td+imitation")
 DEMO_LOSSES = ("margin", "ce")
 POLICIES = ("greedy", "aim_controller")
-FEATURES = ("raw", "geom", "line", "learned_aim", "aim", "advice")  # agents.features.FEATURES
+FEATURES = ("raw", "geom", "line", "learned_aim", "aim", "advice",
+            "intercept")  # agents.features.FEATURES
 GOAL_FEATURES = ("raw", "geom", "line", "learned_aim")  # agents.skills.GOAL_FEATURES
 AIM_SEARCHES = ("grid", "modes")  # teachers.aimed.AIM_SEARCHES
 AIM_MARGIN = 0.012  # teachers.aimed.AIM_MARGIN

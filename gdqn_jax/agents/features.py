@@ -30,6 +30,11 @@ rotations itself for every layout. The feature sets, each a pure function of one
   its values say another action is worth more: the controller's action as an input (action
   advice), not residual learning, which adds a learned correction to the controller's output.
   The policy it learns needs the teacher at run time, as the aim features already do.
+- ``intercept``: geom, plus the intercepting teacher's strike for a moving puck
+  (`gdqn_jax.teachers.intercept.intercept`, planned from the observation with the nominal
+  model): the contact normal at the predicted contact, the contact point and run-up start
+  relative to the mallet, and the time to the strike. Like ``aim``, it needs the planner at run
+  time; it measures what handing the learner the aim at a moving puck is worth.
 """
 
 from __future__ import annotations
@@ -41,9 +46,10 @@ import jax.numpy as jnp
 
 from gdqn_jax.env import rewards
 from gdqn_jax.env.params import GRID_LEVELS, NUM_ACTIONS, OBS_SIZE, EnvParams, make_params
-from gdqn_jax.teachers import aimed
+from gdqn_jax.env.state import state_from_obs
+from gdqn_jax.teachers import aimed, intercept
 
-FEATURES = ("raw", "geom", "line", "learned_aim", "aim", "advice")
+FEATURES = ("raw", "geom", "line", "learned_aim", "aim", "advice", "intercept")
 AIMED = ("learned_aim", "aim", "advice")  # the sets that take an aim
 
 
@@ -132,6 +138,11 @@ def _one(obs, theta, params: EnvParams, kind: str, goal_bonus: float, search: st
     if kind == "learned_aim":
         parts.append(_plan_features(obs[jnp.array([0, 2])], obs[jnp.array([4, 6])], theta,
                                     params))
+    if kind == "intercept":
+        m = obs[jnp.array([0, 2])]
+        p, theta, t = intercept.intercept(state_from_obs(obs), params, goal_bonus)
+        steps = t / (params.dt * intercept.CANDIDATES)
+        parts += [_plan_features(m, p, theta, params), steps[None]]
     if kind in ("aim", "advice"):
         parts.append(_aim(obs, params, goal_bonus, advice=kind == "advice", theta=theta,
                           search=search, margin=margin))

@@ -280,7 +280,7 @@ def keep_teachers(data: dict) -> dict:
                 kept += 1
     # the goal and strike flags of a replaced plan, from its replay
     outcome = _replay_outcomes({**data, "episodes": entries})
-    for e, (ret, goal, strike, steps) in zip(entries, outcome, strict=True):
+    for e, (_, goal, strike, steps) in zip(entries, outcome, strict=True):
         e.update(goal=bool(goal), strike=bool(strike), steps=int(steps),
                  actions=e["actions"][:int(steps)])
     returns = np.array([e["best_return"] for e in entries])

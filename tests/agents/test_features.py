@@ -61,6 +61,24 @@ def test_aim_features_are_the_aimed_teachers_plan():
     assert a[6] == (1.0 if n[1] >= 0 else -1.0)
 
 
+def test_intercept_features_are_the_intercepting_teachers_strike():
+    from gdqn_jax.env.state import state_from_obs
+    from gdqn_jax.teachers import intercept
+
+    moving = OBS.at[5].set(1.0).at[7].set(1.5)  # the puck moving at (1, 1.5)
+    f = np.asarray(jax.jit(make_features("intercept", PARAMS))(moving))
+    assert f.shape == (feature_size("intercept"),) == (29,)
+    p, theta, t = jax.jit(intercept.intercept)(state_from_obs(moving), PARAMS)
+    n = np.array([np.cos(float(theta)), np.sin(float(theta))])
+    np.testing.assert_allclose(f[21:23], n, rtol=1e-5)
+    c = np.asarray(p) - 3.0 * n
+    np.testing.assert_allclose(f[23:25], (c - np.array([-17.0, 0.0])) / 20, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(f[28], float(t) / (PARAMS.dt * intercept.CANDIDATES), rtol=1e-5)
+    # where the puck will be, not where it is: its contact point moved with it
+    at_rest = np.asarray(jax.jit(make_features("aim", PARAMS))(OBS))
+    assert not np.allclose(f[23:25], at_rest[23:25], atol=1e-3)
+
+
 def test_line_features_by_hand():
     """The strike straight at the target, in closed form: the geom features, then the normal
     along puck -> target, the contact point and the run-up start relative to the mallet."""
@@ -90,15 +108,15 @@ def test_features_take_any_leading_axes_and_match_one_by_one():
 
 
 def test_an_unknown_feature_set_is_refused_by_name():
-    with pytest.raises(ValueError,
-                       match="features must be one of raw, geom, line, learned_aim, aim, advice"):
+    with pytest.raises(ValueError, match="features must be one of raw, geom, line, learned_aim, "
+                                         "aim, advice, intercept"):
         make_features("polar", PARAMS)
     with pytest.raises(ValueError, match=r"TrainConfig.network.features = 'polar'"):
         TrainConfig.from_settings(features="polar").validate()
     with pytest.raises(ValueError,
                        match=r"TrainConfig.network.features = 'geom': DDPG supports only"):
         TrainConfig.from_settings(algo="ddpg", features="geom").validate()
-    assert FEATURES == ("raw", "geom", "line", "learned_aim", "aim", "advice")
+    assert FEATURES == ("raw", "geom", "line", "learned_aim", "aim", "advice", "intercept")
 
 
 def test_the_cli_refuses_an_unknown_feature_set_and_writes_nothing(tmp_path, capsys):
