@@ -29,12 +29,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdqn_jax.env.params import MAX_DELAY
-from gdqn_jax.env.rollout import rollout_plan
-from gdqn_jax.env.state import World, sample_state
+from gdqn_jax.env.rollout import live_actions, rollout, rollout_plan
+from gdqn_jax.env.state import World, sample_state, state_from_obs
 from gdqn_jax.env.strike import StrikeEnv
 from gdqn_jax.env.tasks import TASKS, task_params
 from gdqn_jax.files import atomic_write_text
 from gdqn_jax.oracle.planner import OracleConfig, make_planner
+from gdqn_jax.teachers.intercept import intercept_teacher_action
+from gdqn_jax.teachers.privileged import privileged_action
 
 FORMAT = 1
 EVAL_SEED = 2024  # the trainer's evaluation layouts (evaluate.make_eval_set's default)
@@ -243,11 +245,6 @@ def teacher_plans(data: dict) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """{teacher: (actions [L, H], returns [L])}: the intercepting teacher (from what it sees)
     and the privileged one (told the world) played on each of a file's episodes, their
     closed-loop actions as open-loop plans (the env is deterministic, noise included)."""
-    from gdqn_jax.env.rollout import live_actions, rollout
-    from gdqn_jax.env.state import state_from_obs
-    from gdqn_jax.teachers.intercept import intercept_teacher_action
-    from gdqn_jax.teachers.privileged import privileged_action
-
     params = task_params(data["task"], data["preset"])
     env = StrikeEnv(data["preset"], data["task"])
     xy, vel, world = episode_arrays(data)
