@@ -166,9 +166,10 @@ oracle-tasks: $(STAMP)
 			--keep-better gdqn_jax/oracle/data/tasks/paper_$${t}_$${s}.json || exit 1; \
 	done; done
 
+TEACHERS := --policy aimed --policy intercept --policy privileged
 task-table: $(STAMP)
-	$(BIN)/python -m gdqn_jax.robustness --table $(SPLIT) --policy aimed --policy intercept --policy privileged \
-		$(COPY) --out results/task-table-$(SPLIT).json
+	$(BIN)/python -m gdqn_jax.robustness --table $(SPLIT) $(TEACHERS) $(COPY) \
+		--out results/task-table-$(SPLIT).json
 
 # The RL striker of the randomized task: the paper's GDQN learning from the reward with 5-step
 # targets (chosen on the validation episodes; its defaults otherwise, 300,000 env steps, about
@@ -181,12 +182,15 @@ train-robust: $(STAMP)
 		$(BIN)/gdqn-jax train --task randomized --set n_step=5 --out runs/train-robust \
 			--no-gif $(ARGS); \
 	fi
-	$(BIN)/python -m gdqn_jax.robustness --table $(SPLIT) --policy aimed --policy intercept --policy privileged \
-		$(COPY) --policy gdqn=runs/train-robust --out runs/train-robust/task-table-$(SPLIT).json
+	$(BIN)/python -m gdqn_jax.robustness --table $(SPLIT) $(TEACHERS) $(COPY) \
+		--policy gdqn=runs/train-robust --out runs/train-robust/task-table-$(SPLIT).json
 
+# The oracle's searches of the 14 points are cached in docs/data/robustness.json (32 minutes of
+# one core to redo: drop --oracle).
 robustness: $(STAMP)
-	$(BIN)/python -m gdqn_jax.robustness --num 16 --policy aimed --policy intercept --policy privileged $(COPY) \
-		--out results/robustness.json --figure docs/robustness.png
+	$(BIN)/python -m gdqn_jax.robustness --num 16 $(TEACHERS) $(COPY) \
+		--oracle docs/data/robustness.json --out results/robustness.json \
+		--figure docs/robustness.png
 
 demo: $(STAMP)
 	$(BIN)/python experiments/demo_teacher.py --out runs/demo
