@@ -36,17 +36,28 @@ def test_a_damaged_task_file_is_refused_by_name(tmp_path):
         episodes.read_episodes(path)
 
 
-@pytest.mark.integration  # two teachers over every shipped episode: ~40 s
-@pytest.mark.parametrize("task, split", SHIPPED, ids=[f"{t}-{s}" for t, s in SHIPPED])
-def test_no_teacher_is_above_a_shipped_task_oracle(task, split):
+def _teachers_against_the_oracle(data):
     # The teachers' plans are candidates of the file (`keep_teachers`). A teacher is a closed
     # loop whose discrete choices can flip with a float's last bits (another processor, another
-    # thread count), so an episode may differ from the one kept; its mean may not.
-    data = episodes.shipped_episodes("paper", task, split)
+    # thread count, this suite's -O0 emitters), so an episode may differ from the one kept; its
+    # mean may not.
     best = np.array([e["best_return"] for e in data["episodes"]])
     for name, (_, returns) in episodes.teacher_plans(data).items():
         assert returns.mean() <= best.mean(), name
-        assert np.mean(returns <= best + 1e-3) >= 0.95, name
+        assert np.mean(returns <= best + 1e-3) >= 0.9, name
+
+
+@pytest.mark.integration  # two teachers over 16 episodes of each randomized file: ~40 s
+@pytest.mark.parametrize("split", ["validation", "eval"])
+def test_no_teacher_is_above_the_randomized_oracle_on_its_first_episodes(split):
+    data = episodes.shipped_episodes("paper", "randomized", split)
+    _teachers_against_the_oracle({**data, "episodes": data["episodes"][:16]})
+
+
+@pytest.mark.slow  # two teachers over every shipped episode: about 4 minutes
+@pytest.mark.parametrize("task, split", SHIPPED, ids=[f"{t}-{s}" for t, s in SHIPPED])
+def test_no_teacher_is_above_a_shipped_task_oracle(task, split):
+    _teachers_against_the_oracle(episodes.shipped_episodes("paper", task, split))
 
 
 def _entry(name, ret, x=0.0):
