@@ -54,7 +54,7 @@ def test_no_teacher_is_above_the_randomized_oracle_on_its_first_episodes(split):
     _teachers_against_the_oracle({**data, "episodes": data["episodes"][:16]})
 
 
-@pytest.mark.slow  # two teachers over every shipped episode: about 4 minutes
+@pytest.mark.slow  # two teachers over every shipped episode: 45 s under make test-slow
 @pytest.mark.parametrize("task, split", SHIPPED, ids=[f"{t}-{s}" for t, s in SHIPPED])
 def test_no_teacher_is_above_a_shipped_task_oracle(task, split):
     _teachers_against_the_oracle(episodes.shipped_episodes("paper", task, split))
