@@ -71,10 +71,13 @@ def test_the_predicted_strike_is_the_earliest_the_plan_can_make():
     np.testing.assert_allclose(float(theta), float(aim(p, MOVING, 100.0, puck_vel=vel)),
                                atol=1e-6)
 
-    def to_go(t):
+    @jax.jit
+    def time_at(t):
         q = state.puck_pos + state.puck_vel * t
-        return float(time_to_go(state.replace(puck_pos=q), MOVING,
-                                coarse_aim(q, MOVING, 100.0, puck_vel=vel)))
+        return time_to_go(state.replace(puck_pos=q), MOVING,
+                          coarse_aim(q, MOVING, 100.0, puck_vel=vel))
+
+    to_go = lambda t: float(time_at(jnp.float32(t)))
 
     dt = float(MOVING.dt)
     assert float(t) > 0.0
