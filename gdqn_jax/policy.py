@@ -281,7 +281,8 @@ def play(policy: Policy, puck_xy, max_steps: int | None = None, goal=None) -> Pl
         if goal is not None:
             raise ValueError("goal=: this run was not trained with goals (TrainConfig.goals)")
         ep = record_episode(env_params, xy, policy.act_fn, args=(policy.params,),
-                            max_steps=max_steps, continuous=policy.continuous)
+                            max_steps=max_steps, continuous=policy.continuous,
+                            history=getattr(policy.env, "history", False))
     return Played(ret=ep.ret, steps=ep.steps, goal=ep.goal, strike=ep.strike, wall=ep.wall,
                   episode=ep)
 

@@ -200,6 +200,7 @@ def episode_of(out: Rollout) -> Episode:
 # The recorded rollouts are the pure env's: the params carry everything that differs between
 # envs, so one instance serves every preset and one compile serves each policy.
 _ENV = StrikeEnv()
+_HISTORY_ENV = StrikeEnv(history=True)  # for a policy that reads the observation's history
 
 
 @dataclasses.dataclass(frozen=True)
@@ -214,9 +215,10 @@ class OnState:
         return self.fn(state_from_obs(obs))
 
 
-@functools.partial(jax.jit, static_argnames=("policy", "horizon", "continuous"))
-def _recorded(params, puck_xy, limit, args, *, policy, horizon, continuous):
-    return rollout(_ENV, params, puck_xy, lambda obs: policy(*args, obs), horizon, continuous,
+@functools.partial(jax.jit, static_argnames=("policy", "horizon", "continuous", "history"))
+def _recorded(params, puck_xy, limit, args, *, policy, horizon, continuous, history=False):
+    env = _HISTORY_ENV if history else _ENV
+    return rollout(env, params, puck_xy, lambda obs: policy(*args, obs), horizon, continuous,
                    record=True, limit=limit)
 
 
@@ -226,14 +228,17 @@ def _recorded_plan(params, puck_xy, plan, limit, *, continuous):
 
 
 def record_episode(params: EnvParams, puck_xy, policy: Callable, *, args: tuple = (),
-                   max_steps: int | None = None, continuous: bool = False) -> Episode:
+                   max_steps: int | None = None, continuous: bool = False,
+                   history: bool = False) -> Episode:
     """`policy(*args, obs)`'s episode from a layout, recorded: the rollout jitted (one compile
     per policy function; `args`, e.g. network parameters, and the params are its arguments),
-    ended by the episode's end or after `max_steps` steps."""
+    ended by the episode's end or after `max_steps` steps. `history`: the policy reads the
+    observation's history (`StrikeEnv(history=True)`)."""
     horizon = int(params.max_steps_in_episode)
     limit = horizon if max_steps is None else min(int(max_steps), horizon)
     out = _recorded(params, jnp.asarray(puck_xy, jnp.float32), jnp.int32(limit), tuple(args),
-                    policy=policy, horizon=horizon, continuous=continuous)
+                    policy=policy, horizon=horizon, continuous=continuous,
+                    history=bool(history))
     return episode_of(out)
 
 

@@ -75,3 +75,27 @@ def test_history_refuses_the_feature_sets_that_search_an_aim():
     TrainConfig.from_settings(history=True, features="line").validate()
     with pytest.raises(ValueError, match="task.history"):
         TrainConfig.from_settings(history=True, features="aim").validate()
+
+
+def test_a_history_run_plays_and_evaluates_the_same_strike(tmp_path, capsys):
+    # A tiny run of the randomized task that reads the history: `play` flies it in a history
+    # env, and its left layout's return is the one its evaluation logged.
+    import csv
+    import re
+
+    import pytest
+
+    from gdqn_jax.cli import main
+
+    out = tmp_path / "run"
+    assert main(["train", "--task", "randomized", "--set", "history=1", "--total-steps", "100",
+                 "--set", "chunk_steps=50", "--set", "buffer_size=100", "--set", "batch_size=8",
+                 "--set", "hidden=8", "--set", "learning_starts=32", "--set",
+                 "num_eval_layouts=2", "--no-progress", "--no-gif", "--no-plot",
+                 "--out", str(out)]) == 0
+    rows = list(csv.DictReader((out / "metrics.csv").open()))
+    capsys.readouterr()
+    assert main(["play", str(out), "--layout", "left"]) == 0
+    line = capsys.readouterr().out.splitlines()[-1]
+    played = float(re.search(r"return (-?[0-9.]+)", line).group(1))
+    assert played == pytest.approx(float(rows[-1]["eval_left_return"]), abs=1e-3), line
