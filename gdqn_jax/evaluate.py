@@ -17,7 +17,6 @@ from gdqn_jax.env.params import FIXED_NAMES
 from gdqn_jax.env.rollout import OnState, Rollout, rollout
 from gdqn_jax.env.state import (
     nominal_world,
-    observation,
     sample_layout,
     sample_state,
     state_at,
@@ -61,9 +60,7 @@ def make_eval_set(env: StrikeEnv, params: EnvParams, preset: str, num_layouts: i
     def teacher_states(puck_xy):
         traj = rollout(env, params, puck_xy, teacher, 32, record=True).trajectory
         before = jax.tree.map(lambda x: x[:-1:8], traj.states)  # the states the steps start from
-        # a history env's observation holds the history too
-        seen = env.observation if getattr(env, "history", False) else observation
-        return jax.vmap(seen)(before), ~traj.live[::8]
+        return jax.vmap(env.observation)(before), ~traj.live[::8]  # a history env's: with it
 
     # jitted: one compile (a cache hit for the next run of that size), not an eager rollout's
     # many small ones; the same states

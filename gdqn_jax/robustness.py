@@ -38,7 +38,9 @@ from gdqn_jax.env.tasks import task_params
 from gdqn_jax.files import atomic_write_text
 from gdqn_jax.oracle.episodes import (
     TASK_SEARCH,
+    TEACHER_GOAL_BONUS,
     episode_arrays,
+    scored_teachers,
     shipped_episodes,
     split_keys,
 )
@@ -46,8 +48,6 @@ from gdqn_jax.oracle.planner import make_planner
 from gdqn_jax.oracle.results import layout_arrays, shipped_oracle
 from gdqn_jax.policy import load_policy
 from gdqn_jax.teachers.aimed import aimed_teacher_action
-from gdqn_jax.teachers.intercept import intercept_teacher_action
-from gdqn_jax.teachers.privileged import privileged_action
 
 TEACHERS = ("aimed", "intercept", "privileged")  # the teachers a --policy names
 
@@ -58,7 +58,6 @@ PERTURBATIONS: dict[str, tuple[str, tuple[float, ...]]] = {
     "pos_noise": ("pos_noise", (0.0, 0.05, 0.1, 0.2, 0.3)),
     "puck_speed": ("puck_speed", (0.0, 0.5, 1.0, 2.0, 3.0)),
 }
-TEACHER_GOAL_BONUS = 100.0  # the teachers as the study scores them (docs/tasks.md)
 ORACLE_SEED = 13
 
 
@@ -74,17 +73,13 @@ def episodes(name: str, size, num: int, preset: str = "paper"):
     return params, jax.vmap(sample_state, in_axes=(0, None))(keys, params)
 
 
-def teacher_policies(params) -> dict[str, Callable]:
-    """The nominal-model teachers as policies of the observation: each plans with `params`'s
-    model fields, which the perturbed worlds leave at the nominal values."""
-    return {
-        "aimed": lambda obs: aimed_teacher_action(state_from_obs(obs), params,
-                                                  TEACHER_GOAL_BONUS),
-        "intercept": lambda obs: intercept_teacher_action(state_from_obs(obs), params,
-                                                          TEACHER_GOAL_BONUS),
-        # of the true state, world included (it plays with on_state)
-        "privileged": lambda state: privileged_action(state, params, TEACHER_GOAL_BONUS),
-    }
+def teacher_policies(params) -> dict[str, tuple[Callable, bool]]:
+    """{teacher: (policy, on_state)}: the aimed teacher and `episodes.scored_teachers`. Each
+    plans with `params`'s model fields, which the perturbed worlds leave at the nominal values;
+    the privileged one reads the true state, world included."""
+    return {"aimed": (lambda obs: aimed_teacher_action(state_from_obs(obs), params,
+                                                       TEACHER_GOAL_BONUS), False),
+            **scored_teachers(params)}
 
 
 _PLAYERS: dict = {}
@@ -95,10 +90,9 @@ def _player(spec: str, preset: str, horizon: int):
     (a teacher's policy is built inside the trace from the traced model)."""
     key = (spec, preset, horizon)
     if key not in _PLAYERS:
-        make = _policy_maker(spec)
+        make, history, on_state = _policy_maker(spec)
         # a run's policy may read the history of its observations (StrikeEnv(history=True))
-        env = StrikeEnv(preset, history=_reads_history(spec))
-        on_state = _bare(spec) == "privileged"
+        env = StrikeEnv(preset, history=history)
 
         def run(params, xy, vel, world):
             policy = make(params)
@@ -192,22 +186,19 @@ def _bare(spec: str) -> str:
     return spec.split("=", 1)[1] if "=" in spec else spec
 
 
-def _reads_history(spec: str) -> bool:
-    """Whether the policy `spec` observes the history (a run trained with task.history)."""
+def _policy_maker(spec: str) -> tuple[Callable, bool, bool]:
+    """(make, history, on_state): `make(params)` is the policy of a teacher of
+    `teacher_policies` or the greedy policy of a run folder (RUN or LABEL=RUN; it ignores the
+    params), `history` whether it reads the observation's history (a run trained with
+    task.history), `on_state` whether it reads the true state (the privileged teacher). A run
+    folder is loaded once."""
     spec = _bare(spec)
     if spec in TEACHERS:
-        return False
-    return bool(getattr(load_policy(spec).env, "history", False))
-
-
-def _policy_maker(spec: str) -> Callable:
-    """params -> the policy of the observation: a teacher of `teacher_policies`, or the greedy
-    policy of a run folder (RUN or LABEL=RUN; it ignores the params)."""
-    spec = _bare(spec)
-    if spec in TEACHERS:
-        return lambda params: teacher_policies(params)[spec]
-    act = load_policy(spec).act
-    return lambda params: act
+        on_state = spec == "privileged"
+        return (lambda params: teacher_policies(params)[spec][0]), False, on_state
+    policy = load_policy(spec)
+    act = policy.act
+    return (lambda params: act), bool(getattr(policy.env, "history", False)), False
 
 
 def curves(policies: Sequence[str], num: int, preset: str = "paper", oracle: dict | None = None,

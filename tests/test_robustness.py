@@ -34,8 +34,8 @@ def test_curves_divide_by_the_oracle_of_each_point_and_noise_shares_the_nominal(
                         lambda name, size, num, preset="paper": planned.append((name, size))
                         or [100.0] * num)
     noop = lambda obs: jnp.int32(12)  # the mallet stays home: -0.5 a step for 150 steps
-    monkeypatch.setattr(robustness, "_policy_maker", lambda spec: lambda params: noop)
-    monkeypatch.setattr(robustness, "_reads_history", lambda spec: False)
+    monkeypatch.setattr(robustness, "_policy_maker",
+                        lambda spec: ((lambda params: noop), False, False))
     # the teachers' own episodes: the second beats the search, and each episode's oracle is
     # the better of the two
     monkeypatch.setattr(robustness, "teachers_best",

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdqn_jax.env.params import NUM_ACTIONS, EnvParams
-from gdqn_jax.env.state import EnvState, observation, state_at, state_from_obs
+from gdqn_jax.env.state import EnvState, state_from_obs
 from gdqn_jax.env.strike import StrikeEnv
 
 NO_OP = NUM_ACTIONS // 2  # grid action (0, 0): the centre of the symmetric 5x5 grid
@@ -62,11 +62,7 @@ def _unroll(env: StrikeEnv, params: EnvParams, puck_xy, act, xs, length, continu
             record: bool, limit, puck_vel=None, world=None, on_state: bool = False) -> Rollout:
     """The one loop: `act(obs, x)` per step, x the scan's input (None, or a plan's action);
     with `on_state`, `act(state, x)` on the true env state (a privileged teacher's)."""
-    if getattr(env, "history", False):  # its observation holds the state's history
-        obs0, state = env.reset_at(params, puck_xy, puck_vel, world)
-    else:
-        state = state_at(params, puck_xy, puck_vel, world)
-        obs0 = observation(state)
+    obs0, state = env.reset_at(params, puck_xy, puck_vel, world)
     env_step = env.step_accel if continuous else env.step
 
     def body(carry, x):

@@ -263,8 +263,7 @@ def step_autoreset(env: StrikeEnv, key, state: EnvState, action, params: EnvPara
     transition, the one a replay buffer must store. Where the env draws, a state with no world
     steps in the nominal world, so that it merges with the reset's state.
     """
-    if isinstance(state, EnvState) and (getattr(env, "draws", False) or getattr(
-            env, "history", False)) and state.world is None:
+    if isinstance(state, EnvState) and getattr(env, "draws", False) and state.world is None:
         state = state.replace(world=nominal_world(params))
     if accel is None:
         obs, new_state, reward, terminated, truncated, info = env.step(key, state, action, params)

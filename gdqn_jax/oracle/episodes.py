@@ -21,7 +21,7 @@ import argparse
 import json
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import jax
@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdqn_jax.env.params import MAX_DELAY
-from gdqn_jax.env.rollout import live_actions, rollout, rollout_plan
+from gdqn_jax.env.rollout import NO_OP, live_actions, rollout, rollout_plan
 from gdqn_jax.env.state import World, sample_state, state_from_obs
 from gdqn_jax.env.strike import StrikeEnv
 from gdqn_jax.env.tasks import TASKS, task_params
@@ -49,8 +49,7 @@ PLANNER_SEED = 11
 # hour on one core. The per-episode gap to the default search is measured in docs/tasks.md.
 TASK_SEARCH = OracleConfig(restarts=3, profile_iterations=20, polish=40)
 WORLD_FIELDS = ("gain", "restitution", "delay", "pos_noise", "vel_noise", "seed")
-TEACHER_GOAL_BONUS = 100.0  # the teachers as the tables score them (robustness.py)
-NO_OP = 12  # grid action (0, 0)
+TEACHER_GOAL_BONUS = 100.0  # the teachers as the tables score them (and robustness.py)
 
 
 def split_keys(split: str, num: int):
@@ -241,6 +240,17 @@ def keep_better(new: dict, old: dict) -> dict:
             "episodes": entries}
 
 
+def scored_teachers(params) -> dict[str, tuple[Callable, bool]]:
+    """{teacher: (policy, on_state)}: the teachers set against the oracle, at
+    TEACHER_GOAL_BONUS. The intercepting teacher plans from the observation; the privileged one
+    reads the true state (on_state: played with `rollout(on_state=True)`)."""
+    return {
+        "intercept": (lambda o: intercept_teacher_action(state_from_obs(o), params,
+                                                         TEACHER_GOAL_BONUS), False),
+        "privileged": (lambda s: privileged_action(s, params, TEACHER_GOAL_BONUS), True),
+    }
+
+
 def teacher_plans(data: dict) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """{teacher: (actions [L, H], returns [L])}: the intercepting teacher (from what it sees)
     and the privileged one (told the world) played on each of a file's episodes, their
@@ -248,14 +258,8 @@ def teacher_plans(data: dict) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     params = task_params(data["task"], data["preset"])
     env = StrikeEnv(data["preset"], data["task"])
     xy, vel, world = episode_arrays(data)
-    bonus = TEACHER_GOAL_BONUS
-    policies = {
-        "intercept": (lambda o: intercept_teacher_action(state_from_obs(o), params, bonus),
-                      False),
-        "privileged": (lambda s: privileged_action(s, params, bonus), True),
-    }
     out = {}
-    for name, (policy, on_state) in policies.items():
+    for name, (policy, on_state) in scored_teachers(params).items():
         run = jax.jit(jax.vmap(lambda x, v, w, pol=policy, st=on_state: rollout(
             env, params, x, pol, record=True, puck_vel=v, world=w, on_state=st)))
         r = run(xy, vel, world)

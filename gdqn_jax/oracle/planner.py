@@ -163,13 +163,13 @@ def teacher_plan(env: StrikeEnv, params: EnvParams, puck_xy, max_steps: int,
 
 
 # The privileged teacher's goal bonus as a fixed candidate of a moving puck's search.
-INTERCEPT_GOAL_BONUS = 100.0
+PRIVILEGED_GOAL_BONUS = 100.0
 
 
-def _intercept_teacher(state, params):
+def _privileged_teacher(state, params):
     """The intercepting teacher told the episode's world (`teachers.privileged`): the oracle
     knows the world, and its plan is a fixed candidate, so the oracle is never below it."""
-    return privileged.privileged_action(state, params, INTERCEPT_GOAL_BONUS)
+    return privileged.privileged_action(state, params, PRIVILEGED_GOAL_BONUS)
 
 
 def _expand(decisions, config: OracleConfig, max_steps: int, fill):
@@ -344,7 +344,7 @@ def _search(key, stratum, env: StrikeEnv, params: EnvParams, puck_xy, config: Or
                                         **episode)])
     elif puck_vel is not None:
         fixed = jnp.stack([grid_teacher, teacher_plan(env, params, puck_xy, max_steps, **episode,
-                                                      teacher=_intercept_teacher,
+                                                      teacher=_privileged_teacher,
                                                       on_state=True)])
     else:
         fixed = grid_teacher[None]
