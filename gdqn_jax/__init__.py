@@ -30,14 +30,16 @@ ENV_NAMES = ("AirHockeyStrike-v0", "AirHockeyStrikeMoving-v0", "AirHockeyStrikeR
 
 
 def make(name: str = "AirHockeyStrike-v0", preset: str = "paper", goals: Any = None,
-         **overrides: Any):
+         goal_reward: str | None = None, **overrides: Any):
     """The pure-functional env and its validated params. ValueError on a bad name or value.
 
     The AirHockeyStrike ids are the named tasks of gdqn_jax.env.tasks (`overrides` apply on top
     of the task's draws).
     "AirHockeyGoal-v0" is the goal-conditioned task (gdqn_jax.env.goals): its params are
     GoalParams, and `goals` its goal distribution (a `parse_goals` spelling such as "uniform"
-    or "skill:bank_plus", or a GoalDistribution; default "fixed", direct at the centre)."""
+    or "skill:bank_plus", or a GoalDistribution; default "fixed", direct at the centre), and
+    `goal_reward` what a goal's accuracy pays for (goals.GOAL_REWARDS; default "skill", only the
+    goal's path; "any" is the paper's)."""
     bare = name.removeprefix("gdqn_jax/")
     if bare not in ENV_NAMES:
         raise ValueError(f"unknown env {name!r}; available: {list(ENV_NAMES)}")
@@ -45,10 +47,11 @@ def make(name: str = "AirHockeyStrike-v0", preset: str = "paper", goals: Any = N
         params = make_params(preset, **overrides)
         dist = goals_lib.parse_goals("fixed" if goals is None else goals, params) if (
             goals is None or isinstance(goals, str)) else goals_lib.validate_goals(goals, params)
-        return goals_lib.GoalStrikeEnv(preset), goals_lib.GoalParams(env=params, goals=dist)
-    if goals is not None:
-        raise ValueError(f"goals= is for AirHockeyGoal-v0; {name!r} has one fixed goal "
-                         f"(EnvParams.target_y and bank)")
+        return goals_lib.GoalStrikeEnv(preset), goals_lib.goal_params(
+            params, dist, "skill" if goal_reward is None else goal_reward)
+    if goals is not None or goal_reward is not None:
+        raise ValueError(f"goals= and goal_reward= are for AirHockeyGoal-v0; {name!r} has one "
+                         f"fixed goal (EnvParams.target_y and bank)")
     task = task_of_id(bare)
     params = task_params(task, preset, **overrides)
     return StrikeEnv(preset, task, draws=not is_stationary(params)), params

@@ -6,6 +6,10 @@ runner, its ratio to the per-goal oracle's mean, `optimality_goal_SPLIT_SKILL`),
 goals scored with the goal's skill, and the median |y* - y_g| over the pairs the oracle scores
 a goal on. The striking env's own columns (random and fixed layouts) are played at the fixed
 goal (direct, y_g = 0), today's task.
+
+The ruler depends on the run's reward setting (TaskConfig.goal_reward, `goals.GOAL_REWARDS`):
+`PRESET_goals_SPLIT.json` was planned under the skill's reward (a direct goal's accuracy only
+with no side wall first), `PRESET_goals_any_SPLIT.json` under the paper's any-path reward.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gdqn_jax.env.goals import SKILLS, skill_success, with_goal
+from gdqn_jax.env.goals import SKILL_REWARD, SKILLS, reward_code, skill_success, with_goal
 from gdqn_jax.env.params import EnvParams
 from gdqn_jax.env.rollout import rollout
 from gdqn_jax.env.strike import StrikeEnv
@@ -40,20 +44,28 @@ class GoalEvalSet(NamedTuple):
     groups: tuple  # ((split, skill, start, stop), ...) the pairs of each split and skill
 
 
-@functools.lru_cache(maxsize=4)
-def shipped_goal_oracle(preset: str, split: str):
-    """The shipped goal oracle's content for a split (oracle/data/PRESET_goals_SPLIT.json), or
-    None."""
-    return shipped_oracle(preset, f"goals_{split}")
+def goal_layouts(split: str, reward="skill") -> str:
+    """The layouts name of the goal oracle's file for a split under a reward setting:
+    "goals_SPLIT" (the skill's reward) or "goals_any_SPLIT" (the paper's)."""
+    return f"goals_{split}" if reward_code(reward) == SKILL_REWARD else f"goals_any_{split}"
 
 
-def make_goal_eval_set(params: EnvParams, preset: str, plain: bool) -> GoalEvalSet:
+@functools.lru_cache(maxsize=8)
+def shipped_goal_oracle(preset: str, split: str, reward="skill"):
+    """The shipped goal oracle's content for a split under a reward setting
+    (oracle/data/PRESET_`goal_layouts`.json), or None."""
+    return shipped_oracle(preset, goal_layouts(split, reward))
+
+
+def make_goal_eval_set(params: EnvParams, preset: str, plain: bool,
+                       reward="skill") -> GoalEvalSet:
     """The pairs of both splits (`oracle.results.goal_pairs`, NUM_PER_SKILL layouts per skill),
-    marked by the shipped oracle where `plain` (an unmodified preset) and a file is shipped."""
+    marked by the shipped oracle of the reward setting where `plain` (an unmodified preset) and
+    a file is shipped."""
     xy, goal, scored, groups = [], [], [], []
     for split in GOAL_SPLITS:
         layouts, goals = goal_pairs(params, split, NUM_PER_SKILL)
-        data = shipped_goal_oracle(preset, split) if plain else None
+        data = shipped_goal_oracle(preset, split, reward) if plain else None
         known = {} if data is None else entries(data)
         for skill in SKILLS:
             names = [n for n in layouts if n.endswith("/" + skill)]
@@ -67,15 +79,16 @@ def make_goal_eval_set(params: EnvParams, preset: str, plain: bool) -> GoalEvalS
                        scored=jnp.asarray(scored), groups=tuple(groups))
 
 
-def goal_oracle_means(params: EnvParams, preset: str, plain: bool
+def goal_oracle_means(params: EnvParams, preset: str, plain: bool, reward="skill"
                       ) -> dict[tuple[str, str], float]:
-    """(split, skill) -> the shipped oracle's mean best return over the pairs the evaluation
-    plays (the first NUM_PER_SKILL of each skill); {} where no file applies."""
+    """(split, skill) -> the shipped oracle's mean best return (under the reward setting) over
+    the pairs the evaluation plays (the first NUM_PER_SKILL of each skill); {} where no file
+    applies."""
     if not plain:
         return {}
     out = {}
     for split in GOAL_SPLITS:
-        data = shipped_goal_oracle(preset, split)
+        data = shipped_goal_oracle(preset, split, reward)
         if data is None:
             continue
         known = entries(data)
@@ -89,25 +102,28 @@ def goal_oracle_means(params: EnvParams, preset: str, plain: bool
 
 
 def goal_rollout(params: EnvParams, policy, max_steps: int, xy, goal, record=False,
-                 reward_goal=None):
+                 reward_goal=None, reward=SKILL_REWARD):
     """One greedy episode of policy(obs [10]) from layout xy towards `goal` (the striking env
-    under the goal's params, the goal appended to each observation); `reward_goal`, if given,
-    is the goal the episode is scored against instead (e.g. a direct goal's straight code)."""
+    under the goal's params and the reward setting `reward`, the goal appended to each
+    observation); `reward_goal`, if given, is the goal the episode is scored against instead."""
     scored = goal if reward_goal is None else reward_goal
-    return rollout(StrikeEnv(), with_goal(params, scored), xy,
+    return rollout(StrikeEnv(), with_goal(params, scored, reward), xy,
                    lambda obs: policy(jnp.concatenate([obs, goal])), max_steps, record=record)
 
 
-def pair_outcomes(params: EnvParams, policy, xy, goal, reward_goal=None) -> dict:
+def pair_outcomes(params: EnvParams, policy, xy, goal, reward_goal=None,
+                  reward=SKILL_REWARD) -> dict:
     """Per pair of layouts xy [K, 2] and goals [K, 2], the greedy episode of policy(obs [10]):
     {"ret", "strike", "success" (a goal with the goal's skill), "cross_y", "first_wall",
     "dy" (|y* - y_g| of a strike that crosses the line, else NaN)}, each [K]. Jit-able.
-    `reward_goal` [K, 2], if given, scores each episode against it (`goal_rollout`)."""
+    `reward_goal` [K, 2], if given, scores each episode against it, under the reward setting
+    `reward` (`goal_rollout`)."""
     max_steps = int(params.max_steps_in_episode)
     scored = goal if reward_goal is None else reward_goal
 
     def one(xy, goal, scored):
-        out = goal_rollout(params, policy, max_steps, xy, goal, record=True, reward_goal=scored)
+        out = goal_rollout(params, policy, max_steps, xy, goal, record=True, reward_goal=scored,
+                           reward=reward)
         traj = out.trajectory
         info = jax.tree.map(lambda x: x[jnp.argmax(traj.info["strike"] & traj.live)], traj.info)
         crossed = out.strike & info["crosses"]
@@ -130,12 +146,13 @@ def group_metrics(outcomes: dict, scored, y_max) -> dict:
             "dy": jnp.nanmedian(jnp.where(scored, dy, jnp.nan))}
 
 
-def make_goal_evaluate(params: EnvParams, goal_set: GoalEvalSet, policy):
-    """`evaluate(net_params) -> {column: scalar}` over the goal set (jit-able; vmap for seeds)."""
+def make_goal_evaluate(params: EnvParams, goal_set: GoalEvalSet, policy, reward=SKILL_REWARD):
+    """`evaluate(net_params) -> {column: scalar}` over the goal set under the reward setting
+    (jit-able; vmap for seeds)."""
 
     def evaluate(net_params):
         out = pair_outcomes(params, lambda obs: policy(net_params, obs), goal_set.xy,
-                            goal_set.goal)
+                            goal_set.goal, reward=reward)
         cols = {}
         for split, skill, a, b in goal_set.groups:
             part = jax.tree.map(lambda x, a=a, b=b: x[a:b], out)

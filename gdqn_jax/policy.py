@@ -29,7 +29,7 @@ from gdqn_jax import runs
 from gdqn_jax.agents import learned_aim
 from gdqn_jax.agents.common import make_env
 from gdqn_jax.agents.registry import algo_module, make_train
-from gdqn_jax.env.goals import SKILL_BANK, check_goal, scoring_band, with_goal
+from gdqn_jax.env.goals import ANY_PATH, SKILL_BANK, check_goal, scoring_band, with_goal
 from gdqn_jax.env.rollout import record_episode
 from gdqn_jax.env.state import state_from_obs
 from gdqn_jax.env.strike import StrikeEnv
@@ -269,13 +269,14 @@ def play(policy: Policy, puck_xy, max_steps: int | None = None, goal=None) -> Pl
     """The greedy policy's episode from a layout: the recorded rollout (`env.rollout`) with the
     network parameters as its argument, ended by the episode's end or after `max_steps`.
     A goal run's policy plays towards `goal` ([y_g, bank] or (skill, y_g); default: direct at
-    the centre), under that goal's reward."""
+    the centre), under that goal's reward (the run's reward setting)."""
     goal_run = hasattr(policy.env_params, "goals")
     env_params = policy.env_params.env if goal_run else policy.env_params
     xy = check_layout(puck_xy, env_params)
     if goal_run:
         g = jnp.asarray(check_goal((0.0, 0.0) if goal is None else goal, env_params))
-        ep = record_episode(with_goal(env_params, g), xy, _goal_policy(policy.act_fn),
+        ep = record_episode(with_goal(env_params, g, policy.env_params.reward), xy,
+                            _goal_policy(policy.act_fn),
                             args=(policy.params, g), max_steps=max_steps)
     else:
         if goal is not None:
@@ -317,11 +318,12 @@ CHOOSER_VALUES = ("q", "rollout", "fitted")
 def skill_return(policy: Policy, obs, goal, reward_goal=None) -> jax.Array:
     """The return of the greedy policy's episode towards `goal` from the state of observation
     obs [8] (the env is deterministic: the greedy policy's value there), simulated over the
-    episode cap and scored against `reward_goal` (default: the striking env's own, direct at
-    y_g = 0). Pure and jittable."""
+    episode cap and scored against `reward_goal` under the run's reward setting (default: the
+    striking env's own reward, direct at y_g = 0 whatever the path). Pure and jittable."""
     params = policy.env_params.env
     goal = jnp.asarray(goal, jnp.float32)
-    scored = with_goal(params, jnp.zeros(2) if reward_goal is None else reward_goal)
+    scored = (with_goal(params, jnp.zeros(2), ANY_PATH) if reward_goal is None
+              else with_goal(params, reward_goal, policy.env_params.reward))
     env = StrikeEnv()
 
     def body(carry, _):

@@ -152,8 +152,10 @@ def _goal_run_evaluate(config, params, eval_set, trainer, oracle_count: int):
     base = make_evaluate(StrikeEnv(config.preset), params.env, eval_set,
                          lambda p, obs: trainer.policy(p, with_centre(obs)),
                          lambda p, obs: trainer.value(p, with_centre(obs)), False, oracle_count)
-    goal_set = goal_eval.make_goal_eval_set(params.env, config.preset, not config.env_overrides)
-    goals = goal_eval.make_goal_evaluate(params.env, goal_set, trainer.policy)
+    reward = config.task.goal_reward
+    goal_set = goal_eval.make_goal_eval_set(params.env, config.preset, not config.env_overrides,
+                                            reward)
+    goals = goal_eval.make_goal_evaluate(params.env, goal_set, trainer.policy, params.reward)
     return lambda net_params: {**base(net_params), **goals(net_params)}
 
 
@@ -238,7 +240,7 @@ def metric_rows(spec: RunSpec, ts, chunk_metrics, evals) -> list[dict]:
     goal_means = {}
     if spec.config.task.goals:
         goal_means = goal_oracle_means(make_params(spec.config.preset), spec.config.preset,
-                                       not spec.config.env_overrides)
+                                       not spec.config.env_overrides, spec.config.task.goal_reward)
     rows = []
     for b, (p, s) in enumerate(spec.batch):
         row = {"point": p, "seed": s, "env_steps": int(steps[b]), "episodes": int(episodes[b]),

@@ -221,10 +221,10 @@ def test_config_rejects_bad_values_by_name():
 
 
 ALL_SHIPPED = sorted((Path(oracle.__file__).parent / "data").glob("*.json"))
-# the goal-conditioned task's (layout, goal) files: PRESET_goals_SPLIT.json, checked apart
-STRAIGHT_FILES = [p for p in ALL_SHIPPED if "_goals_straight_" in p.stem]
-GOAL_FILES = [p for p in ALL_SHIPPED if "_goals_" in p.stem and p not in STRAIGHT_FILES]
-SHIPPED = [p for p in ALL_SHIPPED if p not in GOAL_FILES + STRAIGHT_FILES]
+# the goal-conditioned task's (layout, goal) files: PRESET_goals_SPLIT.json (the skill's reward)
+# and PRESET_goals_any_SPLIT.json (the paper's any-path reward), checked apart
+GOAL_FILES = [p for p in ALL_SHIPPED if "_goals_" in p.stem]
+SHIPPED = [p for p in ALL_SHIPPED if p not in GOAL_FILES]
 
 
 def _shipped_eval_set(preset):
@@ -303,23 +303,28 @@ def test_a_shipped_fixed_layout_oracle_planned_the_fixed_layouts(path):
                                   err_msg=f"{path.name}: not the evaluation's fixed layouts")
 
 
-def test_the_goal_oracle_files_are_shipped_for_both_splits():
-    assert {p.stem for p in GOAL_FILES} == {"paper_goals_eval", "paper_goals_validation"}
+def test_the_goal_oracle_files_are_shipped_for_both_splits_and_rewards():
+    assert {p.stem for p in GOAL_FILES} == {"paper_goals_eval", "paper_goals_validation",
+                                            "paper_goals_any_eval", "paper_goals_any_validation"}
 
 
 @pytest.mark.parametrize("path", GOAL_FILES, ids=lambda p: p.stem)
 def test_a_shipped_goal_oracle_planned_the_goal_pairs_and_its_plans_replay(path):
     """The goal runs' optimality per skill divides by these files' mean best returns: each must
     hold the split's pairs (`goal_pairs`: its first 64 layouts under each skill, a drawn
-    target), in order, float32-exact, planned with the oracle's default search; a sample of
-    its plans replays to its best return under the pair's goal."""
+    target), in order, float32-exact, planned with the oracle's default search under the reward
+    setting its name and settings give; a sample of its plans replays to its best return under
+    the pair's goal and that reward."""
     from gdqn_jax.env.goals import SKILLS, with_goal
+    from gdqn_jax.goal_eval import goal_layouts
     from gdqn_jax.oracle.planner import OracleConfig
     from gdqn_jax.oracle.results import goal_pairs
 
-    split = path.stem.split("_goals_")[1]
+    split = path.stem.rsplit("_", 1)[1]
     data = oracle.read_oracle(path)
-    assert data["settings"]["layouts"] == f"goals_{split}"
+    reward = data["settings"]["goal_reward"]
+    assert data["settings"]["layouts"] == goal_layouts(split, reward)
+    assert path.stem == f"paper_{goal_layouts(split, reward)}"
     params = make_params("paper")
     entries = data["layouts"]
     layouts, goals = goal_pairs(params, split, len(entries) // 3)
@@ -332,9 +337,10 @@ def test_a_shipped_goal_oracle_planned_the_goal_pairs_and_its_plans_replay(path)
     assert {e["skill"] for e in entries} == set(SKILLS)
     search = {k: v for k, v in data["settings"].items() if k in OracleConfig.__dataclass_fields__}
     assert search == dataclasses.asdict(OracleConfig())
-    for e in entries[::24]:  # 8 of them, every skill
+    code = 0 if reward == "skill" else 1
+    for e in entries[::24] + entries[5::24]:  # 16 of them, every skill
         target = np.float32(e["target"])
-        ep = oracle.replay(with_goal(params, target), e["puck_xy"], e["actions"])
+        ep = oracle.replay(with_goal(params, target, code), e["puck_xy"], e["actions"])
         assert ep.ret == pytest.approx(e["best_return"], rel=1e-5, abs=1e-4), e["name"]
         assert ep.steps == e["steps"] and ep.goal == e["goal"], e["name"]
         skill_goal = ep.goal and float(ep.infos[-1]["first_wall"]) == target[1]
@@ -342,28 +348,26 @@ def test_a_shipped_goal_oracle_planned_the_goal_pairs_and_its_plans_replay(path)
         assert e["best_return"] >= e["teacher_return"] - 1e-3  # never below its skill teacher
 
 
-@pytest.mark.parametrize("path", STRAIGHT_FILES, ids=lambda p: p.stem)
-def test_the_straight_shot_oracle_planned_the_direct_pairs_under_the_straight_reward(path):
-    """The direct skill's second ruler (experiments/skills.py straight-oracle): the split's direct
-    pairs, their targets with bank = STRAIGHT; a sample of its plans replays to its best
-    return under that reward, and none is below the skill teacher's."""
-    from gdqn_jax.env.goals import with_goal
-    from gdqn_jax.env.rewards import STRAIGHT
-    from gdqn_jax.oracle.results import goal_pairs
+@pytest.mark.parametrize("split", ["eval", "validation"])
+def test_the_skill_reward_file_is_the_any_path_file_where_the_reward_is_the_same(split):
+    """A bank's reward is its own wall's path under both settings, so the two files share every
+    bank plan; a direct pair's ruler under the skill's reward is at least the any-path plan
+    replayed under that reward (the re-planned straight search kept only where better)."""
+    from gdqn_jax.oracle.results import replay_returns
 
-    split = path.stem.split("_goals_straight_")[1]
-    data = oracle.read_oracle(path)
-    params = make_params("paper")
-    layouts, goals = goal_pairs(params, split, 64)
-    direct = [n for n in layouts if n.endswith("/direct")]
-    entries = data["layouts"]
-    assert [e["name"] for e in entries] == direct
-    np.testing.assert_array_equal(np.float32([e["target"] for e in entries]),
-                                  np.float32([[goals[n][0], STRAIGHT] for n in direct]))
-    for e in entries[::8]:
-        ep = oracle.replay(with_goal(params, np.float32(e["target"])), e["puck_xy"], e["actions"])
-        assert ep.ret == pytest.approx(e["best_return"], rel=1e-5, abs=1e-4), e["name"]
-        assert e["best_return"] >= e["teacher_return"] - 1e-3
+    skill = oracle.read_oracle(Path(oracle.__file__).parent / "data" / f"paper_goals_{split}.json")
+    anyp = oracle.read_oracle(Path(oracle.__file__).parent / "data" /
+                              f"paper_goals_any_{split}.json")
+    pairs = list(zip(skill["layouts"], anyp["layouts"], strict=True))
+    for s, a in pairs:
+        assert s["name"] == a["name"]
+        if s["skill"] != "direct":
+            assert s["actions"] == a["actions"] and s["best_return"] == a["best_return"]
+    as_skill = replay_returns({**anyp, "settings": {**anyp["settings"], "goal_reward": "skill"}})
+    for (s, a), r in zip(pairs, as_skill, strict=True):
+        if s["skill"] == "direct":
+            assert s["best_return"] >= r - 1e-3, s["name"]
+            assert r <= a["best_return"] + 1e-3, s["name"]  # the skill's reward never pays more
 
 
 # the files of (layout, plan) entries: all of data/ (the task family's episode files, in
@@ -374,7 +378,7 @@ PLANNED_FILES = ALL_SHIPPED
 def test_every_random_layout_oracle_file_is_replayed():
     stems = {p.stem for p in PLANNED_FILES}
     assert {"paper_eval", "paper_validation", "paper_goals_eval", "paper_goals_validation",
-            "paper_goals_straight_eval", "paper_goals_straight_validation"} <= stems
+            "paper_goals_any_eval", "paper_goals_any_validation"} <= stems
     assert all("layouts" in json.loads(p.read_text()) for p in PLANNED_FILES)
 
 

@@ -29,7 +29,7 @@ from gdqn_jax.env import EnvParams
 def make_env(config: TrainConfig):
     """(env, env_params) of a run: the striking env and its EnvParams, or with `goals` the
     goal-conditioned env and its GoalParams."""
-    from gdqn_jax.env.goals import GoalParams, GoalStrikeEnv, parse_goals
+    from gdqn_jax.env.goals import GoalStrikeEnv, goal_params, parse_goals
     from gdqn_jax.env.params import make_params
     from gdqn_jax.env.strike import StrikeEnv
     from gdqn_jax.env.tasks import is_stationary
@@ -42,7 +42,7 @@ def make_env(config: TrainConfig):
         goals = parse_goals(config.task.goals, params)
     except ValueError as err:
         raise ValueError(f"TrainConfig.task.goals = {config.task.goals!r}: {err}") from None
-    return GoalStrikeEnv(config.preset), GoalParams(env=params, goals=goals)
+    return GoalStrikeEnv(config.preset), goal_params(params, goals, config.task.goal_reward)
 
 
 class ChunkMetrics(NamedTuple):

@@ -33,6 +33,7 @@ POLICIES = ("greedy", "aim_controller")
 FEATURES = ("raw", "geom", "line", "learned_aim", "aim", "advice",
             "intercept")  # agents.features.FEATURES
 GOAL_FEATURES = ("raw", "geom", "line", "learned_aim")  # agents.skills.GOAL_FEATURES
+GOAL_REWARDS = ("skill", "any")  # env.goals.GOAL_REWARDS
 AIM_SEARCHES = ("grid", "modes")  # teachers.aimed.AIM_SEARCHES
 AIM_MARGIN = 0.012  # teachers.aimed.AIM_MARGIN
 AIM_WIDTH = 64  # agents.learned_aim.AIM_HIDDEN[0]
@@ -89,6 +90,10 @@ class TaskConfig:
     goals: str = _s("", "'': the paper's striking env; else the goal-conditioned task "
                         "(env/goals.py) with this goal distribution ('uniform', "
                         "'skill:bank_plus')")
+    goal_reward: str = _s("skill", "what a goal run's accuracy term pays for: 'skill' (only the "
+                                   "goal's path: no side wall first for direct, its own wall "
+                                   "first for a bank) or 'any' (the paper's: a direct goal's "
+                                   "whatever the path)")
     mirror_prob: float = _s(0.0, "a goal run's mirror augmentation: the fraction of sampled "
                                  "rows turned over y -> -y (agents.skills.mirror_rows)")
     history: bool = _s(False, "the observation ends with the last two commands chosen and the "
@@ -99,6 +104,9 @@ class TaskConfig:
         check = _Checks(self, "task")
         check.need(isinstance(self.goals, str), "goals", "must be a goal distribution's spelling")
         check.need(isinstance(self.history, bool), "history", "must be true or false")
+        check.choice("goal_reward", GOAL_REWARDS)
+        check.need(self.goal_reward == "skill" or bool(self.goals), "goal_reward",
+                   "needs a goal-conditioned run (set goals too)")
         check.fraction("mirror_prob")
         check.need(not self.mirror_prob or bool(self.goals), "mirror_prob",
                    "needs a goal-conditioned run (set goals too)")

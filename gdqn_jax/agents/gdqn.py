@@ -430,7 +430,8 @@ def _aim_fit(config: TrainConfig, env_params) -> Callable:
         fit_key = jax.random.fold_in(key, 1)
         if isinstance(env_params, GoalParams):
             aim = skills.fit_goal_aim(fit_key, params["params"]["aim"], env_params.env,
-                                      guide.aim_goal_bonus, bool(net.aim_symmetric))
+                                      guide.aim_goal_bonus, bool(net.aim_symmetric),
+                                      env_params.reward)
         else:
             aim = learned_aim.fit_aim(fit_key, params["params"]["aim"], env_params,
                                       guide.aim_goal_bonus, guide.aim_search, guide.aim_margin,

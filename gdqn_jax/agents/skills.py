@@ -178,15 +178,16 @@ def sample_pucks_and_goals(key, n: int, params: EnvParams):
 
 
 def fit_goal_aim(key, aim_params, params: EnvParams, goal_bonus: float = 0.0,
-                 symmetric: bool = False):
-    """AimNet's weights fitted to the skill teacher's aim (`aimed.skill_aim` under each goal) on
-    FIT_PUCKS pucks and goals (`sample_pucks_and_goals`), as `learned_aim.fit_aim` fits the
-    striker's: the squared error of the goal skill's angle (the skill is the goal's, no mode
-    to learn). `symmetric`: the network's (`goal_aim_net`)."""
+                 symmetric: bool = False, reward=goals.SKILL_REWARD):
+    """AimNet's weights fitted to the skill teacher's aim (`aimed.skill_aim` under each goal and
+    the reward setting `reward`) on FIT_PUCKS pucks and goals (`sample_pucks_and_goals`), as
+    `learned_aim.fit_aim` fits the striker's: the squared error of the goal skill's angle (the
+    skill is the goal's, no mode to learn). `symmetric`: the network's (`goal_aim_net`)."""
     data_key, batch_key = jax.random.split(key)
     n = learned_aim.FIT_PUCKS
     pucks, gs = sample_pucks_and_goals(data_key, n, params)
-    theta = jax.vmap(lambda p, g: aimed.skill_aim(p, with_goal(params, g), goal_bonus))(pucks, gs)
+    theta = jax.vmap(lambda p, g: aimed.skill_aim(p, with_goal(params, g, reward), goal_bonus))(
+        pucks, gs)
     x = puck_goal_input(pucks, gs, params)
     net = goal_aim_net(symmetric)
 
@@ -200,8 +201,8 @@ def fit_goal_aim(key, aim_params, params: EnvParams, goal_bonus: float = 0.0,
 def search_aim(config, params: GoalParams) -> Callable:
     """(GoalState) -> the skill teacher's aim for the table's puck and goal."""
     bonus = float(config.guidance.aim_goal_bonus)
-    return lambda state: aimed.skill_aim(state.env.puck_pos, with_goal(params.env, state.goal),
-                                         bonus)
+    return lambda state: aimed.skill_aim(
+        state.env.puck_pos, with_goal(params.env, state.goal, params.reward), bonus)
 
 
 def guide_action(config, env, params: GoalParams) -> Callable:
@@ -210,5 +211,5 @@ def guide_action(config, env, params: GoalParams) -> Callable:
     if config.guidance.teacher == "aimed":
         bonus = float(config.guidance.aim_goal_bonus)
         return lambda state, plan, aim=None: skill.skill_teacher_action(
-            state.env, with_goal(params.env, state.goal), bonus, aim)
+            state.env, with_goal(params.env, state.goal, params.reward), bonus, aim)
     return lambda state, plan, aim=None: skill.goal_paper_teacher_action(state, params)

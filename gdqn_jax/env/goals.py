@@ -4,9 +4,15 @@ A goal is g = [y_g, bank] (float32 [2]): the target point y_g on the opponent's 
 the skill, as EnvParams.bank codes it: 0 a direct shot, +1 a bank off the wall at y = +y_max,
 -1 a bank off the wall at y = -y_max. The paper's reward already measures a strike against
 (EnvParams.target_y, EnvParams.bank), so an episode with goal g is the striking env under
-`with_goal(params, g)`: the same physics, the same reward terms, the same teachers and oracle.
-The goal lives in the state and in the observation; the fixed goal (direct, 0) is today's env
-with the goal appended to its observation, and gives its bits.
+`with_goal(params, g, reward)`: the same physics, the same reward terms, the same teachers and
+oracle. The goal lives in the state and in the observation.
+
+The reward pays the skill (GoalParams.reward, GOAL_REWARDS): under "skill", the default, a
+goal's accuracy term counts only when the puck takes the goal's path, no side wall before the
+line for a direct goal (EnvParams.bank = rewards.STRAIGHT) and its own wall first for a bank.
+Under "any", the paper's, a direct goal's accuracy counts whatever the path; the fixed goal
+(direct, 0) is then today's striking env with the goal appended to its observation, bit for
+bit. A bank's reward is the same under both.
 
     env = GoalStrikeEnv()
     params = env.default_params                       # GoalParams(env=EnvParams, goals=...)
@@ -33,6 +39,7 @@ from flax import struct
 
 from gdqn_jax.env import actions, physics, rewards
 from gdqn_jax.env.params import NUM_ACTIONS, OBS_SIZE, EnvParams, make_params
+from gdqn_jax.env.rewards import STRAIGHT
 from gdqn_jax.env.state import EnvState, observation, sample_layout, state_at
 from gdqn_jax.env.strike import transition
 
@@ -41,6 +48,11 @@ SKILL_BANK = (0.0, 1.0, -1.0)
 GOAL_SIZE = 2
 GOAL_OBS_SIZE = OBS_SIZE + GOAL_SIZE
 GOAL_KINDS = ("fixed", "uniform", "skill")
+# What a goal's accuracy term pays for (GoalParams.reward is the index): only the goal's skill's
+# path ("skill": a direct goal with no side wall before the line, a bank off its own wall first),
+# or, for a direct goal, any path (the paper's reward; banks pay their own wall's path either way).
+GOAL_REWARDS = ("skill", "any")
+SKILL_REWARD, ANY_PATH = 0, 1
 
 
 @struct.dataclass
@@ -60,6 +72,7 @@ class GoalParams:
 
     env: EnvParams
     goals: GoalDistribution
+    reward: jnp.ndarray = SKILL_REWARD  # an index of GOAL_REWARDS (`reward_code`)
 
 
 @struct.dataclass
@@ -75,6 +88,22 @@ def scoring_band(params: EnvParams) -> float:
     |y| <= goal_half_width - puck_radius for a clean goal (`rewards.is_goal`), so a target there
     is one a strike can score. Host side (concrete params)."""
     return float(params.goal_half_width) - float(params.puck_radius)
+
+
+def reward_code(name) -> int:
+    """The index in GOAL_REWARDS of a reward setting's name (or index); ValueError naming it."""
+    if isinstance(name, (int, np.integer)) and not isinstance(name, bool):
+        if 0 <= int(name) < len(GOAL_REWARDS):
+            return int(name)
+    elif isinstance(name, str) and name in GOAL_REWARDS:
+        return GOAL_REWARDS.index(name)
+    raise ValueError(f"unknown goal reward {name!r}; choose one of {list(GOAL_REWARDS)}")
+
+
+def goal_params(env: EnvParams, goals: GoalDistribution, reward="skill") -> GoalParams:
+    """The goal env's params: the striking env's, the goals' distribution and the reward setting
+    (a name or index of GOAL_REWARDS; ValueError naming an unknown one)."""
+    return GoalParams(env=env, goals=goals, reward=jnp.int32(reward_code(reward)))
 
 
 def skill_index(skill) -> int:
@@ -177,10 +206,14 @@ def validate_goals(goals: GoalDistribution, params: EnvParams) -> GoalDistributi
     return goals
 
 
-def with_goal(params: EnvParams, goal) -> EnvParams:
-    """The striking env's params whose reward measures strikes against goal [y_g, bank]."""
+def with_goal(params: EnvParams, goal, reward=SKILL_REWARD) -> EnvParams:
+    """The striking env's params whose reward measures strikes against goal [y_g, bank] under
+    the reward setting `reward` (an index of GOAL_REWARDS; traced is fine): a direct goal's
+    bank is coded rewards.STRAIGHT under "skill", 0 (any path) under "any"."""
     goal = jnp.asarray(goal, jnp.float32)
-    return params.replace(target_y=goal[0], bank=goal[1])
+    straight = (goal[1] == 0) & (jnp.asarray(reward) == SKILL_REWARD)
+    return params.replace(target_y=goal[0], bank=jnp.where(straight, jnp.float32(STRAIGHT),
+                                                           goal[1]))
 
 
 def sample_goal(key, goals: GoalDistribution) -> jnp.ndarray:
@@ -203,11 +236,12 @@ def achieved_goal(info) -> jnp.ndarray:
 
 
 def goal_reward(achieved, desired, strike, crosses, puck_vel_after, strike_pos,
-                params: EnvParams) -> jnp.ndarray:
+                params: EnvParams, reward=SKILL_REWARD) -> jnp.ndarray:
     """The step reward of a transition had its goal been `desired` ([y_g, bank]): the paper's
     R = r_c + sign(V) V^2 + r_d at a strike (V towards desired's target point, r_d from the
-    achieved crossing y* and first wall), minus r_time. One transition; vmap it for a batch."""
-    p = with_goal(params, desired)
+    achieved crossing y* and first wall, paid only on the path `reward` asks for, `with_goal`),
+    minus r_time. One transition; vmap it for a batch."""
+    p = with_goal(params, desired, reward)
     cross = physics.Crossing(crosses=jnp.asarray(crosses, bool), y=achieved[0],
                              side_bounces=jnp.int32(0), first_wall=achieved[1],
                              time=jnp.float32(0.0))
@@ -233,7 +267,7 @@ class GoalStrikeEnv:
     @property
     def default_params(self) -> GoalParams:
         env = make_params(self.preset)
-        return GoalParams(env=env, goals=goal_distribution(env, "fixed"))
+        return goal_params(env, goal_distribution(env, "fixed"))
 
     def reset(self, key, params: GoalParams):
         """A random layout (drawn from `key` as the striking env draws it) and a goal (from a key
@@ -262,7 +296,7 @@ class GoalStrikeEnv:
         del key
         accel = jnp.asarray(accel, jnp.float32)
         chex.assert_shape(accel, (2,))
-        p = with_goal(params.env, state.goal)
+        p = with_goal(params.env, state.goal, params.reward)
         env_state, reward, terminated, truncated, info = transition(state.env, accel, p)
         new_state = GoalState(env=env_state, goal=state.goal)
         # The puck rests until the strike in this task, so it is struck where it lay.

@@ -62,7 +62,8 @@ def replay(params, puck_xy, actions) -> Episode:
 
 def replay_returns(data: dict, params=None) -> np.ndarray:
     """Every plan of an oracle file's content replayed from its layout, all in one compiled,
-    vmapped call (each entry of a goal file under its "target", `goals.with_goal`): the returns
+    vmapped call (each entry of a goal file under its "target" and the file's
+    settings["goal_reward"], `goals.with_goal`): the returns
     [L] (float32 sums in step order), to compare with the file's best_return. params: the
     env's (default: the file's preset's)."""
     params = make_params(data["preset"]) if params is None else params
@@ -81,8 +82,9 @@ def replay_returns(data: dict, params=None) -> np.ndarray:
                                                             continuous).ret))
         return np.asarray(run(xy, jnp.asarray(plans)))
     targets = jnp.asarray([e["target"] for e in layouts], jnp.float32)
+    reward = goals_lib.reward_code(data.get("settings", {}).get("goal_reward", "skill"))
     run = jax.jit(jax.vmap(lambda p, g, plan: rollout_plan(
-        env, goals_lib.with_goal(params, g), p, plan, continuous).ret))
+        env, goals_lib.with_goal(params, g, reward), p, plan, continuous).ret))
     return np.asarray(run(xy, targets, jnp.asarray(plans)))
 
 
@@ -174,7 +176,7 @@ def goal_pairs(params, split: str, num: int):
 
 def plan_layouts(layouts, *, preset: str = "paper", params=None,
                  config: OracleConfig | None = None, seed: int = 0, layouts_per_call: int = 8,
-                 bound: bool = True, progress=None, goals=None) -> dict:
+                 bound: bool = True, progress=None, goals=None, goal_reward="skill") -> dict:
     """Plan every layout and return the oracle file's content (see the module docstring).
 
     layouts: a mapping name -> (x, y) or an [L, 2] array (named layout_000, ...). params: the
@@ -183,7 +185,8 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
     layout's plan does not depend on which others are planned with it.
 
     goals: None, or a mapping name -> goal [y_g, bank] (env/goals.py) for every layout: each is
-    planned under `with_goal(params, goal)` (one layout per call, the same executable for all)
+    planned under `with_goal(params, goal, goal_reward)` (the reward setting, recorded in the
+    file's settings; one layout per call, the same executable for all)
     from the skill teacher's plan (`teachers.SkillTeacherEnv`), and its entry gains "target" (the
     goal [y_g, bank]), "skill", "cross_y", "first_wall" and "skill_goal" (a goal scored with
     the goal's skill; "goal" stays whether the plan scores at all)."""
@@ -200,6 +203,7 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
             raise ValueError(f"goals: no goal for layout(s) {missing[:3]}")
         goal_of = {n: goals_lib.check_goal(goals[n], params) for n in names}
         layouts_per_call = 1
+    reward = goals_lib.reward_code(goal_reward)
     env = StrikeEnv(preset) if goals is None else SkillTeacherEnv(preset)
     planner = make_planner(env, params, config)
     xy = np.asarray([layouts[n] for n in names], np.float32)
@@ -209,7 +213,7 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
     params = jax.tree.map(jnp.asarray, params)
 
     def params_of(name):
-        return params if goals is None else goals_lib.with_goal(params, goal_of[name])
+        return params if goals is None else goals_lib.with_goal(params, goal_of[name], reward)
 
     t0 = time.perf_counter()
     compiled = planner.compiled(key, params, batch)
@@ -286,6 +290,7 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
             "backend": jax.default_backend(),
             "device": str(jax.devices()[0].device_kind),
             "jax": jax.__version__,
+            **({} if goals is None else {"goal_reward": goals_lib.GOAL_REWARDS[reward]}),
         },
         "timing": {
             "compile_s": round(compile_s, 3),
@@ -517,6 +522,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--goals", action="store_true",
                    help="the goal-conditioned task: plan each eval / validation layout under "
                         "each skill with a drawn target (goal_pairs), from the skill teacher")
+    p.add_argument("--goal-reward", default="skill",
+                   help="with --goals, what a goal's accuracy term pays for: 'skill' (only the "
+                        "goal's path) or 'any' (the paper's; a direct goal's whatever the path)")
     p.add_argument("--quiet", action="store_true")
     return p
 
@@ -544,6 +552,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail(f"--goals plans the eval or validation layouts, not --layouts {args.layouts}")
     if args.layouts_per_call < 1:
         return fail(f"--layouts-per-call {args.layouts_per_call}: must be >= 1")
+    if args.goal_reward not in goals_lib.GOAL_REWARDS:
+        return fail(f"--goal-reward {args.goal_reward!r}: choose one of "
+                    f"{list(goals_lib.GOAL_REWARDS)}")
     try:
         config = OracleConfig(samples=args.samples, iterations=args.iterations,
                               profile_iterations=args.profile_iterations, polish=args.polish,
@@ -573,8 +584,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     data = plan_layouts(layouts, preset=args.preset, params=params, config=config,
                         seed=args.seed, layouts_per_call=args.layouts_per_call,
-                        bound=not args.no_bound, progress=progress, goals=goals)
-    data["settings"]["layouts"] = f"goals_{args.layouts}" if args.goals else args.layouts
+                        bound=not args.no_bound, progress=progress, goals=goals,
+                        goal_reward=args.goal_reward)
+    any_path = args.goal_reward == "any"
+    data["settings"]["layouts"] = (f"goals_{'any_' if any_path else ''}{args.layouts}"
+                                   if args.goals else args.layouts)
     write_json(data, out)
     if not args.quiet:
         t = data["timing"]

@@ -25,7 +25,8 @@ def goal_teacher_action(state: GoalState, params: GoalParams, goal_bonus: float 
                         theta=None) -> jnp.ndarray:
     """The skill teacher (`skill_teacher_action`) aiming at the episode's goal, at a state of
     the goal-conditioned env (`GoalStrikeEnv`)."""
-    return skill_teacher_action(state.env, with_goal(params.env, state.goal), goal_bonus, theta)
+    return skill_teacher_action(state.env, with_goal(params.env, state.goal, params.reward),
+                                goal_bonus, theta)
 
 
 def goal_paper_teacher_action(state: GoalState, params: GoalParams) -> jnp.ndarray:

@@ -31,9 +31,9 @@ from gymnasium import spaces
 
 from gdqn_jax.env.goals import (
     GOAL_SIZE,
-    GoalParams,
     GoalStrikeEnv,
     check_goal,
+    goal_params,
     goal_reward,
     parse_goals,
     validate_goals,
@@ -61,7 +61,7 @@ _step = jax.jit(lambda state, action, params: _ENV.step(None, state, action, par
 _reset = jax.jit(lambda key_seed, params: _ENV.reset(jax.random.key(key_seed), params))
 _reset_at = jax.jit(_ENV.reset_at)
 _teacher = jax.jit(goal_teacher_action)
-_rewards = jax.jit(jax.vmap(goal_reward, in_axes=(0, 0, 0, 0, 0, 0, None)))
+_rewards = jax.jit(jax.vmap(goal_reward, in_axes=(0, 0, 0, 0, 0, 0, None, None)))
 
 
 def goal_space(params) -> spaces.Box:
@@ -112,6 +112,9 @@ class AirHockeyGoalGym(gymnasium.Env):
             ("fixed", "fixed:bank_plus:0.5", "uniform", "uniform:direct,bank_plus",
             "skill:bank_minus"), or a `GoalDistribution`.
         render_mode: None or "rgb_array".
+        goal_reward: what a goal's accuracy term pays for (`goals.GOAL_REWARDS`): "skill" (only
+            the goal's path: no side wall first for direct, its own wall first for a bank) or
+            "any" (the paper's: a direct goal's whatever the path).
         **overrides: EnvParams fields.
 
     reset(seed, options): options may hold "puck_xy" (a layout in the spawn box) and "goal"
@@ -122,7 +125,8 @@ class AirHockeyGoalGym(gymnasium.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 
     def __init__(self, preset: str = "paper", goals: Any = "uniform",
-                 render_mode: str | None = None, render_width: int = 480, **overrides: Any):
+                 render_mode: str | None = None, render_width: int = 480,
+                 goal_reward: str = "skill", **overrides: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode = {render_mode!r}; available: {self.metadata['render_modes']} or None"
@@ -130,7 +134,7 @@ class AirHockeyGoalGym(gymnasium.Env):
         env_params = make_params(preset, **overrides)
         dist = parse_goals(goals, env_params) if isinstance(goals, str) else validate_goals(
             goals, env_params)
-        self.params = GoalParams(env=env_params, goals=dist)
+        self.params = goal_params(env_params, dist, goal_reward)
         self.preset = preset
         self.render_mode = render_mode
         self.render_width = int(render_width)
@@ -215,7 +219,8 @@ class AirHockeyGoalGym(gymnasium.Env):
             part = [c[start:start + _BATCH] for c in cols]
             m = len(part[0])
             padded = [np.concatenate([c, np.repeat(c[-1:], _BATCH - m, axis=0)]) for c in part]
-            out[start:start + m] = np.asarray(_rewards(*padded, self.params.env))[:m]
+            out[start:start + m] = np.asarray(_rewards(*padded, self.params.env,
+                                                          self.params.reward))[:m]
         return out.reshape(batch)
 
     def render(self):
@@ -225,7 +230,8 @@ class AirHockeyGoalGym(gymnasium.Env):
             return None
         if self._state is None:
             raise gymnasium.error.ResetNeeded("call reset() before render()")
-        params = jax.device_get(with_goal(self.params.env, self._state.goal))
+        params = jax.device_get(with_goal(self.params.env, self._state.goal,
+                                          self.params.reward))
         return render_frame(params, self._state.env, trail=np.stack(self._trail),
                             path=self._path, size=self.render_width)
 

@@ -34,10 +34,12 @@ def test_the_config_module_imports_no_agent_or_env_code():
 
 def test_the_choices_spelt_here_are_the_implementations_own():
     from gdqn_jax.agents import features, learned_aim, skills
+    from gdqn_jax.env import goals
     from gdqn_jax.teachers import aimed
 
     assert settings.FEATURES == features.FEATURES
     assert settings.GOAL_FEATURES == skills.GOAL_FEATURES
+    assert settings.GOAL_REWARDS == goals.GOAL_REWARDS
     assert settings.AIM_SEARCHES == aimed.AIM_SEARCHES
     assert settings.AIM_MARGIN == aimed.AIM_MARGIN
     assert settings.AIM_WIDTH == learned_aim.AIM_HIDDEN[0]

@@ -40,16 +40,75 @@ def _info(v, pos, strike=True, crosses=True):
     ([0.5, 1.0], [0.5, 1.0], [15.0, 10.5], 50 + 15.0**2 + 10.5**2 + 100 - 0.5),
     # the same strike had it touched the -y wall first: no accuracy credit
     ([0.5, -1.0], [0.5, 1.0], [15.0, 10.5], 50 + 15.0**2 + 10.5**2 - 0.5),
-    # a direct target pays r_d whatever the path (the paper's); the straight code (2, the
-    # straight-shot oracle's) only with no side wall before the line
-    ([0.0, 1.0], [0.0, 0.0], [20.0, 0.0], 50 + 400 + 100 - 0.5),
-    ([0.0, 1.0], [0.0, 2.0], [20.0, 0.0], 50 + 400 - 0.5),
-    ([0.0, 0.0], [0.0, 2.0], [20.0, 0.0], 50 + 400 + 100 - 0.5),
+    # a direct target's accuracy is paid only with no side wall before the line (the skill's
+    # reward, the default)
+    ([0.0, 1.0], [0.0, 0.0], [20.0, 0.0], 50 + 400 - 0.5),
+    ([0.0, -1.0], [0.0, 0.0], [20.0, 0.0], 50 + 400 - 0.5),
 ])
 def test_compute_reward_by_hand(achieved, desired, v, expected):
     env = AirHockeyGoalGym()
     r = env.compute_reward(np.float32(achieved), np.float32(desired), _info(v, [-5.0, 0.0]))
     assert r.shape == () and float(r) == pytest.approx(expected, rel=1e-5)
+
+
+@pytest.mark.parametrize("reward, banked_direct", [("skill", 50 + 400 - 0.5),
+                                                   ("any", 50 + 400 + 100 - 0.5)])
+def test_the_paper_any_path_reward_is_one_setting_away(reward, banked_direct):
+    # a direct goal's banked crossing at the target pays r_d only under "any"; a bank goal's
+    # reward is the same under both (its own wall first, else nothing)
+    env = AirHockeyGoalGym(goal_reward=reward)
+    info = _info([20.0, 0.0], [-5.0, 0.0])
+    r = env.compute_reward(np.float32([[0.0, 1.0], [0.5, -1.0], [0.5, 1.0]]),
+                           np.float32([[0.0, 0.0], [0.5, 1.0], [0.5, 1.0]]), info)
+    v = 20.0 * 25 / math.sqrt(25**2 + 17.5**2)  # V along the bank's unfolded path (25, 17.5)
+    np.testing.assert_allclose(r, [banked_direct, 50 + v * v - 0.5, 50 + v * v + 100 - 0.5],
+                               rtol=1e-5)
+
+
+def _replay_in_goal_env(gp, xy, goal, actions):
+    """The goal env's rewards and infos along a plan from layout xy towards goal."""
+    _, state = ENV.reset_at(gp, jnp.float32(xy), jnp.float32(goal))
+    out = []
+    for a in actions:
+        _, state, r, te, tr, info = ENV.step(None, state, a, gp)
+        out.append((float(r), jax.device_get(info)))
+        if te or tr:
+            break
+    return out
+
+
+def _strike_step(steps):
+    return next((r, info) for r, info in steps if info["strike"])
+
+
+def test_a_banked_puck_in_a_direct_episode_and_a_straight_one_in_a_bank_episode_earn_no_accuracy():
+    # plans of the shipped any-path oracle (one direct pair it banks, one it shoots straight),
+    # flown in the goal env: each strike's reward is r_c + sign(V) V^2 - r_time with no r_d
+    # under the skill's reward, though the crossing lies within the reward's window of y_g
+    from gdqn_jax.env import rewards
+    from gdqn_jax.oracle.results import shipped_oracle
+
+    data = shipped_oracle("paper", "goals_any_eval")
+    direct = [e for e in data["layouts"] if e["skill"] == "direct" and e["goal"]]
+    near = [e for e in direct if abs(e["cross_y"] - e["target"][0]) <= float(P.accuracy_window)]
+    banked = next(e for e in near if e["first_wall"] != 0)
+    straight = next(e for e in near if e["first_wall"] == 0)
+    skill_p = ENV.default_params
+    any_p = goals.goal_params(P, skill_p.goals, "any")
+    cases = [(banked, banked["target"], True), (straight, [straight["target"][0], 1.0], False),
+             (straight, [straight["target"][0], -1.0], False)]
+    for e, goal, paid_under_any in cases:
+        r, info = _strike_step(_replay_in_goal_env(skill_p, e["puck_xy"], goal, e["actions"]))
+        target = with_goal(P, jnp.float32(goal), goals.ANY_PATH)
+        speed = float(rewards.speed_term(jnp.asarray(info["puck_vel_after"]),
+                                         jnp.asarray(info["strike_pos"]), target))
+        no_accuracy = float(P.strike_bonus) + speed - float(P.time_penalty)
+        assert r == pytest.approx(no_accuracy, rel=1e-5, abs=1e-4), e["name"]
+        assert not info["is_success"]
+        r_any, _ = _strike_step(_replay_in_goal_env(any_p, e["puck_xy"], goal, e["actions"]))
+        r_d = float(P.accuracy_scale)  # within the window: the whole term
+        assert r_any == pytest.approx(no_accuracy + (r_d if paid_under_any else 0.0),
+                                      rel=1e-5, abs=1e-4), e["name"]
 
 
 def test_no_strike_pays_the_time_penalty_whatever_the_goal():
@@ -59,10 +118,15 @@ def test_no_strike_pays_the_time_penalty_whatever_the_goal():
     np.testing.assert_array_equal(r, np.float32([-0.5] * 3))
 
 
-def test_the_fixed_centre_goal_is_todays_env_bit_for_bit():
-    # the goal env under its default (fixed: direct at 0) against the striking env, one program
-    # each, the same actions from the same keys: the same states, rewards and ends
-    strike, gp = StrikeEnv(), ENV.default_params
+@pytest.mark.parametrize("reward, bank", [("any", 0), ("skill", 2)])
+def test_the_fixed_centre_goal_is_todays_env_bit_for_bit(reward, bank):
+    # the goal env at its fixed goal (direct at 0) against the striking env, one program each,
+    # the same actions from the same keys: the same states, rewards and ends. Under the paper's
+    # any-path reward that is today's env; under the skill's, the striking env whose direct
+    # shot is paid only without a side wall first (EnvParams.bank = rewards.STRAIGHT)
+    strike = StrikeEnv()
+    gp = goals.goal_params(P, ENV.default_params.goals, reward)
+    P_ = P.replace(bank=jnp.float32(bank))
     acts = jax.random.randint(jax.random.key(3), (60,), 0, 25)
 
     def both(key):
@@ -71,7 +135,7 @@ def test_the_fixed_centre_goal_is_todays_env_bit_for_bit():
 
         def body(c, a):
             s, g = c
-            _, s2, r, te, tr, _ = strike.step(None, s, a, P)
+            _, s2, r, te, tr, _ = strike.step(None, s, a, P_)
             _, g2, rg, teg, trg, _ = ENV.step(None, g, a, gp)
             return (s2, g2), (r, rg, te, teg, s2.mallet_pos, g2.env.mallet_pos)
 
@@ -178,7 +242,7 @@ def test_a_malformed_distribution_or_goal_is_refused_naming_it():
     bad = goal_distribution(P, "uniform").replace(probs=jnp.float32([0.5, 0.6, 0.0]))
     with pytest.raises(ValueError, match="GoalDistribution.probs"):
         gdqn_jax.make("AirHockeyGoal-v0", goals=bad)
-    with pytest.raises(ValueError, match="goals= is for AirHockeyGoal-v0"):
+    with pytest.raises(ValueError, match="goals= and goal_reward= are for AirHockeyGoal-v0"):
         gdqn_jax.make("AirHockeyStrike-v0", goals="uniform")
     env = AirHockeyGoalGym()
     for goal, match in (((0.0, 2.0), "bank = 2"), (("direct", -1.2), "outside the goal mouth"),
@@ -193,3 +257,17 @@ def test_with_goal_sets_the_target_and_the_bank():
     p = with_goal(P, jnp.float32([0.25, -1.0]))
     assert float(p.target_y) == 0.25 and float(p.bank) == -1.0
     assert float(p.x_max) == float(P.x_max)
+    # a direct goal is coded straight under the skill's reward, 0 (any path) under the paper's
+    assert float(with_goal(P, jnp.float32([0.25, 0.0])).bank) == 2.0
+    assert float(with_goal(P, jnp.float32([0.25, 0.0]), goals.ANY_PATH).bank) == 0.0
+    assert float(with_goal(P, jnp.float32([0.25, 1.0]), goals.ANY_PATH).bank) == 1.0
+
+
+@pytest.mark.parametrize("name", ["paper", "straight", "", 2, None])
+def test_an_unknown_goal_reward_is_refused_naming_it(name):
+    with pytest.raises(ValueError, match="unknown goal reward"):
+        goals.reward_code(name)
+    with pytest.raises(ValueError, match="unknown goal reward"):
+        AirHockeyGoalGym(goal_reward=name)
+    with pytest.raises(ValueError, match="unknown goal reward"):
+        gdqn_jax.make("AirHockeyGoal-v0", goal_reward=name if name is not None else "none")
