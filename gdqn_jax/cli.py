@@ -22,13 +22,14 @@ import inspect
 import itertools
 import re
 import sys
+import time
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 
 import gdqn_jax
-from gdqn_jax import plots, runs, sweep, threads, tracking
+from gdqn_jax import plots, runs, skill_values, sweep, threads, tracking
 from gdqn_jax.agents import config as settings
 from gdqn_jax.agents import option_sets
 from gdqn_jax.agents.common import make_env
@@ -410,6 +411,31 @@ def cmd_export(args) -> int:
     return 0
 
 
+def cmd_skill_values(args) -> int:
+    """Fit a goal run's value head (gdqn_jax.skill_values) and keep it beside its checkpoint,
+    where load_policy reads it and choose_skill ranks the goals by it."""
+    if args.pucks < 1 or args.steps < 1:
+        raise UsageError(f"--pucks {args.pucks} and --steps {args.steps}: each must be >= 1")
+    if not Path(args.dir).is_dir():
+        raise UsageError(f"{args.dir}: not a run folder (the value head is kept beside a run's "
+                         f"checkpoint)")
+    policy = load_policy(args.dir, seed=args.seed, point=args.point, with_values=False)
+    if not hasattr(policy.env_params, "goals"):
+        raise UsageError(f"{args.dir}: not a goal-conditioned run (TrainConfig.goals); only a "
+                         f"goal run chooses skills")
+    t0 = time.perf_counter()
+    values = skill_values.fit_skill_values(policy, jax.random.key(args.key),
+                                           num_pucks=args.pucks, steps=args.steps)
+    seconds = time.perf_counter() - t0
+    path = skill_values.save_skill_values(values, policy, {"key": args.key, "pucks": args.pucks,
+                                                           "steps": args.steps,
+                                                           "seconds": round(seconds, 1)})
+    print(f"wrote {path}: the value head of point {policy.point}, seed {policy.seed} at env step "
+          f"{policy.env_steps} ({args.pucks} pucks x {int(values.goals.shape[0])} goals flown, "
+          f"{seconds:.0f} s); choose_skill(load_policy({str(args.dir)!r}), obs) ranks by it")
+    return 0
+
+
 def _field_meanings(cls) -> dict[str, str]:
     """A dataclass's field comments (the trailing one, else the lines above), by name."""
     out, above = {}, []
@@ -523,6 +549,15 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--point", type=int, default=None, help="needed when the run has several")
     x.add_argument("--out", default=None, metavar="FILE",
                    help="the file to write (default: DIR/policy-point<P>-seed<S>.msgpack)")
+    sv = sub.add_parser("skill-values", help="fit a goal run's value head, the skill chooser's "
+                                             "ranking (kept beside its checkpoint)")
+    sv.add_argument("dir")
+    sv.add_argument("--seed", type=int, default=None, help="needed when the run has several")
+    sv.add_argument("--point", type=int, default=None, help="needed when the run has several")
+    sv.add_argument("--key", type=int, default=0, help="the key of the spawn-box pucks flown")
+    sv.add_argument("--pucks", type=int, default=skill_values.VALUE_PUCKS)
+    sv.add_argument("--steps", type=int, default=skill_values.VALUE_STEPS,
+                    help="Adam steps of the regression")
     st = sub.add_parser("settings", help="every name --set takes: its group, default and "
                                          "meaning")
     st.add_argument("--algo", default="gdqn", choices=["gdqn", "ddqn", "ddpg"])
@@ -551,7 +586,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     commands = {"train": cmd_train, "eval": cmd_eval, "sweep": cmd_sweep,
                 "migrate": cmd_migrate, "play": cmd_play, "export": cmd_export,
-                "settings": cmd_settings}
+                "settings": cmd_settings, "skill-values": cmd_skill_values}
     try:
         return commands[args.command](args)
     except ValueError as err:  # UsageError, RunFolderError and the validators' errors

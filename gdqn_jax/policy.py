@@ -29,11 +29,16 @@ from gdqn_jax import runs
 from gdqn_jax.agents import learned_aim
 from gdqn_jax.agents.common import make_env
 from gdqn_jax.agents.registry import algo_module, make_train
-from gdqn_jax.env.goals import ANY_PATH, SKILL_BANK, check_goal, scoring_band, with_goal
+from gdqn_jax.env.goals import check_goal, with_goal
 from gdqn_jax.env.rollout import record_episode
-from gdqn_jax.env.state import state_from_obs
-from gdqn_jax.env.strike import StrikeEnv
 from gdqn_jax.export import default_path, policy_bytes, read_policy_file
+from gdqn_jax.skill_values import (  # noqa: F401  (re-exported: their home was this module)
+    CHOOSER_VALUES,
+    candidate_goals,
+    choose_skill,
+    read_skill_values,
+    skill_return,
+)
 
 _PARTS = "part-*-of-*"
 
@@ -60,6 +65,9 @@ class Policy:
     folder: Path  # the folder holding the checkpoint (a part of a sweep folder, or the run),
     # or the policy file it was loaded from
     config: Any = None  # the run's TrainConfig
+    # a goal run's value head (skill_values.SkillValues), where `gdqn-jax skill-values` fitted
+    # one to this checkpoint: what choose_skill ranks the goals by
+    skill_values: Any = None
 
 
 def _run_folders(run_dir: Path) -> list[Path]:
@@ -130,15 +138,16 @@ def _restore_params(source: Path, template: Any, raw: Any, index: int | None) ->
     return jax.tree.map(lambda t, x: jnp.asarray(x, t.dtype), template, params)
 
 
-def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None = None
-                ) -> Policy:
+def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None = None,
+                with_values: bool = True) -> Policy:
     """The greedy policy of one seed and sweep point of a run folder, at its last checkpoint.
 
     `seed` and `point` may be left out when the run has only one. A sweep folder (with parts
     part-i-of-n) is searched for the part that trained the element. An older checkpoint format
     is read as `gdqn-jax train --resume` reads it (with a CheckpointMigrated warning).
     `run_dir` may also be a policy file that `gdqn-jax export` wrote (its seed and point, if
-    given, must be the file's)."""
+    given, must be the file's). A goal run's value head kept beside the checkpoint
+    (`gdqn-jax skill-values`) is read into `skill_values` unless `with_values` is false."""
     if Path(run_dir).is_file():  # a policy file (read_policy_file refuses any other)
         folder = Path(run_dir)
         record = read_policy_file(folder)
@@ -199,6 +208,8 @@ def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None 
         env_params=env_params,
         folder=folder,
         config=config,
+        skill_values=(read_skill_values(folder, point, seed, int(env_steps))
+                      if with_values and config.task.goals and folder.is_dir() else None),
     )
     # the policy the run ships: for network.policy="aim_controller", the controller
     return controller_policy(loaded) if config.network.policy == "aim_controller" else loaded
@@ -303,75 +314,3 @@ def export_policy(run_dir: Path | str, out: Path | str | None = None, seed: int 
     return path, policy
 
 
-def candidate_goals(env_params, num_targets: int = 5) -> jax.Array:
-    """[3 num_targets, 2] goals: each skill at num_targets targets evenly over the scoring band."""
-    if not isinstance(num_targets, int) or num_targets < 1:
-        raise ValueError(f"num_targets = {num_targets!r}: must be an integer >= 1")
-    band = scoring_band(env_params)
-    ys = np.linspace(-band, band, num_targets) if num_targets > 1 else np.zeros(1)
-    return jnp.asarray([[y, b] for b in SKILL_BANK for y in ys], jnp.float32)
-
-
-CHOOSER_VALUES = ("q", "rollout", "fitted")
-
-
-def skill_return(policy: Policy, obs, goal, reward_goal=None) -> jax.Array:
-    """The return of the greedy policy's episode towards `goal` from the state of observation
-    obs [8] (the env is deterministic: the greedy policy's value there), simulated over the
-    episode cap and scored against `reward_goal` under the run's reward setting (default: the
-    striking env's own reward, direct at y_g = 0 whatever the path). Pure and jittable."""
-    params = policy.env_params.env
-    goal = jnp.asarray(goal, jnp.float32)
-    scored = (with_goal(params, jnp.zeros(2), ANY_PATH) if reward_goal is None
-              else with_goal(params, reward_goal, policy.env_params.reward))
-    env = StrikeEnv()
-
-    def body(carry, _):
-        state, o, done, ret = carry
-        a = policy.act_fn(policy.params, jnp.concatenate([o, goal]))
-        o2, state2, r, term, trunc, _ = env.step(None, state, a, scored)
-        return (state2, o2, done | term | trunc, ret + jnp.where(done, 0.0, r)), None
-
-    obs = jnp.asarray(obs, jnp.float32)
-    init = (state_from_obs(obs), obs, jnp.bool_(False), jnp.float32(0.0))
-    (_, _, _, ret), _ = jax.lax.scan(body, init, None,
-                                     length=int(params.max_steps_in_episode))
-    return ret
-
-
-def choose_skill(policy: Policy, obs, candidates=None, value: str = "q",
-                 values=None) -> jax.Array:
-    """The high-level chooser of a goal run's policy: of the candidate goals ([G, 2]; default
-    `candidate_goals`), the one whose greedy value is highest from the observation obs [8]
-    (the paper's, no goal). Pure and jittable in obs.
-
-    value "q": max_a Q(s, g, a), the network's own. A DAgger-trained network's Q-values are
-    its teacher-imitating logits, not returns (docs/skills.md), so this ranks goals by the
-    policy's confidence. "rollout": `skill_return`, the greedy episode simulated towards each
-    goal and scored by the striking env's reward; it needs the simulator at decision time.
-    "fitted": the value head `values` (`gdqn_jax.skill_values.fit_skill_values`): the
-    returns the simulator gave when it was fitted, learned as a function of the puck; it
-    scores its own goals (`candidates` must be None)."""
-    if not hasattr(policy.env_params, "goals"):
-        raise ValueError("choose_skill: this run was not trained with goals (TrainConfig.goals)")
-    if value not in CHOOSER_VALUES:
-        raise ValueError(f"choose_skill: value {value!r} must be one of {list(CHOOSER_VALUES)}")
-    if (value == "fitted") != (values is not None):
-        raise ValueError("choose_skill: value 'fitted' takes values=fit_skill_values(...), and "
-                         "only it does")
-    if value == "fitted":  # a skill_values.SkillValues (not imported: it imports this module)
-        if candidates is not None:
-            raise ValueError("choose_skill: value 'fitted' scores the goals it was fitted on "
-                             "(values.goals); leave candidates None")
-        scores = values.returns(jnp.asarray(obs, jnp.float32), policy.env_params.env)
-        return values.goals[jnp.argmax(scores)]
-    goals = candidate_goals(policy.env_params.env) if candidates is None else jnp.asarray(
-        candidates, jnp.float32)
-    obs = jnp.asarray(obs, jnp.float32)
-    if value == "rollout":
-        scores = jax.vmap(lambda g: skill_return(policy, obs, g))(goals)
-    else:
-        both = jnp.concatenate([jnp.broadcast_to(obs, (goals.shape[0], obs.shape[-1])), goals],
-                               -1)
-        scores = jnp.max(policy.q_fn(policy.params, both), axis=-1)
-    return goals[jnp.argmax(scores)]

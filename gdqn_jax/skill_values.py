@@ -1,37 +1,80 @@
-"""A value head for the skill chooser: the greedy goal run's return towards each candidate goal,
-learned as a function of the puck, so that choosing a goal needs no simulator.
+"""The high-level skill chooser of a goal run, and the value head that lets it choose without a
+simulator.
 
-A DAgger-trained skills network's Q-values are its teacher-imitating logits, not returns
-(docs/skills.md), so `choose_skill(value="q")` ranks goals by the policy's confidence, and
-`value="rollout"` simulates the greedy episode towards every goal at decision time. Here the
-simulator serves once, when the values are fitted: pucks drawn from the spawn box (never the
-layout sets), the greedy episode from each puck's reset towards each candidate goal flown and
-scored by the striking env's reward (`policy.skill_return`), and a small network regresses
-those returns on the puck. `choose_skill(value="fitted", values=...)` then takes the goal of
-the highest predicted return: the observation and two small networks at run time.
+`choose_skill(policy, obs)` picks, of 15 candidate goals (3 skills x 5 targets over the goal
+mouth), the one the run's value head predicts will pay the most from the observation. The value
+head is the striker's own network, fitted once after training and kept beside its checkpoint:
+pucks drawn from the spawn box (never the layout sets), the greedy episode from each puck's
+reset towards each candidate goal flown and scored by the striking env's reward
+(`skill_return`), and a small network of the puck regressing those returns. At decision time
+the chooser needs the observation and two small networks, no env step (`tests/agents/
+test_chooser.py` reads it from the program).
 
-    values = fit_skill_values(policy, jax.random.key(0))
-    goal = choose_skill(policy, obs, value="fitted", values=values)
+    gdqn-jax skill-values runs/skills        # fits and writes the run's value head
+    policy = load_policy("runs/skills")      # policy.skill_values: the head, where fitted
+    goal = choose_skill(policy, obs)
+
+Two reference choosers: value="rollout" simulates the greedy episode towards every goal at
+decision time (what a robot's high-level agent cannot do), and value="q" ranks goals by
+max_a Q(s, g, a), which for a DAgger-trained network is its confidence, not a return.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
-from flax import struct
+import numpy as np
+from flax import serialization, struct
 
+from gdqn_jax import runs
 from gdqn_jax.agents.learned_aim import AIM_HIDDEN, adam_fit, puck_input, scaled_pucks, spawn_pucks
-from gdqn_jax.env.state import state_at
+from gdqn_jax.env.goals import ANY_PATH, SKILL_BANK, scoring_band, with_goal
+from gdqn_jax.env.state import state_at, state_from_obs
 from gdqn_jax.env.strike import StrikeEnv
-from gdqn_jax.policy import candidate_goals, skill_return
 
 VALUE_PUCKS = 8192  # pucks flown towards every candidate goal (2048: 3 less on validation)
 VALUE_STEPS = 4000  # Adam steps of the regression (learned_aim.adam_fit's minibatches and rate)
 VALUE_SCALE = 100.0  # the network's output unit, in return
 FLY_BATCH = 16  # pucks per lax.map step of the flights
+CHOOSER_VALUES = ("fitted", "rollout", "q")
+VALUES_FORMAT = 1
+
+
+def candidate_goals(env_params, num_targets: int = 5) -> jax.Array:
+    """[3 num_targets, 2] goals: each skill at num_targets targets evenly over the scoring band."""
+    if not isinstance(num_targets, int) or num_targets < 1:
+        raise ValueError(f"num_targets = {num_targets!r}: must be an integer >= 1")
+    band = scoring_band(env_params)
+    ys = np.linspace(-band, band, num_targets) if num_targets > 1 else np.zeros(1)
+    return jnp.asarray([[y, b] for b in SKILL_BANK for y in ys], jnp.float32)
+
+
+def skill_return(policy, obs, goal, reward_goal=None) -> jax.Array:
+    """The return of the greedy policy's episode towards `goal` from the state of observation
+    obs [8] (the env is deterministic: the greedy policy's value there), simulated over the
+    episode cap and scored against `reward_goal` under the run's reward setting (default: the
+    striking env's own reward, direct at y_g = 0 whatever the path). Pure and jittable."""
+    params = policy.env_params.env
+    goal = jnp.asarray(goal, jnp.float32)
+    scored = (with_goal(params, jnp.zeros(2), ANY_PATH) if reward_goal is None
+              else with_goal(params, reward_goal, policy.env_params.reward))
+    env = StrikeEnv()
+
+    def body(carry, _):
+        state, o, done, ret = carry
+        a = policy.act_fn(policy.params, jnp.concatenate([o, goal]))
+        o2, state2, r, term, trunc, _ = env.step(None, state, a, scored)
+        return (state2, o2, done | term | trunc, ret + jnp.where(done, 0.0, r)), None
+
+    obs = jnp.asarray(obs, jnp.float32)
+    init = (state_from_obs(obs), obs, jnp.bool_(False), jnp.float32(0.0))
+    (_, _, _, ret), _ = jax.lax.scan(body, init, None,
+                                     length=int(params.max_steps_in_episode))
+    return ret
 
 
 class SkillValueNet(nn.Module):
@@ -62,6 +105,47 @@ class SkillValues:
         return net.apply({"params": self.params}, puck_input(obs, params)) * VALUE_SCALE
 
 
+def choose_skill(policy, obs, candidates=None, value: str | None = None,
+                 values: SkillValues | None = None) -> jax.Array:
+    """The goal [y_g, bank] a goal run's policy should strike for from observation obs [8] (the
+    paper's, no goal). Pure and jittable in obs.
+
+    value None (the default) or "fitted": the value head's choice, `values` or else the run's
+    own (`policy.skill_values`, written by `gdqn-jax skill-values DIR`); no env step. It scores
+    the goals it was fitted on (`candidates` must be None). "rollout": the greedy episode
+    simulated towards each candidate (default `candidate_goals`) and scored by the striking
+    env's reward (`skill_return`); it needs the simulator at decision time. "q": the highest
+    max_a Q(s, g, a), the network's own. ValueError naming what is wrong."""
+    if not hasattr(policy.env_params, "goals"):
+        raise ValueError("choose_skill: this run was not trained with goals (TrainConfig.goals)")
+    value = "fitted" if value is None else value
+    if value not in CHOOSER_VALUES:
+        raise ValueError(f"choose_skill: value {value!r} must be one of {list(CHOOSER_VALUES)}")
+    obs = jnp.asarray(obs, jnp.float32)
+    if value == "fitted":
+        values = getattr(policy, "skill_values", None) if values is None else values
+        if values is None:
+            raise ValueError("choose_skill: this policy has no value head; fit it with "
+                             "`gdqn-jax skill-values RUN` (or fit_skill_values), or choose "
+                             "with value='rollout' or 'q'")
+        if candidates is not None:
+            raise ValueError("choose_skill: the value head scores the goals it was fitted on "
+                             "(values.goals); leave candidates None")
+        return values.goals[jnp.argmax(values.returns(obs, policy.env_params.env))]
+    if values is not None:
+        raise ValueError(f"choose_skill: values= is the value head's; value {value!r} does not "
+                         f"take it")
+    goals = candidate_goals(policy.env_params.env) if candidates is None else jnp.asarray(
+        candidates, jnp.float32)
+    if value == "rollout":
+        scores = jax.vmap(lambda g: skill_return(policy, obs, g))(goals)
+    else:
+        both = jnp.concatenate([jnp.broadcast_to(obs, (goals.shape[0], obs.shape[-1])), goals],
+                               -1)
+        scores = jnp.max(policy.q_fn(policy.params, both), axis=-1)
+    return goals[jnp.argmax(scores)]
+
+
 def reset_observation(puck: jax.Array, params) -> jax.Array:
     """The observation [8] of a reset with the puck at `puck` (the mallet at home)."""
     return StrikeEnv().observation(state_at(params, puck))
@@ -69,7 +153,7 @@ def reset_observation(puck: jax.Array, params) -> jax.Array:
 
 def flown_skill_returns(policy, pucks: jax.Array, goals: jax.Array) -> jax.Array:
     """[N, G]: the greedy episode's return from each puck's reset [N, 2] towards each goal
-    [G, 2], scored by the striking env's reward (`policy.skill_return`)."""
+    [G, 2], scored by the striking env's reward (`skill_return`)."""
     params = policy.env_params.env
 
     def one(puck):
@@ -82,14 +166,14 @@ def flown_skill_returns(policy, pucks: jax.Array, goals: jax.Array) -> jax.Array
 def fit_skill_values(policy, key: jax.Array, goals=None, num_pucks: int = VALUE_PUCKS,
                      steps: int = VALUE_STEPS) -> SkillValues:
     """The value head of a goal run's policy: `num_pucks` pucks drawn from the spawn box (key),
-    each flown towards every candidate goal (default `policy.candidate_goals`), and a
-    SkillValueNet fitted to the returns by mean squared error (`steps` Adam steps). ValueError
-    naming what is wrong: a run without goals, a count below 1."""
+    each flown towards every candidate goal (default `candidate_goals`), and a SkillValueNet
+    fitted to the returns by mean squared error (`steps` Adam steps). ValueError naming what is
+    wrong: a run without goals, a count below 1."""
     if not hasattr(policy.env_params, "goals"):
         raise ValueError("fit_skill_values: this run was not trained with goals "
                          "(TrainConfig.goals)")
     for name, value in (("num_pucks", num_pucks), ("steps", steps)):
-        if not isinstance(value, int) or value < 1:
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise ValueError(f"fit_skill_values: {name} = {value!r}: must be an integer >= 1")
     params = policy.env_params.env
     goals = candidate_goals(params) if goals is None else jnp.asarray(goals, jnp.float32)
@@ -105,3 +189,44 @@ def fit_skill_values(policy, key: jax.Array, goals=None, num_pucks: int = VALUE_
     weights = net.init(init_key, x[:1])["params"]
     weights = jax.jit(lambda k, w: adam_fit(k, w, loss, steps, num_pucks))(batch_key, weights)
     return SkillValues(params=weights, goals=goals)
+
+
+# ----------------------------------------------------------------------------------------------
+# the value head beside its run's checkpoint
+
+
+def values_path(folder: Path | str, point: int, seed: int) -> Path:
+    """Where the value head of one element of a run folder is kept."""
+    return Path(folder) / f"skill_values-point{int(point)}-seed{int(seed)}.msgpack"
+
+
+def save_skill_values(values: SkillValues, policy, meta: dict) -> Path:
+    """Write the value head of `policy` (a load_policy of a run folder) beside its checkpoint,
+    with the checkpoint's env step (a head fitted to an earlier checkpoint is refused when
+    read) and `meta` (how it was fitted). Written whole or not at all."""
+    record = {"format": VALUES_FORMAT, "env_steps": int(policy.env_steps), "meta": dict(meta),
+              "goals": np.asarray(values.goals), "params": jax.device_get(values.params)}
+    path = values_path(policy.folder, policy.point, policy.seed)
+    runs.atomic_write_bytes(path, serialization.msgpack_serialize(record))
+    return path
+
+
+def read_skill_values(folder: Path | str, point: int, seed: int, env_steps: int
+                      ) -> SkillValues | None:
+    """The value head kept for one element of a run folder, or None where none was fitted.
+    RunFolderError where it is unreadable or was fitted to another checkpoint."""
+    path = values_path(folder, point, seed)
+    if not path.is_file():
+        return None
+    try:
+        record = serialization.msgpack_restore(path.read_bytes())
+    except Exception as err:  # msgpack raises several kinds on a damaged file
+        raise runs.RunFolderError(f"{path}: not a value head file ({err})") from None
+    if not isinstance(record, dict) or record.get("format") != VALUES_FORMAT:
+        raise runs.RunFolderError(f"{path}: not a value head file of format {VALUES_FORMAT}")
+    if int(record["env_steps"]) != int(env_steps):
+        raise runs.RunFolderError(
+            f"{path}: fitted to the checkpoint at env step {int(record['env_steps'])}, but the "
+            f"run's is at {int(env_steps)}; fit it again with `gdqn-jax skill-values {folder}`")
+    params = jax.tree.map(jnp.asarray, record["params"])
+    return SkillValues(params=params, goals=jnp.asarray(record["goals"], jnp.float32))

@@ -81,6 +81,12 @@ def test_eval_reprints_the_last_checkpoint(full_run, capsys):
         (["--set", "restitution=2"], "EnvParams.restitution = 2.0: restitution must lie in"),
         (["--set", "learning_rate=fast"], "--set learning_rate='fast': not a number"),
         (["--num-seeds", "0"], "--num-seeds 0: must be at least 1"),
+        # the goal-conditioned task: an unknown skill, a reward setting that is not one of its
+        # names, a reward setting without goals
+        (["--set", "goals=skill:lob"], "unknown skill 'lob'"),
+        (["--set", "goals=uniform", "--set", "goal_reward=paper"],
+         "TrainConfig.task.goal_reward = 'paper'"),
+        (["--set", "goal_reward=any"], "goal_reward = 'any': needs a goal-conditioned run"),
     ],
 )
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, argv, message):

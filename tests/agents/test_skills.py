@@ -169,7 +169,8 @@ def test_a_goal_run_folder_loads_and_replays_its_per_skill_evaluation(goal_run):
     cands = candidate_goals(params)
     assert cands.shape == (15, 2) and set(np.asarray(cands[:, 1]).tolist()) == {0.0, 1.0, -1.0}
     values = [float(np.max(pol.q(jnp.concatenate([obs, g])))) for g in cands]
-    np.testing.assert_array_equal(choose_skill(pol, obs), cands[int(np.argmax(values))])
+    np.testing.assert_array_equal(choose_skill(pol, obs, value="q"),
+                                  cands[int(np.argmax(values))])
     # value="rollout": the greedy episode towards each goal, simulated and scored by the
     # striking env's reward; from a layout's first state it is the played episode's return
     # under that reward, and the chooser takes the best
@@ -228,10 +229,10 @@ def test_the_fitted_chooser_learns_which_goal_pays_where(goal_run, monkeypatch):
             cands[best])
     # bad input, named
     obs = skill_values.reset_observation(jnp.float32([-5.0, 2.0]), params)
-    with pytest.raises(ValueError, match="value 'fitted' takes values="):
+    with pytest.raises(ValueError, match="no value head"):
         choose_skill(pol, obs, value="fitted")
-    with pytest.raises(ValueError, match="value 'fitted' takes values="):
-        choose_skill(pol, obs, values=values)
+    with pytest.raises(ValueError, match="values= is the value head's"):
+        choose_skill(pol, obs, value="q", values=values)
     with pytest.raises(ValueError, match="leave candidates None"):
         choose_skill(pol, obs, cands[:3], value="fitted", values=values)
     for name, kw in (("num_pucks", dict(num_pucks=0)), ("steps", dict(steps=-1))):
@@ -240,3 +241,43 @@ def test_the_fitted_chooser_learns_which_goal_pays_where(goal_run, monkeypatch):
     plain = load_policy(Path(__file__).parents[1] / "data" / "tiny_gdqn", seed=0)
     with pytest.raises(ValueError, match="not trained with goals"):
         skill_values.fit_skill_values(plain, jax.random.key(0))
+
+
+@pytest.mark.integration
+def test_the_value_head_is_kept_beside_the_checkpoint_and_the_default_chooser_ranks_by_it(
+        goal_run, tmp_path, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(goal_run[0], run)
+    before = sorted(p.name for p in run.iterdir())
+    # bad input writes nothing: a count below 1, a folder that is no goal run, no folder
+    tiny = Path(__file__).parents[1] / "data" / "tiny_gdqn"
+    assert main(["skill-values", str(run), "--pucks", "0"]) == 2
+    assert main(["skill-values", str(tiny), "--seed", "0"]) == 2
+    assert "not a goal-conditioned run" in capsys.readouterr().err
+    assert main(["skill-values", str(tmp_path / "none")]) == 2
+    assert sorted(p.name for p in run.iterdir()) == before
+    assert not list(tiny.glob("skill_values*"))
+    # fitted and kept: load_policy reads it, and the default chooser is its argmax
+    assert main(["skill-values", str(run), "--pucks", "32", "--steps", "20", "--key", "3"]) == 0
+    path = skill_values.values_path(run, 0, 0)
+    assert path.is_file()
+    pol = load_policy(run)
+    values = pol.skill_values
+    np.testing.assert_array_equal(values.goals, candidate_goals(pol.env_params.env))
+    again = skill_values.fit_skill_values(load_policy(run, with_values=False), jax.random.key(3),
+                                          num_pucks=32, steps=20)
+    jax.tree.map(np.testing.assert_array_equal, values.params, again.params)
+    obs = skill_values.reset_observation(jnp.float32([-5.0, 2.0]), pol.env_params.env)
+    np.testing.assert_array_equal(
+        choose_skill(pol, obs), values.goals[int(np.argmax(values.returns(obs, P)))])
+    # a head fitted to another checkpoint is refused, naming the command that fits it again
+    from flax import serialization
+
+    record = serialization.msgpack_restore(path.read_bytes())
+    record["env_steps"] = 120
+    path.write_bytes(serialization.msgpack_serialize(record))
+    with pytest.raises(runs.RunFolderError, match="fit it again with `gdqn-jax skill-values"):
+        load_policy(run)
+    assert load_policy(run, with_values=False).skill_values is None
