@@ -89,28 +89,48 @@ train-seeds: $(STAMP)
 	status=0; wait $$p0 || status=1; wait $$p1 || status=1; exit $$status
 	$(BIN)/python experiments/study.py final-rows runs/train-seeds/seed-*
 
-# The goal-conditioned striker (docs/skills.md, docs/skills-results.md): one network for every goal, then its report
-# (per skill against the per-goal oracle and the skill teacher, the chooser against the
-# direct-only striker of `make train` where runs/train holds one).
+# The goal-conditioned striker (docs/skills.md, docs/skills-results.md): one network for every goal,
+# trained on core 0 while `make train`'s direct-only striker trains on core 1 (each resumes from
+# its checkpoint), then the skills run's value head (the chooser's ranking, beside its
+# checkpoint) and its report: per skill against the per-goal oracle of the skill's reward, with
+# the skill teacher alone; the choosers against the direct-only striker, the aimed teacher and
+# the striking env's oracle. About 12 minutes on 2 cores.
 SKILL_STEPS := 2400000
-STRAIGHT := --straight gdqn_jax/oracle/data/paper_goals_straight_eval.json
+SKILL_SETS := --set mirror_prob=0.5
+PIN = $(if $(shell command -v taskset),taskset -c $(1))
 train-skills: $(STAMP)
-	@if [ -f runs/skills/checkpoint.msgpack ]; then \
-		$(BIN)/gdqn-jax train --resume runs/skills --no-gif $(ARGS); \
+	@( if [ -f runs/skills/checkpoint.msgpack ]; then \
+		$(call PIN,0) $(BIN)/gdqn-jax train --resume runs/skills --no-gif --no-progress $(ARGS); \
 	else \
-		$(BIN)/gdqn-jax train --hparams skills --total-steps $(SKILL_STEPS) \
-			--set chunk_steps=80000 --out runs/skills --no-gif $(ARGS); \
-	fi
-	$(BIN)/python experiments/skills.py report runs/skills $(STRAIGHT) \
-		$(if $(wildcard runs/train/checkpoint.msgpack),--direct runs/train)
+		$(call PIN,0) $(BIN)/gdqn-jax train --hparams skills --total-steps $(SKILL_STEPS) \
+			$(SKILL_SETS) --set chunk_steps=80000 --out runs/skills --no-gif --no-progress $(ARGS); \
+	fi ) & p0=$$!; \
+	( if [ -f runs/train/checkpoint.msgpack ]; then \
+		$(call PIN,1) $(BIN)/gdqn-jax train --resume runs/train --no-gif --no-progress $(ARGS); \
+	else \
+		$(call PIN,1) $(BIN)/gdqn-jax train --hparams $(HPARAMS_DAGGER) --total-steps $(STEPS) \
+			--set chunk_steps=80000 --out runs/train --no-gif --no-progress $(ARGS); \
+	fi ) & p1=$$!; \
+	status=0; wait $$p0 || status=1; wait $$p1 || status=1; [ $$status = 0 ]
+	$(BIN)/gdqn-jax skill-values runs/skills
+	$(BIN)/python experiments/skills.py report runs/skills --direct runs/train
 
+# The same over seeds 0-4, two processes pinned one per core (seeds 0, 2, 4 and 1, 3), each
+# training a seed's skills striker and then its direct-only striker; then each seed's value
+# head and report, and the seeds' table.
 train-skills-seeds: $(STAMP)
-	@HPARAMS=skills STEPS=$(SKILL_STEPS) experiments/standalone_seeds.sh 0 runs/skills-seeds 0 2 4 \
-		& p0=$$!; \
-	HPARAMS=skills STEPS=$(SKILL_STEPS) experiments/standalone_seeds.sh 1 runs/skills-seeds 1 3 \
-		& p1=$$!; status=0; wait $$p0 || status=1; wait $$p1 || status=1; exit $$status
-	for d in runs/skills-seeds/seed-*; do $(BIN)/python experiments/skills.py report $$d \
-		$(STRAIGHT); done
+	@( SETS="mirror_prob=0.5" HPARAMS=skills STEPS=$(SKILL_STEPS) \
+		experiments/standalone_seeds.sh 0 runs/skills-seeds 0 2 4 && \
+	HPARAMS=$(HPARAMS_DAGGER) STEPS=$(STEPS) \
+		experiments/standalone_seeds.sh 0 runs/train-seeds 0 2 4 ) & p0=$$!; \
+	( SETS="mirror_prob=0.5" HPARAMS=skills STEPS=$(SKILL_STEPS) \
+		experiments/standalone_seeds.sh 1 runs/skills-seeds 1 3 && \
+	HPARAMS=$(HPARAMS_DAGGER) STEPS=$(STEPS) \
+		experiments/standalone_seeds.sh 1 runs/train-seeds 1 3 ) & p1=$$!; \
+	status=0; wait $$p0 || status=1; wait $$p1 || status=1; [ $$status = 0 ]
+	for s in 0 1 2 3 4; do $(BIN)/gdqn-jax skill-values runs/skills-seeds/seed-$$s && \
+		$(BIN)/python experiments/skills.py report runs/skills-seeds/seed-$$s \
+			--direct runs/train-seeds/seed-$$s > /dev/null || exit 1; done
 	$(BIN)/python experiments/skills.py table runs/skills-seeds/seed-*/report/report.json
 
 sb3-her: $(STAMP)

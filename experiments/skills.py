@@ -2,40 +2,41 @@
 table, and the measurements behind the guide's choices, one subcommand each:
 
     python experiments/skills.py report runs/skills [--direct runs/train] [--split eval]
-        [--straight gdqn_jax/oracle/data/paper_goals_straight_eval.json] [--out DIR]
+        [--out DIR]
     python experiments/skills.py table runs/skills-seeds/seed-*/report/report.json
-    python experiments/skills.py straight-oracle --split eval --out FILE.json [--quick]
-    python experiments/skills.py precision --straight FILE.json [--precision 0,20,60]
+    python experiments/skills.py precision [--split validation] [--precision 0,20,60]
     python experiments/skills.py direct-paths validation|eval
     python experiments/skills.py values RUN [--pucks 2048 8192] [--symmetric]
     python experiments/skills.py aim [--split validation] [--keys 0 1]
 
 `python experiments/skills.py SUBCOMMAND --help` says what each measures. Each cell of a skill
-table: the mean return over the per-goal oracle's, the rate of goals scored with the goal's
-skill, and the median |y* - y_g| over the pairs the oracle scores a goal on.
+table: the mean return over the per-goal oracle's (the shipped goal oracle of the run's reward
+setting: under the skill's reward the direct skill's ruler is the best straight strike), the
+rate of goals scored with the goal's skill, the rate of strikes that take the goal's path, and
+the median |y* - y_g| over the pairs the oracle scores a goal on.
 """
 
 from __future__ import annotations
 
 import json
 import sys
-import time
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import TEACHER_BONUS, markdown, oracle_layouts, run_driver
+from _common import TEACHER_BONUS, aimed_teacher, markdown, oracle_layouts, rollouts, run_driver
 
 import gdqn_jax
 from gdqn_jax import goal_eval
-from gdqn_jax.env.goals import SKILLS, with_goal
+from gdqn_jax.env.goals import ANY_PATH, SKILL_BANK, SKILLS, reward_code, with_goal
 from gdqn_jax.env.params import OBS_SIZE, make_params
 from gdqn_jax.env.state import state_from_obs
 from gdqn_jax.teachers import aimed, skill_teacher_action
 
-DATA = Path(__file__).resolve().parents[1] / "gdqn_jax" / "oracle" / "data"
-RATIO, MISS = 0.90, 0.5  # the targets: >= 0.90 of the oracle and a median miss <= 0.5
+# the targets: >= 0.90 of the ruler, a median miss <= 0.5, >= 95% of the strikes on the skill's
+# path; the simulator-free chooser >= 1.01 x the direct-only striker's return
+RATIO, MISS, PATH, CHOOSER = 0.90, 0.5, 0.95, 1.01
 
 SUBCOMMANDS: dict[str, tuple] = {}
 
@@ -47,37 +48,30 @@ def subcommand(name: str, help: str, add):
     return register
 
 
-def skill_teacher(params, aim=None):
-    """policy(obs [10]): the skill teacher (goal bonus 100, the recipe's); `aim(puck, goal) ->
-    theta` gives the aim it flies (a learned one, another search) instead of `aimed.skill_aim`."""
+def skill_teacher(params, aim=None, reward=0):
+    """policy(obs [10]): the skill teacher (goal bonus 100, the recipe's) under the reward
+    setting `reward`; `aim(puck, goal) -> theta` gives the aim it flies (a learned one, another
+    search) instead of `aimed.skill_aim`."""
     def act(obs):
         goal = obs[OBS_SIZE:]
         state = state_from_obs(obs[:OBS_SIZE])
         theta = None if aim is None else aim(state.puck_pos, goal)
-        return skill_teacher_action(state, with_goal(params, goal), TEACHER_BONUS, theta)
+        return skill_teacher_action(state, with_goal(params, goal, reward), TEACHER_BONUS,
+                                    theta)
 
     return act
 
 
-def precision_aim(params, precision: float):
+def precision_aim(params, precision: float, reward=0):
     """The skill teacher's search at another precision term (`aimed.SKILL_PRECISION`)."""
-    return lambda puck, goal: aimed.skill_aim(puck, with_goal(params, goal), TEACHER_BONUS,
-                                              precision)
+    return lambda puck, goal: aimed.skill_aim(puck, with_goal(params, goal, reward),
+                                              TEACHER_BONUS, precision)
 
 
-def straight_pairs(path):
-    """The direct pairs of a straight-shot oracle file: (entries, xy, goal asked (the direct
-    skill), target scored (bank = STRAIGHT), the oracle's mean best return)."""
-    data = json.loads(Path(path).read_text())["layouts"]
-    xy = jnp.asarray([e["puck_xy"] for e in data], jnp.float32)
-    scored = jnp.asarray([e["target"] for e in data], jnp.float32)
-    return data, xy, scored.at[:, 1].set(0.0), scored, float(np.mean([e["best_return"]
-                                                                       for e in data]))
-
-
-def outcomes(params, policy, xy, goal, scored=None):
-    return jax.jit(lambda a, b, c: goal_eval.pair_outcomes(params, policy, a, b, c))(
-        xy, goal, scored)
+def outcomes(params, policy, xy, goal, reward=0):
+    """`goal_eval.pair_outcomes` of a policy over pairs, under a reward setting, jitted."""
+    return jax.jit(lambda a, b: goal_eval.pair_outcomes(params, policy, a, b, reward=reward))(
+        xy, goal)
 
 
 # ==============================================================================================
@@ -89,17 +83,21 @@ def _report_args(p):
     p.add_argument("--direct", default=None, help="a run of the striking env (direct only)")
     p.add_argument("--split", choices=goal_eval.GOAL_SPLITS, default="eval")
     p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--straight", default=None,
-                   help="the straight-shot oracle of the direct pairs (`straight-oracle`): the "
-                        "direct skill's second ruler")
     p.add_argument("--out", default=None, help="default: RUN/report")
-    p.add_argument("--values-key", type=int, default=0,
-                   help="the key of the fitted chooser's spawn-box pucks (skill_values)")
+
+
+def path_rate(outs, bank: float) -> float:
+    """Of the strikes in outcomes (`goal_eval.pair_outcomes`), the fraction whose path is the
+    skill's: no side wall before the line for a direct goal (bank 0), that wall first for a bank
+    (a strike that never reaches the line or a wall has first wall 0: a direct path)."""
+    strike = np.asarray(outs["strike"])
+    on_path = np.asarray(outs["first_wall"]) == bank
+    return float(on_path[strike].mean()) if strike.any() else float("nan")
 
 
 def _skill_table(names, outs, oracle, params) -> dict:
     rows = {}
-    for skill in SKILLS:
+    for skill, bank in zip(SKILLS, SKILL_BANK, strict=True):
         idx = np.asarray([i for i, n in enumerate(names) if n.endswith("/" + skill)])
         best = np.asarray([oracle[names[i]]["best_return"] for i in idx])
         scored = jnp.asarray([bool(oracle[names[i]]["goal"]) for i in idx])
@@ -107,6 +105,7 @@ def _skill_table(names, outs, oracle, params) -> dict:
         m = {k: float(v) for k, v in goal_eval.group_metrics(part, scored, params.y_max).items()}
         m["optimality"] = float(np.mean(np.asarray(part["ret"]))) / float(np.mean(best))
         m["per_pair_min"] = float(np.min(np.asarray(part["ret"]) / best))
+        m["path"] = path_rate(part, bank)
         rows[skill] = m
     return rows
 
@@ -117,54 +116,66 @@ def _oracle_rows(names, oracle, params) -> dict:
         es = [oracle[n] for n in names if n.endswith("/" + skill)]
         dy = [abs(e["cross_y"] - e["target"][0]) if e["cross_y"] is not None else 2 * float(
             params.y_max) for e in es if e["goal"]]
+        on_path = [e["first_wall"] == SKILL_BANK[SKILLS.index(skill)] for e in es if e["strike"]]
         rows[skill] = {"return": float(np.mean([e["best_return"] for e in es])),
                        "success": float(np.mean([e["skill_goal"] for e in es])),
-                       "dy": float(np.median(dy)) if dy else float("nan"), "optimality": 1.0}
+                       "dy": float(np.median(dy)) if dy else float("nan"), "optimality": 1.0,
+                       "path": float(np.mean(on_path)) if on_path else float("nan")}
     return rows
 
 
-def _straight_rows(pol, params, path) -> dict:
-    """The direct skill against the straight-shot oracle: the striker's and the skill teacher's
-    episodes on its pairs, scored by the straight reward (no accuracy term after a side wall)."""
-    data, xy, goal, scored, best = straight_pairs(path)
-    rows = {}
-    for who, policy in (("striker", pol.act), ("teacher", skill_teacher(params))):
-        ret = float(np.mean(np.asarray(outcomes(params, policy, xy, goal, scored)["ret"])))
-        rows[who] = {"return": ret, "optimality": ret / best}
-    rows["oracle"] = {"return": best, "optimality": 1.0,
-                      "skill_goal": float(np.mean([e["skill_goal"] for e in data])),
-                      "count": len(data)}
-    return rows
+CHOOSER_LAYOUTS = 64  # the first evaluation layouts, whose striking-env oracle is shipped
 
 
-def _chooser_rows(pol, direct, params, n: int = 64, value: str = "q", values=None) -> dict:
-    """The chooser's and the direct-only striker's episodes on the first n evaluation layouts,
-    scored by the striking env's reward (and the chooser's under its own goal's)."""
+def _choice_rows(pol, params, xy, value: str) -> dict:
+    """One chooser's episodes from each layout of xy [N, 2]: its goal picked from the layout's
+    first observation (`choose_skill(pol, obs, value=value)`), then played, scored by the
+    striking env's reward (direct at y_g = 0, any path) and by its own goal's."""
     from gdqn_jax.env.rollout import record_plan
     from gdqn_jax.env.state import observation, state_at
-    from gdqn_jax.oracle.results import eval_layouts
     from gdqn_jax.policy import choose_skill, play
 
-    layouts = list(eval_layouts(params, n).values())
-    choose = jax.jit(lambda obs: choose_skill(pol, obs, value=value, values=values))
-    out = {"chooser": [], "chooser_own_goal": [], "chooser_goals": [], "skills": []}
-    for xy in layouts:
-        g = np.asarray(choose(observation(state_at(params, xy))))
-        ep = play(pol, xy, goal=g)
-        plain = record_plan(params, xy, ep.episode.actions)
-        out["chooser"].append(plain.ret)
-        out["chooser_own_goal"].append(ep.ret)
-        out["chooser_goals"].append(plain.goal)
-        out["skills"].append(SKILLS[[0.0, 1.0, -1.0].index(float(g[1]))])
-    res = {"chooser_return": float(np.mean(out["chooser"])),
-           "chooser_own_goal_return": float(np.mean(out["chooser_own_goal"])),
-           "chooser_goal_rate": float(np.mean(out["chooser_goals"])),
-           "chooser_skills": {s: out["skills"].count(s) for s in SKILLS}}
+    choose = jax.jit(lambda obs: choose_skill(pol, obs, value=value))
+    rets, own, scored, skills = [], [], [], []
+    for p in np.asarray(xy):
+        g = np.asarray(choose(observation(state_at(params, p))))
+        ep = play(pol, p, goal=g)
+        plain = record_plan(params, p, ep.episode.actions)
+        rets.append(plain.ret)
+        own.append(ep.ret)
+        scored.append(plain.goal)
+        skills.append(SKILLS[SKILL_BANK.index(float(g[1]))])
+    return {"return": float(np.mean(rets)), "own_goal_return": float(np.mean(own)),
+            "goal_rate": float(np.mean(scored)), "skills": {k: skills.count(k) for k in SKILLS},
+            "per_layout": [float(r) for r in rets]}
+
+
+def _chooser_table(pol, direct, params) -> dict:
+    """On the first CHOOSER_LAYOUTS evaluation layouts, scored by the striking env's reward:
+    the striking env's oracle, its aimed teacher alone (the direct-only striker's teacher), the
+    direct-only striker (`direct`, where given), and the skills striker's choosers: the value
+    head's (the default, no simulator), the rollout chooser's and the Q-values'."""
+    from gdqn_jax.env.strike import StrikeEnv
+    from gdqn_jax.oracle.results import eval_layouts, shipped_oracle
+    from gdqn_jax.policy import play
+
+    xy = jnp.asarray(list(eval_layouts(params, CHOOSER_LAYOUTS).values()), jnp.float32)
+    best = shipped_oracle(pol.preset, "eval")["layouts"][:CHOOSER_LAYOUTS]
+    rows = {"oracle": {"return": float(np.mean([e["best_return"] for e in best])),
+                       "goal_rate": float(np.mean([e["goal"] for e in best]))}}
+    teacher = rollouts(StrikeEnv(pol.preset), params, aimed_teacher(params), xy)
+    rows["teacher"] = {"return": float(np.mean(np.asarray(teacher.ret))),
+                       "goal_rate": float(np.mean(np.asarray(teacher.goal)))}
     if direct is not None:
-        plays = [play(direct, xy) for xy in layouts]
-        res["direct_return"] = float(np.mean([p.ret for p in plays]))
-        res["direct_goal_rate"] = float(np.mean([p.goal for p in plays]))
-    return res
+        plays = [play(direct, p) for p in np.asarray(xy)]
+        rows["direct"] = {"return": float(np.mean([q.ret for q in plays])),
+                          "goal_rate": float(np.mean([q.goal for q in plays])),
+                          "run": str(direct.folder), "seed": direct.seed}
+    for value in ("fitted", "rollout", "q"):
+        if value == "fitted" and pol.skill_values is None:
+            continue
+        rows[value] = _choice_rows(pol, params, xy, value)
+    return rows
 
 
 def _crossings_figure(names, goal, outs, teacher, path: Path) -> None:
@@ -208,76 +219,89 @@ def _bank_gif(pol, names, xy, goal, outs, path: Path) -> None:
               path, fps=20)
 
 
+CHOOSER_NAMES = {"oracle": "oracle (the striking env's, open loop)",
+                 "teacher": "aimed teacher alone (the direct-only striker's teacher)",
+                 "direct": "direct-only striker (`make train`)",
+                 "fitted": "chooser: the value head (default, no simulator)",
+                 "rollout": "chooser: rollout (simulates every goal)",
+                 "q": "chooser: max_a Q"}
+
+
+def _skill_rows(r: dict) -> list[list[str]]:
+    return [[skill, who, f"{m['optimality']:.3f} ({m['return']:.1f})", f"{m['success']:.2f}",
+             f"{m['path']:.2f}", f"{m['dy']:.2f}"]
+            for skill in SKILLS for who in ("striker", "teacher", "oracle")
+            for m in (r[who][skill],)]
+
+
+def _chooser_lines(c: dict) -> list[list[str]]:
+    direct = c.get("direct", {}).get("return")
+    body = []
+    for key, name in CHOOSER_NAMES.items():
+        if key not in c:
+            continue
+        m = c[key]
+        vs = f"{m['return'] / direct:.3f}" if direct else ""
+        skills = ", ".join(f"{k} {v}" for k, v in m["skills"].items()) if "skills" in m else ""
+        body.append([name, f"{m['return']:.1f}", vs, f"{m['goal_rate']:.2f}", skills])
+    return body
+
+
 def _report_markdown(r: dict) -> str:
     lines = [f"Goal-conditioned striker `{r['run']}` (seed {r['seed']}, {r['env_steps']:,} env "
-             f"steps) on the {r['split']} pairs, {goal_eval.NUM_PER_SKILL} per skill.", ""]
-    lines.append(markdown(["skill", "who", "return / oracle", "skill goals",
-                           "median abs(y* - y_g)"],
-                          [[skill, who, f"{m['optimality']:.3f} ({m['return']:.1f})",
-                            f"{m['success']:.2f}", f"{m['dy']:.2f}"]
-                           for skill in SKILLS for who in ("striker", "teacher", "oracle")
-                           for m in (r[who][skill],)]))
-    if "straight" in r:
-        s = r["straight"]
-        lines += ["", f"The direct skill against the straight-shot oracle ({s['oracle']['count']} "
-                  f"pairs, mean {s['oracle']['return']:.1f}): striker "
-                  f"{s['striker']['optimality']:.3f}, teacher {s['teacher']['optimality']:.3f}."]
-    c = r["chooser"]
-    lines += ["", f"Chooser on the first 64 evaluation layouts, scored by the striking env's "
-              f"reward: return {c['chooser_return']:.1f}, goals {c['chooser_goal_rate']:.2f} "
-              f"(under its own goals' rewards {c['chooser_own_goal_return']:.1f}); skills "
-              f"chosen {c['chooser_skills']}."]
-    if "direct_return" in c:
-        lines.append(f"Direct-only striker on the same layouts: return {c['direct_return']:.1f}, "
-                     f"goals {c['direct_goal_rate']:.2f}.")
-    for key, what in (("chooser_rollout", "The rollout chooser (value='rollout')"),
-                      ("chooser_fitted", "The fitted chooser (value='fitted', skill_values)")):
-        if key in r:
-            c = r[key]
-            lines.append(f"{what}: return {c['chooser_return']:.1f}, goals "
-                         f"{c['chooser_goal_rate']:.2f}; skills chosen {c['chooser_skills']}.")
+             f"steps) on the {r['split']} pairs, {goal_eval.NUM_PER_SKILL} per skill, against "
+             f"the per-goal oracle of the `{r['goal_reward']}` reward "
+             f"(`paper_{goal_eval.goal_layouts(r['split'], r['goal_reward'])}.json`).", ""]
+    lines.append(markdown(["skill", "who", "return / oracle", "skill goals", "on the path",
+                           "median abs(y* - y_g)"], _skill_rows(r)))
+    lines += ["", f"The choosers on the first {CHOOSER_LAYOUTS} evaluation layouts, scored by "
+              "the striking env's reward (direct at y_g = 0, any path):", "",
+              markdown(["row", "return", "/ direct-only", "goals", "skills chosen"],
+                       _chooser_lines(r["chooser"]))]
     return "\n".join(lines)
 
 
-@subcommand("report", "per skill: the striker, its teacher alone and the oracle; the chooser "
+@subcommand("report", "per skill: the striker, its teacher alone and the oracle; the choosers "
                       "against a direct-only striker", _report_args)
 def cmd_report(args) -> int:
-    """Per skill (the shipped goal oracle's pairs of the split): the striker, the skill teacher
-    alone (goal bonus 100) and the oracle. The chooser (`policy.choose_skill`, 15 candidate
-    goals; its q, rollout and fitted values) picks one goal per layout from its first
-    observation; its episodes are scored by the striking env's own reward beside a direct-only
-    striker's (--direct), on the first 64 evaluation layouts. Writes report.md, report.json,
-    crossings.png and bank_plus.gif under --out."""
+    """Per skill (the shipped goal oracle's pairs of the split, under the run's reward setting):
+    the striker, the skill teacher alone (goal bonus 100) and the oracle. Then on the first 64
+    evaluation layouts, scored by the striking env's reward: its oracle, its aimed teacher, the
+    direct-only striker (--direct) and the choosers (`choose_skill`: the run's value head, which
+    `gdqn-jax skill-values RUN` fits, the rollout chooser and the Q-values), each picking one
+    goal per layout from its first observation. Writes report.md, report.json, crossings.png
+    and bank_plus.gif under --out."""
     from gdqn_jax.oracle.results import entries, goal_pairs
-    from gdqn_jax.skill_values import fit_skill_values
 
-    out = Path(args.out or Path(args.run) / "report")
-    out.mkdir(parents=True, exist_ok=True)
     pol = gdqn_jax.load_policy(args.run, seed=args.seed)
     if not hasattr(pol.env_params, "goals"):
         raise SystemExit(f"{args.run}: not a goal run (TrainConfig.goals)")
-    params = pol.env_params.env
     if pol.env_overrides:
         raise SystemExit("the shipped goal oracle holds for the unmodified preset only")
-    oracle = entries(goal_eval.shipped_goal_oracle(pol.preset, args.split))
+    if pol.skill_values is None:
+        raise SystemExit(f"{args.run}: no value head for the chooser; fit it first with "
+                         f"`gdqn-jax skill-values {args.run}`")
+    direct = gdqn_jax.load_policy(args.direct) if args.direct else None
+    if direct is not None and hasattr(direct.env_params, "goals"):
+        raise SystemExit(f"--direct {args.direct}: a goal run, not a direct-only striker")
+    params = pol.env_params.env
+    reward = pol.config.task.goal_reward
+    code = reward_code(reward)
+    oracle = entries(goal_eval.shipped_goal_oracle(pol.preset, args.split, reward))
     layouts, goals = goal_pairs(params, args.split, goal_eval.NUM_PER_SKILL)
     names = list(layouts)
     xy = jnp.asarray([layouts[n] for n in names], jnp.float32)
     goal = jnp.asarray([goals[n] for n in names], jnp.float32)
-    striker = outcomes(params, pol.act, xy, goal)
-    teacher = outcomes(params, skill_teacher(params), xy, goal)
+    striker = outcomes(params, pol.act, xy, goal, code)
+    teacher = outcomes(params, skill_teacher(params, reward=code), xy, goal, code)
     report = {"run": str(args.run), "split": args.split, "seed": pol.seed,
-              "env_steps": pol.env_steps,
+              "env_steps": pol.env_steps, "goal_reward": reward,
               "striker": _skill_table(names, striker, oracle, params),
               "teacher": _skill_table(names, teacher, oracle, params),
-              "oracle": _oracle_rows(names, oracle, params)}
-    if args.straight:
-        report["straight"] = _straight_rows(pol, params, args.straight)
-    direct = gdqn_jax.load_policy(args.direct) if args.direct else None
-    report["chooser"] = _chooser_rows(pol, direct, params)
-    report["chooser_rollout"] = _chooser_rows(pol, direct, params, value="rollout")
-    values = fit_skill_values(pol, jax.random.key(args.values_key))  # spawn-box pucks only
-    report["chooser_fitted"] = _chooser_rows(pol, None, params, value="fitted", values=values)
+              "oracle": _oracle_rows(names, oracle, params),
+              "chooser": _chooser_table(pol, direct, params)}
+    out = Path(args.out or Path(args.run) / "report")
+    out.mkdir(parents=True, exist_ok=True)
     _crossings_figure(names, goal, striker, teacher, out / "crossings.png")
     _bank_gif(pol, names, xy, goal, striker, out / "bank_plus.gif")
     (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
@@ -293,17 +317,19 @@ def _table_args(p):
 @subcommand("table", "the seeds' table, from each seed's report.json", _table_args)
 def cmd_table(args) -> int:
     """Per skill: return over the per-goal oracle's, goals scored with the goal's skill, the
-    median |y* - y_g|; the skill teacher alone and the oracle as rows; per seed whether it meets
-    the targets (>= 0.90 of the oracle and a median miss <= 0.5, every skill); then the
-    choosers."""
+    strikes on the skill's path, the median |y* - y_g|; the skill teacher alone and the oracle
+    as rows; per seed how many skills meet the targets (>= 0.90 of the ruler, a median miss <=
+    0.5, >= 95% of the strikes on the path). Then per seed the choosers against the direct-only
+    striker (the target: the default chooser >= 1.01 x its return, and at least its goals)."""
     reports = [json.loads(Path(p).read_text()) for p in args.reports]
 
     def cells(rows):
-        return [f"{rows[s]['optimality']:.3f} / {rows[s]['success']:.2f} / {rows[s]['dy']:.2f}"
-                for s in SKILLS]
+        return [f"{rows[s]['optimality']:.3f} / {rows[s]['success']:.2f} / "
+                f"{rows[s]['path']:.2f} / {rows[s]['dy']:.2f}" for s in SKILLS]
 
     def meets(rows):
-        ok = [rows[s]["optimality"] >= RATIO and rows[s]["dy"] <= MISS for s in SKILLS]
+        ok = [rows[s]["optimality"] >= RATIO and rows[s]["dy"] <= MISS
+              and rows[s]["path"] >= PATH for s in SKILLS]
         return f"{sum(ok)} of {len(ok)} skills"
 
     t = reports[0]
@@ -311,30 +337,30 @@ def cmd_table(args) -> int:
             ["oracle", *cells(t["oracle"]), ""]]
     body += [[f"seed {r['seed']} ({r['env_steps'] / 1e6:.2f}M)", *cells(r["striker"]),
               meets(r["striker"])] for r in reports]
-    lines = [f"The {t['split']} pairs (64 per skill).", "",
-             markdown(["row", *(f"{s}: ratio / goals / miss" for s in SKILLS), "targets"], body)]
-    if all("straight" in r for r in reports):
-        lines += ["", "The direct skill against the straight-shot oracle (no side wall before the "
-                  f"line; {t['straight']['oracle']['count']} pairs): the skill teacher "
-                  f"{t['straight']['teacher']['optimality']:.3f}, the seeds "
-                  + ", ".join(f"{r['straight']['striker']['optimality']:.3f}" for r in reports)
-                  + "."]
-    body = []
+    lines = [f"The {t['split']} pairs (64 per skill), the `{t['goal_reward']}` reward's oracle.",
+             "", markdown(["row", *(f"{s}: ratio / goals / path / miss" for s in SKILLS),
+                           "targets"], body)]
+    c0 = t["chooser"]
+    lines += ["", f"The choosers on the first {CHOOSER_LAYOUTS} evaluation layouts, scored by "
+              f"the striking env's reward: the oracle {c0['oracle']['return']:.1f} (goals "
+              f"{c0['oracle']['goal_rate']:.2f}), the aimed teacher alone "
+              f"{c0['teacher']['return']:.1f} ({c0['teacher']['goal_rate']:.2f}).", ""]
+    body, met = [], 0
     for r in reports:
         c = r["chooser"]
-        body.append([str(r["seed"]), f"{c['chooser_return']:.1f} "
-                     f"({c['chooser_own_goal_return']:.1f})", f"{c['chooser_goal_rate']:.2f}",
-                     str(c["chooser_skills"]), f"{c.get('direct_return', float('nan')):.1f}",
-                     f"{c.get('direct_goal_rate', float('nan')):.2f}"])
-    lines += ["", markdown(["seed", "chooser return (own goals)", "chooser goals",
-                            "skills chosen", "direct-only return", "direct-only goals"], body)]
-    for key, name in (("chooser_rollout", "rollout"), ("chooser_fitted", "fitted")):
-        if all(key in r for r in reports):
-            lines += ["", markdown(
-                ["seed", f"{name} chooser return", "goals", "skills chosen"],
-                [[str(r["seed"]), f"{r[key]['chooser_return']:.1f}",
-                  f"{r[key]['chooser_goal_rate']:.2f}", str(r[key]["chooser_skills"])]
-                 for r in reports])]
+        d = c.get("direct")
+        row = [str(r["seed"]), f"{d['return']:.1f} ({d['goal_rate']:.2f})" if d else ""]
+        for key in ("fitted", "rollout", "q"):
+            m = c.get(key)
+            row.append("" if m is None else f"{m['return']:.1f} ({m['goal_rate']:.2f})"
+                       + (f", {m['return'] / d['return']:.3f}" if d else ""))
+        ok = bool(d and "fitted" in c and c["fitted"]["return"] >= CHOOSER * d["return"]
+                  and c["fitted"]["goal_rate"] >= d["goal_rate"])
+        met += ok
+        body.append(row + ["yes" if ok else "no"])
+    lines.append(markdown(["seed", "direct-only (goals)", "value-head chooser (goals), / direct",
+                           "rollout chooser", "Q chooser", "target met"], body))
+    lines += ["", f"The chooser's target met on {met} of {len(reports)} seeds."]
     print("\n".join(lines))
     return 0
 
@@ -343,88 +369,34 @@ def cmd_table(args) -> int:
 # the direct skill's rulers and teachers
 
 
-def _straight_oracle_args(p):
-    p.add_argument("--split", choices=("eval", "validation"), default="eval")
-    p.add_argument("--num", type=int, default=64)
-    p.add_argument("--out", required=True)
-    p.add_argument("--start", type=int, default=0, help="plan the direct pairs [start, stop)")
-    p.add_argument("--stop", type=int, default=None)
-    p.add_argument("--quick", action="store_true",
-                   help="a tenth of the search (3 restarts, 10 profile and 40 polish rounds of "
-                        "256 plans): about 0.6 s a pair")
-
-
-@subcommand("straight-oracle", "the direct skill's straight-shot oracle: no accuracy term "
-                               "after a side wall", _straight_oracle_args)
-def cmd_straight_oracle(args) -> int:
-    """The planner's default search (the shipped goal oracle's) per (layout, target) of the
-    direct pairs, under the reward with EnvParams.bank = STRAIGHT, which pays the accuracy term
-    only when the puck touches no side wall before the line. The paper's direct reward pays it
-    whatever the path, so the shipped oracle banks most of its direct shots; this is the ruler of
-    a skill that must not. Writes an oracle file shaped as the shipped ones ("target" [y_g, 2])."""
-    from gdqn_jax.env.rewards import STRAIGHT
-    from gdqn_jax.oracle.planner import OracleConfig, make_planner
-    from gdqn_jax.oracle.results import goal_pairs, replay, write_json
-    from gdqn_jax.teachers import SkillTeacherEnv
-
-    params = jax.tree.map(jnp.asarray, make_params("paper"))
-    layouts, goals = goal_pairs(params, args.split, args.num)
-    names = [n for n in layouts if n.endswith("/direct")][args.start:args.stop]
-    config = OracleConfig(samples=256, profile_iterations=10, polish=40, restarts=3) \
-        if args.quick else OracleConfig()
-    planner = make_planner(SkillTeacherEnv("paper"), params, config)
-    key = jax.random.key(0)
-    compiled = planner.compiled(key, params, 1)
-    found, t0 = [], time.perf_counter()
-    for i, name in enumerate(names):
-        target = np.float32([goals[name][0], STRAIGHT])
-        p = with_goal(params, target)
-        xy = np.float32(layouts[name])
-        plan = jax.device_get(compiled(key, p, jnp.asarray(xy[None])))
-        steps = int(plan.steps[0])
-        actions = np.asarray(plan.actions[0])[:steps]
-        ep = replay(p, xy, actions)
-        wall = float(ep.infos[-1]["first_wall"]) if ep.strike else 0.0
-        found.append({"name": name, "puck_xy": [float(v) for v in layouts[name]],
-                      "best_return": ep.ret, "actions": actions.tolist(), "goal": ep.goal,
-                      "strike": ep.strike, "steps": steps,
-                      "teacher_return": float(plan.teacher_return[0]),
-                      "target": [float(v) for v in target], "skill": "direct",
-                      "cross_y": float(ep.infos[-1]["cross_y"]) if ep.strike else None,
-                      "first_wall": wall, "skill_goal": bool(ep.goal and wall == 0.0)})
-        print(f"{i + 1}/{len(names)} {name} best {ep.ret:.1f} teacher "
-              f"{found[-1]['teacher_return']:.1f}", flush=True)
-    write_json({"format": 1, "preset": "paper", "kind": "grid", "layouts": found,
-                "settings": {**config.__dict__, "layouts": f"straight_{args.split}"},
-                "timing": {"plan_s": round(time.perf_counter() - t0, 3)}}, args.out)
-    return 0
-
-
 def _precision_args(p):
-    p.add_argument("--straight", required=True, help="a straight-shot oracle file")
+    p.add_argument("--split", choices=goal_eval.GOAL_SPLITS, default="validation")
     p.add_argument("--precision", default="0,20,60")
     p.add_argument("--per-pair", action="store_true",
                    help="also each precision's per-pair return over the oracle's: its "
                         "quantiles and its correlation with the puck's |y| and x")
 
 
-@subcommand("precision", "the skill teacher's precision term against the straight-shot oracle",
+@subcommand("precision", "the skill teacher's precision term against the direct skill's ruler",
             _precision_args)
 def cmd_precision(args) -> int:
     """For each precision (`aimed.SKILL_PRECISION`), the skill teacher (goal bonus 100) flies
-    the direct pairs of the straight-shot oracle file, scored by the straight reward (no
-    accuracy term after a side wall), as `report --straight` scores them: the mean return over
-    the oracle's, the rate of goals scored straight, and the median |y* - y_g| over the pairs
-    the oracle scores straight."""
+    the direct pairs of the shipped goal oracle under the skill's reward (no accuracy term
+    after a side wall): the mean return over the oracle's (the best straight strike), the rate
+    of goals scored straight, and the median |y* - y_g| over the pairs the oracle scores
+    straight."""
     params = make_params("paper")
-    data, xy, goal, scored, best = straight_pairs(args.straight)
+    data = [e for e in goal_eval.shipped_goal_oracle("paper", args.split)["layouts"]
+            if e["skill"] == "direct"]
+    xy = jnp.asarray([e["puck_xy"] for e in data], jnp.float32)
+    goal = jnp.asarray([e["target"] for e in data], jnp.float32)
+    best = float(np.mean([e["best_return"] for e in data]))
     straight = np.asarray([e["skill_goal"] for e in data])
     print(f"{len(data)} direct pairs; the oracle's mean return {best:.1f}, "
           f"scored straight on {straight.mean():.2f}")
     body = []
     for precision in (float(p) for p in args.precision.split(",")):
-        out = outcomes(params, skill_teacher(params, precision_aim(params, precision)), xy, goal,
-                       scored)
+        out = outcomes(params, skill_teacher(params, precision_aim(params, precision)), xy, goal)
         ret = np.asarray(out["ret"])
         m = goal_eval.group_metrics(out, jnp.asarray(straight), params.y_max)
         body.append([f"{precision:g}", f"{ret.mean() / best:.3f}", f"{float(m['success']):.2f}",
@@ -442,11 +414,11 @@ def cmd_precision(args) -> int:
     return 0
 
 
-def _any_path_aim(params, precision):
+def _any_path_aim(params, precision, reward=ANY_PATH):
     """The best of the three strike modes' refined aims (as `aimed.aim(search="modes")`), each
-    angle scored with the precision term (as `aimed.skill_aim`)."""
+    angle scored with the precision term (as `aimed.skill_aim`) under the reward setting."""
     def aim(puck, goal):
-        gp = with_goal(params, goal)
+        gp = with_goal(params, goal, reward)
         coarse = jnp.asarray(aimed.AIM_COARSE)
         worst = aimed._robust_scores(coarse, aimed.AIM_COARSE_STEP, puck, gp, TEACHER_BONUS,
                                      precision)
@@ -473,14 +445,16 @@ def _direct_paths_args(p):
 @subcommand("direct-paths", "the direct skill's teacher held to the straight path against one "
                             "free to bank", _direct_paths_args)
 def cmd_direct_paths(args) -> int:
-    """On the direct pairs of the shipped per-goal oracle: the skill teacher restricted to the
-    straight path (`aimed.skill_aim`, the skills recipe's) against one free to bank (the best of
-    the three strike modes, each refined, under the same precision term). The paper's reward
-    pays a direct target's accuracy term whatever the puck's path; a goal scored *with the
-    direct skill* touches no side wall before the line (`goals.skill_success`)."""
+    """Under the paper's any-path reward (goal_reward=any), on the direct pairs of its per-goal
+    oracle (`paper_goals_any_SPLIT.json`): the skill teacher restricted to the straight path
+    (`aimed.skill_aim`, the skills recipe's) against one free to bank (the best of the three
+    strike modes, each refined, under the same precision term). That reward pays a direct
+    target's accuracy term whatever the puck's path; a goal scored *with the direct skill*
+    touches no side wall before the line (`goals.skill_success`). Why the skill's reward is
+    the default."""
     params = make_params("paper")
-    data = [e for e in json.loads((DATA / f"paper_goals_{args.split}.json").read_text())
-            ["layouts"] if e["skill"] == "direct"]
+    data = [e for e in goal_eval.shipped_goal_oracle("paper", args.split, "any")["layouts"]
+            if e["skill"] == "direct"]
     xy = jnp.asarray([e["puck_xy"] for e in data], jnp.float32)
     goal = jnp.asarray([e["target"] for e in data], jnp.float32)
     best = float(np.mean([e["best_return"] for e in data]))
@@ -489,8 +463,8 @@ def cmd_direct_paths(args) -> int:
     body = []
     for any_path in (False, True):
         for precision in (float(p) for p in args.precision.split(",")):
-            aim = (_any_path_aim if any_path else precision_aim)(params, precision)
-            out = outcomes(params, skill_teacher(params, aim), xy, goal)
+            aim = (_any_path_aim if any_path else precision_aim)(params, precision, ANY_PATH)
+            out = outcomes(params, skill_teacher(params, aim, ANY_PATH), xy, goal, ANY_PATH)
             dy = np.where(scored, np.asarray(out["dy"]), np.nan)
             body.append(["free to bank" if any_path else "straight (skill_aim)",
                          f"{precision:g}", f"{float(np.mean(out['ret'])) / best:.3f}",

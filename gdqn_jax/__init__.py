@@ -65,14 +65,16 @@ def as_gymnax(env):
     return GoalGymnaxView(env) if isinstance(env, goals_lib.GoalStrikeEnv) else GymnaxView(env)
 
 
-def load_policy(run_dir, seed: int | None = None, point: int | None = None):
+def load_policy(run_dir, seed: int | None = None, point: int | None = None,
+                with_values: bool = True):
     """The greedy policy of one seed (and sweep point) of a run folder: a `gdqn_jax.policy.Policy`
     with the network `params`, a pure jittable `act(obs) -> action` and `q(obs)` (DDPG runs:
-    the continuous actor and Q(s, mu(s))). RunFolderError (a ValueError) for a folder that is
-    not a run, ValueError for a seed or point the run does not hold."""
+    the continuous actor and Q(s, mu(s))), and a goal run's value head where one was fitted
+    (`skill_values`; not read when `with_values` is false). RunFolderError (a ValueError) for a
+    folder that is not a run, ValueError for a seed or point the run does not hold."""
     from gdqn_jax.policy import load_policy as load
 
-    return load(run_dir, seed=seed, point=point)
+    return load(run_dir, seed=seed, point=point, with_values=with_values)
 
 
 def register_envs() -> None:
