@@ -281,3 +281,22 @@ def test_the_value_head_is_kept_beside_the_checkpoint_and_the_default_chooser_ra
     with pytest.raises(runs.RunFolderError, match="fit it again with `gdqn-jax skill-values"):
         load_policy(run)
     assert load_policy(run, with_values=False).skill_values is None
+
+
+def test_a_runs_per_skill_ruler_is_the_goal_oracle_of_its_reward_setting():
+    # the skill's files and the any-path files share their bank plans, so only the direct
+    # skill's ruler moves with the setting; and the trainer's reward follows the setting
+    skill = goal_eval.goal_oracle_means(P, "paper", True, "skill")
+    anyp = goal_eval.goal_oracle_means(P, "paper", True, "any")
+    assert set(skill) == set(anyp) == {(s, k) for s in goal_eval.GOAL_SPLITS
+                                       for k in goals.SKILLS}
+    for split in goal_eval.GOAL_SPLITS:
+        assert skill[(split, "bank_plus")] == anyp[(split, "bank_plus")]
+        assert skill[(split, "bank_minus")] == anyp[(split, "bank_minus")]
+        assert skill[(split, "direct")] < anyp[(split, "direct")]  # the straight strike pays less
+    assert goal_eval.goal_layouts("eval", "any") == "goals_any_eval"
+    from gdqn_jax.agents.config import TrainConfig
+
+    for reward, code in (("any", goals.ANY_PATH), ("skill", goals.SKILL_REWARD)):
+        _, params = make_env(TrainConfig.from_settings(goals="uniform", goal_reward=reward))
+        assert int(params.reward) == code
