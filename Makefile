@@ -96,14 +96,13 @@ train-seeds: $(STAMP)
 # the skill teacher alone; the choosers against the direct-only striker, the aimed teacher and
 # the striking env's oracle. About 12 minutes on 2 cores.
 SKILL_STEPS := 2400000
-SKILL_SETS := --set mirror_prob=0.5
 PIN = $(if $(shell command -v taskset),taskset -c $(1))
 train-skills: $(STAMP)
 	@( if [ -f runs/skills/checkpoint.msgpack ]; then \
 		$(call PIN,0) $(BIN)/gdqn-jax train --resume runs/skills --no-gif --no-progress $(ARGS); \
 	else \
 		$(call PIN,0) $(BIN)/gdqn-jax train --hparams skills --total-steps $(SKILL_STEPS) \
-			$(SKILL_SETS) --set chunk_steps=80000 --out runs/skills --no-gif --no-progress $(ARGS); \
+			--set chunk_steps=80000 --out runs/skills --no-gif --no-progress $(ARGS); \
 	fi ) & p0=$$!; \
 	( if [ -f runs/train/checkpoint.msgpack ]; then \
 		$(call PIN,1) $(BIN)/gdqn-jax train --resume runs/train --no-gif --no-progress $(ARGS); \
@@ -119,11 +118,11 @@ train-skills: $(STAMP)
 # training a seed's skills striker and then its direct-only striker; then each seed's value
 # head and report, and the seeds' table.
 train-skills-seeds: $(STAMP)
-	@( SETS="mirror_prob=0.5" HPARAMS=skills STEPS=$(SKILL_STEPS) \
+	@( HPARAMS=skills STEPS=$(SKILL_STEPS) \
 		experiments/standalone_seeds.sh 0 runs/skills-seeds 0 2 4 && \
 	HPARAMS=$(HPARAMS_DAGGER) STEPS=$(STEPS) \
 		experiments/standalone_seeds.sh 0 runs/train-seeds 0 2 4 ) & p0=$$!; \
-	( SETS="mirror_prob=0.5" HPARAMS=skills STEPS=$(SKILL_STEPS) \
+	( HPARAMS=skills STEPS=$(SKILL_STEPS) \
 		experiments/standalone_seeds.sh 1 runs/skills-seeds 1 3 && \
 	HPARAMS=$(HPARAMS_DAGGER) STEPS=$(STEPS) \
 		experiments/standalone_seeds.sh 1 runs/train-seeds 1 3 ) & p1=$$!; \
