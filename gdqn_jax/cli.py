@@ -414,8 +414,9 @@ def cmd_export(args) -> int:
 def cmd_skill_values(args) -> int:
     """Fit a goal run's value head (gdqn_jax.skill_values) and keep it beside its checkpoint,
     where load_policy reads it and choose_skill ranks the goals by it."""
-    if args.pucks < 1 or args.steps < 1:
-        raise UsageError(f"--pucks {args.pucks} and --steps {args.steps}: each must be >= 1")
+    if (args.pucks is not None and args.pucks < 1) or args.steps < 1 or args.k < 1:
+        raise UsageError(f"--pucks {args.pucks}, --steps {args.steps} and --k {args.k}: each "
+                         f"must be >= 1")
     if not Path(args.dir).is_dir():
         raise UsageError(f"{args.dir}: not a run folder (the value head is kept beside a run's "
                          f"checkpoint)")
@@ -424,15 +425,18 @@ def cmd_skill_values(args) -> int:
         raise UsageError(f"{args.dir}: not a goal-conditioned run (TrainConfig.goals); only a "
                          f"goal run chooses skills")
     t0 = time.perf_counter()
-    values = skill_values.fit_skill_values(policy, jax.random.key(args.key),
-                                           num_pucks=args.pucks, steps=args.steps)
+    values = skill_values.fit_skill_values(policy, jax.random.key(args.key), num_pucks=args.pucks,
+                                           steps=args.steps, kind=args.kind, k=args.k)
     seconds = time.perf_counter() - t0
-    path = skill_values.save_skill_values(values, policy, {"key": args.key, "pucks": args.pucks,
-                                                           "steps": args.steps,
-                                                           "seconds": round(seconds, 1)})
-    print(f"wrote {path}: the value head of point {policy.point}, seed {policy.seed} at env step "
-          f"{policy.env_steps} ({args.pucks} pucks x {int(values.goals.shape[0])} goals flown, "
-          f"{seconds:.0f} s); choose_skill(load_policy({str(args.dir)!r}), obs) ranks by it")
+    pucks = (args.pucks if args.pucks is not None else skill_values.MEMORY_PUCKS
+             if args.kind == "memory" else skill_values.VALUE_PUCKS)
+    path = skill_values.save_skill_values(values, policy, {
+        "kind": args.kind, "key": args.key, "pucks": pucks, "steps": args.steps, "k": args.k,
+        "seconds": round(seconds, 1)})
+    print(f"wrote {path}: the value head ({args.kind}) of point {policy.point}, seed "
+          f"{policy.seed} at env step {policy.env_steps} ({pucks} pucks x "
+          f"{int(values.goals.shape[0])} goals flown, {seconds:.0f} s); "
+          f"choose_skill(load_policy({str(args.dir)!r}), obs) ranks by it")
     return 0
 
 
@@ -555,9 +559,16 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--seed", type=int, default=None, help="needed when the run has several")
     sv.add_argument("--point", type=int, default=None, help="needed when the run has several")
     sv.add_argument("--key", type=int, default=0, help="the key of the spawn-box pucks flown")
-    sv.add_argument("--pucks", type=int, default=skill_values.VALUE_PUCKS)
+    sv.add_argument("--kind", choices=skill_values.VALUE_KINDS, default="memory",
+                    help="memory: the flights kept, a puck's k nearest averaged (default); net: a "
+                         "small network regressing them")
+    sv.add_argument("--pucks", type=int, default=None,
+                    help=f"pucks flown (default {skill_values.MEMORY_PUCKS} for the memory, "
+                         f"{skill_values.VALUE_PUCKS} for the net)")
+    sv.add_argument("--k", type=int, default=skill_values.MEMORY_K,
+                    help="the memory's neighbours averaged")
     sv.add_argument("--steps", type=int, default=skill_values.VALUE_STEPS,
-                    help="Adam steps of the regression")
+                    help="the net's Adam steps")
     st = sub.add_parser("settings", help="every name --set takes: its group, default and "
                                          "meaning")
     st.add_argument("--algo", default="gdqn", choices=["gdqn", "ddqn", "ddpg"])

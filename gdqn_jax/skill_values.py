@@ -3,12 +3,14 @@ simulator.
 
 `choose_skill(policy, obs)` picks, of 15 candidate goals (3 skills x 5 targets over the goal
 mouth), the one the run's value head predicts will pay the most from the observation. The value
-head is the striker's own network, fitted once after training and kept beside its checkpoint:
-pucks drawn from the spawn box (never the layout sets), the greedy episode from each puck's
-reset towards each candidate goal flown and scored by the striking env's reward
-(`skill_return`), and a small network of the puck regressing those returns. At decision time
-the chooser needs the observation and two small networks, no env step (`tests/agents/
-test_chooser.py` reads it from the program).
+head is fitted once after training, from the striker's own returns, and kept beside its
+checkpoint: pucks drawn from the spawn box (never the layout sets), the greedy episode from each
+puck's reset towards each candidate goal flown and scored by the striking env's reward
+(`skill_return`). The default head, a memory (`SkillMemory`), keeps those flights and predicts a
+puck's returns as the mean of its 16 nearest flown pucks'; the other (`SkillValues`, kind
+"net") is a small network regressing them. At decision time the chooser needs the observation,
+the striker's network and its head, no env step (`tests/agents/test_chooser.py` reads it from
+the program).
 
     gdqn-jax skill-values runs/skills        # fits and writes the run's value head
     policy = load_policy("runs/skills")      # policy.skill_values: the head, where fitted
@@ -36,12 +38,20 @@ from gdqn_jax.env.goals import ANY_PATH, SKILL_BANK, scoring_band, with_goal
 from gdqn_jax.env.state import state_at, state_from_obs
 from gdqn_jax.env.strike import StrikeEnv
 
-VALUE_PUCKS = 8192  # pucks flown towards every candidate goal (2048: 3 less on validation)
+# The value head's two kinds (docs/skills-results.md, "The value head"): "memory", the default,
+# keeps every flown puck's returns and predicts a puck's as the mean of its MEMORY_K nearest
+# flown pucks' (the returns are rough in the puck: which goal pays is a property of the single
+# puck more than of its neighbourhood, and a smooth network fits them as a mean of a wide
+# neighbourhood); "net", a small network regressing them.
+VALUE_KINDS = ("memory", "net")
+MEMORY_PUCKS = 32768  # pucks flown towards every candidate goal by the memory
+MEMORY_K = 16  # neighbours averaged (chosen on the validation layouts over 1, 4, 16, 64)
+VALUE_PUCKS = 8192  # pucks flown by the net (2048: 3 less on validation)
 VALUE_STEPS = 4000  # Adam steps of the regression (learned_aim.adam_fit's minibatches and rate)
 VALUE_SCALE = 100.0  # the network's output unit, in return
 FLY_BATCH = 16  # pucks per lax.map step of the flights
 CHOOSER_VALUES = ("fitted", "rollout", "q")
-VALUES_FORMAT = 1
+VALUES_FORMAT = 2
 
 
 def candidate_goals(env_params, num_targets: int = 5) -> jax.Array:
@@ -93,7 +103,8 @@ class SkillValueNet(nn.Module):
 
 @struct.dataclass
 class SkillValues:
-    """A fitted value head: the network's weights and the candidate goals [G, 2] it scores."""
+    """A fitted value head of the "net" kind: the network's weights and the candidate goals
+    [G, 2] it scores."""
 
     params: dict
     goals: jax.Array
@@ -105,8 +116,32 @@ class SkillValues:
         return net.apply({"params": self.params}, puck_input(obs, params)) * VALUE_SCALE
 
 
+@struct.dataclass
+class SkillMemory:
+    """A fitted value head of the "memory" kind: the flown pucks (scaled to the spawn box,
+    [N, 2]), their returns towards each candidate goal [N, G], the goals [G, 2]; a puck's
+    predicted returns are the mean of its k nearest flown pucks' (k static)."""
+
+    pucks: jax.Array
+    table: jax.Array
+    goals: jax.Array
+    k: int = struct.field(pytree_node=False, default=MEMORY_K)
+
+    def returns(self, obs: jax.Array, params) -> jax.Array:
+        """[..., G]: the predicted returns towards each goal from the observations' pucks
+        [..., 8] (`params`: the striking env's EnvParams, for the spawn box's scale)."""
+        x = puck_input(obs, params)
+
+        def one(p):
+            _, idx = jax.lax.top_k(-jnp.sum((self.pucks - p) ** 2, -1), self.k)
+            return jnp.mean(self.table[idx], axis=0)
+
+        flat = x.reshape(-1, 2)
+        return jax.vmap(one)(flat).reshape(x.shape[:-1] + (self.table.shape[-1],))
+
+
 def choose_skill(policy, obs, candidates=None, value: str | None = None,
-                 values: SkillValues | None = None) -> jax.Array:
+                 values=None) -> jax.Array:
     """The goal [y_g, bank] a goal run's policy should strike for from observation obs [8] (the
     paper's, no goal). Pure and jittable in obs.
 
@@ -163,24 +198,35 @@ def flown_skill_returns(policy, pucks: jax.Array, goals: jax.Array) -> jax.Array
     return jax.lax.map(one, pucks, batch_size=FLY_BATCH)
 
 
-def fit_skill_values(policy, key: jax.Array, goals=None, num_pucks: int = VALUE_PUCKS,
-                     steps: int = VALUE_STEPS) -> SkillValues:
-    """The value head of a goal run's policy: `num_pucks` pucks drawn from the spawn box (key),
-    each flown towards every candidate goal (default `candidate_goals`), and a SkillValueNet
-    fitted to the returns by mean squared error (`steps` Adam steps). ValueError naming what is
-    wrong: a run without goals, a count below 1."""
+def fit_skill_values(policy, key: jax.Array, goals=None, num_pucks: int | None = None,
+                     steps: int = VALUE_STEPS, kind: str = "memory", k: int = MEMORY_K):
+    """The value head of a goal run's policy: `num_pucks` pucks drawn from the spawn box (key;
+    default MEMORY_PUCKS for the memory, VALUE_PUCKS for the net), each flown towards every
+    candidate goal (default `candidate_goals`). Kind "memory" (SkillMemory) keeps the flights
+    and averages a puck's `k` nearest; "net" (SkillValues) fits a SkillValueNet to them by mean
+    squared error (`steps` Adam steps). ValueError naming what is wrong: a run without goals, an
+    unknown kind, a count below 1."""
     if not hasattr(policy.env_params, "goals"):
         raise ValueError("fit_skill_values: this run was not trained with goals "
                          "(TrainConfig.goals)")
-    for name, value in (("num_pucks", num_pucks), ("steps", steps)):
+    if kind not in VALUE_KINDS:
+        raise ValueError(f"fit_skill_values: kind {kind!r} must be one of {list(VALUE_KINDS)}")
+    if num_pucks is None:
+        num_pucks = MEMORY_PUCKS if kind == "memory" else VALUE_PUCKS
+    for name, value in (("num_pucks", num_pucks), ("steps", steps), ("k", k)):
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise ValueError(f"fit_skill_values: {name} = {value!r}: must be an integer >= 1")
+    if kind == "memory" and k > num_pucks:
+        raise ValueError(f"fit_skill_values: k = {k} exceeds the {num_pucks} pucks flown")
     params = policy.env_params.env
     goals = candidate_goals(params) if goals is None else jnp.asarray(goals, jnp.float32)
     puck_key, init_key, batch_key = jax.random.split(key, 3)
     pucks = spawn_pucks(puck_key, num_pucks, params)
-    target = jax.jit(lambda p, g: flown_skill_returns(policy, p, g))(pucks, goals) / VALUE_SCALE
+    flown = jax.jit(lambda p, g: flown_skill_returns(policy, p, g))(pucks, goals)
     x = scaled_pucks(pucks, params)
+    if kind == "memory":
+        return SkillMemory(pucks=x, table=flown, goals=goals, k=k)
+    target = flown / VALUE_SCALE
     net = SkillValueNet(int(goals.shape[0]))
 
     def loss(w, i):
@@ -200,19 +246,24 @@ def values_path(folder: Path | str, point: int, seed: int) -> Path:
     return Path(folder) / f"skill_values-point{int(point)}-seed{int(seed)}.msgpack"
 
 
-def save_skill_values(values: SkillValues, policy, meta: dict) -> Path:
-    """Write the value head of `policy` (a load_policy of a run folder) beside its checkpoint,
-    with the checkpoint's env step (a head fitted to an earlier checkpoint is refused when
-    read) and `meta` (how it was fitted). Written whole or not at all."""
+def save_skill_values(values, policy, meta: dict) -> Path:
+    """Write the value head (SkillMemory or SkillValues) of `policy` (a load_policy of a run
+    folder) beside its checkpoint, with the checkpoint's env step (a head fitted to an earlier
+    checkpoint is refused when read) and `meta` (how it was fitted). Written whole or not at
+    all."""
     record = {"format": VALUES_FORMAT, "env_steps": int(policy.env_steps), "meta": dict(meta),
-              "goals": np.asarray(values.goals), "params": jax.device_get(values.params)}
+              "goals": np.asarray(values.goals)}
+    if isinstance(values, SkillMemory):
+        record.update(kind="memory", k=int(values.k), pucks=np.asarray(values.pucks),
+                      table=np.asarray(values.table))
+    else:
+        record.update(kind="net", params=jax.device_get(values.params))
     path = values_path(policy.folder, policy.point, policy.seed)
     runs.atomic_write_bytes(path, serialization.msgpack_serialize(record))
     return path
 
 
-def read_skill_values(folder: Path | str, point: int, seed: int, env_steps: int
-                      ) -> SkillValues | None:
+def read_skill_values(folder: Path | str, point: int, seed: int, env_steps: int):
     """The value head kept for one element of a run folder, or None where none was fitted.
     RunFolderError where it is unreadable or was fitted to another checkpoint."""
     path = values_path(folder, point, seed)
@@ -228,5 +279,9 @@ def read_skill_values(folder: Path | str, point: int, seed: int, env_steps: int
         raise runs.RunFolderError(
             f"{path}: fitted to the checkpoint at env step {int(record['env_steps'])}, but the "
             f"run's is at {int(env_steps)}; fit it again with `gdqn-jax skill-values {folder}`")
-    params = jax.tree.map(jnp.asarray, record["params"])
-    return SkillValues(params=params, goals=jnp.asarray(record["goals"], jnp.float32))
+    goals = jnp.asarray(record["goals"], jnp.float32)
+    if record.get("kind") == "memory":
+        return SkillMemory(pucks=jnp.asarray(record["pucks"], jnp.float32),
+                           table=jnp.asarray(record["table"], jnp.float32), goals=goals,
+                           k=int(record["k"]))
+    return SkillValues(params=jax.tree.map(jnp.asarray, record["params"]), goals=goals)

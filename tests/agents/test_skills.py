@@ -215,18 +215,20 @@ def test_the_fitted_chooser_learns_which_goal_pays_where(goal_run, monkeypatch):
                                        jnp.arange(len(goals)) == minus)
 
     monkeypatch.setattr(skill_values, "flown_skill_returns", scripted)
-    values = skill_values.fit_skill_values(pol, jax.random.key(0), num_pucks=512, steps=1500)
-    np.testing.assert_array_equal(values.goals, cands)
     # held out: pucks off the border between the halves
     xs, ys = np.meshgrid(np.linspace(-11.0, -1.5, 5), [-4.5, -3.0, -1.5, 1.5, 3.0, 4.5])
-    for x, y in zip(xs.ravel(), ys.ravel(), strict=True):
-        obs = skill_values.reset_observation(jnp.float32([x, y]), params)
-        pred = np.asarray(values.returns(obs, params))
-        best = plus if y > 0 else minus
-        np.testing.assert_allclose(pred[best], 600.0, atol=25.0)
-        np.testing.assert_array_equal(
-            jax.jit(lambda o: choose_skill(pol, o, value="fitted", values=values))(obs),
-            cands[best])
+    for kw in (dict(kind="net", num_pucks=512, steps=1500), dict(kind="memory", num_pucks=512,
+                                                                    k=4)):
+        values = skill_values.fit_skill_values(pol, jax.random.key(0), **kw)
+        np.testing.assert_array_equal(values.goals, cands)
+        for x, y in zip(xs.ravel(), ys.ravel(), strict=True):
+            obs = skill_values.reset_observation(jnp.float32([x, y]), params)
+            pred = np.asarray(values.returns(obs, params))
+            best = plus if y > 0 else minus
+            np.testing.assert_allclose(pred[best], 600.0, atol=25.0)
+            np.testing.assert_array_equal(
+                jax.jit(lambda o, v=values: choose_skill(pol, o, value="fitted", values=v))(obs),
+                cands[best])
     # bad input, named
     obs = skill_values.reset_observation(jnp.float32([-5.0, 2.0]), params)
     with pytest.raises(ValueError, match="no value head"):
@@ -266,12 +268,19 @@ def test_the_value_head_is_kept_beside_the_checkpoint_and_the_default_chooser_ra
     pol = load_policy(run)
     values = pol.skill_values
     np.testing.assert_array_equal(values.goals, candidate_goals(pol.env_params.env))
+    assert isinstance(values, skill_values.SkillMemory) and values.k == skill_values.MEMORY_K
     again = skill_values.fit_skill_values(load_policy(run, with_values=False), jax.random.key(3),
-                                          num_pucks=32, steps=20)
-    jax.tree.map(np.testing.assert_array_equal, values.params, again.params)
+                                          num_pucks=32)
+    np.testing.assert_array_equal(values.pucks, again.pucks)
+    np.testing.assert_array_equal(values.table, again.table)
     obs = skill_values.reset_observation(jnp.float32([-5.0, 2.0]), pol.env_params.env)
     np.testing.assert_array_equal(
         choose_skill(pol, obs), values.goals[int(np.argmax(values.returns(obs, P)))])
+    # the net kind is kept and read back too
+    assert main(["skill-values", str(run), "--kind", "net", "--pucks", "32", "--steps", "20"]) == 0
+    net = load_policy(run).skill_values
+    assert isinstance(net, skill_values.SkillValues)
+    np.testing.assert_array_equal(net.goals, values.goals)
     # a head fitted to another checkpoint is refused, naming the command that fits it again
     from flax import serialization
 
