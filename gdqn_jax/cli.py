@@ -425,8 +425,9 @@ def cmd_skill_values(args) -> int:
         raise UsageError(f"{args.dir}: not a goal-conditioned run (TrainConfig.goals); only a "
                          f"goal run chooses skills")
     t0 = time.perf_counter()
-    values = skill_values.fit_skill_values(policy, jax.random.key(args.key), num_pucks=args.pucks,
-                                           steps=args.steps, kind=args.kind, k=args.k)
+    values = jax.block_until_ready(skill_values.fit_skill_values(
+        policy, jax.random.key(args.key), num_pucks=args.pucks, steps=args.steps,
+        kind=args.kind, k=args.k))
     seconds = time.perf_counter() - t0
     pucks = (args.pucks if args.pucks is not None else skill_values.MEMORY_PUCKS
              if args.kind == "memory" else skill_values.VALUE_PUCKS)
