@@ -156,11 +156,13 @@ def _chooser_table(pol, direct, params) -> dict:
     direct-only striker (`direct`, where given), and the skills striker's choosers: the value
     head's (the default, no simulator), the rollout chooser's and the Q-values'."""
     from gdqn_jax.env.strike import StrikeEnv
-    from gdqn_jax.oracle.results import eval_layouts, shipped_oracle
+    from gdqn_jax.oracle.results import entries, eval_layouts, shipped_oracle
     from gdqn_jax.policy import play
 
-    xy = jnp.asarray(list(eval_layouts(params, CHOOSER_LAYOUTS).values()), jnp.float32)
-    best = shipped_oracle(pol.preset, "eval")["layouts"][:CHOOSER_LAYOUTS]
+    layouts = eval_layouts(params, CHOOSER_LAYOUTS)
+    xy = jnp.asarray(list(layouts.values()), jnp.float32)
+    planned = entries(shipped_oracle(pol.preset, "eval"))
+    best = [planned[name] for name in layouts]  # the same layouts, by name
     rows = {"oracle": {"return": float(np.mean([e["best_return"] for e in best])),
                        "goal_rate": float(np.mean([e["goal"] for e in best]))}}
     teacher = rollouts(StrikeEnv(pol.preset), params, aimed_teacher(params), xy)
