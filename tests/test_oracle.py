@@ -462,3 +462,49 @@ def test_no_aimed_teacher_beats_the_shipped_oracle():
                 xy, best = oracle.layout_arrays(oracle.shipped_oracle(PRESET, kind))
                 ratio = np.asarray(run(jnp.asarray(xy))) / best
                 assert ratio.max() <= 1.0 + 1e-6, (kind, search, margin, ratio.max())
+
+
+def test_keep_better_takes_the_other_goal_files_plan_where_it_replays_higher():
+    # the any-path file's plans, replayed under the skill's reward, against a skill file whose
+    # two direct entries are made to look worse: those two are replaced, each by the other
+    # file's plan at its return under the skill's reward; every other entry is kept
+    import copy
+
+    from gdqn_jax.oracle.results import keep_better_goal_plans, replay_returns
+
+    data_dir = Path(oracle.__file__).parent / "data"
+    skill = oracle.read_oracle(data_dir / "paper_goals_eval.json")
+    anyp = oracle.read_oracle(data_dir / "paper_goals_any_eval.json")
+    worse = copy.deepcopy(skill)
+    picked = [i for i, e in enumerate(worse["layouts"]) if e["skill"] == "direct"][:2]
+    for i in picked:
+        worse["layouts"][i]["best_return"] = -1e9
+    out = keep_better_goal_plans(worse, anyp)
+    as_skill = replay_returns({**anyp, "settings": {**anyp["settings"], "goal_reward": "skill"}})
+    for i, (e, before) in enumerate(zip(out["layouts"], worse["layouts"], strict=True)):
+        if i in picked:
+            assert e["actions"] == anyp["layouts"][i]["actions"]
+            assert e["best_return"] == pytest.approx(float(as_skill[i]), rel=1e-5, abs=1e-4)
+            assert e["kept_from"] == "goals_any_eval"
+        else:
+            assert e == before
+    np.testing.assert_allclose(replay_returns(out)[picked], as_skill[picked], rtol=1e-5)
+    # the shipped skill file already holds the better plan of each pair
+    assert keep_better_goal_plans(skill, anyp)["layouts"] == skill["layouts"]
+    with pytest.raises(ValueError, match="different"):
+        keep_better_goal_plans(skill, {**anyp, "layouts": anyp["layouts"][::-1]})
+
+
+def test_keep_better_is_refused_without_goals_or_for_other_pairs(tmp_path, capsys):
+    out = tmp_path / "o.json"
+    data_dir = Path(oracle.__file__).parent / "data"
+    assert oracle.main(["--layouts", "eval", "--keep-better",
+                        str(data_dir / "paper_goals_any_eval.json"), "--out", str(out)]) == 2
+    assert "--keep-better is for --goals files" in capsys.readouterr().err
+    assert oracle.main(["--layouts", "eval", "--goals", "--num-random", "3", "--keep-better",
+                        str(data_dir / "paper_goals_any_eval.json"), "--out", str(out)]) == 2
+    assert "not the goal file of these 9 pairs" in capsys.readouterr().err
+    assert oracle.main(["--layouts", "eval", "--goals", "--goal-reward", "paper",
+                        "--out", str(out)]) == 2
+    assert "--goal-reward 'paper'" in capsys.readouterr().err
+    assert not out.exists()

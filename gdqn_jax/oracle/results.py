@@ -378,6 +378,41 @@ def reseed(data: dict, better: Mapping[str, Sequence[tuple[str, Sequence]]], *, 
     return {**data, "layouts": [replaced.get(e["name"], e) for e in data["layouts"]]}
 
 
+KEEP_TOLERANCE = 1e-3  # in return: what --keep-better counts as a tie
+
+
+def keep_better_goal_plans(data: dict, other: dict, params=None) -> dict:
+    """A goal oracle file's content where, pair by pair, `other`'s plan (another goal file of
+    the same pairs, e.g. one planned under the other reward setting) is kept wherever it replays
+    higher under `data`'s reward setting (by more than KEEP_TOLERANCE: two plans can replay to
+    the same return but for float rounding); each kept entry gains "kept_from" (other's layouts
+    name) and its outcome as replayed. ValueError where the files hold other pairs."""
+    params = make_params(data["preset"]) if params is None else params
+    mine, theirs = data["layouts"], other["layouts"]
+    if [e["name"] for e in mine] != [e["name"] for e in theirs] or any(
+            "target" not in e or e["target"] != o.get("target") or e["puck_xy"] != o["puck_xy"]
+            for e, o in zip(mine, theirs, strict=True)):
+        raise ValueError("keep-better: the two goal files hold different (layout, goal) pairs")
+    code = goals_lib.reward_code(data["settings"].get("goal_reward", "skill"))
+    as_mine = replay_returns({**other, "settings": {**other.get("settings", {}),
+                                                   "goal_reward": goals_lib.GOAL_REWARDS[code]}},
+                             params)
+    out = []
+    for e, o, ret in zip(mine, theirs, as_mine, strict=True):
+        if float(ret) <= float(e["best_return"]) + KEEP_TOLERANCE:
+            out.append(e)
+            continue
+        goal = np.float32(e["target"])
+        check = replay(goals_lib.with_goal(params, goal, code), e["puck_xy"], o["actions"])
+        wall = float(check.infos[-1]["first_wall"]) if check.strike else 0.0
+        out.append({**e, "best_return": check.ret, "actions": list(o["actions"]),
+                    "goal": check.goal, "strike": check.strike, "steps": check.steps,
+                    "cross_y": float(check.infos[-1]["cross_y"]) if check.strike else None,
+                    "first_wall": wall, "skill_goal": bool(check.goal and wall == goal[1]),
+                    "kept_from": other.get("settings", {}).get("layouts", "another file")})
+    return {**data, "layouts": out}
+
+
 def write_json(data: dict, path) -> Path:
     """Write `data` as JSON atomically: a temp file in the same folder, then os.replace."""
     path = Path(path)
@@ -525,6 +560,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--goal-reward", default="skill",
                    help="with --goals, what a goal's accuracy term pays for: 'skill' (only the "
                         "goal's path) or 'any' (the paper's; a direct goal's whatever the path)")
+    p.add_argument("--keep-better", default=None, metavar="FILE",
+                   help="with --goals, keep FILE's plan (a goal file of the same pairs, e.g. the "
+                        "other reward's) wherever it replays higher under this file's reward")
     p.add_argument("--quiet", action="store_true")
     return p
 
@@ -552,6 +590,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail(f"--goals plans the eval or validation layouts, not --layouts {args.layouts}")
     if args.layouts_per_call < 1:
         return fail(f"--layouts-per-call {args.layouts_per_call}: must be >= 1")
+    other = None
+    if args.keep_better is not None:
+        if not args.goals:
+            return fail("--keep-better is for --goals files")
+        try:
+            other = read_oracle(args.keep_better)
+        except (OSError, ValueError) as err:
+            return fail(f"--keep-better {args.keep_better}: {err}")
     if args.goal_reward not in goals_lib.GOAL_REWARDS:
         return fail(f"--goal-reward {args.goal_reward!r}: choose one of "
                     f"{list(goals_lib.GOAL_REWARDS)}")
@@ -575,6 +621,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         goals = None
         if args.goals:
             layouts, goals = goal_pairs(params, args.layouts, len(layouts))
+            if other is not None and [e["name"] for e in other["layouts"]] != list(layouts):
+                raise ValueError(f"--keep-better {args.keep_better}: not the goal file of these "
+                                 f"{len(layouts)} pairs")
     except ValueError as err:
         return fail(str(err))
 
@@ -589,6 +638,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     any_path = args.goal_reward == "any"
     data["settings"]["layouts"] = (f"goals_{'any_' if any_path else ''}{args.layouts}"
                                    if args.goals else args.layouts)
+    if other is not None:
+        try:
+            data = keep_better_goal_plans(data, other, params)
+        except ValueError as err:
+            return fail(str(err))
     write_json(data, out)
     if not args.quiet:
         t = data["timing"]
