@@ -11,8 +11,8 @@ from gdqn_jax.env.params import EnvParams
 from gdqn_jax.env.physics import Crossing
 
 # EnvParams.bank = STRAIGHT: a direct shot whose accuracy term counts only with no side wall
-# before the line (the paper's bank = 0 pays it whatever the path). The straight-shot oracle of
-# the goal-conditioned task's direct skill plans it (docs/skills.md).
+# before the line (the paper's bank = 0 pays it whatever the path). The goal env's skill reward
+# codes a direct goal so (`goals.with_goal`, docs/skills.md).
 STRAIGHT = 2
 
 
