@@ -429,8 +429,7 @@ def cmd_skill_values(args) -> int:
         policy, jax.random.key(args.key), num_pucks=args.pucks, steps=args.steps,
         kind=args.kind, k=args.k))
     seconds = time.perf_counter() - t0
-    pucks = (args.pucks if args.pucks is not None else skill_values.MEMORY_PUCKS
-             if args.kind == "memory" else skill_values.VALUE_PUCKS)
+    pucks = skill_values.default_pucks(args.kind) if args.pucks is None else args.pucks
     path = skill_values.save_skill_values(values, policy, {
         "kind": args.kind, "key": args.key, "pucks": pucks, "steps": args.steps, "k": args.k,
         "seconds": round(seconds, 1)})

@@ -21,11 +21,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gdqn_jax.env.goals import SKILL_REWARD, SKILLS, reward_code, skill_success, with_goal
+from gdqn_jax.env.goals import SKILL_REWARD, SKILLS, skill_success, with_goal
 from gdqn_jax.env.params import EnvParams
 from gdqn_jax.env.rollout import rollout
 from gdqn_jax.env.strike import StrikeEnv
-from gdqn_jax.oracle.results import entries, goal_pairs, shipped_oracle
+from gdqn_jax.oracle.results import (  # noqa: F401  (goal_layouts re-exported)
+    entries,
+    goal_layouts,
+    goal_pairs,
+    shipped_oracle,
+)
 
 GOAL_SPLITS = ("eval", "validation")
 NUM_PER_SKILL = 64  # the pairs of each skill in each shipped set
@@ -42,12 +47,6 @@ class GoalEvalSet(NamedTuple):
     goal: jax.Array  # [K, 2]
     scored: jax.Array  # [K] bool: the oracle scores a goal there (all True without an oracle)
     groups: tuple  # ((split, skill, start, stop), ...) the pairs of each split and skill
-
-
-def goal_layouts(split: str, reward="skill") -> str:
-    """The layouts name of the goal oracle's file for a split under a reward setting:
-    "goals_SPLIT" (the skill's reward) or "goals_any_SPLIT" (the paper's)."""
-    return f"goals_{split}" if reward_code(reward) == SKILL_REWARD else f"goals_any_{split}"
 
 
 @functools.lru_cache(maxsize=8)

@@ -198,6 +198,11 @@ def flown_skill_returns(policy, pucks: jax.Array, goals: jax.Array) -> jax.Array
     return jax.lax.map(one, pucks, batch_size=FLY_BATCH)
 
 
+def default_pucks(kind: str) -> int:
+    """The pucks a value head of that kind flies by default."""
+    return MEMORY_PUCKS if kind == "memory" else VALUE_PUCKS
+
+
 def fit_skill_values(policy, key: jax.Array, goals=None, num_pucks: int | None = None,
                      steps: int = VALUE_STEPS, kind: str = "memory", k: int = MEMORY_K):
     """The value head of a goal run's policy: `num_pucks` pucks drawn from the spawn box (key;
@@ -211,8 +216,7 @@ def fit_skill_values(policy, key: jax.Array, goals=None, num_pucks: int | None =
                          "(TrainConfig.goals)")
     if kind not in VALUE_KINDS:
         raise ValueError(f"fit_skill_values: kind {kind!r} must be one of {list(VALUE_KINDS)}")
-    if num_pucks is None:
-        num_pucks = MEMORY_PUCKS if kind == "memory" else VALUE_PUCKS
+    num_pucks = default_pucks(kind) if num_pucks is None else num_pucks
     for name, value in (("num_pucks", num_pucks), ("steps", steps), ("k", k)):
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise ValueError(f"fit_skill_values: {name} = {value!r}: must be an integer >= 1")

@@ -90,14 +90,19 @@ def scoring_band(params: EnvParams) -> float:
     return float(params.goal_half_width) - float(params.puck_radius)
 
 
+def _index_of(value, names: tuple, what: str) -> int:
+    """The index in `names` of a name (or of an index); ValueError naming it otherwise."""
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        if 0 <= int(value) < len(names):
+            return int(value)
+    elif isinstance(value, str) and value in names:
+        return names.index(value)
+    raise ValueError(f"unknown {what} {value!r}; choose one of {list(names)}")
+
+
 def reward_code(name) -> int:
     """The index in GOAL_REWARDS of a reward setting's name (or index); ValueError naming it."""
-    if isinstance(name, (int, np.integer)) and not isinstance(name, bool):
-        if 0 <= int(name) < len(GOAL_REWARDS):
-            return int(name)
-    elif isinstance(name, str) and name in GOAL_REWARDS:
-        return GOAL_REWARDS.index(name)
-    raise ValueError(f"unknown goal reward {name!r}; choose one of {list(GOAL_REWARDS)}")
+    return _index_of(name, GOAL_REWARDS, "goal reward")
 
 
 def goal_params(env: EnvParams, goals: GoalDistribution, reward="skill") -> GoalParams:
@@ -108,12 +113,7 @@ def goal_params(env: EnvParams, goals: GoalDistribution, reward="skill") -> Goal
 
 def skill_index(skill) -> int:
     """The index in SKILLS of a skill name (or of an index); ValueError naming it otherwise."""
-    if isinstance(skill, (int, np.integer)) and not isinstance(skill, bool):
-        if 0 <= int(skill) < len(SKILLS):
-            return int(skill)
-    elif isinstance(skill, str) and skill in SKILLS:
-        return SKILLS.index(skill)
-    raise ValueError(f"unknown skill {skill!r}; choose one of {list(SKILLS)}")
+    return _index_of(skill, SKILLS, "skill")
 
 
 def check_goal(goal, params: EnvParams) -> np.ndarray:

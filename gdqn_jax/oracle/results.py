@@ -174,6 +174,22 @@ def goal_pairs(params, split: str, num: int):
     return layouts, goals
 
 
+def goal_layouts(split: str, reward="skill") -> str:
+    """The layouts name of a goal oracle file of a split under a reward setting (its file is
+    PRESET_NAME.json): "goals_SPLIT" (the skill's reward) or "goals_any_SPLIT" (the paper's)."""
+    any_path = goals_lib.reward_code(reward) == goals_lib.ANY_PATH
+    return f"goals_any_{split}" if any_path else f"goals_{split}"
+
+
+def _goal_outcome(check: Episode, goal) -> dict:
+    """A replayed goal plan's crossing, first side wall and whether it scored with the goal's
+    skill: the outcome fields of a goal file's entry."""
+    last = check.infos[-1]
+    wall = float(last["first_wall"]) if check.strike else 0.0
+    return {"cross_y": float(last["cross_y"]) if check.strike else None, "first_wall": wall,
+            "skill_goal": bool(check.goal and wall == goal[1])}
+
+
 def plan_layouts(layouts, *, preset: str = "paper", params=None,
                  config: OracleConfig | None = None, seed: int = 0, layouts_per_call: int = 8,
                  bound: bool = True, progress=None, goals=None, goal_reward="skill") -> dict:
@@ -268,12 +284,9 @@ def plan_layouts(layouts, *, preset: str = "paper", params=None,
             entry["upper_bound"] = float(bounds.value[i])
         if goals is not None:
             goal = goal_of[name]
-            last = check.infos[-1]
-            wall = float(last["first_wall"]) if check.strike else 0.0
             entry.update(target=[float(v) for v in goal],
                          skill=goals_lib.SKILLS[goals_lib.SKILL_BANK.index(float(goal[1]))],
-                         cross_y=float(last["cross_y"]) if check.strike else None,
-                         first_wall=wall, skill_goal=bool(check.goal and wall == goal[1]))
+                         **_goal_outcome(check, goal))
         entries.append(entry)
 
     steps_per_layout = config.env_steps_per_layout(planner.max_steps)
@@ -404,11 +417,9 @@ def keep_better_goal_plans(data: dict, other: dict, params=None) -> dict:
             continue
         goal = np.float32(e["target"])
         check = replay(goals_lib.with_goal(params, goal, code), e["puck_xy"], o["actions"])
-        wall = float(check.infos[-1]["first_wall"]) if check.strike else 0.0
         out.append({**e, "best_return": check.ret, "actions": list(o["actions"]),
                     "goal": check.goal, "strike": check.strike, "steps": check.steps,
-                    "cross_y": float(check.infos[-1]["cross_y"]) if check.strike else None,
-                    "first_wall": wall, "skill_goal": bool(check.goal and wall == goal[1]),
+                    **_goal_outcome(check, goal),
                     "kept_from": other.get("settings", {}).get("layouts", "another file")})
     return {**data, "layouts": out}
 
@@ -635,9 +646,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         seed=args.seed, layouts_per_call=args.layouts_per_call,
                         bound=not args.no_bound, progress=progress, goals=goals,
                         goal_reward=args.goal_reward)
-    any_path = args.goal_reward == "any"
-    data["settings"]["layouts"] = (f"goals_{'any_' if any_path else ''}{args.layouts}"
-                                   if args.goals else args.layouts)
+    data["settings"]["layouts"] = (goal_layouts(args.layouts, args.goal_reward) if args.goals
+                                   else args.layouts)
     if other is not None:
         try:
             data = keep_better_goal_plans(data, other, params)
