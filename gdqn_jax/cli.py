@@ -299,7 +299,7 @@ def _learned_gif(result, out: Path) -> None:
     except ImportError:
         return
     prog = result["program"]
-    params = jax.tree.map(lambda x: x[0], result["state"].params)
+    params = jax.tree.map(lambda x: x[0], result["state"].policy_params)
     trainer = prog["trainer"]
     env, env_params = prog["env"], prog["env_params"]
     left = prog["eval_set"].fixed_layouts[0]
@@ -322,7 +322,7 @@ def cmd_eval(args) -> int:
     prog = build(spec)
     template = prog["init"](prog["keys"], prog["hparams"])
     ts, meta = runs.load_checkpoint(folder, template)
-    rows = metric_rows(spec, ts, None, prog["evaluate"](ts.params))
+    rows = metric_rows(spec, ts, None, prog["evaluate"](ts.policy_params))
     jax.block_until_ready(ts)
     print(f"checkpoint at env step {meta['env_steps']}")
     print(final_table(rows, spec))

@@ -171,7 +171,9 @@ def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None 
         holder = state.get("learner", state) if isinstance(state, dict) else None
         if not isinstance(holder, dict) or "params" not in holder:
             raise runs.RunFolderError(f"{source}: no networks in the checkpoint")
-        raw, env_steps = holder["params"], meta["env_steps"]
+        # a run that keeps a Polyak average (LoopConfig.average_rate) ships the average
+        raw = holder["params"] if holder.get("average") is None else holder["average"]
+        env_steps = meta["env_steps"]
     params = _restore_params(source, template, raw, index)
 
     if trainer.continuous:

@@ -295,7 +295,7 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
         done_steps = meta["env_steps"]
     else:
         ts = template
-        rows = metric_rows(spec, ts, None, prog["evaluate"](ts.params))
+        rows = metric_rows(spec, ts, None, prog["evaluate"](ts.policy_params))
         timings, done_steps = [], 0
         runs.write_json(out / "config.json", {**spec.to_json(), "versions": package_versions(),
                                              "env_params": _env_params_json(prog["env_params"]),
@@ -322,7 +322,7 @@ def train_run(spec: RunSpec, out: Path | str, *, resume: bool = False, progress:
                 f"non-finite loss at env step {int(bad[b])} (point {p}, seed {s}); the last good "
                 f"checkpoint (step {done_steps}) is kept in {out}"
             )
-        evals = prog["evaluate"](new_ts.params)
+        evals = prog["evaluate"](new_ts.policy_params)
         new_rows = metric_rows(spec, new_ts, cm, evals)
         t2 = time.perf_counter()
         ts = new_ts

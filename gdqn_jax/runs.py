@@ -54,7 +54,9 @@ MAGIC = b"GDQNJAX1"
 #      a format-6 state's empty field is dropped; a jump-start run's is refused by name
 #   8  a world holds the mallet's previous velocity (World.prev_vel, the history env's input):
 #      a format-7 world gets zeros, as at a reset
-CHECKPOINT_FORMAT = 8
+#   9  a GDQN learner may keep a Polyak average of its weights (Learner.average,
+#      LoopConfig.average_rate): a format-8 learner gets None, as a run without one
+CHECKPOINT_FORMAT = 9
 
 
 class RunFolderError(ValueError):
@@ -195,10 +197,17 @@ def _format_7_to_8(state: dict, folder=None) -> dict:
     return _map_dicts(state, world)
 
 
+def _format_8_to_9(state: dict, folder=None) -> dict:
+    # A GDQN learner kept no Polyak average of its weights before format 9.
+    if isinstance(state, dict) and isinstance(state.get("learner"), dict):
+        return {**state, "learner": {**state["learner"], "average": None}}
+    return state
+
+
 # Each takes the raw state dict and the run folder it was read from (None if unknown).
 MIGRATIONS = {1: _format_1_to_2, 2: _format_2_to_3, 3: _format_3_to_4,
               4: _format_4_to_5, 5: _format_5_to_6, 6: _format_6_to_7,
-              7: _format_7_to_8}  # format n -> n + 1
+              7: _format_7_to_8, 8: _format_8_to_9}  # format n -> n + 1
 
 
 def state_format(record: dict, state: Any) -> int:

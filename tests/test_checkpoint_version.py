@@ -62,7 +62,7 @@ def _copy(src, dst):
 
 
 def test_a_new_checkpoint_records_the_current_format(tmp_path):
-    assert runs.CHECKPOINT_FORMAT == 8
+    assert runs.CHECKPOINT_FORMAT == 9
     runs.save_checkpoint(tmp_path, {"x": jnp.arange(3)}, {"env_steps": 5})
     record = _record(tmp_path)
     assert record["format"] == CUR
@@ -129,6 +129,16 @@ def test_format_7_to_8_gives_each_world_a_resting_previous_velocity():
     # a state with no world is left as it is
     plain = {"tables": {"env_state": {"mallet_pos": np.zeros(2), "world": None}}}
     assert runs.MIGRATIONS[7](plain) == plain
+
+
+def test_format_8_to_9_gives_a_gdqn_learner_no_average():
+    learner = {k: {"w": np.ones(2)} for k in runs.LEARNER_FIELDS}
+    state = {"learner": learner, "tables": {}, "buffer": {}}
+    new = runs.MIGRATIONS[8](state)
+    assert new["learner"]["average"] is None
+    assert {k: v for k, v in new["learner"].items() if k != "average"} == learner
+    # a train state without a learner (DDPG's) is left as it is
+    assert runs.MIGRATIONS[8]({"params": {}, "buffer": {}}) == {"params": {}, "buffer": {}}
 
 
 def test_format_4_to_5_nests_the_learner_and_the_tables_leaf_for_leaf():

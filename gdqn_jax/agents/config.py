@@ -126,6 +126,10 @@ class LoopConfig:
     learning_starts_episodes: int = _s(0, "also wait for this many finished episodes "
                                           "(the authors: 5)")
     target_unit: str = _s("updates", "what the target period counts: 'updates' or 'episodes'")
+    average_rate: float = _s(0.0, "Polyak averaging of the Q-network's weights: each gradient "
+                                  "step moves the average this fraction of the way to the "
+                                  "online weights, and the run evaluates, checkpoints as its "
+                                  "policy and plays the average (0: off, the online weights)")
 
     def validate(self) -> LoopConfig:
         check = _Checks(self, "loop")
@@ -139,6 +143,7 @@ class LoopConfig:
                    f"must be a multiple of num_envs ({self.num_envs}): a chunk counts every "
                    "table's env steps")
         check.choice("target_unit", ("updates", "episodes"))
+        check.fraction("average_rate")
         return self
 
 
@@ -468,7 +473,8 @@ class TrainConfig:
                  "(the history goes in after them)")
         if self.algo == "ddpg":  # continuous actions: no grid, no teacher, one table
             plain = TrainConfig()
-            for where in ("loop.num_envs", "loop.updates_per_step", "replay.n_step",
+            for where in ("loop.num_envs", "loop.updates_per_step", "loop.average_rate",
+                          "replay.n_step",
                           "guidance.teacher", "loop.learning_starts_episodes",
                           "guidance.imitation", "guidance.loss", "network.features",
                           "guidance.aim_goal_bonus", "guidance.aim_search",

@@ -114,6 +114,8 @@ class TrainState:
     updates: jax.Array  # int32
     episodes: jax.Array  # int32, finished episodes
 
+    policy_params = property(lambda self: self.params)  # what the run evaluates and ships
+
 
 def soft_update(target, online, tau):
     """theta' <- tau theta + (1 - tau) theta', leaf by leaf (tau may be traced)."""

@@ -160,6 +160,13 @@ class Learner:
     opt_state: Any
     target: schedules.TargetSchedule
     updates: jax.Array  # int32
+    # The Polyak average of params (LoopConfig.average_rate > 0), what the run ships; else None.
+    average: Any = None
+
+    @property
+    def policy_params(self):
+        """The weights the run evaluates and ships: the average where kept, else params."""
+        return self.params if self.average is None else self.average
 
 
 @struct.dataclass
@@ -188,6 +195,7 @@ class TrainState:
 
     # Read-only views by the flat names the runner, the tests and users' code read.
     params = property(lambda self: self.learner.params)
+    policy_params = property(lambda self: self.learner.policy_params)
     target_params = property(lambda self: self.learner.target_params)
     opt_state = property(lambda self: self.learner.opt_state)
     target = property(lambda self: self.learner.target)
@@ -542,7 +550,8 @@ def init(c: Components, key, hp: HParams) -> TrainState:
     example = transition(c, one_obs, jnp.int32(0), jnp.float32(0), one_obs, jnp.bool_(False),
                          done=jnp.bool_(False), guided=jnp.bool_(False), teacher=jnp.int32(0))
     learner = Learner(params=params, target_params=params, opt_state=opt_state,
-                      target=schedules.target_init(hp.target_first), updates=jnp.int32(0))
+                      target=schedules.target_init(hp.target_first), updates=jnp.int32(0),
+                      average=params if c.config.loop.average_rate > 0 else None)
     return TrainState(learner=learner, tables=tab, buffer=c.buffer.init(example), key=key,
                       env_steps=jnp.int32(0), episodes=jnp.int32(0))
 
@@ -683,7 +692,9 @@ def learn(c: Components, learner: Learner, buf, hp: HParams, key, env_steps, epi
         target, do_copy = schedules.target_update(lrn.target, counter, hp.target_growth,
                                                   hp.target_grow_every)
         target_params = jax.lax.cond(do_copy, lambda: params, lambda: lrn.target_params)
-        return Learner(params, target_params, opt_state, target, updates), loss
+        average = lrn.average if lrn.average is None else optax.incremental_update(
+            params, lrn.average, cfg.loop.average_rate)
+        return Learner(params, target_params, opt_state, target, updates, average), loss
 
     # lr_end = 1 gives a factor of exactly 1.0, so the paper's updates keep their bits.
     frac = jnp.minimum(env_steps.astype(jnp.float32) / cfg.loop.total_steps, 1.0)
