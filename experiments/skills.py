@@ -157,7 +157,7 @@ def _chooser_table(pol, direct, params) -> dict:
     head's (the default, no simulator), the rollout chooser's and the Q-values'."""
     from gdqn_jax.env.strike import StrikeEnv
     from gdqn_jax.oracle.results import entries, eval_layouts, shipped_oracle
-    from gdqn_jax.policy import play
+    from gdqn_jax.policy import guarded_policy, play
 
     layouts = eval_layouts(params, CHOOSER_LAYOUTS)
     xy = jnp.asarray(list(layouts.values()), jnp.float32)
@@ -169,10 +169,11 @@ def _chooser_table(pol, direct, params) -> dict:
     rows["teacher"] = {"return": float(np.mean(np.asarray(teacher.ret))),
                        "goal_rate": float(np.mean(np.asarray(teacher.goal)))}
     if direct is not None:
-        plays = [play(direct, p) for p in np.asarray(xy)]
-        rows["direct"] = {"return": float(np.mean([q.ret for q in plays])),
-                          "goal_rate": float(np.mean([q.goal for q in plays])),
-                          "run": str(direct.folder), "seed": direct.seed}
+        for key, who in (("direct", direct), ("direct_guarded", guarded_policy(direct))):
+            plays = [play(who, p) for p in np.asarray(xy)]
+            rows[key] = {"return": float(np.mean([q.ret for q in plays])),
+                         "goal_rate": float(np.mean([q.goal for q in plays])),
+                         "run": str(direct.folder), "seed": direct.seed}
     for value in ("fitted", "rollout", "q"):
         if value == "fitted" and pol.skill_values is None:
             continue
@@ -224,6 +225,7 @@ def _bank_gif(pol, names, xy, goal, outs, path: Path) -> None:
 CHOOSER_NAMES = {"oracle": "oracle (the striking env's, open loop)",
                  "teacher": "aimed teacher alone (the direct-only striker's teacher)",
                  "direct": "direct-only striker (`make train`)",
+                 "direct_guarded": "direct-only striker, guarded (`guarded_policy`)",
                  "fitted": "chooser: the value head (default, no simulator)",
                  "rollout": "chooser: rollout (simulates every goal)",
                  "q": "chooser: max_a Q"}
@@ -316,6 +318,14 @@ def _table_args(p):
     p.add_argument("reports", nargs="+", help="report.json files (`report`)")
 
 
+def _chooser_meets(c: dict, base: dict | None) -> bool:
+    """The value-head chooser's target against a direct-only row: >= CHOOSER x its return and
+    at least its goals."""
+    fitted = c.get("fitted")
+    return bool(base and fitted and fitted["return"] >= CHOOSER * base["return"]
+                and fitted["goal_rate"] >= base["goal_rate"])
+
+
 @subcommand("table", "the seeds' table, from each seed's report.json", _table_args)
 def cmd_table(args) -> int:
     """Per skill: return over the per-goal oracle's, goals scored with the goal's skill, the
@@ -347,22 +357,24 @@ def cmd_table(args) -> int:
               f"the striking env's reward: the oracle {c0['oracle']['return']:.1f} (goals "
               f"{c0['oracle']['goal_rate']:.2f}), the aimed teacher alone "
               f"{c0['teacher']['return']:.1f} ({c0['teacher']['goal_rate']:.2f}).", ""]
-    body, met = [], 0
+    body, met, met_g = [], 0, 0
     for r in reports:
         c = r["chooser"]
-        d = c.get("direct")
-        row = [str(r["seed"]), f"{d['return']:.1f} ({d['goal_rate']:.2f})" if d else ""]
+        d, dg = c.get("direct"), c.get("direct_guarded")
+        row = [str(r["seed"]), f"{d['return']:.1f} ({d['goal_rate']:.2f})" if d else "",
+               f"{dg['return']:.1f} ({dg['goal_rate']:.2f})" if dg else ""]
         for key in ("fitted", "rollout", "q"):
             m = c.get(key)
             row.append("" if m is None else f"{m['return']:.1f} ({m['goal_rate']:.2f})"
                        + (f", {m['return'] / d['return']:.3f}" if d else ""))
-        ok = bool(d and "fitted" in c and c["fitted"]["return"] >= CHOOSER * d["return"]
-                  and c["fitted"]["goal_rate"] >= d["goal_rate"])
-        met += ok
-        body.append(row + ["yes" if ok else "no"])
-    lines.append(markdown(["seed", "direct-only (goals)", "value-head chooser (goals), / direct",
-                           "rollout chooser", "Q chooser", "target met"], body))
-    lines += ["", f"The chooser's target met on {met} of {len(reports)} seeds."]
+        ok, ok_g = _chooser_meets(c, d), _chooser_meets(c, dg)
+        met, met_g = met + ok, met_g + ok_g
+        body.append(row + ["yes" if ok else "no", "" if dg is None else "yes" if ok_g else "no"])
+    lines.append(markdown(["seed", "direct-only (goals)", "direct-only guarded (goals)",
+                           "value-head chooser (goals), / direct", "rollout chooser",
+                           "Q chooser", "target met", "against the guarded"], body))
+    lines += ["", f"The chooser's target met on {met} of {len(reports)} seeds against the "
+              f"direct-only striker; on {met_g} against it guarded."]
     print("\n".join(lines))
     return 0
 

@@ -26,7 +26,7 @@ import numpy as np
 from flax import serialization
 
 from gdqn_jax import runs
-from gdqn_jax.agents import learned_aim
+from gdqn_jax.agents import guard, learned_aim
 from gdqn_jax.agents.common import make_env
 from gdqn_jax.agents.registry import algo_module, make_train
 from gdqn_jax.env.goals import check_goal, with_goal
@@ -213,7 +213,10 @@ def load_policy(run_dir: Path | str, seed: int | None = None, point: int | None 
         skill_values=(read_skill_values(folder, point, seed, int(env_steps))
                       if with_values and config.task.goals and folder.is_dir() else None),
     )
-    # the policy the run ships: for network.policy="aim_controller", the controller
+    # the policy the run ships: for network.policy="aim_controller", the controller; for
+    # "guarded", the argmax short of the back wall
+    if config.network.policy == "guarded":
+        return guarded_policy(loaded)
     return controller_policy(loaded) if config.network.policy == "aim_controller" else loaded
 
 
@@ -256,6 +259,24 @@ def _goal_act(act_fn, params, goal, obs):
 def _goal_policy(act_fn):
     """One function per policy, so that its recorded rollout compiles once."""
     return partial(_goal_act, act_fn)
+
+
+def guarded_policy(policy: Policy) -> Policy:
+    """A grid policy's argmax restricted to the actions after which full braking still stops
+    the mallet short of the back wall (`agents.guard`; what network.policy="guarded" ships).
+    Any discrete run may be flown so: `guarded_policy(load_policy(DIR))`. `q` stays the run's
+    Q-network. ValueError for a continuous (DDPG) policy."""
+    if policy.continuous:
+        raise ValueError(f"{policy.folder}: a continuous policy has no grid to guard")
+    table = policy.env_params.env if hasattr(policy.env_params, "goals") else policy.env_params
+    q_fn = policy.q_fn
+
+    def act_fn(params, obs):
+        one = lambda q, o: guard.guarded_argmax(q, o, table)
+        return jnp.vectorize(one, signature="(a),(n)->()")(q_fn(params, obs), obs)
+
+    act = lambda obs: act_fn(policy.params, obs)
+    return dataclasses.replace(policy, act=act, grid_act=act, act_fn=act_fn)
 
 
 def controller_policy(policy: Policy) -> Policy:

@@ -44,7 +44,10 @@ from gdqn_jax.env.strike import StrikeEnv
 # puck more than of its neighbourhood, and a smooth network fits them as a mean of a wide
 # neighbourhood); "net", a small network regressing them.
 VALUE_KINDS = ("memory", "net")
-MEMORY_PUCKS = 32768  # pucks flown towards every candidate goal by the memory
+# Pucks flown towards every candidate goal by the memory: 131,072 rather than 32,768 lifts the
+# mean validation chooser of seeds 0 and 1 from 0.9998 to 1.0056 of the direct-only striker
+# (docs/skills-results.md, "A denser memory"); about 8 minutes of flights on one core.
+MEMORY_PUCKS = 131072
 MEMORY_K = 16  # neighbours averaged (chosen on the validation layouts over 1, 4, 16, 64)
 VALUE_PUCKS = 8192  # pucks flown by the net (2048: 3 less on validation)
 VALUE_STEPS = 4000  # Adam steps of the regression (learned_aim.adam_fit's minibatches and rate)

@@ -29,7 +29,7 @@ IMITATION = ("off", "guided", "every")
 # (a DAgger copy: no TD term is computed), or both. A static choice: one compiled program each.
 LOSSES = ("td", "imitation", "td+imitation")
 DEMO_LOSSES = ("margin", "ce")
-POLICIES = ("greedy", "aim_controller")
+POLICIES = ("greedy", "aim_controller", "guarded")
 FEATURES = ("raw", "geom", "line", "learned_aim", "aim", "advice",
             "intercept")  # agents.features.FEATURES
 GOAL_FEATURES = ("raw", "geom", "line", "learned_aim")  # agents.skills.GOAL_FEATURES
@@ -178,9 +178,11 @@ class NetworkConfig:
     aim_symmetric: bool = _s(False, "features=learned_aim: the aim network built equivariant "
                                     "under the table's mirror y -> -y")
     policy: str = _s("greedy", "the policy the run ships, and that its evaluations, play and "
-                               "load_policy score: 'greedy' (the network's argmax) or "
+                               "load_policy score: 'greedy' (the network's argmax), "
                                "'aim_controller' (features=learned_aim: the aimed teacher's "
-                               "controller flying the learned aim)")
+                               "controller flying the learned aim) or 'guarded' (the argmax "
+                               "over the actions after which full braking still stops short "
+                               "of the back wall: agents/guard.py)")
 
     def validate(self) -> NetworkConfig:
         check = _Checks(self, "network")
@@ -193,7 +195,7 @@ class NetworkConfig:
         check.switch("aim_symmetric")
         check.choice("policy", POLICIES)
         learned = self.features == "learned_aim"
-        check.need(self.policy == "greedy" or learned, "policy",
+        check.need(self.policy != "aim_controller" or learned, "policy",
                    "flies the learned aim: set features=learned_aim")
         for name, plain in (("aim_width", AIM_WIDTH), ("aim_fit_pucks", FIT_PUCKS),
                             ("aim_fit_steps", FIT_STEPS), ("aim_symmetric", False)):
@@ -463,9 +465,11 @@ class TrainConfig:
             need(guide.teacher in ("paper", "aimed"), "guidance.teacher",
                  "a goal-conditioned run is guided by 'aimed' (the skill teacher) or 'paper'")
             for name, plain in (("aim_width", AIM_WIDTH), ("aim_fit_pucks", FIT_PUCKS),
-                                ("aim_fit_steps", FIT_STEPS), ("policy", "greedy")):
+                                ("aim_fit_steps", FIT_STEPS)):
                 need(getattr(net, name) == plain, f"network.{name}",
                      "shapes the learned aim of the striking env (not a goal run's)")
+            need(net.policy != "aim_controller", "network.policy",
+                 "flies the striking env's learned aim (not a goal run's)")
         if self.task.history:
             need(net.features in ("raw", "geom", "line") and not self.task.goals
                  and self.algo != "ddpg", "task.history",
@@ -478,7 +482,7 @@ class TrainConfig:
                           "guidance.teacher", "loop.learning_starts_episodes",
                           "guidance.imitation", "guidance.loss", "network.features",
                           "guidance.aim_goal_bonus", "guidance.aim_search",
-                          "guidance.aim_margin"):
+                          "guidance.aim_margin", "network.policy"):
                 group, name = where.split(".")
                 value = getattr(getattr(plain, group), name)
                 need(getattr(getattr(self, group), name) == value, where,

@@ -52,7 +52,7 @@ import numpy as np
 import optax
 from flax import struct
 
-from gdqn_jax.agents import exploration, learned_aim, losses, replay, schedules, skills
+from gdqn_jax.agents import exploration, guard, learned_aim, losses, replay, schedules, skills
 from gdqn_jax.agents.common import (  # noqa: F401  (re-exported: their home was this module)
     IMITATION,
     TEACHERS,
@@ -752,6 +752,16 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
 
     def greedy_action(params, obs):
         return jnp.argmax(c.q_values(params, obs)).astype(jnp.int32)
+
+    if c.config.network.policy == "guarded":  # the argmax short of the back wall
+
+        table = env_params.env if hasattr(env_params, "goals") else env_params  # EnvParams
+
+        def greedy_action(params, obs):
+            obs = jnp.asarray(obs)
+            q = c.q_values(params, obs)
+            one = lambda q1, o1: guard.guarded_argmax(q1, o1, table)
+            return jnp.vectorize(one, signature="(a),(n)->()")(q, obs)
 
     if c.config.network.policy == "aim_controller":  # what the run ships, and is scored as
         symmetric = bool(c.config.network.aim_symmetric)
