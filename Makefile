@@ -117,7 +117,7 @@ train-skills: $(STAMP)
 
 # The same over seeds 0-4, two processes pinned one per core (seeds 0, 2, 4 and 1, 3), each
 # training a seed's skills striker and then its direct-only striker; then each seed's value
-# head and report, and the seeds' table.
+# head and report, two per core as well, and the seeds' table.
 train-skills-seeds: $(STAMP)
 	@( HPARAMS=skills STEPS=$(SKILL_STEPS) \
 		experiments/standalone_seeds.sh 0 runs/skills-seeds 0 2 4 && \
@@ -128,9 +128,13 @@ train-skills-seeds: $(STAMP)
 	HPARAMS=$(HPARAMS_DAGGER) STEPS=$(STEPS) \
 		experiments/standalone_seeds.sh 1 runs/train-seeds 1 3 ) & p1=$$!; \
 	status=0; wait $$p0 || status=1; wait $$p1 || status=1; [ $$status = 0 ]
-	for s in 0 1 2 3 4; do $(BIN)/gdqn-jax skill-values runs/skills-seeds/seed-$$s && \
-		$(BIN)/python experiments/skills.py report runs/skills-seeds/seed-$$s \
-			--direct runs/train-seeds/seed-$$s > /dev/null || exit 1; done
+	@( for s in 0 2 4; do $(call PIN,0) $(BIN)/gdqn-jax skill-values runs/skills-seeds/seed-$$s && \
+		$(call PIN,0) $(BIN)/python experiments/skills.py report runs/skills-seeds/seed-$$s \
+			--direct runs/train-seeds/seed-$$s > /dev/null || exit 1; done ) & p0=$$!; \
+	( for s in 1 3; do $(call PIN,1) $(BIN)/gdqn-jax skill-values runs/skills-seeds/seed-$$s && \
+		$(call PIN,1) $(BIN)/python experiments/skills.py report runs/skills-seeds/seed-$$s \
+			--direct runs/train-seeds/seed-$$s > /dev/null || exit 1; done ) & p1=$$!; \
+	status=0; wait $$p0 || status=1; wait $$p1 || status=1; [ $$status = 0 ]
 	$(BIN)/python experiments/skills.py table runs/skills-seeds/seed-*/report/report.json
 
 sb3-her: $(STAMP)
