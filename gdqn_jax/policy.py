@@ -272,8 +272,7 @@ def guarded_policy(policy: Policy) -> Policy:
     q_fn = policy.q_fn
 
     def act_fn(params, obs):
-        one = lambda q, o: guard.guarded_argmax(q, o, table)
-        return jnp.vectorize(one, signature="(a),(n)->()")(q_fn(params, obs), obs)
+        return guard.guarded_argmax(q_fn(params, obs), obs, table)
 
     act = lambda obs: act_fn(policy.params, obs)
     return dataclasses.replace(policy, act=act, grid_act=act, act_fn=act_fn)

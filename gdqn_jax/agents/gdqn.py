@@ -754,14 +754,10 @@ def make_train(config: TrainConfig, env: StrikeEnv, env_params: EnvParams,
         return jnp.argmax(c.q_values(params, obs)).astype(jnp.int32)
 
     if c.config.network.policy == "guarded":  # the argmax short of the back wall
-
         table = env_params.env if hasattr(env_params, "goals") else env_params  # EnvParams
 
         def greedy_action(params, obs):
-            obs = jnp.asarray(obs)
-            q = c.q_values(params, obs)
-            one = lambda q1, o1: guard.guarded_argmax(q1, o1, table)
-            return jnp.vectorize(one, signature="(a),(n)->()")(q, obs)
+            return guard.guarded_argmax(c.q_values(params, obs), obs, table)
 
     if c.config.network.policy == "aim_controller":  # what the run ships, and is scored as
         symmetric = bool(c.config.network.aim_symmetric)

@@ -40,10 +40,16 @@ def back_wall_safe(obs: jnp.ndarray, params: EnvParams) -> jnp.ndarray:
     return stopping_room(obs, params) >= GUARD_TOL * params.max_speed * params.dt
 
 
-def guarded_argmax(q: jnp.ndarray, obs: jnp.ndarray, params: EnvParams) -> jnp.ndarray:
-    """The argmax of q [A] over the actions `back_wall_safe` keeps; where it keeps none, over
-    the actions that stop the mallet farthest from the wall (the hardest braking). int32."""
+def _one(q, obs, params: EnvParams):
     room = stopping_room(obs, params)
     safe = back_wall_safe(obs, params)
     keep = jnp.where(jnp.any(safe), safe, room >= jnp.max(room))
     return jnp.argmax(jnp.where(keep, q, -jnp.inf)).astype(jnp.int32)
+
+
+def guarded_argmax(q: jnp.ndarray, obs: jnp.ndarray, params: EnvParams) -> jnp.ndarray:
+    """The argmax of q [..., A] over the actions `back_wall_safe` keeps at obs [..., n]; where
+    it keeps none, over the actions that stop the mallet farthest from the wall (the hardest
+    braking). int32 [...]."""
+    one = lambda q1, o1: _one(q1, o1, params)
+    return jnp.vectorize(one, signature="(a),(n)->()")(q, jnp.asarray(obs))

@@ -352,9 +352,9 @@ def time_to_go(state, params: EnvParams, theta) -> jnp.ndarray:
     return jnp.maximum(axis(0), axis(1))
 
 
-@partial(jax.jit, static_argnames=("search", "margin", "guard"))
+@partial(jax.jit, static_argnames=("search", "margin"))
 def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0, theta=None, search="grid",
-                       margin=None, guard=0.0):
+                       margin=None):
     """(ix, iy): the grid level indices of the aimed teacher's action, and the plan's angle.
     `theta`, when given, is the aim already chosen for this puck (`aim(state.puck_pos, ...)`,
     fixed over an episode, so a caller can search it once at reset); None searches it here,
@@ -362,8 +362,7 @@ def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0, theta=None, sea
     if theta is None:
         theta = aim(state.puck_pos, params, goal_bonus, search, margin)
     c, sign, start, v_star, runup_t, lo, hi = _targets(state.puck_pos, theta, params)
-    # The safety guard's wall, in the strike frame: `guard` of the wall margin short of it.
-    back = jnp.where(sign > 0, lo, -hi) + guard * WALL_MARGIN * params.max_speed * params.dt
+    back = jnp.where(sign > 0, lo, -hi)
     dt, vmax = params.dt, params.max_speed
     levels = grid_levels(params)
     pos, vel = state.mallet_pos, state.mallet_vel
@@ -418,10 +417,10 @@ def aimed_accel_levels(state, params: EnvParams, goal_bonus=0.0, theta=None, sea
 
 
 def aimed_teacher_action(state, params: EnvParams, goal_bonus=0.0, theta=None,
-                         search="grid", margin=None, guard=0.0) -> jnp.ndarray:
+                         search="grid", margin=None) -> jnp.ndarray:
     """The aimed teacher's grid action (int32 in [0, 25)) for an env state. With the default
     `goal_bonus` = 0 it aims for the env's reward; a positive one trades reward for goals.
     `theta`: the episode's aim, if already searched (see `aimed_accel_levels`); `search` and
     `margin`: how to search it otherwise (`aim`)."""
-    ix, iy, _ = aimed_accel_levels(state, params, goal_bonus, theta, search, margin, guard)
+    ix, iy, _ = aimed_accel_levels(state, params, goal_bonus, theta, search, margin)
     return (ix * GRID_LEVELS + iy).astype(jnp.int32)
