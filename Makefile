@@ -33,7 +33,7 @@ help:
 	@echo "                chunk, ~7 minutes): it equals its own teacher (0.9857 against 0.9863)"
 	@echo "make train-skills the goal-conditioned striker ($(SKILL_STEPS) env steps) beside the"
 	@echo "                direct-only striker, its value head, and the per-skill and chooser"
-	@echo "                report under runs/skills/report (~12 min on 2 cores)"
+	@echo "                report under runs/skills/report (~18 min on 2 cores)"
 	@echo "make train-skills-seeds  the same over seeds 0-4, one process per core"
 	@echo "make sb3-her    SB3's DQN + HerReplayBuffer on the goal env (needs .[bench])"
 	@echo "make test       the fast test suite"
@@ -95,7 +95,7 @@ train-seeds: $(STAMP)
 # its checkpoint), then the skills run's value head (the chooser's ranking, beside its
 # checkpoint) and its report: per skill against the per-goal oracle of the skill's reward, with
 # the skill teacher alone; the choosers against the direct-only striker, the aimed teacher and
-# the striking env's oracle. About 12 minutes on 2 cores.
+# the striking env's oracle. About 18 minutes on 2 cores (the value head's flights 11 of them).
 SKILL_STEPS := 2400000
 PIN = $(if $(shell command -v taskset),taskset -c $(1))
 train-skills: $(STAMP)

@@ -46,7 +46,7 @@ from gdqn_jax.env.strike import StrikeEnv
 VALUE_KINDS = ("memory", "net")
 # Pucks flown towards every candidate goal by the memory: 131,072 rather than 32,768 lifts the
 # mean validation chooser of seeds 0 and 1 from 0.9998 to 1.0056 of the direct-only striker
-# (docs/skills-results.md, "A denser memory"); about 8 minutes of flights on one core.
+# (docs/skills-results.md, "A denser memory"); 8-11 minutes of flights on one core.
 MEMORY_PUCKS = 131072
 MEMORY_K = 16  # neighbours averaged (chosen on the validation layouts over 1, 4, 16, 64)
 VALUE_PUCKS = 8192  # pucks flown by the net (2048: 3 less on validation)
