@@ -4,6 +4,8 @@ evaluating, checkpointing and shipping the average."""
 
 from __future__ import annotations
 
+import functools
+
 import chex
 import jax
 import numpy as np
@@ -21,6 +23,7 @@ ONE_UPDATE = dict(total_steps=200, chunk_steps=100, buffer_size=500, batch_size=
                   hidden=(16, 16), learning_starts=100, num_eval_layouts=8)
 
 
+@functools.lru_cache(maxsize=2)
 def _chunk(rate: float):
     env, params = gdqn_jax.make()
     trainer = make_train(TrainConfig.from_settings(**ONE_UPDATE, average_rate=rate), env, params)
@@ -51,6 +54,7 @@ def test_one_update_moves_the_average_by_the_rate_and_leaves_the_online_network(
     assert max(moved) > 0.0  # the average lags the online weights
 
 
+@pytest.mark.integration
 def test_the_run_evaluates_and_ships_the_average(tmp_path):
     out = tmp_path / "avg"
     tiny = ["--set", "chunk_steps=50", "--set", "buffer_size=100", "--set", "batch_size=8",

@@ -102,6 +102,7 @@ def test_the_setting_is_refused_where_it_cannot_apply():
                               policy="guarded").validate()  # a goal run takes it
 
 
+@pytest.mark.integration
 def test_load_policy_flies_the_guard_of_a_guarded_run_and_any_run_may_be_guarded(tmp_path):
     from gdqn_jax.cli import main
     from gdqn_jax.policy import guarded_policy, load_policy
