@@ -29,7 +29,7 @@ from _common import TEACHER_BONUS, aimed_teacher, markdown, oracle_layouts, roll
 
 import gdqn_jax
 from gdqn_jax import goal_eval
-from gdqn_jax.env.goals import ANY_PATH, SKILL_BANK, SKILLS, reward_code, with_goal
+from gdqn_jax.env.goals import ANY_PATH, SKILL_BANK, SKILL_REWARD, SKILLS, reward_code, with_goal
 from gdqn_jax.env.params import OBS_SIZE, make_params
 from gdqn_jax.env.state import state_from_obs
 from gdqn_jax.teachers import aimed, skill_teacher_action
@@ -48,7 +48,7 @@ def subcommand(name: str, help: str, add):
     return register
 
 
-def skill_teacher(params, aim=None, reward=0):
+def skill_teacher(params, aim=None, reward=SKILL_REWARD):
     """policy(obs [10]): the skill teacher (goal bonus 100, the recipe's) under the reward
     setting `reward`; `aim(puck, goal) -> theta` gives the aim it flies (a learned one, another
     search) instead of `aimed.skill_aim`."""
@@ -62,13 +62,13 @@ def skill_teacher(params, aim=None, reward=0):
     return act
 
 
-def precision_aim(params, precision: float, reward=0):
+def precision_aim(params, precision: float, reward=SKILL_REWARD):
     """The skill teacher's search at another precision term (`aimed.SKILL_PRECISION`)."""
     return lambda puck, goal: aimed.skill_aim(puck, with_goal(params, goal, reward),
                                               TEACHER_BONUS, precision)
 
 
-def outcomes(params, policy, xy, goal, reward=0):
+def outcomes(params, policy, xy, goal, reward=SKILL_REWARD):
     """`goal_eval.pair_outcomes` of a policy over pairs, under a reward setting, jitted."""
     return jax.jit(lambda a, b: goal_eval.pair_outcomes(params, policy, a, b, reward=reward))(
         xy, goal)

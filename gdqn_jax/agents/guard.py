@@ -34,15 +34,19 @@ def stopping_room(obs: jnp.ndarray, params: EnvParams) -> jnp.ndarray:
     return x1 - braking_distance(-v1, params) - params.mallet_box[0][0]
 
 
+def _safe(room: jnp.ndarray, params: EnvParams) -> jnp.ndarray:
+    return room >= GUARD_TOL * params.max_speed * params.dt
+
+
 def back_wall_safe(obs: jnp.ndarray, params: EnvParams) -> jnp.ndarray:
     """[A] bool: after each grid action, full braking still stops the mallet short of the back
     wall (by GUARD_TOL of a step at max_speed)."""
-    return stopping_room(obs, params) >= GUARD_TOL * params.max_speed * params.dt
+    return _safe(stopping_room(obs, params), params)
 
 
 def _one(q, obs, params: EnvParams):
-    room = stopping_room(obs, params)
-    safe = back_wall_safe(obs, params)
+    room = stopping_room(obs, params)  # once per step: the safe set and the fallback read it
+    safe = _safe(room, params)
     keep = jnp.where(jnp.any(safe), safe, room >= jnp.max(room))
     return jnp.argmax(jnp.where(keep, q, -jnp.inf)).astype(jnp.int32)
 
